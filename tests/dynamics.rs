@@ -390,6 +390,53 @@ fn coriolis_times_qd_equals_bias_minus_gravity() {
     }
 }
 
+/// The one-pass Christoffel product against the Coriolis matrix (independent construction,
+/// Echeandia & Wensing 2021) and against the polarisation of RNEA bias torques:
+/// C(q, a) b = C(q, b) a = ½(h(q, a + b) - h(q, a) - h(q, b) + g(q)); the mass matrix from the
+/// shared kinematics pass equals the CRBA one.
+#[test]
+fn one_pass_coriolis_product_is_the_polarised_rnea_and_symmetric() {
+    for (name, chain) in test_chains() {
+        let n = chain.dof();
+        let mut ws = chain.workspace();
+        let mut m = DMatrix::zeros(n, n);
+        let (mut cab, mut cba) = (vec![0.0; n], vec![0.0; n]);
+        let mut r = rng(&format!("cab.{name}"));
+        for _ in 0..30 {
+            let q = random_vec(&mut r, n, 3.0);
+            let (a, b) = (random_vec(&mut r, n, 2.0), random_vec(&mut r, n, 2.0));
+            let (qs, as_, bs) = (q.as_slice(), a.as_slice(), b.as_slice());
+            chain.mass_matrix_and_coriolis_product_with(&mut ws, qs, bs, as_, &mut m, &mut cba);
+            chain.mass_matrix_and_coriolis_product_with(&mut ws, qs, as_, bs, &mut m, &mut cab);
+            let scale = 1.0 + chain.bias_torque(&q, &(&a + &b)).amax();
+            let by_matrix = chain.coriolis_matrix(&q, &a) * &b;
+            let polar = (chain.bias_torque(&q, &(&a + &b))
+                - chain.bias_torque(&q, &a)
+                - chain.bias_torque(&q, &b)
+                + chain.gravity_torque(&q))
+                * 0.5;
+            let cab = DVector::from_column_slice(&cab);
+            let cba = DVector::from_column_slice(&cba);
+            assert!(
+                (&cab - &by_matrix).amax() < 1e-11 * scale,
+                "{name}: C(q,a)b vs matrix"
+            );
+            assert!(
+                (&cab - &polar).amax() < 1e-11 * scale,
+                "{name}: C(q,a)b vs polarisation"
+            );
+            assert!(
+                (&cab - &cba).amax() < 1e-12 * scale,
+                "{name}: not symmetric in (a, b)"
+            );
+            assert!(
+                (&m - chain.mass_matrix(&q)).amax() < 1e-12 * (1.0 + m.amax()),
+                "{name}: mass matrix differs from the CRBA"
+            );
+        }
+    }
+}
+
 #[test]
 fn gravity_torque_is_the_gradient_of_potential_energy() {
     for (name, chain) in test_chains() {

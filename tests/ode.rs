@@ -992,3 +992,63 @@ fn rosenbrock_reports_a_nan_derivative_at_the_right_time() {
     .unwrap_err();
     assert_eq!(err, OdeError::NonFinite { t_s: 0.7 });
 }
+
+/// StiffLinear plus a quadrature x₂' = x₀², which the right-hand side never reads:
+/// ∫₀ᵗ (a + b)² with a = ½e^{λ₁s}, b = ½e^{λ₂s}. `declare` sets `coupled_dim` to 2.
+struct StiffWithQuadrature {
+    declare: bool,
+}
+impl OdeSystem for StiffWithQuadrature {
+    fn dim(&self) -> usize {
+        3
+    }
+    fn rhs(&self, t: f64, x: &DVector<f64>, dx: &mut DVector<f64>) {
+        StiffLinear.rhs(t, &DVector::from_column_slice(&x.as_slice()[..2]), dx);
+        dx[2] = x[0] * x[0];
+    }
+    fn coupled_dim(&self) -> usize {
+        if self.declare { 2 } else { 3 }
+    }
+}
+fn quadrature_exact(t: f64) -> f64 {
+    let term = |rate: f64, c: f64| c * ((rate * t).exp() - 1.0) / rate;
+    term(2.0 * STIFF_L1, 0.25) + term(STIFF_L1 + STIFF_L2, 0.5) + term(2.0 * STIFF_L2, 0.25)
+}
+
+/// Declaring the quadrature (`OdeSystem::coupled_dim`) skips its Jacobian column and solves the
+/// block-triangular system: the same accuracy against the closed form, fewer `rhs` calls; and a
+/// Jacobian kept across segments still meets the tolerance when an input-free segment boundary
+/// falls every 10 ms.
+#[test]
+fn rosenbrock_quadrature_states_cost_no_jacobian_column() {
+    let tol = 1e-8;
+    let t_end = 1.0;
+    let mut rhs_calls = Vec::new();
+    for declare in [false, true] {
+        let sys = StiffWithQuadrature { declare };
+        let r = run(&sys, &ros(tol), &[1.0, 0.0, 0.0], t_end, &[]);
+        let [x0, x1] = stiff_exact(t_end);
+        let q = quadrature_exact(t_end);
+        assert!((r.x[0] - x0).abs() < 100.0 * tol, "declare={declare}: x0");
+        assert!((r.x[1] - x1).abs() < 100.0 * tol, "declare={declare}: x1");
+        assert!(
+            (r.x[2] - q).abs() < 100.0 * tol * (1.0 + q),
+            "declare={declare}: quadrature"
+        );
+        rhs_calls.push(r.stats.rhs_evals);
+        // The same problem cut into 100 segments, one Workspace: J is reused across them.
+        let mut seg = Segmented::new(sys, DVector::from_vec(vec![1.0, 0.0, 0.0]), ros(tol), None);
+        for k in 1..=100u64 {
+            seg.advance_to(SimTime::from_nanos(k * 10_000_000), &mut no_log)
+                .unwrap();
+        }
+        let x = seg.state();
+        assert!((x[0] - x0).abs() < 100.0 * tol && (x[2] - q).abs() < 100.0 * tol * (1.0 + q));
+    }
+    assert!(
+        rhs_calls[1] < rhs_calls[0],
+        "declared quadrature: {} rhs calls, undeclared {}",
+        rhs_calls[1],
+        rhs_calls[0]
+    );
+}

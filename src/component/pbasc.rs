@@ -31,7 +31,7 @@ use crate::control::scattering::Scattering;
 use crate::control::trajectory::{JointTrajectories, TrajectorySample};
 use crate::control::trigger::SamplingPolicy;
 use crate::control::vps;
-use crate::dynamics::{Chain, Workspace};
+use crate::dynamics::{Chain, Workspace, cholesky_solve_in_place};
 use crate::kernel::{Component, Context, HandlerResult};
 use crate::net::{Destination, NetEvent, PacketId, SendRequest};
 use crate::ode::{OdeSystem, Segmented};
@@ -63,55 +63,12 @@ struct Scratch {
     qd: Vec<f64>,
     /// s (34).
     sv: Vec<f64>,
-    /// q' + s.
-    w: Vec<f64>,
-    h_w: Vec<f64>,
-    h_qd: Vec<f64>,
-    h_s: Vec<f64>,
-    g: Vec<f64>,
+    /// C(q, q') s.
+    c_s: Vec<f64>,
     fr: Vec<f64>,
     /// Right-hand side, then the solution, of M x = f_p - C s - friction.
     rhs: Vec<f64>,
     traj: TrajectorySample,
-}
-
-/// Solves `M x = b` in place (`b` becomes `x`) by Cholesky, overwriting `m` with its factor.
-/// `false` if `M` is not positive definite.
-fn cholesky_solve(m: &mut DMatrix<f64>, b: &mut [f64]) -> bool {
-    let n = b.len();
-    for j in 0..n {
-        let mut d = m[(j, j)];
-        for k in 0..j {
-            d -= m[(j, k)] * m[(j, k)];
-        }
-        if d.is_nan() || d <= 0.0 {
-            return false;
-        }
-        let d = d.sqrt();
-        m[(j, j)] = d;
-        for i in j + 1..n {
-            let mut v = m[(i, j)];
-            for k in 0..j {
-                v -= m[(i, k)] * m[(j, k)];
-            }
-            m[(i, j)] = v / d;
-        }
-    }
-    for i in 0..n {
-        let mut v = b[i];
-        for k in 0..i {
-            v -= m[(i, k)] * b[k];
-        }
-        b[i] = v / m[(i, i)];
-    }
-    for i in (0..n).rev() {
-        let mut v = b[i];
-        for k in i + 1..n {
-            v -= m[(k, i)] * b[k];
-        }
-        b[i] = v / m[(i, i)];
-    }
-    true
 }
 
 /// The continuous part of the remote system: robot + H_lc + plant-side scattering.
@@ -143,11 +100,7 @@ impl ArmLoop {
             q: vec![0.0; n],
             qd: vec![0.0; n],
             sv: vec![0.0; n],
-            w: vec![0.0; n],
-            h_w: vec![0.0; n],
-            h_qd: vec![0.0; n],
-            h_s: vec![0.0; n],
-            g: vec![0.0; n],
+            c_s: vec![0.0; n],
             fr: vec![0.0; n],
             rhs: vec![0.0; n],
             traj: TrajectorySample::zeros(n),
@@ -190,6 +143,11 @@ impl OdeSystem for ArmLoop {
         3 * self.n + 3
     }
 
+    /// `rhs` reads only q and q'; the VPS and energy quadratures never feed back.
+    fn coupled_dim(&self) -> usize {
+        2 * self.n
+    }
+
     fn rhs(&self, t: f64, x: &DVector<f64>, dx: &mut DVector<f64>) {
         let n = self.n;
         let mut sc = self.scratch.borrow_mut();
@@ -199,11 +157,7 @@ impl OdeSystem for ArmLoop {
             q,
             qd,
             sv,
-            w,
-            h_w,
-            h_qd,
-            h_s,
-            g,
+            c_s,
             fr,
             rhs,
             traj,
@@ -221,7 +175,6 @@ impl OdeSystem for ArmLoop {
             let up = (b * s + z) / sqrt_2b; // (18)
             rhs[j] = self.r_p[j] - z; // f_p: negative feedback, Fig. 2
             sv[j] = s;
-            w[j] = qd[j] + s;
             dx[2 * n + j] = up; // VPS integral (25)
             up_sq += up * up;
             vcd_sq += self.v_cd[j] * self.v_cd[j];
@@ -229,21 +182,15 @@ impl OdeSystem for ArmLoop {
         }
         // H_lc (31)-(32) in the plant (30): tau = M y_r'' + C y_r' + g + f_p and
         // M q'' = tau - C q' - g - friction give M q'' = M y_r'' - C s + f_p - friction, since
-        // s = q' - y_r' (34). C s is computed without forming C: for the Christoffel C
-        // (symmetric in its two velocity arguments; M' - 2C skew, `docs/dynamics.md`),
-        // B(a, b) = C(q, a) b is the symmetric bilinear form of Q(v) = h(q, v) - g(q), hence
-        // C(q, q') s = (h(q, q' + s) - h(q, q') - h(q, s) + g(q)) / 2: three RNEA passes.
-        self.chain.mass_matrix_with(ws, q, m);
-        self.chain.bias_torque_with(ws, q, w, h_w);
-        self.chain.bias_torque_with(ws, q, qd, h_qd);
-        self.chain.bias_torque_with(ws, q, sv, h_s);
-        self.chain.gravity_torque_with(ws, q, g);
+        // s = q' - y_r' (34). M and the Christoffel product C(q, q') s come from one kinematics
+        // pass (CRBA + one polarised RNEA pass, `docs/dynamics.md`); gravity cancels.
+        self.chain
+            .mass_matrix_and_coriolis_product_with(ws, q, qd, sv, m, c_s);
         self.chain.friction_torque_with(qd, fr);
         for j in 0..n {
-            let c_s = 0.5 * (h_w[j] - h_qd[j] - h_s[j] + g[j]);
-            rhs[j] += -c_s - fr[j];
+            rhs[j] += -c_s[j] - fr[j];
         }
-        let ok = cholesky_solve(m, rhs);
+        let ok = cholesky_solve_in_place(m, rhs).is_ok();
         for j in 0..n {
             // y_r'' = y_d'' - Lambda e' (32).
             let yr_acc = traj.acc[j] - self.lambda[j] * (qd[j] - traj.vel[j]);
@@ -439,9 +386,10 @@ impl PbascWorld {
             ..
         } = self;
         let mut row = vec![0.0; 5 * n + 2];
+        let mut r_c = DVector::zeros(n);
         plant.advance_to(t, &mut |ts, x| {
             let at = SimTime::from_secs_f64(ts);
-            let r_c = reference.bias.at(at, n);
+            reference.bias.at_into(at, &mut r_c);
             for j in 0..n {
                 let (yd, yd_dot, _) = reference.traj.0[j].eval(ts);
                 let y = x[j];

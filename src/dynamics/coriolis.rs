@@ -7,7 +7,7 @@ use nalgebra::{DMatrix, DVector, Vector6};
 
 use super::chain::{Chain, Workspace};
 use super::rnea::check;
-use super::spatial::{cross_force_bar_matrix, cross_motion, cross_motion_matrix};
+use super::spatial::{cross_force, cross_force_bar_matrix, cross_motion, cross_motion_matrix};
 
 impl Chain {
     /// Coriolis matrix `C(q, q')` into `c` (see the module docs for its properties).
@@ -68,5 +68,67 @@ impl Chain {
         let mut c = DMatrix::zeros(self.dof(), self.dof());
         self.coriolis_matrix_with(&mut ws, q.as_slice(), qd.as_slice(), &mut c);
         c
+    }
+}
+
+impl Chain {
+    /// The Christoffel product `C(q, a) b` with [`Chain::world_kinematics`] done, into
+    /// `ws.tau`: the symmetric bilinear form of the velocity-product torque
+    /// `Q(v) = h(q, v) - g(q)`, i.e. `½(Q(a + b) - Q(a) - Q(b))`, in one base-frame RNEA pass.
+    ///
+    /// Polarising each quadratic term of the RNEA (the same recursion as `bias_world`, without
+    /// gravity): with `vᵃᵢ = Σ_{k≤i} Sₖ aₖ`, `vᵇᵢ` likewise,
+    /// `αᵢ = Σ_{k≤i} ½(vᵃₖ × Sₖ bₖ + vᵇₖ × Sₖ aₖ)` and
+    /// `fᵢ = Iᵢ αᵢ + ½(vᵃᵢ ×* Iᵢ vᵇᵢ + vᵇᵢ ×* Iᵢ vᵃᵢ)`, `τᵢ = Sᵢᵀ Σ_{k≥i} fₖ`.
+    /// With `a = b = q'` this is `C(q, q') q'`; the C is the Christoffel-consistent one of
+    /// [`Chain::coriolis_matrix`] (symmetric in its velocity arguments, `docs/dynamics.md`).
+    #[allow(clippy::needless_range_loop)] // several arrays indexed by joint
+    pub(crate) fn coriolis_product_world(&self, ws: &mut Workspace, a: &[f64], b: &[f64]) {
+        let n = self.dof();
+        let mut va = Vector6::zeros();
+        let mut vb = Vector6::zeros();
+        let mut acc = Vector6::zeros();
+        for i in 0..n {
+            let ja = ws.sw[i] * a[i];
+            let jb = ws.sw[i] * b[i];
+            va += ja;
+            vb += jb;
+            acc += (cross_motion(&va, &jb) + cross_motion(&vb, &ja)) * 0.5;
+            let iw = &ws.iw[i];
+            ws.f[i] = iw.mul_motion(&acc)
+                + (cross_force(&va, &iw.mul_motion(&vb)) + cross_force(&vb, &iw.mul_motion(&va)))
+                    * 0.5;
+        }
+        let mut f = Vector6::zeros();
+        for i in (0..n).rev() {
+            f += ws.f[i];
+            ws.tau[i] = ws.sw[i].dot(&f);
+        }
+    }
+
+    /// The mass matrix `M(q)` (armature included) into `m` and the Christoffel product
+    /// `C(q, a) b` into `cab`, sharing one kinematics pass: CRBA (RBDA §6.2) plus one
+    /// polarised RNEA pass (see `coriolis_product_world`). `C(q, a) b = C(q, b) a`.
+    ///
+    /// # Panics
+    /// If a slice length, `m`'s shape or the workspace size differs from [`Chain::dof`].
+    pub fn mass_matrix_and_coriolis_product_with(
+        &self,
+        ws: &mut Workspace,
+        q: &[f64],
+        a: &[f64],
+        b: &[f64],
+        m: &mut DMatrix<f64>,
+        cab: &mut [f64],
+    ) {
+        check(
+            ws,
+            self.dof(),
+            &[q.len(), a.len(), b.len(), cab.len(), m.nrows(), m.ncols()],
+        );
+        self.world_kinematics(ws, q);
+        self.crba_core(ws, m);
+        self.coriolis_product_world(ws, a, b);
+        cab.copy_from_slice(&ws.tau);
     }
 }

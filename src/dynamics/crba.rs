@@ -107,8 +107,15 @@ impl Chain {
 }
 
 /// In-place Cholesky `M = L Lᵀ` (lower triangle of `m` overwritten by L), then solves
-/// `M x = b` with `b` overwritten by `x`.
-fn cholesky_solve_in_place(m: &mut DMatrix<f64>, b: &mut [f64]) -> Result<(), SingularMassMatrix> {
+/// `M x = b` with `b` overwritten by `x` (RBDA §6.1; `m` is read only on and below the
+/// diagonal). Allocation-free, for the small dense mass matrices of this module.
+///
+/// # Errors
+/// [`SingularMassMatrix`] naming the first non-positive (or non-finite) pivot.
+pub fn cholesky_solve_in_place(
+    m: &mut DMatrix<f64>,
+    b: &mut [f64],
+) -> Result<(), SingularMassMatrix> {
     let n = b.len();
     for j in 0..n {
         let mut d = m[(j, j)];

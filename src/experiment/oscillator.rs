@@ -217,7 +217,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
     if opts.outputs {
         files.push((
             "trace.csv".to_string(),
-            w.trace.as_str().as_bytes().to_vec(),
+            std::mem::take(&mut w.trace).into_bytes(),
         ));
     }
     let files = finish_files(l, &resolved, seed, &summary, files);

@@ -459,13 +459,17 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
     endpoints[PLANT_NODE as usize] = Some(ComponentId(1));
     endpoints[CONTROLLER_NODE as usize] = Some(ComponentId(2));
     let host = NetHost::new(net, ComponentId(0), endpoints);
-    let world = PbascWorld::new(
+    let mut world = PbascWorld::new(
         plant,
         reference,
         host,
         PlantReceiver::new(n, s.packets),
         EnergyMonitor::new(n, s.energy),
     );
+    // The error statistics come from the log grid either way; its text only if it is written.
+    world.trace.set_recording(opts.outputs);
+    let rows = s.simulation.duration.as_nanos() / s.simulation.log_period.as_nanos().max(1) + 1;
+    world.trace.reserve_rows(usize::try_from(rows).unwrap_or(0));
     let order = opts.shuffle_ties.map_or(TieOrder::Fifo, TieOrder::Shuffled);
     let mut k: Kernel<Msg, PbascWorld> = Kernel::new(world, order);
     k.add(Box::new(NetDriver));
@@ -572,7 +576,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
     if opts.outputs {
         files.push((
             "trace.csv".to_string(),
-            w.trace.as_str().as_bytes().to_vec(),
+            std::mem::take(&mut w.trace).into_bytes(),
         ));
         let mut sm =
             String::from("seq,t_s,interval_s,e_norm_rad,s_norm_rad_per_s,up_norm,vcd_norm\n");

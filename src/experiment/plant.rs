@@ -184,7 +184,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
     let resolved = to_toml(l, &s)?;
     let mut files = Vec::new();
     if opts.outputs {
-        files.push(("trace.csv".to_string(), trace.as_str().as_bytes().to_vec()));
+        files.push(("trace.csv".to_string(), trace.into_bytes()));
     }
     let seed = opts.seed.unwrap_or(s.simulation.seed);
     let files = finish_files(l, &resolved, seed, &summary, files);

@@ -63,6 +63,14 @@ pub trait OdeSystem {
     /// dx/dt at time `t` (seconds) for state `x`; inputs are whatever the system holds now.
     /// `dx` has length [`dim`](OdeSystem::dim) and arrives filled with zeros.
     fn rhs(&self, t: f64, x: &DVector<f64>, dx: &mut DVector<f64>);
+    /// The number `k` of leading states the right-hand side reads: the states `k..dim()` are
+    /// quadratures (running integrals that [`rhs`](OdeSystem::rhs) never reads), so the
+    /// columns `k..` of ∂f/∂x are zero. Implicit methods ([`Method::Rosenbrock`]) then
+    /// difference only `k` columns and factorise a `k × k` matrix. The default, `dim()`, is
+    /// always correct; a smaller value is a promise the implementation must keep.
+    fn coupled_dim(&self) -> usize {
+        self.dim()
+    }
 }
 
 /// Default relative tolerance of [`Method::Dopri5`]. **Assumption**: tight enough that the
@@ -334,11 +342,13 @@ impl Workspace {
         self.h_hint_s
     }
 
-    /// Forgets the step-size hint and controller memory (e.g. after a large state jump); the next
-    /// Dormand-Prince segment picks its first step as if it were the first.
+    /// Forgets the step-size hint, the controller memory and the Rosenbrock Jacobian (e.g.
+    /// after a large state jump); the next segment picks its first step as if it were the
+    /// first, and a Rosenbrock segment re-evaluates its Jacobian.
     pub fn reset_hint(&mut self) {
         self.h_hint_s = None;
         self.err_old = dopri5::ERR_OLD_INIT;
+        self.ros.invalidate();
     }
 
     fn ensure_dim(&mut self, n: usize) {

@@ -8,10 +8,14 @@
 //! (7.25)-(7.26) that avoids matrix-vector products with J, the non-autonomous term γ_i h² f_t,
 //! and the step-size controller of `rodas.f`). See `docs/ode.md`.
 //!
-//! Being a W-method, the order does not depend on the exactness of the Jacobian J, so one
-//! finite-difference Jacobian per segment is reused across the steps of that segment (and
-//! re-evaluated after a rejection, after 10 accepted steps, or when the controller halves the
-//! step). Dense output is cubic Hermite interpolation (order 3) through both step ends and their
+//! Being a W-method, the order does not depend on the exactness of the Jacobian J, so a
+//! finite-difference Jacobian is reused across steps and across segments (inputs held by the
+//! system change at events, but J only has to be close enough for stability): it is
+//! re-evaluated after a rejection, after 10 accepted steps, when the controller halves the step,
+//! and at the first segment (or after [`Workspace::reset_hint`](super::Workspace::reset_hint)).
+//! Only the [`OdeSystem::coupled_dim`] leading columns are differenced; the quadrature columns
+//! are zero, so I/(hγ) − J is block lower triangular and only its leading k × k block is
+//! factorised. Dense output is cubic Hermite interpolation (order 3) through both step ends and their
 //! derivatives. The unit tests check the order conditions (Rosenbrock order 3, W order 3,
 //! embedded order 2), L-stability and the transformed coefficients.
 
@@ -140,13 +144,20 @@ pub(crate) fn coeffs() -> Coeffs {
 }
 
 /// Rosenbrock-specific scratch: the Jacobian, f_t, and the factorised iteration matrix.
+/// Kept across segments (see the module docs).
 #[derive(Clone, Debug)]
 pub(crate) struct RosWork {
-    /// ∂f/∂x by forward differences at the segment start (or after a rejection).
+    /// Columns `0..k` of ∂f/∂x by forward differences (n × k; the other columns are zero).
     jac: DMatrix<f64>,
     /// ∂f/∂t by a forward difference, at the same point as `jac`.
     f_t: DVector<f64>,
-    /// LU of I/(hγ) − J, valid for the step `lu_h` and the current `jac`.
+    /// The coupled dimension k the matrices were built for.
+    k: usize,
+    /// `true` once `jac` and `f_t` hold a usable (finite) evaluation for this dimension.
+    valid: bool,
+    /// Accepted steps since `jac` was evaluated.
+    age: u32,
+    /// LU of the leading block I/(hγ) − J₁₁ (k × k), valid for the step `lu_h` and `jac`.
     lu: Option<LU<f64, Dyn, Dyn>>,
     lu_h: f64,
 }
@@ -156,9 +167,38 @@ impl RosWork {
         RosWork {
             jac: DMatrix::zeros(0, 0),
             f_t: DVector::zeros(0),
+            k: 0,
+            valid: false,
+            age: 0,
             lu: None,
             lu_h: f64::NAN,
         }
+    }
+
+    /// Forces a fresh Jacobian at the next segment.
+    pub(crate) fn invalidate(&mut self) {
+        self.valid = false;
+        self.lu = None;
+    }
+
+    /// Solves (I/(hγ) − J) u = r in place, `r` in `u`, with the factorisation of step `h`:
+    /// u₁ = (I/(hγ) − J₁₁)⁻¹ r₁, then u₂ = hγ (r₂ + J₂₁ u₁) (the quadrature block is diagonal).
+    fn solve(&self, h: f64, u: &mut DVector<f64>) -> bool {
+        let k = self.k;
+        let lu = self.lu.as_ref().expect("factorised before solving");
+        let mut top = u.rows_mut(0, k);
+        if !lu.solve_mut(&mut top) {
+            return false;
+        }
+        let hg = h * GAMMA;
+        for i in k..u.len() {
+            let mut v = u[i];
+            for j in 0..k {
+                v += self.jac[(i, j)] * u[j];
+            }
+            u[i] = hg * v;
+        }
+        true
     }
 }
 
@@ -169,11 +209,11 @@ pub(super) struct Params {
     pub h_init_s: Option<f64>,
 }
 
-/// Forward-difference Jacobian and time derivative at (t, x), with f0 = f(t, x) in `ws.k[0]`
-/// (dim + 1 rhs calls). Increments δ_j = sqrt(ε) max(|x_j|, 1) and δ_t = sqrt(ε) max(|t|, 1)
-/// (the scaling of HW II's `rodas.f`). A column (or f_t) whose difference quotient is not
-/// finite keeps its previous value: a W-method keeps its order with any matrix. Returns `false`
-/// if that happened.
+/// Forward-difference Jacobian (its `coupled_dim` leading columns) and time derivative at
+/// (t, x), with f0 = f(t, x) in `ws.k[0]` (k + 1 rhs calls). Increments
+/// δ_j = sqrt(ε) max(|x_j|, 1) and δ_t = sqrt(ε) max(|t|, 1) (the scaling of HW II's
+/// `rodas.f`). A column (or f_t) whose difference quotient is not finite keeps its previous
+/// value: a W-method keeps its order with any matrix. Returns `false` if that happened.
 fn jacobian<S: OdeSystem>(
     sys: &S,
     ws: &mut Workspace,
@@ -182,17 +222,20 @@ fn jacobian<S: OdeSystem>(
     stats: &mut SegmentStats,
 ) -> bool {
     let n = x.len();
+    let k = sys.coupled_dim().min(n);
     let sq = f64::EPSILON.sqrt();
     let rw = &mut ws.ros;
-    if rw.jac.nrows() != n {
-        rw.jac = DMatrix::zeros(n, n);
+    if rw.jac.nrows() != n || rw.k != k {
+        rw.jac = DMatrix::zeros(n, k);
         rw.f_t = DVector::zeros(n);
+        rw.k = k;
+        rw.valid = false;
     }
     let [f0, .., scratch] = &mut ws.k;
     let ys = &mut ws.y_stage;
     ys.copy_from(x);
     let mut ok = true;
-    for j in 0..n {
+    for j in 0..k {
         let xj = x[j];
         ys[j] = xj + sq * xj.abs().max(1.0);
         // The increment actually represented in floating point.
@@ -217,17 +260,21 @@ fn jacobian<S: OdeSystem>(
         ok = false;
     }
     rw.lu = None;
-    ok && rw.jac.iter().all(|v| v.is_finite()) && all_finite(&rw.f_t)
+    rw.age = 0;
+    let ok = ok && rw.jac.iter().all(|v| v.is_finite()) && all_finite(&rw.f_t);
+    rw.valid = ok;
+    ok
 }
 
-/// Factorises I/(hγ) − J for step `h` unless the current factorisation is for that step.
+/// Factorises the leading block I/(hγ) − J₁₁ for step `h` unless the current factorisation is
+/// for that step.
 fn factorise(rw: &mut RosWork, h: f64) {
     if rw.lu.is_some() && rw.lu_h == h {
         return;
     }
-    let n = rw.jac.nrows();
+    let k = rw.k;
     let d = 1.0 / (h * GAMMA);
-    let m = DMatrix::from_fn(n, n, |i, j| if i == j { d } else { 0.0 } - rw.jac[(i, j)]);
+    let m = DMatrix::from_fn(k, k, |i, j| if i == j { d } else { 0.0 } - rw.jac[(i, j)]);
     rw.lu = Some(m.lu());
     rw.lu_h = h;
 }
@@ -274,7 +321,6 @@ fn try_step<S: OdeSystem>(
         ros,
         ..
     } = ws;
-    let lu = ros.lu.as_ref().expect("factorised above");
     let (f0, rest) = k.split_first_mut().expect("7 vectors");
     let (u, rest) = rest.split_at_mut(S);
     let f_new = &mut rest[0];
@@ -298,7 +344,7 @@ fn try_step<S: OdeSystem>(
             ui[r] += co.gamma_i[i] * h * ros.f_t[r]
                 + (0..i).map(|j| co.c[i][j] / h * done[j][r]).sum::<f64>();
         }
-        if !lu.solve_mut(ui) || !all_finite(ui) {
+        if !ros.solve(h, ui) || !all_finite(ui) {
             return Trial::Failed;
         }
     }
@@ -328,20 +374,25 @@ pub(super) fn integrate<S: OdeSystem>(
 ) -> Result<SegmentStats, OdeError> {
     let co = coeffs();
     let mut stats = SegmentStats::default();
-    // Inputs may have changed at the event that starts this segment: f0 and J are recomputed.
+    // Inputs may have changed at the event that starts this segment: f0 is recomputed; J is
+    // kept from the previous segment unless it is missing, too old, or for another dimension.
     eval(sys, t0, x, &mut ws.k[0], &mut stats);
     if !all_finite(&ws.k[0]) {
         return Err(OdeError::NonFinite { t_s: t0 });
     }
+    let k = sys.coupled_dim().min(x.len());
+    let reuse =
+        ws.ros.valid && ws.ros.k == k && ws.ros.jac.nrows() == x.len() && ws.ros.age < JAC_MAX_AGE;
+    // `true` while J was evaluated at the current (t, x).
+    let mut jac_fresh = false;
     // A non-finite difference quotient here means the model breaks down within sqrt(ε) of the
     // start state: reported as NonFinite at t0 rather than run on an older matrix.
-    if !jacobian(sys, ws, t0, x, &mut stats) {
-        return Err(OdeError::NonFinite { t_s: t0 });
+    if !reuse {
+        if !jacobian(sys, ws, t0, x, &mut stats) {
+            return Err(OdeError::NonFinite { t_s: t0 });
+        }
+        jac_fresh = true;
     }
-    // `true` while J was evaluated at the current (t, x).
-    let mut jac_fresh = true;
-    // Accepted steps since J was evaluated.
-    let mut jac_age: u32 = 0;
     let mut h = match (ws.h_hint_s, p.h_init_s) {
         (Some(hint), _) => hint,
         (None, Some(h0)) => h0,
@@ -365,7 +416,6 @@ pub(super) fn integrate<S: OdeSystem>(
                 nonfinite_last = true;
                 h = hs * FAC_MIN;
                 refresh_jacobian(sys, ws, t, x, &mut jac_fresh, &mut stats);
-                jac_age = 0;
                 continue;
             }
         };
@@ -385,16 +435,15 @@ pub(super) fn integrate<S: OdeSystem>(
             ws.k.swap(0, 5);
             t = t_new;
             jac_fresh = false;
-            jac_age += 1;
+            ws.ros.age += 1;
             if last {
                 ws.h_hint_s = Some(if hs < h { h_new.max(h) } else { h_new });
                 return Ok(stats);
             }
             // An old J, or a controller that shrinks the step although the step passed, is the
             // sign of a Jacobian that no longer stabilises the step: re-evaluate it.
-            if jac_age >= JAC_MAX_AGE || h_new < JAC_SHRINK * hs {
+            if ws.ros.age >= JAC_MAX_AGE || h_new < JAC_SHRINK * hs {
                 refresh_jacobian(sys, ws, t, x, &mut jac_fresh, &mut stats);
-                jac_age = 0;
             }
             h = h_new;
         } else {
@@ -403,7 +452,6 @@ pub(super) fn integrate<S: OdeSystem>(
             h = hs / fac;
             // A rejection may come from a stale Jacobian: re-evaluate it at the current point.
             refresh_jacobian(sys, ws, t, x, &mut jac_fresh, &mut stats);
-            jac_age = 0;
         }
     }
 }

@@ -128,16 +128,66 @@ impl Drop for OutputDir {
 
 /// Formats an instant as seconds with nine decimals, exactly (from integer nanoseconds).
 pub fn fmt_time_s(t: SimTime) -> String {
-    let ns = t.as_nanos();
-    format!("{}.{:09}", ns / 1_000_000_000, ns % 1_000_000_000)
+    let mut s = String::with_capacity(20);
+    push_time_s(&mut s, t);
+    s
 }
 
-/// Formats a float for CSV: shortest representation that round-trips (deterministic).
+/// Appends [`fmt_time_s`]`(t)` to `buf` without allocating.
+pub fn push_time_s(buf: &mut String, t: SimTime) {
+    let ns = t.as_nanos();
+    let mut int = itoa_u64(ns / 1_000_000_000);
+    buf.push_str(int.as_str());
+    buf.push('.');
+    let frac = ns % 1_000_000_000;
+    int = itoa_u64(frac);
+    for _ in int.as_str().len()..9 {
+        buf.push('0');
+    }
+    buf.push_str(int.as_str());
+}
+
+/// Decimal digits of a u64 on the stack.
+struct Digits {
+    b: [u8; 20],
+    start: usize,
+}
+
+impl Digits {
+    fn as_str(&self) -> &str {
+        std::str::from_utf8(&self.b[self.start..]).expect("ASCII digits")
+    }
+}
+
+fn itoa_u64(mut v: u64) -> Digits {
+    let mut d = Digits {
+        b: [0; 20],
+        start: 20,
+    };
+    loop {
+        d.start -= 1;
+        d.b[d.start] = b'0' + (v % 10) as u8;
+        v /= 10;
+        if v == 0 {
+            return d;
+        }
+    }
+}
+
+/// Formats a float for CSV: the shortest decimal that round-trips (Ryū: deterministic, with
+/// an exponent when that is shorter, e.g. `3.5e-20`, `1.0`); zero (also -0) is written `0`.
 pub fn fmt_f64(x: f64) -> String {
+    let mut s = String::with_capacity(24);
+    push_f64(&mut s, x);
+    s
+}
+
+/// Appends [`fmt_f64`]`(x)` to `buf` without allocating.
+pub fn push_f64(buf: &mut String, x: f64) {
     if x == 0.0 {
-        "0".to_string() // also maps -0 to 0
+        buf.push('0'); // also maps -0 to 0
     } else {
-        format!("{x}")
+        buf.push_str(ryu::Buffer::new().format(x));
     }
 }
 
@@ -147,6 +197,8 @@ pub struct Trace {
     columns: Vec<String>,
     buf: String,
     rows: usize,
+    /// `false`: rows are counted but not formatted (runs whose files nobody writes).
+    discard: bool,
 }
 
 impl Trace {
@@ -162,7 +214,25 @@ impl Trace {
             columns,
             buf,
             rows: 0,
+            discard: false,
         }
+    }
+    /// Stops (`false`) or resumes (`true`) formatting rows: a run that writes no files (a sweep
+    /// replication) keeps counting rows without paying for the text.
+    pub fn set_recording(&mut self, on: bool) {
+        self.discard = !on;
+    }
+    /// Reserves room for `rows` more rows (an estimate; the buffer still grows if needed).
+    pub fn reserve_rows(&mut self, rows: usize) {
+        if !self.discard {
+            // `t` plus typically 18-22 characters per column.
+            self.buf
+                .reserve(rows.saturating_mul(12 + 22 * self.columns.len()));
+        }
+    }
+    /// The CSV text as bytes, without copying.
+    pub fn into_bytes(self) -> Vec<u8> {
+        self.buf.into_bytes()
     }
     /// Column names (without `t`).
     pub fn columns(&self) -> &[String] {
@@ -171,13 +241,16 @@ impl Trace {
     /// Appends a row; `values` must have one entry per column.
     pub fn push(&mut self, t: SimTime, values: &[f64]) {
         debug_assert_eq!(values.len(), self.columns.len());
-        self.buf.push_str(&fmt_time_s(t));
-        for v in values {
+        self.rows += 1;
+        if self.discard {
+            return;
+        }
+        push_time_s(&mut self.buf, t);
+        for &v in values {
             self.buf.push(',');
-            let _ = write!(self.buf, "{}", fmt_f64(*v));
+            push_f64(&mut self.buf, v);
         }
         self.buf.push('\n');
-        self.rows += 1;
     }
     /// Number of rows.
     pub fn rows(&self) -> usize {

@@ -14,34 +14,10 @@
 /// The reflected polynomial.
 pub const POLY_REFLECTED: u32 = 0xEDB8_8320;
 
-/// Byte-wise lookup table, built at compile time.
-const TABLE: [u32; 256] = {
-    let mut table = [0u32; 256];
-    let mut i = 0;
-    while i < 256 {
-        let mut c = i as u32;
-        let mut k = 0;
-        while k < 8 {
-            c = if c & 1 != 0 {
-                POLY_REFLECTED ^ (c >> 1)
-            } else {
-                c >> 1
-            };
-            k += 1;
-        }
-        table[i] = c;
-        i += 1;
-    }
-    table
-};
-
-/// CRC-32 (IEEE 802.3) of `data`.
+/// CRC-32 (IEEE 802.3) of `data`, by `crc32fast` (PCLMULQDQ folding where the CPU has it, a
+/// slice-by-16 table otherwise; the tests below check it against the bit-serial definition).
 pub fn crc32(data: &[u8]) -> u32 {
-    let mut c = !0u32;
-    for &b in data {
-        c = TABLE[((c ^ u32::from(b)) & 0xff) as usize] ^ (c >> 8);
-    }
-    !c
+    crc32fast::hash(data)
 }
 
 #[cfg(test)]
