@@ -80,6 +80,21 @@ fn bench_robot(c: &mut Criterion, label: &str, chain: &Chain) {
             black_box(&m);
         })
     });
+    // What the PBASC loop's right-hand side needs: M(q) and C(q, q') s from one kinematics pass.
+    let mut cs = vec![0.0; chain.dof()];
+    g.bench_function("mass_matrix_and_coriolis_product", |b| {
+        b.iter(|| {
+            chain.mass_matrix_and_coriolis_product_with(
+                &mut ws,
+                black_box(&q),
+                black_box(&qd),
+                black_box(&qdd),
+                &mut m,
+                &mut cs,
+            );
+            black_box((&m, &cs));
+        })
+    });
     g.finish();
 }
 

@@ -117,37 +117,45 @@ pub fn cholesky_solve_in_place(
     b: &mut [f64],
 ) -> Result<(), SingularMassMatrix> {
     let n = b.len();
+    assert!(
+        m.nrows() == n && m.ncols() == n,
+        "matrix and vector sizes differ"
+    );
+    // Column-major storage: entry (i, j) is a[i + j n]. Row j of L is read along a stride, so
+    // the factor is kept in the lower triangle and accessed as L[(i, k)] = a[i + k n].
+    let a = m.as_mut_slice();
     for j in 0..n {
-        let mut d = m[(j, j)];
+        let mut d = a[j + j * n];
         for k in 0..j {
-            d -= m[(j, k)] * m[(j, k)];
+            let ljk = a[j + k * n];
+            d -= ljk * ljk;
         }
         if !d.is_finite() || d <= 0.0 {
             return Err(SingularMassMatrix { joint: j });
         }
         let ljj = d.sqrt();
-        m[(j, j)] = ljj;
+        a[j + j * n] = ljj;
         for i in (j + 1)..n {
-            let mut s = m[(i, j)];
+            let mut s = a[i + j * n];
             for k in 0..j {
-                s -= m[(i, k)] * m[(j, k)];
+                s -= a[i + k * n] * a[j + k * n];
             }
-            m[(i, j)] = s / ljj;
+            a[i + j * n] = s / ljj;
         }
     }
     for i in 0..n {
         let mut s = b[i];
         for k in 0..i {
-            s -= m[(i, k)] * b[k];
+            s -= a[i + k * n] * b[k];
         }
-        b[i] = s / m[(i, i)];
+        b[i] = s / a[i + i * n];
     }
     for i in (0..n).rev() {
         let mut s = b[i];
         for k in (i + 1)..n {
-            s -= m[(k, i)] * b[k];
+            s -= a[k + i * n] * b[k];
         }
-        b[i] = s / m[(i, i)];
+        b[i] = s / a[i + i * n];
     }
     Ok(())
 }
