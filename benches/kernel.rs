@@ -1,7 +1,8 @@
 //! The classic "hold model" of event-set benchmarks: N pending events; repeatedly pop the
 //! earliest and push one with an exponential increment. Compared: our `EventQueue` (binary heap,
-//! sequence number, lazy cancellation), a bare `BinaryHeap` and the `priority-queue` crate keyed
-//! by (time, seq). Also schedule+cancel pairs. Run: `cargo bench --bench kernel`.
+//! sequence number, lazy cancellation; FIFO and shuffled ties), a bare `BinaryHeap` and the
+//! `priority-queue` crate keyed by (time, seq). Also schedule+cancel pairs. Run:
+//! `cargo bench --bench kernel`.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use kairos::kernel::{EventQueue, TieOrder};
@@ -32,6 +33,22 @@ fn hold(c: &mut Criterion) {
     for &n in &[100usize, 1_000, 10_000, 100_000] {
         g.bench_with_input(BenchmarkId::new("binary_heap", n), &n, |b, &n| {
             let mut q = EventQueue::new(TieOrder::Fifo);
+            for i in 0..n {
+                q.schedule(SimTime(incs[i % incs.len()]), i as u32);
+            }
+            let mut k = 0usize;
+            b.iter(|| {
+                for _ in 0..OPS {
+                    let (t, p) = q.pop().unwrap();
+                    k = (k + 1) & (incs.len() - 1);
+                    q.schedule(SimTime(t.0 + incs[k]), black_box(p));
+                }
+            });
+        });
+        // The same with the kernel's `--shuffle-ties` order: the tie key is a hash of the
+        // sequence number, which costs one mix per insertion.
+        g.bench_with_input(BenchmarkId::new("binary_heap_shuffled", n), &n, |b, &n| {
+            let mut q = EventQueue::new(TieOrder::Shuffled(7));
             for i in 0..n {
                 q.schedule(SimTime(incs[i % incs.len()]), i as u32);
             }

@@ -17,9 +17,6 @@
 //! `std::collections::BinaryHeap` was chosen over the `priority-queue` crate after measuring
 //! both in `benches/kernel.rs` (see `docs/performance.md`).
 
-use std::cmp::Ordering;
-use std::collections::BinaryHeap;
-
 use crate::time::SimTime;
 
 /// How simultaneous events are ordered.
@@ -47,30 +44,60 @@ struct Slot<T> {
     payload: Option<T>,
 }
 
+/// A heap entry: 24 bytes, ordered by `rank()` alone.
 #[derive(Clone, Copy, Debug)]
 struct Entry {
-    time: SimTime,
+    time_ns: u64,
     key: u64,
     slot: u32,
     version: u32,
 }
 
-impl PartialEq for Entry {
-    fn eq(&self, other: &Self) -> bool {
-        self.cmp(other) == Ordering::Equal
+impl Entry {
+    /// (time, tie key) as one integer, so that an ordering test is a single 128-bit compare
+    /// (two machine instructions, no branch) rather than a lexicographic pair compare.
+    #[inline(always)]
+    fn rank(&self) -> u128 {
+        ((self.time_ns as u128) << 64) | self.key as u128
     }
 }
-impl Eq for Entry {}
-impl PartialOrd for Entry {
-    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
-        Some(self.cmp(other))
+
+/// Moves `e` up from the vacant position `pos` until its parent ranks no higher, stopping at
+/// `root`; writes `e` into the final position.
+#[inline(always)]
+fn sift_up(h: &mut [Entry], root: usize, mut pos: usize, e: Entry) {
+    let r = e.rank();
+    while pos > root {
+        let parent = (pos - 1) / 2;
+        if h[parent].rank() <= r {
+            break;
+        }
+        h[pos] = h[parent];
+        pos = parent;
     }
+    h[pos] = e;
 }
-impl Ord for Entry {
-    /// Reversed so that `BinaryHeap` (a max-heap) pops the earliest (time, key) first.
-    fn cmp(&self, other: &Self) -> Ordering {
-        (other.time, other.key).cmp(&(self.time, self.key))
+
+/// Fills the vacant position `root` with `e`, bottom-up (Wegener's "bottom-up heapsort"
+/// sift, as in `std`'s `BinaryHeap::pop`): the vacancy goes down to a leaf along the smaller
+/// child (one compare per level), then `e` sifts up from there. New events in a simulation
+/// usually belong near the bottom, so the second phase is short.
+#[inline(always)]
+fn sift_down(h: &mut [Entry], root: usize, e: Entry) {
+    let n = h.len();
+    let mut pos = root;
+    let mut child = 2 * pos + 1;
+    while child + 1 < n {
+        let c = child + usize::from(h[child + 1].rank() < h[child].rank());
+        h[pos] = h[c];
+        pos = c;
+        child = 2 * pos + 1;
     }
+    if child < n {
+        h[pos] = h[child];
+        pos = child;
+    }
+    sift_up(h, root, pos, e);
 }
 
 /// SplitMix64's finaliser: a bijection on u64, so shuffled tie keys never collide.
@@ -83,13 +110,19 @@ pub(crate) fn mix64(mut z: u64) -> u64 {
 
 /// A set of pending entries of type `T`, each at an instant.
 pub struct EventQueue<T> {
-    heap: BinaryHeap<Entry>,
+    /// Binary min-heap on `Entry::rank`, root at index 0.
+    heap: Vec<Entry>,
+    /// `heap[0]` was popped but not yet removed: the next insertion takes its place.
+    vacant_root: bool,
     slots: Vec<Slot<T>>,
     free: Vec<u32>,
     seq: u64,
     live: usize,
+    /// Exactly the number of heap entries (other than a vacant root) that are not current.
     stale: usize,
     order: TieOrder,
+    /// `mix64(seed)` under `TieOrder::Shuffled(seed)`, computed once.
+    salt: u64,
 }
 
 impl<T> Default for EventQueue<T> {
@@ -102,22 +135,28 @@ impl<T> EventQueue<T> {
     /// An empty queue with the given tie order.
     pub fn new(order: TieOrder) -> Self {
         EventQueue {
-            heap: BinaryHeap::new(),
+            heap: Vec::new(),
+            vacant_root: false,
             slots: Vec::new(),
             free: Vec::new(),
             seq: 0,
             live: 0,
             stale: 0,
             order,
+            salt: match order {
+                TieOrder::Fifo => 0,
+                TieOrder::Shuffled(seed) => mix64(seed),
+            },
         }
     }
 
+    #[inline]
     fn next_key(&mut self) -> u64 {
         let s = self.seq;
         self.seq += 1;
         match self.order {
             TieOrder::Fifo => s,
-            TieOrder::Shuffled(seed) => mix64(s ^ mix64(seed)),
+            TieOrder::Shuffled(_) => mix64(s ^ self.salt),
         }
     }
 
@@ -129,6 +168,38 @@ impl<T> EventQueue<T> {
     /// `true` when no live entry is pending.
     pub fn is_empty(&self) -> bool {
         self.live == 0
+    }
+
+    /// Adds `e` to the heap, into the vacant root if there is one (one sift instead of the
+    /// removal's sift plus the insertion's).
+    #[inline]
+    fn insert(&mut self, e: Entry) {
+        if self.vacant_root {
+            self.vacant_root = false;
+            sift_down(&mut self.heap, 0, e);
+        } else {
+            let pos = self.heap.len();
+            self.heap.push(e);
+            sift_up(&mut self.heap, 0, pos, e);
+        }
+    }
+
+    /// Removes the root entry from the heap.
+    fn remove_root(&mut self) {
+        if let Some(last) = self.heap.pop()
+            && !self.heap.is_empty()
+        {
+            sift_down(&mut self.heap, 0, last);
+        }
+    }
+
+    /// Removes a vacant root, so that `heap[0]` (if any) is a real entry.
+    #[inline]
+    fn settle(&mut self) {
+        if self.vacant_root {
+            self.vacant_root = false;
+            self.remove_root();
+        }
     }
 
     /// Schedules `payload` at `time`.
@@ -153,17 +224,15 @@ impl<T> EventQueue<T> {
             }
         };
         let s = &self.slots[slot as usize];
-        self.heap.push(Entry {
-            time,
+        let (version, generation) = (s.version, s.generation);
+        self.insert(Entry {
+            time_ns: time.0,
             key,
             slot,
-            version: s.version,
+            version,
         });
         self.live += 1;
-        Handle {
-            slot,
-            generation: s.generation,
-        }
+        Handle { slot, generation }
     }
 
     fn live_slot(&self, h: Handle) -> Option<&Slot<T>> {
@@ -182,6 +251,7 @@ impl<T> EventQueue<T> {
         self.live_slot(h).map(|s| s.time)
     }
 
+    #[inline]
     fn release(&mut self, slot: u32) -> Option<T> {
         let s = &mut self.slots[slot as usize];
         let p = s.payload.take();
@@ -203,11 +273,17 @@ impl<T> EventQueue<T> {
     fn note_stale(&mut self) {
         self.stale += 1;
         if self.stale > 1024 && self.stale > 2 * self.live {
+            self.settle();
             let slots = &self.slots;
             self.heap.retain(|e| {
                 let s = &slots[e.slot as usize];
                 s.version == e.version && s.payload.is_some()
             });
+            // Floyd's O(n) heap construction.
+            for i in (0..self.heap.len() / 2).rev() {
+                let e = self.heap[i];
+                sift_down(&mut self.heap, i, e);
+            }
             self.stale = 0;
         }
     }
@@ -223,8 +299,8 @@ impl<T> EventQueue<T> {
         s.version = s.version.wrapping_add(1);
         s.time = time;
         let version = s.version;
-        self.heap.push(Entry {
-            time,
+        self.insert(Entry {
+            time_ns: time.0,
             key,
             slot: h.slot,
             version,
@@ -238,32 +314,38 @@ impl<T> EventQueue<T> {
         s.version == e.version && s.payload.is_some()
     }
 
-    fn discard_stale(&mut self) {
+    /// Makes `heap[0]` the earliest current entry (or empties the heap).
+    #[inline]
+    fn settle_top(&mut self) {
+        self.settle();
         // `stale` counts exactly the stale entries in the heap: with none, the top is current.
         if self.stale == 0 {
             return;
         }
-        while let Some(top) = self.heap.peek() {
+        while let Some(top) = self.heap.first() {
             if self.is_current(top) {
                 break;
             }
-            self.heap.pop();
-            self.stale = self.stale.saturating_sub(1);
+            self.remove_root();
+            self.stale -= 1;
         }
     }
 
     /// The instant of the earliest pending entry.
     pub fn peek_time(&mut self) -> Option<SimTime> {
-        self.discard_stale();
-        self.heap.peek().map(|e| e.time)
+        self.settle_top();
+        self.heap.first().map(|e| SimTime(e.time_ns))
     }
 
     /// Removes and returns the earliest pending entry.
     pub fn pop(&mut self) -> Option<(SimTime, T)> {
-        self.discard_stale();
-        let e = self.heap.pop()?;
+        self.settle_top();
+        let e = *self.heap.first()?;
+        // The root stays in place, vacant: the next insertion (usually made by the handler of
+        // this very event) fills it with one sift, or the next pop or peek removes it.
+        self.vacant_root = true;
         let p = self.release(e.slot).expect("current entry has a payload");
-        Some((e.time, p))
+        Some((SimTime(e.time_ns), p))
     }
 }
 
