@@ -185,66 +185,147 @@ fn the_tracer_sees_every_event() {
 #[derive(Debug, Clone)]
 enum Op {
     Schedule(u64),
-    Cancel(usize),
-    Reschedule(usize, u64),
+    Cancel(prop::sample::Index),
+    Reschedule(prop::sample::Index, u64),
+    /// Cancels one of the live entries.
+    CancelLive(prop::sample::Index),
+    /// Reschedules one of the live entries.
+    RescheduleLive(prop::sample::Index, u64),
     Pop,
 }
 
+/// Short sequences over few instants (many ties, cancels of already-fired entries).
 fn op() -> impl Strategy<Value = Op> {
     prop_oneof![
         4 => (0u64..50).prop_map(Op::Schedule),
-        2 => (0usize..64).prop_map(Op::Cancel),
-        1 => ((0usize..64), (0u64..50)).prop_map(|(i, t)| Op::Reschedule(i, t)),
+        2 => any::<prop::sample::Index>().prop_map(Op::Cancel),
+        1 => (any::<prop::sample::Index>(), 0u64..50).prop_map(|(i, t)| Op::Reschedule(i, t)),
         3 => Just(Op::Pop),
     ]
 }
 
+/// Long sequences dominated by cancels and reschedules of live entries: per 12 operations the
+/// live entries grow by about 1 and the stale heap entries by 7, so the queue's compaction
+/// threshold (more than 1024 stale, and twice the live entries) is crossed every ~1 800
+/// operations, with a few hundred live entries left to rebuild the heap from.
+fn churn_op() -> impl Strategy<Value = Op> {
+    prop_oneof![
+        4 => (0u64..1_000).prop_map(Op::Schedule),
+        2 => any::<prop::sample::Index>().prop_map(Op::CancelLive),
+        5 => (any::<prop::sample::Index>(), 0u64..1_000).prop_map(|(i, t)| Op::RescheduleLive(i, t)),
+        1 => Just(Op::Pop),
+    ]
+}
+
+/// SplitMix64's output function (Steele, Lea & Flood, "Fast splittable pseudorandom number
+/// generators", OOPSLA 2014; constants of Vigna's `splitmix64.c`), written out independently
+/// of the kernel's copy.
+fn splitmix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Runs `ops` on an `EventQueue` and on a model, a vector of live (time, tie key, id) sorted
+/// on demand, where the tie key of the n-th insertion (a reschedule counts) is n under
+/// `TieOrder::Fifo` and `splitmix64(n ^ splitmix64(seed))` under `TieOrder::Shuffled(seed)`,
+/// as `kernel::queue` documents. Every pop, every length and the final drain must agree.
+fn check_against_model(order: TieOrder, ops: Vec<Op>) -> Result<(), TestCaseError> {
+    let tie_key = |n: u64| match order {
+        TieOrder::Fifo => n,
+        TieOrder::Shuffled(seed) => splitmix64(n ^ splitmix64(seed)),
+    };
+    let mut q = EventQueue::new(order);
+    let mut handles = Vec::new();
+    let mut model: Vec<(u64, u64, usize)> = Vec::new();
+    let mut seq = 0u64;
+    for o in ops {
+        // Which handle a cancel or reschedule names: any handle ever issued (fired and cancelled
+        // ones included), or for the `*Live` variants one of the live entries.
+        let pick_any =
+            |i: prop::sample::Index| (!handles.is_empty()).then(|| i.index(handles.len()));
+        let pick_live =
+            |i: prop::sample::Index| (!model.is_empty()).then(|| model[i.index(model.len())].2);
+        match o {
+            Op::Schedule(t) => {
+                let id = handles.len();
+                handles.push(q.schedule(SimTime::from_nanos(t), id));
+                model.push((t, tie_key(seq), id));
+                seq += 1;
+            }
+            Op::Cancel(_) | Op::CancelLive(_) => {
+                let target = match o {
+                    Op::Cancel(i) => pick_any(i),
+                    Op::CancelLive(i) => pick_live(i),
+                    _ => unreachable!(),
+                };
+                let Some(i) = target else { continue };
+                let got = q.cancel(handles[i]);
+                let pos = model.iter().position(|m| m.2 == i);
+                prop_assert_eq!(got, pos.map(|_| i));
+                if let Some(p) = pos {
+                    model.remove(p);
+                }
+                prop_assert!(!q.is_pending(handles[i]));
+            }
+            Op::Reschedule(_, t) | Op::RescheduleLive(_, t) => {
+                let target = match o {
+                    Op::Reschedule(i, _) => pick_any(i),
+                    Op::RescheduleLive(i, _) => pick_live(i),
+                    _ => unreachable!(),
+                };
+                let Some(i) = target else { continue };
+                let ok = q.reschedule(handles[i], SimTime::from_nanos(t));
+                let pos = model.iter().position(|m| m.2 == i);
+                prop_assert_eq!(ok, pos.is_some());
+                if let Some(p) = pos {
+                    model[p] = (t, tie_key(seq), i);
+                    seq += 1;
+                    prop_assert_eq!(q.time_of(handles[i]), Some(SimTime::from_nanos(t)));
+                }
+            }
+            Op::Pop => {
+                model.sort();
+                let expect = (!model.is_empty()).then(|| model.remove(0));
+                prop_assert_eq!(q.peek_time().map(|t| t.as_nanos()), expect.map(|m| m.0));
+                let got = q.pop();
+                prop_assert_eq!(
+                    got.map(|(t, id)| (t.as_nanos(), id)),
+                    expect.map(|m| (m.0, m.2))
+                );
+            }
+        }
+        prop_assert_eq!(q.len(), model.len());
+    }
+    model.sort();
+    let rest: Vec<usize> = std::iter::from_fn(|| q.pop()).map(|x| x.1).collect();
+    prop_assert_eq!(rest, model.iter().map(|m| m.2).collect::<Vec<_>>());
+    prop_assert!(q.is_empty());
+    Ok(())
+}
+
 proptest! {
-    /// The queue against a model: a vector of live (time, seq, id) sorted on demand.
     #[test]
     fn queue_matches_a_sorted_vector_model(ops in prop::collection::vec(op(), 1..300)) {
-        let mut q = EventQueue::new(TieOrder::Fifo);
-        let mut handles = Vec::new();
-        let mut model: Vec<(u64, u64, usize)> = Vec::new(); // (time, seq, id)
-        let mut seq = 0u64;
-        let mut fired = Vec::new();
-        let mut fired_model = Vec::new();
-        for o in ops {
-            match o {
-                Op::Schedule(t) => {
-                    let id = handles.len();
-                    handles.push(q.schedule(SimTime::from_nanos(t), id));
-                    model.push((t, seq, id));
-                    seq += 1;
-                }
-                Op::Cancel(i) if i < handles.len() => {
-                    let got = q.cancel(handles[i]);
-                    let pos = model.iter().position(|m| m.2 == i);
-                    prop_assert_eq!(got.is_some(), pos.is_some());
-                    if let Some(p) = pos { model.remove(p); }
-                }
-                Op::Reschedule(i, t) if i < handles.len() => {
-                    let ok = q.reschedule(handles[i], SimTime::from_nanos(t));
-                    let pos = model.iter().position(|m| m.2 == i);
-                    prop_assert_eq!(ok, pos.is_some());
-                    if let Some(p) = pos { model[p] = (t, seq, i); seq += 1; }
-                }
-                Op::Pop => {
-                    model.sort();
-                    let expect = if model.is_empty() { None } else { Some(model.remove(0)) };
-                    let got = q.pop();
-                    prop_assert_eq!(got.map(|(t, id)| (t.as_nanos(), id)), expect.map(|m| (m.0, m.2)));
-                    if let Some((_, id)) = got { fired.push(id); }
-                    if let Some(m) = expect { fired_model.push(m.2); }
-                }
-                _ => {}
-            }
-            prop_assert_eq!(q.len(), model.len());
-        }
-        // Drain: the remaining order must match too.
-        model.sort();
-        let rest: Vec<usize> = std::iter::from_fn(|| q.pop()).map(|x| x.1).collect();
-        prop_assert_eq!(rest, model.iter().map(|m| m.2).collect::<Vec<_>>());
-        prop_assert_eq!(fired, fired_model);
+        check_against_model(TieOrder::Fifo, ops)?;
+    }
+
+    #[test]
+    fn shuffled_queue_matches_a_model_keyed_by_splitmix64(
+        seed in any::<u64>(),
+        ops in prop::collection::vec(op(), 1..300),
+    ) {
+        check_against_model(TieOrder::Shuffled(seed), ops)?;
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+    #[test]
+    fn queue_matches_the_model_through_compactions(
+        ops in prop::collection::vec(churn_op(), 3_000..6_000),
+    ) {
+        check_against_model(TieOrder::Fifo, ops)?;
     }
 }

@@ -270,22 +270,30 @@ impl<T> EventQueue<T> {
         p
     }
 
+    #[inline]
     fn note_stale(&mut self) {
         self.stale += 1;
         if self.stale > 1024 && self.stale > 2 * self.live {
-            self.settle();
-            let slots = &self.slots;
-            self.heap.retain(|e| {
-                let s = &slots[e.slot as usize];
-                s.version == e.version && s.payload.is_some()
-            });
-            // Floyd's O(n) heap construction.
-            for i in (0..self.heap.len() / 2).rev() {
-                let e = self.heap[i];
-                sift_down(&mut self.heap, i, e);
-            }
-            self.stale = 0;
+            self.compact();
         }
+    }
+
+    /// Drops every stale entry and rebuilds the heap, in O(n).
+    #[cold]
+    #[inline(never)]
+    fn compact(&mut self) {
+        self.settle();
+        let slots = &self.slots;
+        self.heap.retain(|e| {
+            let s = &slots[e.slot as usize];
+            s.version == e.version && s.payload.is_some()
+        });
+        // Floyd's heap construction: sift every inner node down, last first.
+        for i in (0..self.heap.len() / 2).rev() {
+            let e = self.heap[i];
+            sift_down(&mut self.heap, i, e);
+        }
+        self.stale = 0;
     }
 
     /// Moves a pending entry to `time` (it then ties as if newly inserted). Returns `false` if the
