@@ -1,21 +1,43 @@
-//! The pending-event set: a binary heap keyed by (time, tie key) with lazy cancellation.
+//! The pending-event set: a binary min-heap keyed by (time, tie key) with lazy cancellation.
 //!
-//! - `schedule` is O(log n); `pop` is O(log n) amortised (cancelled or rescheduled entries are
-//!   skipped when they reach the top, so each heap entry is popped at most once).
+//! - `schedule` is O(log n) worst case and O(1) on average for a random insertion time.
+//! - `pop` is O(log n) amortised (cancelled or rescheduled entries are skipped when they reach
+//!   the top, so each heap entry is removed at most once). A pop leaves the root *vacant*; the
+//!   next insertion (usually made by the handler of the popped event) fills it with a single
+//!   sift, so a pop followed by a schedule (the "hold" step of every event-driven model) costs
+//!   one sift instead of two. If a pop or peek comes first, the vacancy is removed then.
 //! - `cancel` is O(1) amortised: it frees the slot and leaves the heap entry to be skipped
 //!   later. When stale entries outnumber live ones by more than 2:1 (and at least 1024), the heap
 //!   is compacted in O(n), so memory stays proportional to the live entries even when timers are
 //!   cancelled far more often than they fire (an 802.11 backoff freezes at every busy medium).
-//! - `reschedule` is O(log n): it pushes a new heap entry and invalidates the old one; the
+//! - `reschedule` is O(log n): it inserts a new heap entry and invalidates the old one; the
 //!   handle stays valid.
 //! - Ties: entries with equal time pop in increasing tie key. In [`TieOrder::Fifo`] the tie key is
-//!   the insertion sequence number (a `reschedule` counts as a new insertion), so simultaneous
-//!   events fire in the order they were scheduled. In [`TieOrder::Shuffled`] the key is a
-//!   bijective hash of (seed, sequence number): a seeded, reproducible random order among
-//!   simultaneous events, for auditing that results do not hinge on tie order.
+//!   the insertion sequence number n (a `reschedule` counts as a new insertion), so simultaneous
+//!   events fire in the order they were scheduled. In [`TieOrder::Shuffled`]`(seed)` the key is
+//!   `mix64(n ^ mix64(seed))` with `mix64` SplitMix64's output function, a bijection: a seeded,
+//!   reproducible random order among simultaneous events, for auditing that results do not
+//!   hinge on tie order. Neither order depends on the heap's internal layout: the (time, key)
+//!   pairs are distinct, so the pop sequence is fully determined by the operations.
+//! - Any instant may be scheduled, including one earlier than the last popped (the
+//!   [`Kernel`](super::Kernel) forbids that, this structure does not rely on it).
 //!
-//! `std::collections::BinaryHeap` was chosen over the `priority-queue` crate after measuring
-//! both in `benches/kernel.rs` (see `docs/performance.md`).
+//! # Why this structure
+//!
+//! Measured with `cargo bench --bench kernel` (hold model, N = 1 000 pending; figures and
+//! machine in `docs/performance.md`). The heap is hand-written over a `Vec` of 24-byte entries
+//! (`time`, `key`, `slot`, `version`), ordered as one `u128` (`time << 64 | key`), so an ordering
+//! test is one wide integer compare; sifts are bottom-up (the vacancy goes down along the smaller
+//! child, one compare per level, then the new entry moves up, usually a step or two because new
+//! events belong near the bottom). This executes 356 instructions per hold step against 453 for
+//! the previous `std::collections::BinaryHeap` of the same entries with a pop and a push (-21 %),
+//! and about as many as a bare `BinaryHeap<Reverse<(u64, u64)>>` with no payload, handles or
+//! cancellation (351). The `priority-queue` crate needs 1 157 and has no stable order for equal
+//! priorities. Not chosen: a 4-ary heap (slower here); a monotone radix heap (it requires that no
+//! insertion precede the last pop, which this API allows, and it would still need the tie key
+//! within a time bucket); a calendar or ladder queue (its speed depends on tuning the bucket
+//! width to the event-time distribution, and the binary heap already meets the 10 M hold
+//! steps/s target at N = 1 000).
 
 use crate::time::SimTime;
 
