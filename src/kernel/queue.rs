@@ -1,24 +1,43 @@
-//! The pending-event set: a binary heap keyed by (time, tie key) with lazy cancellation.
+//! The pending-event set: a binary min-heap keyed by (time, tie key) with lazy cancellation.
 //!
-//! - `schedule` is O(log n); `pop` is O(log n) amortised (cancelled or rescheduled entries are
-//!   skipped when they reach the top, so each heap entry is popped at most once).
+//! - `schedule` is O(log n) worst case and O(1) on average for a random insertion time.
+//! - `pop` is O(log n) amortised (cancelled or rescheduled entries are skipped when they reach
+//!   the top, so each heap entry is removed at most once). A pop leaves the root *vacant*; the
+//!   next insertion (usually made by the handler of the popped event) fills it with a single
+//!   sift, so a pop followed by a schedule (the "hold" step of every event-driven model) costs
+//!   one sift instead of two. If a pop or peek comes first, the vacancy is removed then.
 //! - `cancel` is O(1) amortised: it frees the slot and leaves the heap entry to be skipped
 //!   later. When stale entries outnumber live ones by more than 2:1 (and at least 1024), the heap
 //!   is compacted in O(n), so memory stays proportional to the live entries even when timers are
 //!   cancelled far more often than they fire (an 802.11 backoff freezes at every busy medium).
-//! - `reschedule` is O(log n): it pushes a new heap entry and invalidates the old one; the
+//! - `reschedule` is O(log n): it inserts a new heap entry and invalidates the old one; the
 //!   handle stays valid.
 //! - Ties: entries with equal time pop in increasing tie key. In [`TieOrder::Fifo`] the tie key is
-//!   the insertion sequence number (a `reschedule` counts as a new insertion), so simultaneous
-//!   events fire in the order they were scheduled. In [`TieOrder::Shuffled`] the key is a
-//!   bijective hash of (seed, sequence number): a seeded, reproducible random order among
-//!   simultaneous events, for auditing that results do not hinge on tie order.
+//!   the insertion sequence number n (a `reschedule` counts as a new insertion), so simultaneous
+//!   events fire in the order they were scheduled. In [`TieOrder::Shuffled`]`(seed)` the key is
+//!   `mix64(n ^ mix64(seed))` with `mix64` SplitMix64's output function, a bijection: a seeded,
+//!   reproducible random order among simultaneous events, for auditing that results do not
+//!   hinge on tie order. Neither order depends on the heap's internal layout: the (time, key)
+//!   pairs are distinct, so the pop sequence is fully determined by the operations.
+//! - Any instant may be scheduled, including one earlier than the last popped (the
+//!   [`Kernel`](super::Kernel) forbids that, this structure does not rely on it).
 //!
-//! `std::collections::BinaryHeap` was chosen over the `priority-queue` crate after measuring
-//! both in `benches/kernel.rs` (see `docs/performance.md`).
-
-use std::cmp::Ordering;
-use std::collections::BinaryHeap;
+//! # Why this structure
+//!
+//! Measured with `cargo bench --bench kernel` (hold model, N = 1 000 pending; figures and
+//! machine in `docs/performance.md`). The heap is hand-written over a `Vec` of 24-byte entries
+//! (`time`, `key`, `slot`, `version`), ordered as one `u128` (`time << 64 | key`), so an ordering
+//! test is one wide integer compare; sifts are bottom-up (the vacancy goes down along the smaller
+//! child, one compare per level, then the new entry moves up, usually a step or two because new
+//! events belong near the bottom). This executes 356 instructions per hold step against 453 for
+//! the previous `std::collections::BinaryHeap` of the same entries with a pop and a push (-21 %),
+//! and about as many as a bare `BinaryHeap<Reverse<(u64, u64)>>` with no payload, handles or
+//! cancellation (351). The `priority-queue` crate needs 1 157 and has no stable order for equal
+//! priorities. Not chosen: a 4-ary heap (slower here); a monotone radix heap (it requires that no
+//! insertion precede the last pop, which this API allows, and it would still need the tie key
+//! within a time bucket); a calendar or ladder queue (its speed depends on tuning the bucket
+//! width to the event-time distribution, and the binary heap already meets the 10 M hold
+//! steps/s target at N = 1 000).
 
 use crate::time::SimTime;
 
@@ -47,30 +66,60 @@ struct Slot<T> {
     payload: Option<T>,
 }
 
+/// A heap entry: 24 bytes, ordered by `rank()` alone.
 #[derive(Clone, Copy, Debug)]
 struct Entry {
-    time: SimTime,
+    time_ns: u64,
     key: u64,
     slot: u32,
     version: u32,
 }
 
-impl PartialEq for Entry {
-    fn eq(&self, other: &Self) -> bool {
-        self.cmp(other) == Ordering::Equal
+impl Entry {
+    /// (time, tie key) as one integer, so that an ordering test is a single 128-bit compare
+    /// (two machine instructions, no branch) rather than a lexicographic pair compare.
+    #[inline(always)]
+    fn rank(&self) -> u128 {
+        ((self.time_ns as u128) << 64) | self.key as u128
     }
 }
-impl Eq for Entry {}
-impl PartialOrd for Entry {
-    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
-        Some(self.cmp(other))
+
+/// Moves `e` up from the vacant position `pos` until its parent ranks no higher, stopping at
+/// `root`; writes `e` into the final position.
+#[inline(always)]
+fn sift_up(h: &mut [Entry], root: usize, mut pos: usize, e: Entry) {
+    let r = e.rank();
+    while pos > root {
+        let parent = (pos - 1) / 2;
+        if h[parent].rank() <= r {
+            break;
+        }
+        h[pos] = h[parent];
+        pos = parent;
     }
+    h[pos] = e;
 }
-impl Ord for Entry {
-    /// Reversed so that `BinaryHeap` (a max-heap) pops the earliest (time, key) first.
-    fn cmp(&self, other: &Self) -> Ordering {
-        (other.time, other.key).cmp(&(self.time, self.key))
+
+/// Fills the vacant position `root` with `e`, bottom-up (Wegener's "bottom-up heapsort"
+/// sift, as in `std`'s `BinaryHeap::pop`): the vacancy goes down to a leaf along the smaller
+/// child (one compare per level), then `e` sifts up from there. New events in a simulation
+/// usually belong near the bottom, so the second phase is short.
+#[inline(always)]
+fn sift_down(h: &mut [Entry], root: usize, e: Entry) {
+    let n = h.len();
+    let mut pos = root;
+    let mut child = 2 * pos + 1;
+    while child + 1 < n {
+        let c = child + usize::from(h[child + 1].rank() < h[child].rank());
+        h[pos] = h[c];
+        pos = c;
+        child = 2 * pos + 1;
     }
+    if child < n {
+        h[pos] = h[child];
+        pos = child;
+    }
+    sift_up(h, root, pos, e);
 }
 
 /// SplitMix64's finaliser: a bijection on u64, so shuffled tie keys never collide.
@@ -83,13 +132,19 @@ pub(crate) fn mix64(mut z: u64) -> u64 {
 
 /// A set of pending entries of type `T`, each at an instant.
 pub struct EventQueue<T> {
-    heap: BinaryHeap<Entry>,
+    /// Binary min-heap on `Entry::rank`, root at index 0.
+    heap: Vec<Entry>,
+    /// `heap[0]` was popped but not yet removed: the next insertion takes its place.
+    vacant_root: bool,
     slots: Vec<Slot<T>>,
     free: Vec<u32>,
     seq: u64,
     live: usize,
+    /// Exactly the number of heap entries (other than a vacant root) that are not current.
     stale: usize,
     order: TieOrder,
+    /// `mix64(seed)` under `TieOrder::Shuffled(seed)`, computed once.
+    salt: u64,
 }
 
 impl<T> Default for EventQueue<T> {
@@ -102,22 +157,28 @@ impl<T> EventQueue<T> {
     /// An empty queue with the given tie order.
     pub fn new(order: TieOrder) -> Self {
         EventQueue {
-            heap: BinaryHeap::new(),
+            heap: Vec::new(),
+            vacant_root: false,
             slots: Vec::new(),
             free: Vec::new(),
             seq: 0,
             live: 0,
             stale: 0,
             order,
+            salt: match order {
+                TieOrder::Fifo => 0,
+                TieOrder::Shuffled(seed) => mix64(seed),
+            },
         }
     }
 
+    #[inline]
     fn next_key(&mut self) -> u64 {
         let s = self.seq;
         self.seq += 1;
         match self.order {
             TieOrder::Fifo => s,
-            TieOrder::Shuffled(seed) => mix64(s ^ mix64(seed)),
+            TieOrder::Shuffled(_) => mix64(s ^ self.salt),
         }
     }
 
@@ -129,6 +190,38 @@ impl<T> EventQueue<T> {
     /// `true` when no live entry is pending.
     pub fn is_empty(&self) -> bool {
         self.live == 0
+    }
+
+    /// Adds `e` to the heap, into the vacant root if there is one (one sift instead of the
+    /// removal's sift plus the insertion's).
+    #[inline]
+    fn insert(&mut self, e: Entry) {
+        if self.vacant_root {
+            self.vacant_root = false;
+            sift_down(&mut self.heap, 0, e);
+        } else {
+            let pos = self.heap.len();
+            self.heap.push(e);
+            sift_up(&mut self.heap, 0, pos, e);
+        }
+    }
+
+    /// Removes the root entry from the heap.
+    fn remove_root(&mut self) {
+        if let Some(last) = self.heap.pop()
+            && !self.heap.is_empty()
+        {
+            sift_down(&mut self.heap, 0, last);
+        }
+    }
+
+    /// Removes a vacant root, so that `heap[0]` (if any) is a real entry.
+    #[inline]
+    fn settle(&mut self) {
+        if self.vacant_root {
+            self.vacant_root = false;
+            self.remove_root();
+        }
     }
 
     /// Schedules `payload` at `time`.
@@ -153,17 +246,15 @@ impl<T> EventQueue<T> {
             }
         };
         let s = &self.slots[slot as usize];
-        self.heap.push(Entry {
-            time,
+        let (version, generation) = (s.version, s.generation);
+        self.insert(Entry {
+            time_ns: time.0,
             key,
             slot,
-            version: s.version,
+            version,
         });
         self.live += 1;
-        Handle {
-            slot,
-            generation: s.generation,
-        }
+        Handle { slot, generation }
     }
 
     fn live_slot(&self, h: Handle) -> Option<&Slot<T>> {
@@ -182,6 +273,7 @@ impl<T> EventQueue<T> {
         self.live_slot(h).map(|s| s.time)
     }
 
+    #[inline]
     fn release(&mut self, slot: u32) -> Option<T> {
         let s = &mut self.slots[slot as usize];
         let p = s.payload.take();
@@ -200,16 +292,30 @@ impl<T> EventQueue<T> {
         p
     }
 
+    #[inline]
     fn note_stale(&mut self) {
         self.stale += 1;
         if self.stale > 1024 && self.stale > 2 * self.live {
-            let slots = &self.slots;
-            self.heap.retain(|e| {
-                let s = &slots[e.slot as usize];
-                s.version == e.version && s.payload.is_some()
-            });
-            self.stale = 0;
+            self.compact();
         }
+    }
+
+    /// Drops every stale entry and rebuilds the heap, in O(n).
+    #[cold]
+    #[inline(never)]
+    fn compact(&mut self) {
+        self.settle();
+        let slots = &self.slots;
+        self.heap.retain(|e| {
+            let s = &slots[e.slot as usize];
+            s.version == e.version && s.payload.is_some()
+        });
+        // Floyd's heap construction: sift every inner node down, last first.
+        for i in (0..self.heap.len() / 2).rev() {
+            let e = self.heap[i];
+            sift_down(&mut self.heap, i, e);
+        }
+        self.stale = 0;
     }
 
     /// Moves a pending entry to `time` (it then ties as if newly inserted). Returns `false` if the
@@ -223,8 +329,8 @@ impl<T> EventQueue<T> {
         s.version = s.version.wrapping_add(1);
         s.time = time;
         let version = s.version;
-        self.heap.push(Entry {
-            time,
+        self.insert(Entry {
+            time_ns: time.0,
             key,
             slot: h.slot,
             version,
@@ -238,32 +344,38 @@ impl<T> EventQueue<T> {
         s.version == e.version && s.payload.is_some()
     }
 
-    fn discard_stale(&mut self) {
+    /// Makes `heap[0]` the earliest current entry (or empties the heap).
+    #[inline]
+    fn settle_top(&mut self) {
+        self.settle();
         // `stale` counts exactly the stale entries in the heap: with none, the top is current.
         if self.stale == 0 {
             return;
         }
-        while let Some(top) = self.heap.peek() {
+        while let Some(top) = self.heap.first() {
             if self.is_current(top) {
                 break;
             }
-            self.heap.pop();
-            self.stale = self.stale.saturating_sub(1);
+            self.remove_root();
+            self.stale -= 1;
         }
     }
 
     /// The instant of the earliest pending entry.
     pub fn peek_time(&mut self) -> Option<SimTime> {
-        self.discard_stale();
-        self.heap.peek().map(|e| e.time)
+        self.settle_top();
+        self.heap.first().map(|e| SimTime(e.time_ns))
     }
 
     /// Removes and returns the earliest pending entry.
     pub fn pop(&mut self) -> Option<(SimTime, T)> {
-        self.discard_stale();
-        let e = self.heap.pop()?;
+        self.settle_top();
+        let e = *self.heap.first()?;
+        // The root stays in place, vacant: the next insertion (usually made by the handler of
+        // this very event) fills it with one sift, or the next pop or peek removes it.
+        self.vacant_root = true;
         let p = self.release(e.slot).expect("current entry has a payload");
-        Some((e.time, p))
+        Some((SimTime(e.time_ns), p))
     }
 }
 
