@@ -9,6 +9,7 @@ mod ode;
 mod paper;
 mod pbasc;
 mod pbasc_loop;
+mod pbasc_nodes;
 pub mod scenarios;
 mod schema;
 mod sweeps;

@@ -18,10 +18,11 @@
 //! sequence number (u32) + timestamp (u64 ns) + `n` f64 = `12 + 8n` bytes.
 
 use std::cell::RefCell;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 
 use nalgebra::{DMatrix, DVector};
 
+use super::cpu::NodeCpu;
 use super::{HasNet, Msg, NetHost, arm};
 use crate::control::controller::{BiasSchedule, NetworkedController};
 use crate::control::energy::{EnergyMonitor, IntervalQuadrature};
@@ -34,6 +35,7 @@ use crate::control::vps;
 use crate::dynamics::{Chain, Workspace};
 use crate::kernel::{Component, Context, HandlerResult};
 use crate::net::{Destination, NetEvent, PacketId, SendRequest};
+use crate::node::{HandlerId, JobId, NodeEvent, TaskId};
 use crate::ode::{OdeSystem, Segmented};
 use crate::output::Trace;
 use crate::time::{SimDuration, SimTime};
@@ -373,6 +375,10 @@ pub struct PbascWorld {
     pub current_interval: SimDuration,
     /// The last sampling instant (for the trace).
     pub last_sample: SimTime,
+    /// The plant node's CPU (`None`: the paper's instantaneous node).
+    pub plant_cpu: Option<NodeCpu>,
+    /// The controller node's CPU (`None`: the paper's instantaneous node).
+    pub controller_cpu: Option<NodeCpu>,
     sample_payloads: BTreeMap<PacketId, SamplePacket>,
     reply_payloads: BTreeMap<PacketId, ReplyPacket>,
 }
@@ -420,6 +426,8 @@ impl PbascWorld {
             err_yd: vec![ErrStats::default(); n],
             current_interval: SimDuration::ZERO,
             last_sample: SimTime::ZERO,
+            plant_cpu: None,
+            controller_cpu: None,
             sample_payloads: BTreeMap::new(),
             reply_payloads: BTreeMap::new(),
         }
@@ -480,7 +488,41 @@ impl PbascWorld {
     }
 }
 
+/// Timer tag of the plant's sampling instants.
+pub const TIMER_SAMPLE: u32 = 0;
+/// Timer tag of a node's CPU ([`NodeCpu`]), on either node.
+pub const TIMER_CPU: u32 = 1;
+/// Segment action: read the sensor and form `u_p[i]` by the VPS (25) (plant, `sampler`).
+pub const ACTION_READ: u32 = 1;
+/// Segment action: compute (20) + (27) for the sample (controller, `controller`).
+pub const ACTION_COMPUTE: u32 = 2;
+/// Segment action: hand the packet to the network (both loop tasks).
+pub const ACTION_SEND: u32 = 3;
+/// Task index of the loop task on a node CPU (`sampler` on the plant, `controller` on the
+/// controller); other tasks are background load.
+pub const LOOP_TASK: TaskId = 0;
+/// Handler index of the network receive interrupt on a node CPU, when it has one.
+pub const NET_RX: HandlerId = 0;
+
+/// A sampler job between its release and its end.
+struct SamplerJob {
+    /// The local-clock instant it was released for.
+    release_local: i128,
+    /// Set by the read, taken by the send.
+    sample: Option<SamplePacket>,
+    read: bool,
+}
+
 /// Node 0: sensor (sampler + VPS) and actuator (VPH) of the remote system.
+///
+/// Without a CPU every action is instantaneous: the sample is read and sent at the sampling
+/// instant, a reply is applied on delivery. With a CPU (`docs/node-kernels.md`, "PBASC on node
+/// kernels") the sampling instant releases a job of the `sampler` task ([`LOOP_TASK`]); the
+/// plant is sampled, `T_i` chosen and `u_p[i]` formed when its [`ACTION_READ`] segment ends, and
+/// the packet leaves when its [`ACTION_SEND`] segment ends. The next sampling instant is the
+/// local-clock instant of this release plus `T_i` (a timer by the plant's clock; if it is already
+/// past at the read, the next job is released at once). A reply is applied when the receive
+/// handler [`NET_RX`] ends (on delivery if the CPU has none).
 pub struct PlantNode {
     /// The sampling policy (Γ_d or FSP).
     pub policy: Box<dyn SamplingPolicy>,
@@ -490,10 +532,39 @@ pub struct PlantNode {
     pub t_prev: SimDuration,
     /// End of the run: sampling instants are in `[0, end)`.
     pub end: SimTime,
+    /// Local instant of the pending sampling timer.
+    next_local: Option<i128>,
+    /// Local instant of the release being made.
+    releasing: Option<i128>,
+    /// The next sampling timer, scheduled when the handler ends (after the sends).
+    next_sample: Option<(SimTime, i128)>,
+    jobs: BTreeMap<JobId, SamplerJob>,
+    /// Replies waiting for the receive handler.
+    rx: VecDeque<PacketId>,
 }
 
 impl PlantNode {
-    fn sample(&mut self, ctx: &mut Context<'_, Msg, PbascWorld>) -> HandlerResult {
+    /// The plant node; it has a CPU when the world's [`PbascWorld::plant_cpu`] is set. The
+    /// first sampling instant (`Msg::Timer(TIMER_SAMPLE)` at t = 0) is scheduled by the caller.
+    pub fn new(policy: Box<dyn SamplingPolicy>, end: SimTime) -> Self {
+        PlantNode {
+            policy,
+            i: 0,
+            t_prev: SimDuration::ZERO,
+            end,
+            next_local: None,
+            releasing: None,
+            next_sample: None,
+            jobs: BTreeMap::new(),
+            rx: VecDeque::new(),
+        }
+    }
+
+    /// Samples the plant at `now`: A6/VPH (26), Γ_d or FSP, VPS (25), energy bookkeeping.
+    fn read_sample(
+        &mut self,
+        ctx: &mut Context<'_, Msg, PbascWorld>,
+    ) -> Result<SamplePacket, Box<dyn std::error::Error + Send + Sync>> {
         let now = ctx.now();
         let i = self.i;
         let w = ctx.world();
@@ -548,6 +619,24 @@ impl PlantNode {
         });
         w.current_interval = t_i;
         w.last_sample = now;
+        self.t_prev = t_i;
+        self.i += 1;
+        Ok(SamplePacket {
+            seq: i,
+            u_p,
+            weight: t_i,
+        })
+    }
+
+    /// Hands a sample to the network.
+    fn send_sample(
+        &mut self,
+        ctx: &mut Context<'_, Msg, PbascWorld>,
+        p: SamplePacket,
+    ) -> HandlerResult {
+        let now = ctx.now();
+        let w = ctx.world();
+        let n = w.plant.system().dof();
         let id = w.host.send(
             now,
             SendRequest {
@@ -557,20 +646,202 @@ impl PlantNode {
                 bytes: sample_bytes(n),
             },
         );
-        w.sample_payloads.insert(
-            id,
-            SamplePacket {
-                seq: i,
-                u_p,
-                weight: t_i,
-            },
-        );
+        w.sample_payloads.insert(id, p);
         w.counters.samples_sent += 1;
-        arm(ctx)?;
-        self.t_prev = t_i;
-        self.i += 1;
-        if now + t_i < self.end {
-            ctx.schedule_in(t_i, ctx.me(), Msg::Timer(0))?;
+        arm(ctx)
+    }
+
+    /// A6 on a reply that reached the plant's software.
+    fn apply_reply(&mut self, ctx: &mut Context<'_, Msg, PbascWorld>, id: PacketId) {
+        let now = ctx.now();
+        let w = ctx.world();
+        let Some(p) = w.reply_payloads.remove(&id) else {
+            return;
+        };
+        w.counters.replies_received += 1;
+        let outcome = w.receiver.on_reply(p.seq, &p.v_c, now);
+        if outcome.applies_now() {
+            let held = w.receiver.held().clone();
+            w.plant.system_mut().v_cd.copy_from(&held);
+            w.energy.hold_changed(now, &held);
+        }
+    }
+
+    fn sample_dropped(ctx: &mut Context<'_, Msg, PbascWorld>, id: PacketId) {
+        let w = ctx.world();
+        if w.sample_payloads.remove(&id).is_some() {
+            w.counters.samples_lost += 1;
+        }
+    }
+
+    /// Plans the sampling instant at local instant `local` (not before now, only inside the run).
+    fn plan_sample(&mut self, ctx: &mut Context<'_, Msg, PbascWorld>, local: i128) {
+        let now = ctx.now();
+        let Some(cpu) = &ctx.world().plant_cpu else {
+            return;
+        };
+        let Some(t) = cpu.kernel.clock().sim_at(local) else {
+            return;
+        };
+        let t = t.max(now);
+        if t < self.end {
+            self.next_sample = Some((t, local));
+        }
+    }
+
+    /// A release dropped, or a job killed, before its read: the next sampling instant is one
+    /// interval in force `T_{i-1}` after it.
+    fn resample_after(
+        &mut self,
+        ctx: &mut Context<'_, Msg, PbascWorld>,
+        local: i128,
+    ) -> HandlerResult {
+        if self.i == 0 {
+            return Err(
+                "the first sampler job ended before its sensor read (its deadline is \
+                        shorter than its read segment?): no sampling interval is known, \
+                        sampling cannot continue"
+                    .into(),
+            );
+        }
+        self.plan_sample(ctx, local + self.t_prev.as_nanos() as i128);
+        Ok(())
+    }
+
+    fn on_cpu_event(
+        &mut self,
+        ev: NodeEvent,
+        ctx: &mut Context<'_, Msg, PbascWorld>,
+    ) -> HandlerResult {
+        let now = ctx.now();
+        match ev {
+            NodeEvent::JobReleased {
+                task: LOOP_TASK,
+                job,
+                ..
+            } => {
+                let release_local = self.releasing.take().unwrap_or_default();
+                self.jobs.insert(
+                    job,
+                    SamplerJob {
+                        release_local,
+                        sample: None,
+                        read: false,
+                    },
+                );
+            }
+            NodeEvent::ReleaseSkipped {
+                task: LOOP_TASK, ..
+            } => {
+                let local = self.releasing.take().unwrap_or_default();
+                self.resample_after(ctx, local)?;
+            }
+            NodeEvent::SegmentDone {
+                task: LOOP_TASK,
+                job,
+                action_tag,
+                ..
+            } => match action_tag {
+                ACTION_READ => {
+                    let p = self.read_sample(ctx)?;
+                    let local = self.jobs.get(&job).map_or(0, |j| j.release_local);
+                    self.plan_sample(ctx, local + p.weight.as_nanos() as i128);
+                    if let Some(j) = self.jobs.get_mut(&job) {
+                        j.sample = Some(p);
+                        j.read = true;
+                    }
+                    if let Some(cpu) = ctx.world().plant_cpu.as_mut() {
+                        cpu.mark_input(LOOP_TASK, job, now);
+                    }
+                }
+                ACTION_SEND => {
+                    if let Some(p) = self.jobs.get_mut(&job).and_then(|j| j.sample.take()) {
+                        self.send_sample(ctx, p)?;
+                        if let Some(cpu) = ctx.world().plant_cpu.as_mut() {
+                            cpu.mark_output(LOOP_TASK, job, now);
+                        }
+                    }
+                }
+                _ => {}
+            },
+            NodeEvent::JobFinished {
+                task: LOOP_TASK,
+                job,
+                ..
+            } => {
+                self.jobs.remove(&job);
+                if let Some(cpu) = ctx.world().plant_cpu.as_mut() {
+                    cpu.forget(LOOP_TASK, job);
+                }
+            }
+            NodeEvent::JobAborted {
+                task: LOOP_TASK,
+                job,
+                ..
+            } => {
+                if let Some(cpu) = ctx.world().plant_cpu.as_mut() {
+                    cpu.forget(LOOP_TASK, job);
+                }
+                if let Some(j) = self.jobs.remove(&job)
+                    && !j.read
+                {
+                    self.resample_after(ctx, j.release_local)?;
+                }
+            }
+            NodeEvent::HandlerDone {
+                handler: NET_RX, ..
+            } => {
+                if let Some(id) = self.rx.pop_front() {
+                    self.apply_reply(ctx, id);
+                }
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// Processes everything the CPU reports at now, then schedules the next sampling instant
+    /// and re-arms the CPU timer.
+    fn run_cpu(&mut self, ctx: &mut Context<'_, Msg, PbascWorld>) -> HandlerResult {
+        let now = ctx.now();
+        loop {
+            let Some(cpu) = ctx.world().plant_cpu.as_mut() else {
+                return Ok(());
+            };
+            let evs = cpu.take_events(now);
+            if evs.is_empty() {
+                cpu.recycle(evs);
+                break;
+            }
+            for ev in &evs {
+                self.on_cpu_event(*ev, ctx)?;
+            }
+            if let Some(cpu) = ctx.world().plant_cpu.as_mut() {
+                cpu.recycle(evs);
+            }
+        }
+        if let Some((t, local)) = self.next_sample.take() {
+            ctx.schedule_at(t, ctx.me(), Msg::Timer(TIMER_SAMPLE))?;
+            self.next_local = Some(local);
+        }
+        rearm_cpu(ctx, |w| &mut w.plant_cpu)
+    }
+
+    /// The paper's instantaneous node.
+    fn handle_direct(&mut self, msg: Msg, ctx: &mut Context<'_, Msg, PbascWorld>) -> HandlerResult {
+        match msg {
+            Msg::Timer(_) => {
+                let now = ctx.now();
+                let p = self.read_sample(ctx)?;
+                let t_i = p.weight;
+                self.send_sample(ctx, p)?;
+                if now + t_i < self.end {
+                    ctx.schedule_in(t_i, ctx.me(), Msg::Timer(TIMER_SAMPLE))?;
+                }
+            }
+            Msg::Net(NetEvent::Delivered { id, .. }) => self.apply_reply(ctx, id),
+            Msg::Net(NetEvent::Dropped { id, .. }) => Self::sample_dropped(ctx, id),
+            Msg::NetPoll => {}
         }
         Ok(())
     }
@@ -582,35 +853,53 @@ impl Component<Msg, PbascWorld> for PlantNode {
     }
     fn handle(&mut self, msg: Msg, ctx: &mut Context<'_, Msg, PbascWorld>) -> HandlerResult {
         let now = ctx.now();
-        ctx.world().advance(now)?;
+        let w = ctx.world();
+        w.advance(now)?;
+        let known_reply = |id: &PacketId| w.reply_payloads.contains_key(id);
+        let known = match msg {
+            Msg::Net(NetEvent::Delivered { id, .. }) => known_reply(&id),
+            _ => false,
+        };
+        let Some(cpu) = w.plant_cpu.as_mut() else {
+            return self.handle_direct(msg, ctx);
+        };
         match msg {
-            Msg::Timer(_) => self.sample(ctx)?,
+            Msg::Timer(TIMER_SAMPLE) => {
+                let local = cpu.kernel.clock().local_at(now);
+                self.releasing = Some(self.next_local.take().unwrap_or(local));
+                cpu.kernel.release(now, LOOP_TASK)?;
+            }
+            Msg::Timer(_) => cpu.timer_fired(),
             Msg::Net(NetEvent::Delivered { id, .. }) => {
-                let w = ctx.world();
-                let Some(p) = w.reply_payloads.remove(&id) else {
-                    return Ok(());
-                };
-                w.counters.replies_received += 1;
-                let outcome = w.receiver.on_reply(p.seq, &p.v_c, now);
-                if outcome.applies_now() {
-                    let held = w.receiver.held().clone();
-                    w.plant.system_mut().v_cd.copy_from(&held);
-                    w.energy.hold_changed(now, &held);
+                if cpu.kernel.handler_count() > NET_RX as usize {
+                    if known {
+                        self.rx.push_back(id);
+                        cpu.kernel.interrupt(now, NET_RX)?;
+                    }
+                } else {
+                    self.apply_reply(ctx, id);
                 }
             }
-            Msg::Net(NetEvent::Dropped { id, .. }) => {
-                let w = ctx.world();
-                if w.sample_payloads.remove(&id).is_some() {
-                    w.counters.samples_lost += 1;
-                }
-            }
+            Msg::Net(NetEvent::Dropped { id, .. }) => Self::sample_dropped(ctx, id),
             Msg::NetPoll => {}
         }
-        Ok(())
+        self.run_cpu(ctx)
     }
 }
 
+/// A controller job between its release and its end.
+struct ControllerJob {
+    sample: SamplePacket,
+    reply: Option<ReplyPacket>,
+}
+
 /// Node 1: the networked controller H_c (27) with its scattering (20) and A5.
+///
+/// Without a CPU a sample is filtered (A5), answered and the reply sent on delivery. With a CPU,
+/// a delivered sample first runs the receive handler [`NET_RX`] (if the CPU has one); when it
+/// ends, A5 filters the sample and a job of the `controller` task ([`LOOP_TASK`]) is released
+/// for it; (20) + (27) are computed, with `r_c` at that instant, when its [`ACTION_COMPUTE`]
+/// segment ends, and the reply leaves when its [`ACTION_SEND`] segment ends.
 pub struct ControllerNode {
     /// H_c.
     pub ctrl: NetworkedController,
@@ -618,6 +907,195 @@ pub struct ControllerNode {
     pub bias: BiasSchedule,
     /// A5 at the controller.
     pub filter: SeqFilter,
+    /// Delivered samples waiting for the receive handler.
+    rx: VecDeque<SamplePacket>,
+    /// Accepted samples waiting for their job number.
+    releasing: VecDeque<SamplePacket>,
+    jobs: BTreeMap<JobId, ControllerJob>,
+}
+
+impl ControllerNode {
+    /// The controller node; it has a CPU when the world's [`PbascWorld::controller_cpu`] is
+    /// set.
+    pub fn new(ctrl: NetworkedController, bias: BiasSchedule, filter: SeqFilter) -> Self {
+        ControllerNode {
+            ctrl,
+            bias,
+            filter,
+            rx: VecDeque::new(),
+            releasing: VecDeque::new(),
+            jobs: BTreeMap::new(),
+        }
+    }
+
+    /// A5; `true` if the sample is fresh.
+    fn accept(&mut self, ctx: &mut Context<'_, Msg, PbascWorld>, p: &SamplePacket) -> bool {
+        if self.filter.accept(p.seq) {
+            return true;
+        }
+        ctx.world().counters.samples_dropped_stale += 1;
+        false
+    }
+
+    /// (20) + (27) at now.
+    fn compute(&mut self, ctx: &mut Context<'_, Msg, PbascWorld>, p: &SamplePacket) -> ReplyPacket {
+        let n = self.ctrl.len();
+        let r_c = self.bias.at(ctx.now(), n);
+        let reply = self.ctrl.reply(&p.u_p, &r_c);
+        ctx.world()
+            .energy
+            .controller_exchange(&p.u_p, &reply, p.weight);
+        ReplyPacket {
+            seq: p.seq,
+            v_c: reply.v_c,
+        }
+    }
+
+    fn send_reply(
+        &mut self,
+        ctx: &mut Context<'_, Msg, PbascWorld>,
+        r: ReplyPacket,
+    ) -> HandlerResult {
+        let now = ctx.now();
+        let n = self.ctrl.len();
+        let w = ctx.world();
+        let id = w.host.send(
+            now,
+            SendRequest {
+                src: CONTROLLER_NODE,
+                dst: Destination::Node(PLANT_NODE),
+                flow: FLOW_REPLIES,
+                bytes: reply_bytes(n),
+            },
+        );
+        w.reply_payloads.insert(id, r);
+        w.counters.replies_sent += 1;
+        arm(ctx)
+    }
+
+    fn reply_dropped(ctx: &mut Context<'_, Msg, PbascWorld>, id: PacketId) {
+        let w = ctx.world();
+        if w.reply_payloads.remove(&id).is_some() {
+            w.counters.replies_lost += 1;
+        }
+    }
+
+    /// A sample reached the controller's software: A5, then a job for it.
+    fn receive(
+        &mut self,
+        ctx: &mut Context<'_, Msg, PbascWorld>,
+        p: SamplePacket,
+    ) -> HandlerResult {
+        if !self.accept(ctx, &p) {
+            return Ok(());
+        }
+        let now = ctx.now();
+        if let Some(cpu) = ctx.world().controller_cpu.as_mut() {
+            self.releasing.push_back(p);
+            cpu.kernel.release(now, LOOP_TASK)?;
+        }
+        Ok(())
+    }
+
+    fn on_cpu_event(
+        &mut self,
+        ev: NodeEvent,
+        ctx: &mut Context<'_, Msg, PbascWorld>,
+    ) -> HandlerResult {
+        let now = ctx.now();
+        match ev {
+            NodeEvent::HandlerDone {
+                handler: NET_RX, ..
+            } => {
+                if let Some(p) = self.rx.pop_front() {
+                    self.receive(ctx, p)?;
+                }
+            }
+            NodeEvent::JobReleased {
+                task: LOOP_TASK,
+                job,
+                ..
+            } => {
+                if let Some(sample) = self.releasing.pop_front() {
+                    self.jobs.insert(
+                        job,
+                        ControllerJob {
+                            sample,
+                            reply: None,
+                        },
+                    );
+                    if let Some(cpu) = ctx.world().controller_cpu.as_mut() {
+                        cpu.mark_input(LOOP_TASK, job, now);
+                    }
+                }
+            }
+            NodeEvent::ReleaseSkipped {
+                task: LOOP_TASK, ..
+            } => {
+                self.releasing.pop_front();
+            }
+            NodeEvent::SegmentDone {
+                task: LOOP_TASK,
+                job,
+                action_tag,
+                ..
+            } => match action_tag {
+                ACTION_COMPUTE => {
+                    if let Some(mut j) = self.jobs.remove(&job) {
+                        j.reply = Some(self.compute(ctx, &j.sample));
+                        self.jobs.insert(job, j);
+                    }
+                }
+                ACTION_SEND => {
+                    if let Some(r) = self.jobs.get_mut(&job).and_then(|j| j.reply.take()) {
+                        self.send_reply(ctx, r)?;
+                        if let Some(cpu) = ctx.world().controller_cpu.as_mut() {
+                            cpu.mark_output(LOOP_TASK, job, now);
+                        }
+                    }
+                }
+                _ => {}
+            },
+            NodeEvent::JobFinished {
+                task: LOOP_TASK,
+                job,
+                ..
+            }
+            | NodeEvent::JobAborted {
+                task: LOOP_TASK,
+                job,
+                ..
+            } => {
+                self.jobs.remove(&job);
+                if let Some(cpu) = ctx.world().controller_cpu.as_mut() {
+                    cpu.forget(LOOP_TASK, job);
+                }
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    fn run_cpu(&mut self, ctx: &mut Context<'_, Msg, PbascWorld>) -> HandlerResult {
+        let now = ctx.now();
+        loop {
+            let Some(cpu) = ctx.world().controller_cpu.as_mut() else {
+                return Ok(());
+            };
+            let evs = cpu.take_events(now);
+            if evs.is_empty() {
+                cpu.recycle(evs);
+                break;
+            }
+            for ev in &evs {
+                self.on_cpu_event(*ev, ctx)?;
+            }
+            if let Some(cpu) = ctx.world().controller_cpu.as_mut() {
+                cpu.recycle(evs);
+            }
+        }
+        rearm_cpu(ctx, |w| &mut w.controller_cpu)
+    }
 }
 
 impl Component<Msg, PbascWorld> for ControllerNode {
@@ -633,41 +1111,41 @@ impl Component<Msg, PbascWorld> for ControllerNode {
                     return Ok(());
                 };
                 w.counters.samples_received += 1;
-                if !self.filter.accept(p.seq) {
-                    w.counters.samples_dropped_stale += 1;
-                    return Ok(());
+                match w.controller_cpu.as_mut() {
+                    None => {
+                        if self.accept(ctx, &p) {
+                            let r = self.compute(ctx, &p);
+                            self.send_reply(ctx, r)?;
+                        }
+                        return Ok(());
+                    }
+                    Some(cpu) if cpu.kernel.handler_count() > NET_RX as usize => {
+                        self.rx.push_back(p);
+                        cpu.kernel.interrupt(now, NET_RX)?;
+                    }
+                    Some(_) => self.receive(ctx, p)?,
                 }
-                let n = self.ctrl.len();
-                let r_c = self.bias.at(now, n);
-                let reply = self.ctrl.reply(&p.u_p, &r_c);
-                w.energy.controller_exchange(&p.u_p, &reply, p.weight);
-                let id = w.host.send(
-                    now,
-                    SendRequest {
-                        src: CONTROLLER_NODE,
-                        dst: Destination::Node(PLANT_NODE),
-                        flow: FLOW_REPLIES,
-                        bytes: reply_bytes(n),
-                    },
-                );
-                w.reply_payloads.insert(
-                    id,
-                    ReplyPacket {
-                        seq: p.seq,
-                        v_c: reply.v_c,
-                    },
-                );
-                w.counters.replies_sent += 1;
-                arm(ctx)
             }
-            Msg::Net(NetEvent::Dropped { id, .. }) => {
-                let w = ctx.world();
-                if w.reply_payloads.remove(&id).is_some() {
-                    w.counters.replies_lost += 1;
-                }
-                Ok(())
-            }
-            _ => Ok(()),
+            Msg::Net(NetEvent::Dropped { id, .. }) => Self::reply_dropped(ctx, id),
+            Msg::Timer(_) => match ctx.world().controller_cpu.as_mut() {
+                Some(cpu) => cpu.timer_fired(),
+                None => return Ok(()),
+            },
+            Msg::NetPoll => return Ok(()),
         }
+        self.run_cpu(ctx)
     }
+}
+
+/// Re-arms the CPU timer of the calling node (the CPU is taken out of the world for the call).
+fn rearm_cpu(
+    ctx: &mut Context<'_, Msg, PbascWorld>,
+    cpu: fn(&mut PbascWorld) -> &mut Option<NodeCpu>,
+) -> HandlerResult {
+    let Some(mut c) = cpu(ctx.world()).take() else {
+        return Ok(());
+    };
+    let r = c.rearm(ctx, TIMER_CPU);
+    *cpu(ctx.world()) = Some(c);
+    r
 }

@@ -6,6 +6,7 @@
 
 pub mod network;
 pub mod network_section;
+pub mod nodes;
 pub mod oscillator;
 pub mod pbasc;
 pub mod plant;

@@ -6,9 +6,11 @@ use std::path::PathBuf;
 use nalgebra::DVector;
 
 use super::network_section::NetworkSection;
+use super::nodes::NodesSection;
 use super::{RunError, RunOptions, RunResult, finish_files, to_toml};
 use crate::component::pbasc::{
     ArmLoop, CONTROLLER_NODE, ControllerNode, PLANT_NODE, PbascWorld, PlantNode, Reference,
+    TIMER_SAMPLE,
 };
 use crate::component::{Msg, NetDriver, NetHost};
 use crate::control::controller::{BiasSchedule, NetworkedController};
@@ -55,6 +57,9 @@ pub struct PbascScenario {
     /// `[network]` (default: ideal).
     #[serde(default)]
     pub network: NetworkSection,
+    /// `[nodes.plant]`, `[nodes.controller]`: node kernels (CPUs); absent: instantaneous nodes.
+    #[serde(default, skip_serializing_if = "NodesSection::is_empty")]
+    pub nodes: NodesSection,
     /// `[sweep]`: read by `kairos sweep`, ignored by a single run.
     #[serde(default, skip_serializing)]
     #[schemars(with = "Option<serde_json::Map<String, serde_json::Value>>")]
@@ -334,6 +339,7 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
         )?,
     }
     s.network.check(l, &node_names())?;
+    super::nodes::check(l, &s.nodes)?;
     Ok(Prepared {
         s,
         chain,
@@ -470,20 +476,22 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
     let mut k: Kernel<Msg, PbascWorld> = Kernel::new(world, order);
     k.add(Box::new(NetDriver));
     let (pol, policy_info) = policy(&p).map_err(RunError::Simulation)?;
-    let plant_id = k.add(Box::new(PlantNode {
-        policy: pol,
-        i: 0,
-        t_prev: SimDuration::ZERO,
-        end: SimTime::ZERO + s.simulation.duration,
-    }));
+    let plant_id = k.add(Box::new(PlantNode::new(
+        pol,
+        SimTime::ZERO + s.simulation.duration,
+    )));
     let ctrl = NetworkedController::new(s.wave.b, p.k_c.clone(), p.lambda.clone())
         .map_err(|e| RunError::Simulation(e.to_string()))?;
-    k.add(Box::new(ControllerNode {
+    k.add(Box::new(ControllerNode::new(
         ctrl,
-        bias: s.controller.bias.clone(),
-        filter: SeqFilter::new(),
-    }));
-    k.schedule_at(SimTime::ZERO, plant_id, Msg::Timer(0))
+        s.controller.bias.clone(),
+        SeqFilter::new(),
+    )));
+    let (plant_cpu, ctrl_cpu) =
+        super::nodes::build(&s.nodes, &streams).map_err(RunError::Simulation)?;
+    k.world_mut().plant_cpu = plant_cpu;
+    k.world_mut().controller_cpu = ctrl_cpu;
+    k.schedule_at(SimTime::ZERO, plant_id, Msg::Timer(TIMER_SAMPLE))
         .map_err(|e| RunError::Simulation(e.to_string()))?;
     let end = SimTime::ZERO + s.simulation.duration;
     super::drive(&mut k, end, opts.progress)?;
@@ -554,6 +562,19 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         "ode": { "steps": ode.steps, "rejected_steps": ode.rejected, "rhs_evals": ode.rhs_evals },
         "network": w.host.net.summary(end),
     });
+    // The node CPUs, in node order; nothing is added for a run without `[nodes]` tables.
+    let cpus: Vec<&crate::component::cpu::NodeCpu> = [&w.plant_cpu, &w.controller_cpu]
+        .into_iter()
+        .flatten()
+        .collect();
+    let mut summary = summary;
+    if !cpus.is_empty() {
+        let nodes: serde_json::Map<String, serde_json::Value> = cpus
+            .iter()
+            .map(|c| (c.name().to_string(), c.summary_json()))
+            .collect();
+        summary["nodes"] = serde_json::Value::Object(nodes);
+    }
     let focus = if n >= 2 { 1 } else { 0 };
     let headline = format!(
         "pbasc ({}): joint {} mean |y - y_da| = {:.4} rad, {} samples sent, energy checks {}",
@@ -590,6 +611,12 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         }
         files.push(("samples.csv".to_string(), sm.into_bytes()));
         files.extend(super::network_files(w.host.net.as_ref())?);
+        for c in &cpus {
+            files.push((
+                format!("schedule_{}.csv", c.name()),
+                c.schedule_csv().into_bytes(),
+            ));
+        }
     }
     let files = finish_files(l, &resolved, seed, &summary, files);
     Ok(RunResult {

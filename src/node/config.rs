@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 use crate::time::SimDuration;
 
 /// One CPU of one node: its scheduler, clock, tasks and interrupt handlers.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct NodeKernelConfig {
     /// Node name (random stream keys are `node.<name>.task.<task>.exec`).
@@ -47,7 +47,7 @@ pub struct NodeKernelConfig {
 }
 
 /// Which job gets the CPU.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SchedulerConfig {
     /// The priority rule.
@@ -71,7 +71,7 @@ impl Default for SchedulerConfig {
 }
 
 /// Priority rules (Liu & Layland 1973; Buttazzo, "Hard Real-Time Computing Systems", ch. 4).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum SchedulingPolicy {
     /// Fixed priorities given per task (`priority`, lower number = higher priority).
@@ -85,7 +85,9 @@ pub enum SchedulingPolicy {
 }
 
 /// A local clock: `L(t) = offset + t (1 + drift_ppb * 1e-9)`, in nanoseconds.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(deny_unknown_fields)]
 pub struct ClockConfig {
     /// Local reading at simulated instant 0, in ns (may be negative).
@@ -97,7 +99,9 @@ pub struct ClockConfig {
 }
 
 /// What a job does when it misses its deadline or its next release arrives while it runs.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum OverrunPolicy {
     /// Late jobs keep running; releases meanwhile queue behind them (FIFO per task).
@@ -110,7 +114,7 @@ pub enum OverrunPolicy {
 }
 
 /// One task.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TaskConfig {
     /// Task name (unique on the node).
@@ -185,7 +189,7 @@ impl TaskConfig {
 }
 
 /// One code segment: it runs for its execution time, then its action is reported.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SegmentConfig {
     /// Execution time.
@@ -196,7 +200,7 @@ pub struct SegmentConfig {
 }
 
 /// Execution time of a segment or handler.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case", deny_unknown_fields)]
 pub enum ExecTime {
     /// Always the same.
@@ -208,7 +212,7 @@ pub enum ExecTime {
 }
 
 /// An interrupt handler: runs above every task, FIFO among handlers.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct InterruptConfig {
     /// Handler name (stream key `node.<name>.irq.<handler>.exec`).

@@ -68,6 +68,7 @@ struct Task {
 
 #[derive(Debug)]
 struct Handler {
+    name: String,
     exec: ExecSource,
     action: u32,
     rng: Stream,
@@ -177,6 +178,7 @@ impl NodeKernel {
             .interrupts
             .iter()
             .map(|h| Handler {
+                name: h.name.clone(),
                 exec: ExecSource::new(&h.exec),
                 action: h.action,
                 rng: rng.stream(&format!("node.{}.irq.{}.exec", cfg.name, h.name)),
@@ -224,6 +226,14 @@ impl NodeKernel {
     /// The name of task `task`.
     pub fn task_name(&self, task: TaskId) -> Option<&str> {
         self.tasks.get(task as usize).map(|t| t.name.as_str())
+    }
+    /// Number of interrupt handlers.
+    pub fn handler_count(&self) -> usize {
+        self.handlers.len()
+    }
+    /// The name of interrupt handler `handler`.
+    pub fn handler_name(&self, handler: HandlerId) -> Option<&str> {
+        self.handlers.get(handler as usize).map(|h| h.name.as_str())
     }
     /// The effective fixed priority of `task` (lower = higher; under EDF, the rank it would
     /// have by deadline-monotonic order, unused).

@@ -1,0 +1,286 @@
+//! `[nodes.plant]`, `[nodes.controller]`: the CPUs of a PBASC loop's two nodes (node kernels,
+//! `docs/node-kernels.md`, section "PBASC on node kernels").
+//!
+//! Each table gives a node a CPU with a scheduler, a context-switch overhead, a local clock,
+//! its loop task (`sampler` on the plant, `controller` on the controller) with the execution
+//! times of its two code segments, an optional network receive interrupt handler `net_rx` and
+//! optional background tasks (periodic load that interferes). A node without a table is the
+//! paper's instantaneous node. Tables with zero execution times, an ideal clock and no
+//! background task leave every result of the run unchanged (`tests/node_kernels.rs`).
+
+use crate::component::cpu::NodeCpu;
+use crate::component::pbasc::{ACTION_COMPUTE, ACTION_READ, ACTION_SEND};
+use crate::node::{
+    ClockConfig, ExecTime, InterruptConfig, NodeKernel, NodeKernelConfig, OverrunPolicy,
+    SchedulerConfig, SegmentConfig, TaskConfig,
+};
+use crate::rng::StreamFactory;
+use crate::scenario::{Loaded, ScenarioError};
+use crate::time::SimDuration;
+
+/// `[nodes]`: optional CPUs of the loop's nodes.
+#[derive(
+    Debug, Clone, Default, PartialEq, serde::Deserialize, serde::Serialize, schemars::JsonSchema,
+)]
+#[serde(deny_unknown_fields)]
+pub struct NodesSection {
+    /// `[nodes.plant]`: the remote system's CPU (sampler + VPS, receive handler for replies).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plant: Option<PlantCpuSection>,
+    /// `[nodes.controller]`: the networked controller's CPU (receive handler, (20) + (27)).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub controller: Option<ControllerCpuSection>,
+}
+
+impl NodesSection {
+    /// No node has a CPU (the section is then left out of the resolved scenario).
+    pub fn is_empty(&self) -> bool {
+        self.plant.is_none() && self.controller.is_none()
+    }
+}
+
+fn zero() -> ExecTime {
+    ExecTime::Constant(SimDuration::ZERO)
+}
+
+/// `[nodes.plant]`.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize, serde::Serialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PlantCpuSection {
+    /// Scheduling policy (default `fixed_priority`, preemptive).
+    #[serde(default)]
+    pub scheduler: SchedulerConfig,
+    /// Context-switch overhead per dispatch (default 0).
+    #[serde(default)]
+    pub context_switch: SimDuration,
+    /// The plant's local clock; its sampling timers fire by it (default ideal).
+    #[serde(default)]
+    pub clock: ClockConfig,
+    /// The `sampler` task, released at each sampling instant chosen by Γ_d or FSP.
+    #[serde(default)]
+    pub sampler: SamplerTask,
+    /// The receive interrupt handler `net_rx` (absent: replies reach the software on delivery).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(with = "ExecTime")]
+    pub net_rx: Option<ExecTime>,
+    /// Background tasks (their segments' `action` is ignored).
+    #[serde(default)]
+    pub background: Vec<TaskConfig>,
+}
+
+/// `[nodes.controller]`.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize, serde::Serialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerCpuSection {
+    /// Scheduling policy (default `fixed_priority`, preemptive).
+    #[serde(default)]
+    pub scheduler: SchedulerConfig,
+    /// Context-switch overhead per dispatch (default 0).
+    #[serde(default)]
+    pub context_switch: SimDuration,
+    /// The controller's local clock (default ideal).
+    #[serde(default)]
+    pub clock: ClockConfig,
+    /// The `controller` task, released when a fresh sample reaches the software.
+    #[serde(default)]
+    pub controller: ControllerTask,
+    /// The receive interrupt handler `net_rx` (absent: samples reach the software on delivery).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(with = "ExecTime")]
+    pub net_rx: Option<ExecTime>,
+    /// Background tasks (their segments' `action` is ignored).
+    #[serde(default)]
+    pub background: Vec<TaskConfig>,
+}
+
+/// The plant's loop task: segment 1 ends with "read sensor + VPS (25)", segment 2 with "send".
+#[derive(Debug, Clone, PartialEq, serde::Deserialize, serde::Serialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SamplerTask {
+    /// Priority under `fixed_priority` (lower number = higher; default 0, the highest).
+    #[serde(default)]
+    pub priority: u32,
+    /// Relative deadline (default none).
+    #[serde(default)]
+    pub deadline: Option<SimDuration>,
+    /// Overrun policy (default `let_run`).
+    #[serde(default)]
+    pub overrun: OverrunPolicy,
+    /// Execution time of the read segment (default 0).
+    #[serde(default = "zero")]
+    pub read: ExecTime,
+    /// Execution time of the send segment (default 0).
+    #[serde(default = "zero")]
+    pub send: ExecTime,
+}
+
+impl Default for SamplerTask {
+    fn default() -> Self {
+        SamplerTask {
+            priority: 0,
+            deadline: None,
+            overrun: OverrunPolicy::LetRun,
+            read: zero(),
+            send: zero(),
+        }
+    }
+}
+
+/// The controller's loop task: segment 1 ends with "compute (20) + (27)", segment 2 with "send".
+#[derive(Debug, Clone, PartialEq, serde::Deserialize, serde::Serialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerTask {
+    /// Priority under `fixed_priority` (lower number = higher; default 0, the highest).
+    #[serde(default)]
+    pub priority: u32,
+    /// Relative deadline (default none).
+    #[serde(default)]
+    pub deadline: Option<SimDuration>,
+    /// Overrun policy (default `let_run`).
+    #[serde(default)]
+    pub overrun: OverrunPolicy,
+    /// Execution time of the compute segment (default 0).
+    #[serde(default = "zero")]
+    pub compute: ExecTime,
+    /// Execution time of the send segment (default 0).
+    #[serde(default = "zero")]
+    pub send: ExecTime,
+}
+
+impl Default for ControllerTask {
+    fn default() -> Self {
+        ControllerTask {
+            priority: 0,
+            deadline: None,
+            overrun: OverrunPolicy::LetRun,
+            compute: zero(),
+            send: zero(),
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn kernel_config(
+    node: &str,
+    scheduler: SchedulerConfig,
+    context_switch: SimDuration,
+    clock: ClockConfig,
+    loop_task: &str,
+    (priority, deadline, overrun): (u32, Option<SimDuration>, OverrunPolicy),
+    segments: [(ExecTime, u32); 2],
+    net_rx: &Option<ExecTime>,
+    background: &[TaskConfig],
+) -> NodeKernelConfig {
+    let mut tasks = vec![TaskConfig {
+        name: loop_task.to_string(),
+        period: None,
+        offset: SimDuration::ZERO,
+        deadline,
+        priority: Some(priority),
+        segments: segments
+            .into_iter()
+            .map(|(exec, action)| SegmentConfig { exec, action })
+            .collect(),
+        overrun,
+    }];
+    tasks.extend(background.iter().cloned().map(|mut t| {
+        for s in &mut t.segments {
+            s.action = 0;
+        }
+        t
+    }));
+    NodeKernelConfig {
+        name: node.to_string(),
+        scheduler,
+        context_switch,
+        clock,
+        tasks,
+        interrupts: net_rx
+            .iter()
+            .map(|e| InterruptConfig {
+                name: "net_rx".into(),
+                exec: e.clone(),
+                action: 0,
+            })
+            .collect(),
+    }
+}
+
+impl PlantCpuSection {
+    /// The node-kernel configuration: task 0 `sampler` (segments [`ACTION_READ`],
+    /// [`ACTION_SEND`]), then the background tasks; handler 0 `net_rx` if given.
+    pub fn kernel_config(&self, node: &str) -> NodeKernelConfig {
+        let t = &self.sampler;
+        kernel_config(
+            node,
+            self.scheduler,
+            self.context_switch,
+            self.clock,
+            "sampler",
+            (t.priority, t.deadline, t.overrun),
+            [(t.read.clone(), ACTION_READ), (t.send.clone(), ACTION_SEND)],
+            &self.net_rx,
+            &self.background,
+        )
+    }
+}
+
+impl ControllerCpuSection {
+    /// The node-kernel configuration: task 0 `controller` (segments [`ACTION_COMPUTE`],
+    /// [`ACTION_SEND`]), then the background tasks; handler 0 `net_rx` if given.
+    pub fn kernel_config(&self, node: &str) -> NodeKernelConfig {
+        let t = &self.controller;
+        kernel_config(
+            node,
+            self.scheduler,
+            self.context_switch,
+            self.clock,
+            "controller",
+            (t.priority, t.deadline, t.overrun),
+            [
+                (t.compute.clone(), ACTION_COMPUTE),
+                (t.send.clone(), ACTION_SEND),
+            ],
+            &self.net_rx,
+            &self.background,
+        )
+    }
+}
+
+/// The kernel configurations of the nodes that have a table: `(plant, controller)`.
+pub fn configs(s: &NodesSection) -> (Option<NodeKernelConfig>, Option<NodeKernelConfig>) {
+    (
+        s.plant.as_ref().map(|p| p.kernel_config("plant")),
+        s.controller.as_ref().map(|c| c.kernel_config("controller")),
+    )
+}
+
+/// Validates every table by building its kernel (errors located at `nodes.<node>`).
+pub fn check(l: &Loaded, s: &NodesSection) -> Result<(), ScenarioError> {
+    let (p, c) = configs(s);
+    let streams = StreamFactory::new(0, 0);
+    for (key, cfg) in [("nodes.plant", p), ("nodes.controller", c)] {
+        if let Some(cfg) = cfg {
+            NodeKernel::new(&cfg, &streams)
+                .map_err(|e| l.source().error_key(key, e.to_string()))?;
+        }
+    }
+    Ok(())
+}
+
+/// Builds the CPUs of the nodes that have a table.
+pub fn build(
+    s: &NodesSection,
+    streams: &StreamFactory,
+) -> Result<(Option<NodeCpu>, Option<NodeCpu>), String> {
+    let (p, c) = configs(s);
+    let make = |cfg: Option<NodeKernelConfig>| -> Result<Option<NodeCpu>, String> {
+        cfg.map(|cfg| {
+            NodeKernel::new(&cfg, streams)
+                .map(NodeCpu::new)
+                .map_err(|e| format!("nodes.{}: {e}", cfg.name))
+        })
+        .transpose()
+    };
+    Ok((make(p)?, make(c)?))
+}
