@@ -220,3 +220,22 @@ send = { constant = "10 us" }
         ]
     );
 }
+
+/// The CLI draws one Gantt chart per node kernel next to its schedule trace.
+#[test]
+fn the_run_directory_has_a_schedule_plot_per_node() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    crate::scenarios::kairos()
+        .args(["run", "--quiet", "--out"])
+        .arg(&out)
+        .arg(scenario_path("pbasc_nodes"))
+        .assert()
+        .success();
+    for node in ["plant", "controller"] {
+        assert!(out.join(format!("schedule_{node}.csv")).exists());
+        let svg = std::fs::read_to_string(out.join(format!("schedule_{node}.svg"))).unwrap();
+        assert!(svg.contains("<rect"), "{node}: no bars drawn");
+        assert!(svg.contains(&format!("Schedule of node {node}")));
+    }
+}

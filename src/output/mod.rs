@@ -8,6 +8,7 @@
 
 pub mod plot;
 pub mod plot_kinds;
+pub mod plot_schedule;
 pub mod plot_sweep;
 
 use std::fmt::Write as _;

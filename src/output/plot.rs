@@ -15,7 +15,7 @@ use plotters::prelude::*;
 static FONT: &[u8] = include_bytes!("DejaVuSans.ttf");
 static REGISTER: Once = Once::new();
 
-fn register_font() {
+pub(crate) fn register_font() {
     REGISTER.call_once(|| {
         // Errors here only mean text is missing from plots; drawing goes on.
         let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
@@ -298,5 +298,6 @@ pub fn draw_run(dir: &Path, fmt: Format) -> Result<Vec<String>, String> {
         }
     }
     written.extend(super::plot_kinds::draw_network(dir, fmt, &summary)?);
+    written.extend(super::plot_schedule::draw_schedules(dir, fmt)?);
     Ok(written)
 }
