@@ -209,8 +209,8 @@ impl NodeCpu {
                 "{},{},{},{},",
                 r.at.as_nanos(),
                 fmt_time_s(r.at),
-                node,
-                name
+                csv_field(node),
+                csv_field(name)
             );
             if let Some(j) = r.job {
                 let _ = write!(s, "{j}");
@@ -254,5 +254,14 @@ impl NodeCpu {
             "clock": { "offset_ns": c.offset_ns(), "drift_ppb": c.drift_ppb() },
             "tasks": tasks,
         })
+    }
+}
+
+/// A name as a CSV field (RFC 4180 quoting when it holds a comma, quote or line break).
+fn csv_field(s: &str) -> std::borrow::Cow<'_, str> {
+    if s.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", s.replace('"', "\"\"")).into()
+    } else {
+        s.into()
     }
 }
