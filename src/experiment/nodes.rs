@@ -11,8 +11,8 @@
 use crate::component::cpu::NodeCpu;
 use crate::component::pbasc::{ACTION_COMPUTE, ACTION_READ, ACTION_SEND};
 use crate::node::{
-    ClockConfig, ExecTime, InterruptConfig, NodeKernel, NodeKernelConfig, OverrunPolicy,
-    SchedulerConfig, SegmentConfig, TaskConfig,
+    ClockConfig, ExecTime, InterruptConfig, NodeConfigError, NodeKernel, NodeKernelConfig,
+    OverrunPolicy, SchedulerConfig, SegmentConfig, TaskConfig,
 };
 use crate::rng::StreamFactory;
 use crate::scenario::{Loaded, ScenarioError};
@@ -255,14 +255,26 @@ pub fn configs(s: &NodesSection) -> (Option<NodeKernelConfig>, Option<NodeKernel
     )
 }
 
-/// Validates every table by building its kernel (errors located at `nodes.<node>`).
+/// Validates every table by building its kernel; errors are located at the key they are about
+/// (`nodes.<node>.<loop task>`, `nodes.<node>.background.<i>`, `.net_rx`, `.clock`).
 pub fn check(l: &Loaded, s: &NodesSection) -> Result<(), ScenarioError> {
     let (p, c) = configs(s);
     let streams = StreamFactory::new(0, 0);
-    for (key, cfg) in [("nodes.plant", p), ("nodes.controller", c)] {
-        if let Some(cfg) = cfg {
-            NodeKernel::new(&cfg, &streams)
-                .map_err(|e| l.source().error_key(key, e.to_string()))?;
+    for (node, loop_task, cfg) in [("plant", "sampler", p), ("controller", "controller", c)] {
+        let Some(cfg) = cfg else { continue };
+        if let Err(e) = NodeKernel::new(&cfg, &streams) {
+            let task_key = |name: &str| match cfg.tasks.iter().rposition(|t| t.name == name) {
+                Some(0) | None => format!("nodes.{node}.{loop_task}"),
+                Some(i) => format!("nodes.{node}.background.{}", i - 1),
+            };
+            let key = match &e {
+                NodeConfigError::Clock => format!("nodes.{node}.clock"),
+                NodeConfigError::DuplicateName(n) | NodeConfigError::Task { task: n, .. } => {
+                    task_key(n)
+                }
+                NodeConfigError::Handler { .. } => format!("nodes.{node}.net_rx"),
+            };
+            return Err(l.source().error_key(&key, e.to_string()));
         }
     }
     Ok(())
