@@ -1,5 +1,6 @@
 //! One integration-test binary (links once). Each module tests one area.
 mod bad_scenarios;
+mod control_timing;
 mod dynamics;
 mod kernel;
 mod mutation;
@@ -9,6 +10,7 @@ mod ode;
 mod paper;
 mod pbasc;
 mod pbasc_loop;
+mod pbasc_nodes;
 pub mod scenarios;
 mod schema;
 mod sweeps;
