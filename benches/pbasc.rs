@@ -33,6 +33,7 @@ fn bench(c: &mut Criterion) {
         "fsp_nominal",
         "pbasc_delay",
         "pbasc_loss",
+        "pbasc_nodes",
     ] {
         let path = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("scenarios")

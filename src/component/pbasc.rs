@@ -743,6 +743,7 @@ impl PlantNode {
                 ..
             } => match action_tag {
                 ACTION_READ => {
+                    ctx.world().advance(now)?;
                     let p = self.read_sample(ctx)?;
                     let local = self.jobs.get(&job).map_or(0, |j| j.release_local);
                     self.plan_sample(ctx, local + p.weight.as_nanos() as i128);
@@ -792,6 +793,7 @@ impl PlantNode {
                 handler: NET_RX, ..
             } => {
                 if let Some(id) = self.rx.pop_front() {
+                    ctx.world().advance(now)?;
                     self.apply_reply(ctx, id);
                 }
             }
@@ -854,7 +856,11 @@ impl Component<Msg, PbascWorld> for PlantNode {
     fn handle(&mut self, msg: Msg, ctx: &mut Context<'_, Msg, PbascWorld>) -> HandlerResult {
         let now = ctx.now();
         let w = ctx.world();
-        w.advance(now)?;
+        // A CPU timer changes the plant only through an action, which advances it first
+        // (`on_cpu_event`); not cutting the ODE at every scheduling event keeps it cheap.
+        if msg != Msg::Timer(TIMER_CPU) || w.plant_cpu.is_none() {
+            w.advance(now)?;
+        }
         let known_reply = |id: &PacketId| w.reply_payloads.contains_key(id);
         let known = match msg {
             Msg::Net(NetEvent::Delivered { id, .. }) => known_reply(&id),
