@@ -27,13 +27,14 @@ fn run_once(path: &Path, dir: Option<&Path>) {
     std::hint::black_box(r.summary);
 }
 
-const SCENARIOS: [&str; 6] = [
+const SCENARIOS: [&str; 7] = [
     "pbasc_ideal",
     "fsp_ideal",
     "pbasc_nominal",
     "fsp_nominal",
     "pbasc_delay",
     "pbasc_loss",
+    "pbasc_nodes",
 ];
 
 fn bench(c: &mut Criterion) {
