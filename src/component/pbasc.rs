@@ -753,22 +753,8 @@ impl PlantNode {
     /// Processes everything the CPU reports at now, then schedules the next sampling instant
     /// and re-arms the CPU timer.
     fn run_cpu(&mut self, ctx: &mut Context<'_, Msg, PbascWorld>) -> HandlerResult {
-        let now = ctx.now();
-        loop {
-            let Some(cpu) = ctx.world().plant_cpu.as_mut() else {
-                return Ok(());
-            };
-            let evs = cpu.take_events(now);
-            if evs.is_empty() {
-                cpu.recycle(evs);
-                break;
-            }
-            for ev in &evs {
-                self.on_cpu_event(*ev, ctx)?;
-            }
-            if let Some(cpu) = ctx.world().plant_cpu.as_mut() {
-                cpu.recycle(evs);
-            }
+        if !drain_cpu(self, ctx, |w| &mut w.plant_cpu, Self::on_cpu_event)? {
+            return Ok(());
         }
         if let Some((t, local)) = self.next_sample.take() {
             ctx.schedule_at(t, ctx.me(), Msg::Timer(TIMER_SAMPLE))?;
@@ -1031,22 +1017,8 @@ impl ControllerNode {
     }
 
     fn run_cpu(&mut self, ctx: &mut Context<'_, Msg, PbascWorld>) -> HandlerResult {
-        let now = ctx.now();
-        loop {
-            let Some(cpu) = ctx.world().controller_cpu.as_mut() else {
-                return Ok(());
-            };
-            let evs = cpu.take_events(now);
-            if evs.is_empty() {
-                cpu.recycle(evs);
-                break;
-            }
-            for ev in &evs {
-                self.on_cpu_event(*ev, ctx)?;
-            }
-            if let Some(cpu) = ctx.world().controller_cpu.as_mut() {
-                cpu.recycle(evs);
-            }
+        if !drain_cpu(self, ctx, |w| &mut w.controller_cpu, Self::on_cpu_event)? {
+            return Ok(());
         }
         rearm_cpu(ctx, |w| &mut w.controller_cpu)
     }
@@ -1088,6 +1060,33 @@ impl Component<Msg, PbascWorld> for ControllerNode {
             Msg::NetPoll => return Ok(()),
         }
         self.run_cpu(ctx)
+    }
+}
+
+/// Hands the calling node every event its CPU reports at now, until there are none (handling
+/// one may make more due at the same instant). `Ok(false)` if the node has no CPU.
+fn drain_cpu<N>(
+    node: &mut N,
+    ctx: &mut Context<'_, Msg, PbascWorld>,
+    cpu: fn(&mut PbascWorld) -> &mut Option<NodeCpu>,
+    on_event: fn(&mut N, NodeEvent, &mut Context<'_, Msg, PbascWorld>) -> HandlerResult,
+) -> Result<bool, Box<dyn std::error::Error + Send + Sync>> {
+    let now = ctx.now();
+    loop {
+        let Some(c) = cpu(ctx.world()).as_mut() else {
+            return Ok(false);
+        };
+        let evs = c.take_events(now);
+        if evs.is_empty() {
+            c.recycle(evs);
+            return Ok(true);
+        }
+        for ev in &evs {
+            on_event(node, *ev, ctx)?;
+        }
+        if let Some(c) = cpu(ctx.world()).as_mut() {
+            c.recycle(evs);
+        }
     }
 }
 
