@@ -8,7 +8,7 @@
 //! Söderlind, BIT 28 (1988), as used in Hairer's `dopri5.f` (HNW II, section IV.2). Constant
 //! names and default values follow `dopri5.f`. See `docs/ode.md`.
 
-use super::{OdeError, OdeSystem, SegmentStats, Workspace, all_finite, eval};
+use super::{OdeError, OdeSystem, SegmentStats, StepParams, Workspace, all_finite, eval};
 use nalgebra::DVector;
 
 pub(crate) const C2: f64 = 1.0 / 5.0;
@@ -105,16 +105,9 @@ pub(crate) fn next_step(
     })
 }
 
-pub(super) struct Params {
-    pub rtol: f64,
-    pub atol: f64,
-    pub h_max_s: f64,
-    pub h_init_s: Option<f64>,
-}
-
 /// Scaled RMS norm of the error estimate (HNW I, section II.4):
 /// sqrt(1/n Σ (err_i / (atol + rtol max(|x_i|, |x_new_i|)))^2).
-fn error_norm(p: &Params, h: f64, x: &[f64], y_new: &[f64], k: &[DVector<f64>; 7]) -> f64 {
+fn error_norm(p: &StepParams, h: f64, x: &[f64], y_new: &[f64], k: &[DVector<f64>; 7]) -> f64 {
     let [k1, _, k3, k4, k5, k6, k7] = k;
     let mut sum = 0.0;
     for i in 0..x.len() {
@@ -129,7 +122,7 @@ fn error_norm(p: &Params, h: f64, x: &[f64], y_new: &[f64], k: &[DVector<f64>; 7
 /// dopri5.f, order 5). `k1` holds f(t0, x0); uses `y_stage` and `k2` as scratch; 1 rhs call.
 fn initial_step<S: OdeSystem>(
     sys: &S,
-    p: &Params,
+    p: &StepParams,
     ws: &mut Workspace,
     t0: f64,
     x: &DVector<f64>,
@@ -174,7 +167,7 @@ fn initial_step<S: OdeSystem>(
 #[allow(clippy::too_many_arguments)]
 pub(super) fn integrate<S: OdeSystem>(
     sys: &S,
-    p: &Params,
+    p: &StepParams,
     ws: &mut Workspace,
     t0: f64,
     t1: f64,

@@ -425,12 +425,7 @@ pub fn integrate_segment<S: OdeSystem>(
             h_max,
             h_init,
         } => {
-            let p = dopri5::Params {
-                rtol: *rtol,
-                atol: *atol,
-                h_max_s: h_max.map_or(f64::INFINITY, |d| d.as_secs_f64()),
-                h_init_s: h_init.map(|d| d.as_secs_f64()),
-            };
+            let p = StepParams::new(*rtol, *atol, *h_max, *h_init);
             dopri5::integrate(sys, &p, ws, t0, t1, x, samples, observer)
         }
         Method::Rosenbrock {
@@ -439,13 +434,27 @@ pub fn integrate_segment<S: OdeSystem>(
             h_max,
             h_init,
         } => {
-            let p = rosenbrock::Params {
-                rtol: *rtol,
-                atol: *atol,
-                h_max_s: h_max.map_or(f64::INFINITY, |d| d.as_secs_f64()),
-                h_init_s: h_init.map(|d| d.as_secs_f64()),
-            };
+            let p = StepParams::new(*rtol, *atol, *h_max, *h_init);
             rosenbrock::integrate(sys, &p, ws, t0, t1, x, samples, observer)
+        }
+    }
+}
+
+/// Step-size control parameters of the adaptive methods, in seconds.
+pub(crate) struct StepParams {
+    pub rtol: f64,
+    pub atol: f64,
+    pub h_max_s: f64,
+    pub h_init_s: Option<f64>,
+}
+
+impl StepParams {
+    fn new(rtol: f64, atol: f64, h_max: Option<SimDuration>, h_init: Option<SimDuration>) -> Self {
+        StepParams {
+            rtol,
+            atol,
+            h_max_s: h_max.map_or(f64::INFINITY, |d| d.as_secs_f64()),
+            h_init_s: h_init.map(|d| d.as_secs_f64()),
         }
     }
 }

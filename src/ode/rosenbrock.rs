@@ -22,7 +22,7 @@
 // The coefficients are written with the digits published in [RA05], verbatim.
 #![allow(clippy::excessive_precision)]
 
-use super::{OdeError, OdeSystem, SegmentStats, Workspace, all_finite, eval};
+use super::{OdeError, OdeSystem, SegmentStats, StepParams, Workspace, all_finite, eval};
 use nalgebra::{DMatrix, DVector, Dyn, LU};
 
 /// Number of stages.
@@ -202,13 +202,6 @@ impl RosWork {
     }
 }
 
-pub(super) struct Params {
-    pub rtol: f64,
-    pub atol: f64,
-    pub h_max_s: f64,
-    pub h_init_s: Option<f64>,
-}
-
 /// Forward-difference Jacobian (its `coupled_dim` leading columns) and time derivative at
 /// (t, x), with f0 = f(t, x) in `ws.k[0]` (k + 1 rhs calls). Increments
 /// δ_j = sqrt(ε) max(|x_j|, 1) and δ_t = sqrt(ε) max(|t|, 1) (the scaling of HW II's
@@ -280,7 +273,13 @@ fn factorise(rw: &mut RosWork, h: f64) {
 }
 
 /// Scaled RMS norm as in Dopri5 (HNW I, section II.4).
-fn error_norm(p: &Params, x: &[f64], y_new: &[f64], u: &[DVector<f64>], m_err: &[f64; S]) -> f64 {
+fn error_norm(
+    p: &StepParams,
+    x: &[f64],
+    y_new: &[f64],
+    u: &[DVector<f64>],
+    m_err: &[f64; S],
+) -> f64 {
     let mut sum = 0.0;
     for i in 0..x.len() {
         let e: f64 = (0..S).map(|s| m_err[s] * u[s][i]).sum();
@@ -303,7 +302,7 @@ enum Trial {
 #[allow(clippy::too_many_arguments)]
 fn try_step<S: OdeSystem>(
     sys: &S,
-    p: &Params,
+    p: &StepParams,
     co: &Coeffs,
     ws: &mut Workspace,
     t: f64,
@@ -364,7 +363,7 @@ fn try_step<S: OdeSystem>(
 #[allow(clippy::too_many_arguments)]
 pub(super) fn integrate<S: OdeSystem>(
     sys: &S,
-    p: &Params,
+    p: &StepParams,
     ws: &mut Workspace,
     t0: f64,
     t1: f64,
@@ -474,7 +473,7 @@ fn refresh_jacobian<S: OdeSystem>(
 
 /// First step without a hint: 0.01 ‖x‖/‖f‖ in the scaled norm (the first guess of HNW I,
 /// section II.4), or 1 µs if either norm is negligible. The controller corrects it.
-fn initial_step(p: &Params, f0: &DVector<f64>, x: &DVector<f64>) -> f64 {
+fn initial_step(p: &StepParams, f0: &DVector<f64>, x: &DVector<f64>) -> f64 {
     let (mut dnf, mut dny) = (0.0, 0.0);
     for i in 0..x.len() {
         let sk = p.atol + p.rtol * x[i].abs();

@@ -137,42 +137,14 @@ pub fn fmt_time_s(t: SimTime) -> String {
 /// Appends [`fmt_time_s`]`(t)` to `buf` without allocating.
 pub fn push_time_s(buf: &mut String, t: SimTime) {
     let ns = t.as_nanos();
-    let mut int = itoa_u64(ns / 1_000_000_000);
-    buf.push_str(int.as_str());
+    let mut digits = itoa::Buffer::new();
+    buf.push_str(digits.format(ns / 1_000_000_000));
     buf.push('.');
-    let frac = ns % 1_000_000_000;
-    int = itoa_u64(frac);
-    for _ in int.as_str().len()..9 {
+    let frac = digits.format(ns % 1_000_000_000);
+    for _ in frac.len()..9 {
         buf.push('0');
     }
-    buf.push_str(int.as_str());
-}
-
-/// Decimal digits of a u64 on the stack.
-struct Digits {
-    b: [u8; 20],
-    start: usize,
-}
-
-impl Digits {
-    fn as_str(&self) -> &str {
-        std::str::from_utf8(&self.b[self.start..]).expect("ASCII digits")
-    }
-}
-
-fn itoa_u64(mut v: u64) -> Digits {
-    let mut d = Digits {
-        b: [0; 20],
-        start: 20,
-    };
-    loop {
-        d.start -= 1;
-        d.b[d.start] = b'0' + (v % 10) as u8;
-        v /= 10;
-        if v == 0 {
-            return d;
-        }
-    }
+    buf.push_str(frac);
 }
 
 /// Formats a float for CSV: the shortest decimal that round-trips (Ryū: deterministic, with
