@@ -3,6 +3,7 @@ mod bad_scenarios;
 mod control_timing;
 mod dynamics;
 mod kernel;
+mod multi_loop;
 mod mutation;
 mod net_links;
 mod node_kernels;

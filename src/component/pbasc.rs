@@ -8,10 +8,16 @@
 //! State layout, for `n` joints: `[q (n), q' (n), ∫u_p dt (n), ∫|u_p|² dt, ∫|v_cd|² dt,
 //! ∫ sᵀz dt]`. The three quadratures restart from zero at every sampling instant.
 //!
-//! Discrete part: node 0 (`plant`) samples at the instants chosen by the policy (Γ_d (15)-(16)
-//! or FSP), forms `u_p[i]` by the VPS (25) and sends it with its sequence number `i` and its
-//! weight `T_i`; node 1 (`controller`) drops stale packets (A5), solves (20)+(27) and replies
-//! `v_c[i]`; node 0 takes replies through the A5/A6 receiver and sets the held `v_cd`.
+//! Discrete part: the plant node (node 0, `plant`) samples at the instants chosen by the
+//! policy (Γ_d (15)-(16) or FSP), forms `u_p[i]` by the VPS (25) and sends it with its sequence
+//! number `i` and its weight `T_i`; the controller node (node 1, `controller`) drops stale
+//! packets (A5), solves (20)+(27) and replies `v_c[i]`; the plant node takes replies through
+//! the A5/A6 receiver and sets the held `v_cd`.
+//!
+//! A world holds one or more loops ([`LoopState`], addressed by [`LoopAddress`]) on one
+//! network (`[loops]`, `docs/multi-loop.md`): each plant node belongs to one loop; a controller
+//! node serves one loop or, shared, several. Loops interact only through the network and a
+//! shared controller's CPU.
 //!
 //! Packet encodings (their sizes are what the network carries): sample = sequence number
 //! (u32) + timestamp (u64 ns) + weight `T_i` (u64 ns) + `n` f64 = `20 + 8n` bytes; reply =
@@ -34,13 +40,13 @@ use crate::control::trigger::SamplingPolicy;
 use crate::control::vps;
 use crate::dynamics::{Chain, Workspace, cholesky_solve_in_place};
 use crate::kernel::{Component, Context, HandlerResult};
-use crate::net::{Destination, NetEvent, PacketId, SendRequest};
+use crate::net::{Destination, FlowId, NetEvent, NodeId, PacketId, SendRequest};
 use crate::node::{HandlerId, JobId, NodeEvent, TaskId};
 use crate::ode::{OdeSystem, Segmented};
 use crate::output::Trace;
 use crate::time::{SimDuration, SimTime};
 
-/// Node ids of the two loop endpoints on every network.
+/// Node id of the plant in a single-loop run (see [`LoopAddress::SINGLE`]).
 pub const PLANT_NODE: u32 = 0;
 /// Node id of the networked controller.
 pub const CONTROLLER_NODE: u32 = 1;
@@ -286,26 +292,27 @@ pub struct LoopCounters {
 }
 
 struct SamplePacket {
+    /// The loop it belongs to.
+    lp: usize,
     seq: u64,
     u_p: DVector<f64>,
     weight: SimDuration,
 }
 
 struct ReplyPacket {
+    lp: usize,
     seq: u64,
     v_c: DVector<f64>,
 }
 
-/// The shared state of a PBASC run.
-pub struct PbascWorld {
+/// The state of one control loop (one remote system and what its two ends know of it).
+pub struct LoopState {
     /// The continuous part.
     pub plant: Segmented<ArmLoop>,
     /// References for the outputs.
     pub reference: Reference,
-    /// `trace.csv`.
+    /// `trace.csv` of this loop.
     pub trace: Trace,
-    /// The network.
-    pub host: NetHost,
     /// A5/A6 at the plant.
     pub receiver: PlantReceiver,
     /// Energy monitors (22)-(24).
@@ -324,8 +331,17 @@ pub struct PbascWorld {
     pub last_sample: SimTime,
     /// The plant node's CPU (`None`: the paper's instantaneous node).
     pub plant_cpu: Option<NodeCpu>,
-    /// The controller node's CPU (`None`: the paper's instantaneous node).
-    pub controller_cpu: Option<NodeCpu>,
+}
+
+/// The shared state of a PBASC run: one or more loops ([`LoopState`]) on one network.
+pub struct PbascWorld {
+    /// The loops, by loop index (0-based).
+    pub loops: Vec<LoopState>,
+    /// The network.
+    pub host: NetHost,
+    /// The controller nodes' CPUs, by controller index (`None`: the paper's instantaneous
+    /// node). A controller serving several plants has one CPU for all of them.
+    pub controller_cpus: Vec<Option<NodeCpu>>,
     sample_payloads: BTreeMap<PacketId, SamplePacket>,
     reply_payloads: BTreeMap<PacketId, ReplyPacket>,
 }
@@ -350,21 +366,19 @@ pub fn trace_columns(n: usize) -> Vec<String> {
     c
 }
 
-impl PbascWorld {
-    /// A world; `plant` starts at t = 0.
+impl LoopState {
+    /// A loop; `plant` starts at t = 0.
     pub fn new(
         plant: Segmented<ArmLoop>,
         reference: Reference,
-        host: NetHost,
         receiver: PlantReceiver,
         energy: EnergyMonitor,
     ) -> Self {
         let n = plant.system().dof();
-        PbascWorld {
+        LoopState {
             plant,
             reference,
             trace: Trace::new(trace_columns(n)),
-            host,
             receiver,
             energy,
             samples: Vec::new(),
@@ -374,9 +388,6 @@ impl PbascWorld {
             current_interval: SimDuration::ZERO,
             last_sample: SimTime::ZERO,
             plant_cpu: None,
-            controller_cpu: None,
-            sample_payloads: BTreeMap::new(),
-            reply_payloads: BTreeMap::new(),
         }
     }
 
@@ -385,7 +396,7 @@ impl PbascWorld {
         let n = self.plant.system().dof();
         let interval = self.current_interval.as_secs_f64();
         let t_i = self.last_sample.as_secs_f64();
-        let PbascWorld {
+        let LoopState {
             plant,
             reference,
             trace,
@@ -427,13 +438,75 @@ impl PbascWorld {
         }
     }
 
-    /// Closes the run at `end`: final advance and energy tail.
+    /// Closes the loop's run at `end`: final advance and energy tail.
     pub fn finish(&mut self, end: SimTime) -> Result<(), crate::ode::OdeError> {
         self.advance(end)?;
         let q = self.quadratures();
         self.energy.finish(end, q);
         Ok(())
     }
+}
+
+impl PbascWorld {
+    /// A world of `loops` on `host`, with `controllers` controller nodes (CPUs set later).
+    pub fn new(loops: Vec<LoopState>, host: NetHost, controllers: usize) -> Self {
+        PbascWorld {
+            loops,
+            host,
+            controller_cpus: (0..controllers).map(|_| None).collect(),
+            sample_payloads: BTreeMap::new(),
+            reply_payloads: BTreeMap::new(),
+        }
+    }
+
+    /// Closes every loop at `end`.
+    pub fn finish(&mut self, end: SimTime) -> Result<(), crate::ode::OdeError> {
+        self.loops.iter_mut().try_for_each(|l| l.finish(end))
+    }
+}
+
+/// Where a node's CPU lives in the world.
+#[derive(Clone, Copy, Debug)]
+enum CpuSlot {
+    /// The plant node of loop `k`.
+    Plant(usize),
+    /// Controller node `c`.
+    Controller(usize),
+}
+
+impl CpuSlot {
+    fn of(self, w: &mut PbascWorld) -> &mut Option<NodeCpu> {
+        match self {
+            CpuSlot::Plant(k) => &mut w.loops[k].plant_cpu,
+            CpuSlot::Controller(c) => &mut w.controller_cpus[c],
+        }
+    }
+}
+
+/// The network addresses of one loop: its two nodes and its two flows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LoopAddress {
+    /// Loop index (0-based).
+    pub index: usize,
+    /// Node id of the plant (remote system).
+    pub plant: NodeId,
+    /// Node id of the controller that serves it.
+    pub controller: NodeId,
+    /// Flow of samples (plant -> controller).
+    pub samples_flow: FlowId,
+    /// Flow of replies (controller -> plant).
+    pub replies_flow: FlowId,
+}
+
+impl LoopAddress {
+    /// The single loop of a classic scenario: nodes 0 and 1, flows 0 and 1.
+    pub const SINGLE: LoopAddress = LoopAddress {
+        index: 0,
+        plant: PLANT_NODE,
+        controller: CONTROLLER_NODE,
+        samples_flow: FLOW_SAMPLES,
+        replies_flow: FLOW_REPLIES,
+    };
 }
 
 /// Timer tag of the plant's sampling instants.
@@ -461,7 +534,7 @@ struct SamplerJob {
     read: bool,
 }
 
-/// Node 0: sensor (sampler + VPS) and actuator (VPH) of the remote system.
+/// A plant node: sensor (sampler + VPS) and actuator (VPH) of one remote system.
 ///
 /// Without a CPU every action is instantaneous: the sample is read and sent at the sampling
 /// instant, a reply is applied on delivery. With a CPU (`docs/node-kernels.md`, "PBASC on node
@@ -472,6 +545,10 @@ struct SamplerJob {
 /// past at the read, the next job is released at once). A reply is applied when the receive
 /// handler [`NET_RX`] ends (on delivery if the CPU has none).
 pub struct PlantNode {
+    /// Its loop's addresses.
+    pub addr: LoopAddress,
+    /// Node name (diagnostics).
+    name: String,
     /// The sampling policy (Γ_d or FSP).
     pub policy: Box<dyn SamplingPolicy>,
     /// Index of the next sample.
@@ -492,10 +569,18 @@ pub struct PlantNode {
 }
 
 impl PlantNode {
-    /// The plant node; it has a CPU when the world's [`PbascWorld::plant_cpu`] is set. The
-    /// first sampling instant (`Msg::Timer(TIMER_SAMPLE)` at t = 0) is scheduled by the caller.
-    pub fn new(policy: Box<dyn SamplingPolicy>, end: SimTime) -> Self {
+    /// The plant node of the loop at `addr`, named `name`; it has a CPU when that loop's
+    /// [`LoopState::plant_cpu`] is set. The first sampling instant (`Msg::Timer(TIMER_SAMPLE)`)
+    /// is scheduled by the caller.
+    pub fn new(
+        addr: LoopAddress,
+        name: impl Into<String>,
+        policy: Box<dyn SamplingPolicy>,
+        end: SimTime,
+    ) -> Self {
         PlantNode {
+            addr,
+            name: name.into(),
             policy,
             i: 0,
             t_prev: SimDuration::ZERO,
@@ -515,7 +600,8 @@ impl PlantNode {
     ) -> Result<SamplePacket, Box<dyn std::error::Error + Send + Sync>> {
         let now = ctx.now();
         let i = self.i;
-        let w = ctx.world();
+        let lp = self.addr.index;
+        let w = &mut ctx.world().loops[lp];
         let n = w.plant.system().dof();
         let x = w.plant.state().clone();
         let q = DVector::from_column_slice(&x.as_slice()[..n]);
@@ -570,6 +656,7 @@ impl PlantNode {
         self.t_prev = t_i;
         self.i += 1;
         Ok(SamplePacket {
+            lp,
             seq: i,
             u_p,
             weight: t_i,
@@ -583,19 +670,20 @@ impl PlantNode {
         p: SamplePacket,
     ) -> HandlerResult {
         let now = ctx.now();
+        let a = self.addr;
         let w = ctx.world();
-        let n = w.plant.system().dof();
+        let n = w.loops[a.index].plant.system().dof();
         let id = w.host.send(
             now,
             SendRequest {
-                src: PLANT_NODE,
-                dst: Destination::Node(CONTROLLER_NODE),
-                flow: FLOW_SAMPLES,
+                src: a.plant,
+                dst: Destination::Node(a.controller),
+                flow: a.samples_flow,
                 bytes: sample_bytes(n),
             },
         );
         w.sample_payloads.insert(id, p);
-        w.counters.samples_sent += 1;
+        w.loops[a.index].counters.samples_sent += 1;
         arm(ctx)
     }
 
@@ -606,6 +694,7 @@ impl PlantNode {
         let Some(p) = w.reply_payloads.remove(&id) else {
             return;
         };
+        let w = &mut w.loops[p.lp];
         w.counters.replies_received += 1;
         let outcome = w.receiver.on_reply(p.seq, &p.v_c, now);
         if outcome.applies_now() {
@@ -617,15 +706,15 @@ impl PlantNode {
 
     fn sample_dropped(ctx: &mut Context<'_, Msg, PbascWorld>, id: PacketId) {
         let w = ctx.world();
-        if w.sample_payloads.remove(&id).is_some() {
-            w.counters.samples_lost += 1;
+        if let Some(p) = w.sample_payloads.remove(&id) {
+            w.loops[p.lp].counters.samples_lost += 1;
         }
     }
 
     /// Plans the sampling instant at local instant `local` (not before now, only inside the run).
     fn plan_sample(&mut self, ctx: &mut Context<'_, Msg, PbascWorld>, local: i128) {
         let now = ctx.now();
-        let Some(cpu) = &ctx.world().plant_cpu else {
+        let Some(cpu) = &ctx.world().loops[self.addr.index].plant_cpu else {
             return;
         };
         let Some(t) = cpu.kernel.clock().sim_at(local) else {
@@ -691,7 +780,7 @@ impl PlantNode {
                 ..
             } => match action_tag {
                 ACTION_READ => {
-                    ctx.world().advance(now)?;
+                    ctx.world().loops[self.addr.index].advance(now)?;
                     let p = self.read_sample(ctx)?;
                     let local = self.jobs.get(&job).map_or(0, |j| j.release_local);
                     self.plan_sample(ctx, local + p.weight.as_nanos() as i128);
@@ -699,14 +788,14 @@ impl PlantNode {
                         j.sample = Some(p);
                         j.read = true;
                     }
-                    if let Some(cpu) = ctx.world().plant_cpu.as_mut() {
+                    if let Some(cpu) = ctx.world().loops[self.addr.index].plant_cpu.as_mut() {
                         cpu.mark_input(LOOP_TASK, job, now);
                     }
                 }
                 ACTION_SEND => {
                     if let Some(p) = self.jobs.get_mut(&job).and_then(|j| j.sample.take()) {
                         self.send_sample(ctx, p)?;
-                        if let Some(cpu) = ctx.world().plant_cpu.as_mut() {
+                        if let Some(cpu) = ctx.world().loops[self.addr.index].plant_cpu.as_mut() {
                             cpu.mark_output(LOOP_TASK, job, now);
                         }
                     }
@@ -719,7 +808,7 @@ impl PlantNode {
                 ..
             } => {
                 self.jobs.remove(&job);
-                if let Some(cpu) = ctx.world().plant_cpu.as_mut() {
+                if let Some(cpu) = ctx.world().loops[self.addr.index].plant_cpu.as_mut() {
                     cpu.forget(LOOP_TASK, job);
                 }
             }
@@ -728,7 +817,7 @@ impl PlantNode {
                 job,
                 ..
             } => {
-                if let Some(cpu) = ctx.world().plant_cpu.as_mut() {
+                if let Some(cpu) = ctx.world().loops[self.addr.index].plant_cpu.as_mut() {
                     cpu.forget(LOOP_TASK, job);
                 }
                 if let Some(j) = self.jobs.remove(&job)
@@ -741,7 +830,7 @@ impl PlantNode {
                 handler: NET_RX, ..
             } => {
                 if let Some(id) = self.rx.pop_front() {
-                    ctx.world().advance(now)?;
+                    ctx.world().loops[self.addr.index].advance(now)?;
                     self.apply_reply(ctx, id);
                 }
             }
@@ -753,14 +842,19 @@ impl PlantNode {
     /// Processes everything the CPU reports at now, then schedules the next sampling instant
     /// and re-arms the CPU timer.
     fn run_cpu(&mut self, ctx: &mut Context<'_, Msg, PbascWorld>) -> HandlerResult {
-        if !drain_cpu(self, ctx, |w| &mut w.plant_cpu, Self::on_cpu_event)? {
+        if !drain_cpu(
+            self,
+            ctx,
+            CpuSlot::Plant(self.addr.index),
+            Self::on_cpu_event,
+        )? {
             return Ok(());
         }
         if let Some((t, local)) = self.next_sample.take() {
             ctx.schedule_at(t, ctx.me(), Msg::Timer(TIMER_SAMPLE))?;
             self.next_local = Some(local);
         }
-        rearm_cpu(ctx, |w| &mut w.plant_cpu)
+        rearm_cpu(ctx, CpuSlot::Plant(self.addr.index))
     }
 
     /// The paper's instantaneous node.
@@ -785,22 +879,22 @@ impl PlantNode {
 
 impl Component<Msg, PbascWorld> for PlantNode {
     fn name(&self) -> &str {
-        "plant"
+        &self.name
     }
     fn handle(&mut self, msg: Msg, ctx: &mut Context<'_, Msg, PbascWorld>) -> HandlerResult {
         let now = ctx.now();
+        let lp = self.addr.index;
         let w = ctx.world();
         // A CPU timer changes the plant only through an action, which advances it first
         // (`on_cpu_event`); not cutting the ODE at every scheduling event keeps it cheap.
-        if msg != Msg::Timer(TIMER_CPU) || w.plant_cpu.is_none() {
-            w.advance(now)?;
+        if msg != Msg::Timer(TIMER_CPU) || w.loops[lp].plant_cpu.is_none() {
+            w.loops[lp].advance(now)?;
         }
-        let known_reply = |id: &PacketId| w.reply_payloads.contains_key(id);
         let known = match msg {
-            Msg::Net(NetEvent::Delivered { id, .. }) => known_reply(&id),
+            Msg::Net(NetEvent::Delivered { id, .. }) => w.reply_payloads.contains_key(&id),
             _ => false,
         };
-        let Some(cpu) = w.plant_cpu.as_mut() else {
+        let Some(cpu) = w.loops[lp].plant_cpu.as_mut() else {
             return self.handle_direct(msg, ctx);
         };
         match msg {
@@ -833,20 +927,28 @@ struct ControllerJob {
     reply: Option<ReplyPacket>,
 }
 
-/// Node 1: the networked controller H_c (27) with its scattering (20) and A5.
+/// A controller node: the networked controller H_c (27) with its scattering (20) and A5, for
+/// one plant (node 1 of a classic scenario) or several (`[loops] controller = "shared"`), each
+/// with its own H_c instance and its own A5 filter.
 ///
 /// Without a CPU a sample is filtered (A5), answered and the reply sent on delivery. With a CPU,
 /// a delivered sample first runs the receive handler [`NET_RX`] (if the CPU has one); when it
 /// ends, A5 filters the sample and a job of the `controller` task ([`LOOP_TASK`]) is released
 /// for it; (20) + (27) are computed, with `r_c` at that instant, when its [`ACTION_COMPUTE`]
-/// segment ends, and the reply leaves when its [`ACTION_SEND`] segment ends.
+/// segment ends, and the reply leaves when its [`ACTION_SEND`] segment ends. A shared controller
+/// runs one job per sample, whatever its loop, on its one CPU (first released, first served at
+/// equal priority).
 pub struct ControllerNode {
-    /// H_c.
-    pub ctrl: NetworkedController,
-    /// The bias schedule r_c(t).
+    /// Node name (diagnostics).
+    name: String,
+    /// Index of its CPU in [`PbascWorld::controller_cpus`].
+    cpu: usize,
+    /// The loops it serves: `(address, H_c, A5 filter)`, indexed through `slot`.
+    served: Vec<Served>,
+    /// `slot[loop index]`: position in `served`.
+    slot: Vec<Option<usize>>,
+    /// The bias schedule r_c(t) (the same for every loop).
     pub bias: BiasSchedule,
-    /// A5 at the controller.
-    pub filter: SeqFilter,
     /// Delivered samples waiting for the receive handler.
     rx: VecDeque<SamplePacket>,
     /// Accepted samples waiting for their job number.
@@ -854,41 +956,87 @@ pub struct ControllerNode {
     jobs: BTreeMap<JobId, ControllerJob>,
 }
 
+/// One loop served by a controller node.
+struct Served {
+    addr: LoopAddress,
+    ctrl: NetworkedController,
+    filter: SeqFilter,
+}
+
 impl ControllerNode {
-    /// The controller node; it has a CPU when the world's [`PbascWorld::controller_cpu`] is
-    /// set.
-    pub fn new(ctrl: NetworkedController, bias: BiasSchedule, filter: SeqFilter) -> Self {
+    /// Controller node `cpu` (its index in [`PbascWorld::controller_cpus`], where its CPU is
+    /// when it has one), named `name`, serving the loops `(address, H_c)` with `bias`; each
+    /// loop gets a fresh A5 filter.
+    pub fn new(
+        name: impl Into<String>,
+        cpu: usize,
+        loops: Vec<(LoopAddress, NetworkedController)>,
+        bias: BiasSchedule,
+    ) -> Self {
+        let mut slot = Vec::new();
+        let served: Vec<Served> = loops
+            .into_iter()
+            .enumerate()
+            .map(|(i, (addr, ctrl))| {
+                if slot.len() <= addr.index {
+                    slot.resize(addr.index + 1, None);
+                }
+                slot[addr.index] = Some(i);
+                Served {
+                    addr,
+                    ctrl,
+                    filter: SeqFilter::new(),
+                }
+            })
+            .collect();
         ControllerNode {
-            ctrl,
+            name: name.into(),
+            cpu,
+            served,
+            slot,
             bias,
-            filter,
             rx: VecDeque::new(),
             releasing: VecDeque::new(),
             jobs: BTreeMap::new(),
         }
     }
 
-    /// A5; `true` if the sample is fresh.
+    fn served(&mut self, lp: usize) -> Option<&mut Served> {
+        let i = self.slot.get(lp).copied().flatten()?;
+        self.served.get_mut(i)
+    }
+
+    /// A5; `true` if the sample is fresh (a sample of a loop this node does not serve is not).
     fn accept(&mut self, ctx: &mut Context<'_, Msg, PbascWorld>, p: &SamplePacket) -> bool {
-        if self.filter.accept(p.seq) {
+        let Some(sv) = self.served(p.lp) else {
+            return false;
+        };
+        if sv.filter.accept(p.seq) {
             return true;
         }
-        ctx.world().counters.samples_dropped_stale += 1;
+        ctx.world().loops[p.lp].counters.samples_dropped_stale += 1;
         false
     }
 
     /// (20) + (27) at now.
-    fn compute(&mut self, ctx: &mut Context<'_, Msg, PbascWorld>, p: &SamplePacket) -> ReplyPacket {
-        let n = self.ctrl.len();
-        let r_c = self.bias.at(ctx.now(), n);
-        let reply = self.ctrl.reply(&p.u_p, &r_c);
-        ctx.world()
+    fn compute(
+        &mut self,
+        ctx: &mut Context<'_, Msg, PbascWorld>,
+        p: &SamplePacket,
+    ) -> Option<ReplyPacket> {
+        let now = ctx.now();
+        let i = self.slot.get(p.lp).copied().flatten()?;
+        let ctrl = &self.served[i].ctrl;
+        let r_c = self.bias.at(now, ctrl.len());
+        let reply = ctrl.reply(&p.u_p, &r_c);
+        ctx.world().loops[p.lp]
             .energy
             .controller_exchange(&p.u_p, &reply, p.weight);
-        ReplyPacket {
+        Some(ReplyPacket {
+            lp: p.lp,
             seq: p.seq,
             v_c: reply.v_c,
-        }
+        })
     }
 
     fn send_reply(
@@ -897,26 +1045,29 @@ impl ControllerNode {
         r: ReplyPacket,
     ) -> HandlerResult {
         let now = ctx.now();
-        let n = self.ctrl.len();
+        let Some(sv) = self.served(r.lp) else {
+            return Ok(());
+        };
+        let (a, n) = (sv.addr, sv.ctrl.len());
         let w = ctx.world();
         let id = w.host.send(
             now,
             SendRequest {
-                src: CONTROLLER_NODE,
-                dst: Destination::Node(PLANT_NODE),
-                flow: FLOW_REPLIES,
+                src: a.controller,
+                dst: Destination::Node(a.plant),
+                flow: a.replies_flow,
                 bytes: reply_bytes(n),
             },
         );
+        w.loops[a.index].counters.replies_sent += 1;
         w.reply_payloads.insert(id, r);
-        w.counters.replies_sent += 1;
         arm(ctx)
     }
 
     fn reply_dropped(ctx: &mut Context<'_, Msg, PbascWorld>, id: PacketId) {
         let w = ctx.world();
-        if w.reply_payloads.remove(&id).is_some() {
-            w.counters.replies_lost += 1;
+        if let Some(r) = w.reply_payloads.remove(&id) {
+            w.loops[r.lp].counters.replies_lost += 1;
         }
     }
 
@@ -930,7 +1081,7 @@ impl ControllerNode {
             return Ok(());
         }
         let now = ctx.now();
-        if let Some(cpu) = ctx.world().controller_cpu.as_mut() {
+        if let Some(cpu) = ctx.world().controller_cpus[self.cpu].as_mut() {
             self.releasing.push_back(p);
             cpu.kernel.release(now, LOOP_TASK)?;
         }
@@ -964,7 +1115,7 @@ impl ControllerNode {
                             reply: None,
                         },
                     );
-                    if let Some(cpu) = ctx.world().controller_cpu.as_mut() {
+                    if let Some(cpu) = ctx.world().controller_cpus[self.cpu].as_mut() {
                         cpu.mark_input(LOOP_TASK, job, now);
                     }
                 }
@@ -982,14 +1133,14 @@ impl ControllerNode {
             } => match action_tag {
                 ACTION_COMPUTE => {
                     if let Some(mut j) = self.jobs.remove(&job) {
-                        j.reply = Some(self.compute(ctx, &j.sample));
+                        j.reply = self.compute(ctx, &j.sample);
                         self.jobs.insert(job, j);
                     }
                 }
                 ACTION_SEND => {
                     if let Some(r) = self.jobs.get_mut(&job).and_then(|j| j.reply.take()) {
                         self.send_reply(ctx, r)?;
-                        if let Some(cpu) = ctx.world().controller_cpu.as_mut() {
+                        if let Some(cpu) = ctx.world().controller_cpus[self.cpu].as_mut() {
                             cpu.mark_output(LOOP_TASK, job, now);
                         }
                     }
@@ -1007,7 +1158,7 @@ impl ControllerNode {
                 ..
             } => {
                 self.jobs.remove(&job);
-                if let Some(cpu) = ctx.world().controller_cpu.as_mut() {
+                if let Some(cpu) = ctx.world().controller_cpus[self.cpu].as_mut() {
                     cpu.forget(LOOP_TASK, job);
                 }
             }
@@ -1017,16 +1168,16 @@ impl ControllerNode {
     }
 
     fn run_cpu(&mut self, ctx: &mut Context<'_, Msg, PbascWorld>) -> HandlerResult {
-        if !drain_cpu(self, ctx, |w| &mut w.controller_cpu, Self::on_cpu_event)? {
+        if !drain_cpu(self, ctx, CpuSlot::Controller(self.cpu), Self::on_cpu_event)? {
             return Ok(());
         }
-        rearm_cpu(ctx, |w| &mut w.controller_cpu)
+        rearm_cpu(ctx, CpuSlot::Controller(self.cpu))
     }
 }
 
 impl Component<Msg, PbascWorld> for ControllerNode {
     fn name(&self) -> &str {
-        "controller"
+        &self.name
     }
     fn handle(&mut self, msg: Msg, ctx: &mut Context<'_, Msg, PbascWorld>) -> HandlerResult {
         let now = ctx.now();
@@ -1036,11 +1187,12 @@ impl Component<Msg, PbascWorld> for ControllerNode {
                 let Some(p) = w.sample_payloads.remove(&id) else {
                     return Ok(());
                 };
-                w.counters.samples_received += 1;
-                match w.controller_cpu.as_mut() {
+                w.loops[p.lp].counters.samples_received += 1;
+                match w.controller_cpus[self.cpu].as_mut() {
                     None => {
-                        if self.accept(ctx, &p) {
-                            let r = self.compute(ctx, &p);
+                        if self.accept(ctx, &p)
+                            && let Some(r) = self.compute(ctx, &p)
+                        {
                             self.send_reply(ctx, r)?;
                         }
                         return Ok(());
@@ -1053,7 +1205,7 @@ impl Component<Msg, PbascWorld> for ControllerNode {
                 }
             }
             Msg::Net(NetEvent::Dropped { id, .. }) => Self::reply_dropped(ctx, id),
-            Msg::Timer(_) => match ctx.world().controller_cpu.as_mut() {
+            Msg::Timer(_) => match ctx.world().controller_cpus[self.cpu].as_mut() {
                 Some(cpu) => cpu.timer_fired(),
                 None => return Ok(()),
             },
@@ -1068,12 +1220,12 @@ impl Component<Msg, PbascWorld> for ControllerNode {
 fn drain_cpu<N>(
     node: &mut N,
     ctx: &mut Context<'_, Msg, PbascWorld>,
-    cpu: fn(&mut PbascWorld) -> &mut Option<NodeCpu>,
+    cpu: CpuSlot,
     on_event: fn(&mut N, NodeEvent, &mut Context<'_, Msg, PbascWorld>) -> HandlerResult,
 ) -> Result<bool, Box<dyn std::error::Error + Send + Sync>> {
     let now = ctx.now();
     loop {
-        let Some(c) = cpu(ctx.world()).as_mut() else {
+        let Some(c) = cpu.of(ctx.world()).as_mut() else {
             return Ok(false);
         };
         let evs = c.take_events(now);
@@ -1084,21 +1236,18 @@ fn drain_cpu<N>(
         for ev in &evs {
             on_event(node, *ev, ctx)?;
         }
-        if let Some(c) = cpu(ctx.world()).as_mut() {
+        if let Some(c) = cpu.of(ctx.world()).as_mut() {
             c.recycle(evs);
         }
     }
 }
 
 /// Re-arms the CPU timer of the calling node (the CPU is taken out of the world for the call).
-fn rearm_cpu(
-    ctx: &mut Context<'_, Msg, PbascWorld>,
-    cpu: fn(&mut PbascWorld) -> &mut Option<NodeCpu>,
-) -> HandlerResult {
-    let Some(mut c) = cpu(ctx.world()).take() else {
+fn rearm_cpu(ctx: &mut Context<'_, Msg, PbascWorld>, cpu: CpuSlot) -> HandlerResult {
+    let Some(mut c) = cpu.of(ctx.world()).take() else {
         return Ok(());
     };
     let r = c.rearm(ctx, TIMER_CPU);
-    *cpu(ctx.world()) = Some(c);
+    *cpu.of(ctx.world()) = Some(c);
     r
 }

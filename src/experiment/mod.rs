@@ -4,6 +4,7 @@
 //! returns the resolved scenario; [`run`] runs once and returns the output files as bytes, in
 //! memory, so that the caller writes them atomically and sweeps can keep only summaries.
 
+pub mod loops;
 pub mod network;
 pub mod network_section;
 pub mod nodes;

@@ -7,6 +7,10 @@
 //! optional background tasks (periodic load that interferes). A node without a table is the
 //! paper's instantaneous node. Tables with zero execution times, an ideal clock and no
 //! background task leave every result of the run unchanged (`tests/node_kernels.rs`).
+//!
+//! With `[loops]` (`docs/multi-loop.md`) every plant node `plant.k` gets a CPU from
+//! `[nodes.plant]` and every controller node one from `[nodes.controller]`, each with the
+//! random streams of its own node name.
 
 use crate::component::cpu::NodeCpu;
 use crate::component::pbasc::{ACTION_COMPUTE, ACTION_READ, ACTION_SEND};
@@ -280,19 +284,33 @@ pub fn check(l: &Loaded, s: &NodesSection) -> Result<(), ScenarioError> {
     Ok(())
 }
 
-/// Builds the CPUs of the nodes that have a table.
-pub fn build(
+fn make(cfg: Option<NodeKernelConfig>, streams: &StreamFactory) -> Result<Option<NodeCpu>, String> {
+    cfg.map(|cfg| {
+        NodeKernel::new(&cfg, streams)
+            .map(NodeCpu::new)
+            .map_err(|e| format!("nodes.{}: {e}", cfg.name))
+    })
+    .transpose()
+}
+
+/// The CPU of a plant node named `node` (`plant.3` in a multi-loop scenario): the
+/// `[nodes.plant]` table, with the random streams of that node's name.
+pub fn build_plant(
     s: &NodesSection,
+    node: &str,
     streams: &StreamFactory,
-) -> Result<(Option<NodeCpu>, Option<NodeCpu>), String> {
-    let (p, c) = configs(s);
-    let make = |cfg: Option<NodeKernelConfig>| -> Result<Option<NodeCpu>, String> {
-        cfg.map(|cfg| {
-            NodeKernel::new(&cfg, streams)
-                .map(NodeCpu::new)
-                .map_err(|e| format!("nodes.{}: {e}", cfg.name))
-        })
-        .transpose()
-    };
-    Ok((make(p)?, make(c)?))
+) -> Result<Option<NodeCpu>, String> {
+    make(s.plant.as_ref().map(|p| p.kernel_config(node)), streams)
+}
+
+/// The CPU of a controller node named `node`: the `[nodes.controller]` table.
+pub fn build_controller(
+    s: &NodesSection,
+    node: &str,
+    streams: &StreamFactory,
+) -> Result<Option<NodeCpu>, String> {
+    make(
+        s.controller.as_ref().map(|c| c.kernel_config(node)),
+        streams,
+    )
 }

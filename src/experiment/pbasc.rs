@@ -5,17 +5,17 @@ use std::path::PathBuf;
 
 use nalgebra::DVector;
 
+use super::loops::{Layout, LoopsSection, TraceSelection, expand_network};
 use super::network_section::NetworkSection;
 use super::nodes::NodesSection;
 use super::{RunError, RunOptions, RunResult, finish_files, to_toml};
 use crate::component::pbasc::{
-    ArmLoop, CONTROLLER_NODE, ControllerNode, PLANT_NODE, PbascWorld, PlantNode, Reference,
-    TIMER_SAMPLE,
+    ArmLoop, ControllerNode, LoopState, PbascWorld, PlantNode, Reference, TIMER_SAMPLE,
 };
 use crate::component::{Msg, NetDriver, NetHost};
 use crate::control::controller::{BiasSchedule, NetworkedController};
 use crate::control::energy::{EnergyMonitor, EnergyTolerance};
-use crate::control::packet::{HoldConfig, PlantReceiver, SeqFilter};
+use crate::control::packet::{HoldConfig, PlantReceiver};
 use crate::control::scattering::Scattering;
 use crate::control::trajectory::{JointTrajectories, Trajectory};
 use crate::control::trigger::{
@@ -60,6 +60,10 @@ pub struct PbascScenario {
     /// `[nodes.plant]`, `[nodes.controller]`: node kernels (CPUs); absent: instantaneous nodes.
     #[serde(default, skip_serializing_if = "NodesSection::is_empty")]
     pub nodes: NodesSection,
+    /// `[loops]`: K copies of the loop on one network (`docs/multi-loop.md`); absent: one loop
+    /// with nodes `plant` and `controller`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub loops: Option<LoopsSection>,
     /// `[sweep]`: read by `kairos sweep`, ignored by a single run.
     #[serde(default, skip_serializing)]
     #[schemars(with = "Option<serde_json::Map<String, serde_json::Value>>")]
@@ -149,9 +153,9 @@ pub struct ControllerSection {
     pub bias: BiasSchedule,
 }
 
-/// Node names of this kind on link models, in node-id order.
+/// Node names of this kind on link models, in node-id order (without `[loops]`).
 pub fn node_names() -> Vec<String> {
-    vec!["plant".into(), "controller".into()]
+    Layout::single().names
 }
 
 /// A validated PBASC scenario with its robot loaded.
@@ -338,7 +342,11 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
             "must be a positive duration",
         )?,
     }
-    s.network.check(l, &node_names())?;
+    let layout = Layout::of(s.loops.as_ref());
+    if let Some(ls) = &s.loops {
+        super::loops::check(l, ls, s.simulation.duration, &s.network)?;
+    }
+    expand_network(&s.network, &layout).check(l, &layout.names)?;
     super::nodes::check(l, &s.nodes)?;
     Ok(Prepared {
         s,
@@ -428,111 +436,25 @@ fn policy(p: &Prepared) -> Result<(Box<dyn SamplingPolicy>, serde_json::Value), 
     }
 }
 
-/// Runs once.
-pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
-    let p = prepare(l)?;
-    let s = &p.s;
-    let n = p.chain.dof();
-    let seed = opts.seed.unwrap_or(s.simulation.seed);
-    let streams = StreamFactory::new(seed, opts.run_index);
-    let net = s.network.build(l, &node_names(), &streams)?;
-    let traj = JointTrajectories(s.trajectory.clone());
-    let y0 = traj.sample(0.0);
-    let q0 = s.plant.q0.clone().map_or(y0.pos.clone(), DVector::from_vec);
-    let qd0 = s
-        .plant
-        .qd0
-        .clone()
-        .map_or(DVector::zeros(n), DVector::from_vec);
-    let scat = Scattering::new(s.wave.b).map_err(|e| RunError::Simulation(e.to_string()))?;
-    let sys = ArmLoop::new(p.chain.clone(), traj.clone(), p.lambda.clone(), scat);
-    let mut x0 = DVector::zeros(3 * n + 3);
-    x0.rows_mut(0, n).copy_from(&q0);
-    x0.rows_mut(n, n).copy_from(&qd0);
-    let plant = Segmented::new(
-        sys,
-        x0,
-        s.simulation.integrator.clone(),
-        Some(s.simulation.log_period),
-    );
-    let reference = Reference {
-        traj,
-        bias: s.controller.bias.clone(),
-        lambda: p.lambda.clone(),
-    };
-    // Component ids: 0 network driver, 1 plant node, 2 controller node.
-    let mut endpoints = vec![None; 2];
-    endpoints[PLANT_NODE as usize] = Some(ComponentId(1));
-    endpoints[CONTROLLER_NODE as usize] = Some(ComponentId(2));
-    let host = NetHost::new(net, ComponentId(0), endpoints);
-    let mut world = PbascWorld::new(
-        plant,
-        reference,
-        host,
-        PlantReceiver::new(n, s.packets),
-        EnergyMonitor::new(n, s.energy),
-    );
-    // The error statistics come from the log grid either way; its text only if it is written.
-    world.trace.set_recording(opts.outputs);
-    let rows = s.simulation.duration.as_nanos() / s.simulation.log_period.as_nanos().max(1) + 1;
-    world.trace.reserve_rows(usize::try_from(rows).unwrap_or(0));
-    let order = opts.shuffle_ties.map_or(TieOrder::Fifo, TieOrder::Shuffled);
-    let mut k: Kernel<Msg, PbascWorld> = Kernel::new(world, order);
-    k.add(Box::new(NetDriver));
-    let (pol, policy_info) = policy(&p).map_err(RunError::Simulation)?;
-    let plant_id = k.add(Box::new(PlantNode::new(
-        pol,
-        SimTime::ZERO + s.simulation.duration,
-    )));
-    let ctrl = NetworkedController::new(s.wave.b, p.k_c.clone(), p.lambda.clone())
-        .map_err(|e| RunError::Simulation(e.to_string()))?;
-    k.add(Box::new(ControllerNode::new(
-        ctrl,
-        s.controller.bias.clone(),
-        SeqFilter::new(),
-    )));
-    let (plant_cpu, ctrl_cpu) =
-        super::nodes::build(&s.nodes, &streams).map_err(RunError::Simulation)?;
-    k.world_mut().plant_cpu = plant_cpu;
-    k.world_mut().controller_cpu = ctrl_cpu;
-    k.schedule_at(SimTime::ZERO, plant_id, Msg::Timer(TIMER_SAMPLE))
-        .map_err(|e| RunError::Simulation(e.to_string()))?;
-    let end = SimTime::ZERO + s.simulation.duration;
-    super::drive(&mut k, end, opts.progress)?;
-    let kstats = k.stats();
-    let mut w = k.into_world();
-    w.finish(end)
-        .map_err(|e| RunError::Simulation(format!("plant: {e}")))?;
-
+/// The per-loop part of `summary.json` (the top level of a single-loop run; one element of
+/// `per_loop` with `[loops]`).
+fn loop_json(w: &LoopState, joint_names: &[String]) -> serde_json::Map<String, serde_json::Value> {
+    let n = w.err_yda.len();
     let energy = w.energy.report();
     let rx = w.receiver.counters();
     let c = w.counters;
-    let names = p.chain.joint_names();
     let joints: Vec<serde_json::Value> = (0..n)
         .map(|j| {
             serde_json::json!({
                 "joint": j + 1,
-                "name": names.get(j).cloned().unwrap_or_default(),
+                "name": joint_names.get(j).cloned().unwrap_or_default(),
                 "tracking_error_vs_yda_rad": w.err_yda[j].json(),
                 "tracking_error_vs_yd_rad": w.err_yd[j].json(),
             })
         })
         .collect();
-    let intervals: Vec<f64> = w.samples.iter().map(|r| r.interval.as_secs_f64()).collect();
-    let mean_interval = if w.samples.len() > 1 {
-        // Mean spacing of the sampling instants actually used inside the run.
-        let first = w.samples.first().map(|r| r.t).unwrap_or_default();
-        let last = w.samples.last().map(|r| r.t).unwrap_or_default();
-        (last - first).as_secs_f64() / (w.samples.len() - 1) as f64
-    } else {
-        intervals.first().copied().unwrap_or(0.0)
-    };
     let ode = w.plant.stats();
-    let summary = serde_json::json!({
-        "kind": "pbasc",
-        "seed": seed,
-        "duration_s": s.simulation.duration.as_secs_f64(),
-        "sampling": policy_info,
+    let v = serde_json::json!({
         "joints": joints,
         "samples_sent": c.samples_sent,
         "samples_received": c.samples_received,
@@ -546,7 +468,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         "replies_superseded": rx.superseded,
         "null_packets": rx.null_packets,
         "held_over": rx.held_over,
-        "mean_sampling_interval_s": mean_interval,
+        "mean_sampling_interval_s": mean_interval(w),
         "energy": {
             "horizon_s": energy.horizon.as_secs_f64(),
             "intervals": energy.intervals,
@@ -562,16 +484,331 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
             "all_hold": energy.holds_22 && energy.holds_23 && energy.holds_24,
             "tolerance": { "rel": energy.tolerance.rel, "abs": energy.tolerance.abs },
         },
-        "kernel": { "events": kstats.events, "same_time_ties": kstats.same_time_ties },
         "ode": { "steps": ode.steps, "rejected_steps": ode.rejected, "rhs_evals": ode.rhs_evals },
-        "network": w.host.net.summary(end),
     });
-    // The node CPUs, in node order; nothing is added for a run without `[nodes]` tables.
-    let cpus: Vec<&crate::component::cpu::NodeCpu> = [&w.plant_cpu, &w.controller_cpu]
-        .into_iter()
+    match v {
+        serde_json::Value::Object(m) => m,
+        _ => serde_json::Map::new(),
+    }
+}
+
+/// Mean spacing of the sampling instants actually used inside the run (the first interval
+/// chosen if there was one sample).
+fn mean_interval(w: &LoopState) -> f64 {
+    match (w.samples.first(), w.samples.last()) {
+        (Some(first), Some(last)) if w.samples.len() > 1 => {
+            (last.t - first.t).as_secs_f64() / (w.samples.len() - 1) as f64
+        }
+        (Some(first), _) => first.interval.as_secs_f64(),
+        _ => 0.0,
+    }
+}
+
+fn energy_holds(w: &LoopState) -> bool {
+    let e = w.energy.report();
+    e.holds_22 && e.holds_23 && e.holds_24
+}
+
+/// Mean |y - y_da| of joint `j` over the log grid.
+fn mean_err(w: &LoopState, j: usize) -> f64 {
+    w.err_yda[j].sum_abs / w.err_yda[j].count.max(1) as f64
+}
+
+/// `samples.csv` of one loop.
+fn samples_csv(w: &LoopState) -> Vec<u8> {
+    let mut sm = String::from("seq,t_s,interval_s,e_norm_rad,s_norm_rad_per_s,up_norm,vcd_norm\n");
+    for r in &w.samples {
+        sm.push_str(&format!(
+            "{},{},{},{},{},{},{}\n",
+            r.seq,
+            fmt_time_s(r.t),
+            fmt_f64(r.interval.as_secs_f64()),
+            fmt_f64(r.e_norm),
+            fmt_f64(r.s_norm),
+            fmt_f64(r.up_norm),
+            fmt_f64(r.vcd_norm)
+        ));
+    }
+    sm.into_bytes()
+}
+
+/// `loops.csv`: one row per loop (`docs/outputs.md`).
+fn loops_csv(w: &PbascWorld, layout: &Layout) -> Vec<u8> {
+    let n = w.loops.first().map_or(0, |l| l.err_yda.len());
+    let mut out = String::from("loop,plant,controller");
+    for j in 1..=n {
+        out.push_str(&format!(
+            ",err_yda_mean_j{j}_rad,err_yda_rms_j{j}_rad,err_yda_max_j{j}_rad"
+        ));
+    }
+    out.push_str(
+        ",samples_sent,samples_received,samples_lost,replies_sent,replies_received,\
+         replies_lost,null_packets,mean_sampling_interval_s,energy_all_hold\n",
+    );
+    for (i, lp) in w.loops.iter().enumerate() {
+        let a = layout.loops[i];
+        out.push_str(&format!(
+            "{},{},{}",
+            i + 1,
+            layout.names[a.plant as usize],
+            layout.names[a.controller as usize]
+        ));
+        for e in &lp.err_yda {
+            let cnt = e.count.max(1) as f64;
+            out.push_str(&format!(
+                ",{},{},{}",
+                fmt_f64(e.sum_abs / cnt),
+                fmt_f64((e.sum_sq / cnt).sqrt()),
+                fmt_f64(e.max_abs)
+            ));
+        }
+        let c = lp.counters;
+        out.push_str(&format!(
+            ",{},{},{},{},{},{},{},{},{}\n",
+            c.samples_sent,
+            c.samples_received,
+            c.samples_lost,
+            c.replies_sent,
+            c.replies_received,
+            c.replies_lost,
+            lp.receiver.counters().null_packets,
+            fmt_f64(mean_interval(lp)),
+            energy_holds(lp)
+        ));
+    }
+    out.into_bytes()
+}
+
+/// Runs once.
+pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
+    let p = prepare(l)?;
+    let s = &p.s;
+    let n = p.chain.dof();
+    let seed = opts.seed.unwrap_or(s.simulation.seed);
+    let streams = StreamFactory::new(seed, opts.run_index);
+    let layout = Layout::of(s.loops.as_ref());
+    let net = expand_network(&s.network, &layout).build(l, &layout.names, &streams)?;
+    let all_traced = s
+        .loops
+        .as_ref()
+        .is_some_and(|ls| ls.traces == TraceSelection::All);
+    let traced = |i: usize| i == 0 || all_traced;
+    let stagger = s
+        .loops
+        .as_ref()
+        .map_or(SimDuration::ZERO, |ls| ls.start_stagger);
+    let end = SimTime::ZERO + s.simulation.duration;
+    let traj = JointTrajectories(s.trajectory.clone());
+    let y0 = traj.sample(0.0);
+    let q0 = s.plant.q0.clone().map_or(y0.pos.clone(), DVector::from_vec);
+    let qd0 = s
+        .plant
+        .qd0
+        .clone()
+        .map_or(DVector::zeros(n), DVector::from_vec);
+    let scat = Scattering::new(s.wave.b).map_err(|e| RunError::Simulation(e.to_string()))?;
+    let mut x0 = DVector::zeros(3 * n + 3);
+    x0.rows_mut(0, n).copy_from(&q0);
+    x0.rows_mut(n, n).copy_from(&qd0);
+    let rows = s.simulation.duration.as_nanos() / s.simulation.log_period.as_nanos().max(1) + 1;
+    let sim = |e: String| RunError::Simulation(e);
+    let mut loops = Vec::with_capacity(layout.loops.len());
+    for (i, plant_name) in layout.plant_names.iter().enumerate() {
+        let sys = ArmLoop::new(p.chain.clone(), traj.clone(), p.lambda.clone(), scat);
+        let plant = Segmented::new(
+            sys,
+            x0.clone(),
+            s.simulation.integrator.clone(),
+            Some(s.simulation.log_period),
+        );
+        let reference = Reference {
+            traj: traj.clone(),
+            bias: s.controller.bias.clone(),
+            lambda: p.lambda.clone(),
+        };
+        let mut lp = LoopState::new(
+            plant,
+            reference,
+            PlantReceiver::new(n, s.packets),
+            EnergyMonitor::new(n, s.energy),
+        );
+        // The error statistics come from the log grid either way; its text only if written.
+        let record = opts.outputs && traced(i);
+        lp.trace.set_recording(record);
+        if record {
+            lp.trace.reserve_rows(usize::try_from(rows).unwrap_or(0));
+        }
+        lp.plant_cpu = super::nodes::build_plant(&s.nodes, plant_name, &streams).map_err(sim)?;
+        loops.push(lp);
+    }
+    // Component ids: 0 network driver, 1..=K the plant nodes, then the controller nodes.
+    let k_loops = layout.loops.len();
+    let mut endpoints = vec![None; layout.names.len()];
+    for (i, a) in layout.loops.iter().enumerate() {
+        endpoints[a.plant as usize] = Some(ComponentId((1 + i) as u32));
+    }
+    for (c, (_, served)) in layout.controllers.iter().enumerate() {
+        let node = layout.loops[served[0]].controller;
+        endpoints[node as usize] = Some(ComponentId((1 + k_loops + c) as u32));
+    }
+    let host = NetHost::new(net, ComponentId(0), endpoints);
+    let mut world = PbascWorld::new(loops, host, layout.controllers.len());
+    for (c, (name, _)) in layout.controllers.iter().enumerate() {
+        world.controller_cpus[c] =
+            super::nodes::build_controller(&s.nodes, name, &streams).map_err(sim)?;
+    }
+    let order = opts.shuffle_ties.map_or(TieOrder::Fifo, TieOrder::Shuffled);
+    let mut k: Kernel<Msg, PbascWorld> = Kernel::new(world, order);
+    k.add(Box::new(NetDriver));
+    let mut policy_info = serde_json::Value::Null;
+    let mut plant_ids = Vec::with_capacity(k_loops);
+    for (i, a) in layout.loops.iter().enumerate() {
+        let (pol, info) = policy(&p).map_err(sim)?;
+        policy_info = info;
+        plant_ids.push(k.add(Box::new(PlantNode::new(
+            *a,
+            layout.plant_names[i].clone(),
+            pol,
+            end,
+        ))));
+    }
+    for (c, (name, served)) in layout.controllers.iter().enumerate() {
+        let mut ctrls = Vec::with_capacity(served.len());
+        for &i in served {
+            let ctrl = NetworkedController::new(s.wave.b, p.k_c.clone(), p.lambda.clone())
+                .map_err(|e| sim(e.to_string()))?;
+            ctrls.push((layout.loops[i], ctrl));
+        }
+        k.add(Box::new(ControllerNode::new(
+            name.clone(),
+            c,
+            ctrls,
+            s.controller.bias.clone(),
+        )));
+    }
+    for (i, id) in plant_ids.iter().enumerate() {
+        let first = SimDuration::from_nanos(stagger.as_nanos() * i as u64);
+        k.schedule_at(SimTime::ZERO + first, *id, Msg::Timer(TIMER_SAMPLE))
+            .map_err(|e| sim(e.to_string()))?;
+    }
+    super::drive(&mut k, end, opts.progress)?;
+    let kstats = k.stats();
+    let mut w = k.into_world();
+    w.finish(end)
+        .map_err(|e| RunError::Simulation(format!("plant: {e}")))?;
+
+    let names = p.chain.joint_names();
+    let focus = if n >= 2 { 1 } else { 0 };
+    let network = w.host.net.summary(end);
+    let mut summary = serde_json::json!({
+        "kind": "pbasc",
+        "seed": seed,
+        "duration_s": s.simulation.duration.as_secs_f64(),
+        "sampling": policy_info,
+        "kernel": { "events": kstats.events, "same_time_ties": kstats.same_time_ties },
+        "network": network,
+    });
+    let all_hold = w.loops.iter().all(energy_holds);
+    let headline = match &s.loops {
+        None => {
+            let lp = &w.loops[0];
+            if let serde_json::Value::Object(m) = &mut summary {
+                m.extend(loop_json(lp, names));
+            }
+            format!(
+                "pbasc ({}): joint {} mean |y - y_da| = {:.4} rad, {} samples sent, energy checks {}",
+                summary["sampling"]["policy"].as_str().unwrap_or("?"),
+                focus + 1,
+                mean_err(lp, focus),
+                lp.counters.samples_sent,
+                if all_hold { "hold" } else { "FAILED" }
+            )
+        }
+        Some(ls) => {
+            let errs: Vec<f64> = w.loops.iter().map(|lp| mean_err(lp, focus)).collect();
+            let (worst, worst_err) =
+                errs.iter()
+                    .copied()
+                    .enumerate()
+                    .fold(
+                        (0, f64::NEG_INFINITY),
+                        |b, (i, e)| if e > b.1 { (i, e) } else { b },
+                    );
+            let mean_over = errs.iter().sum::<f64>() / errs.len() as f64;
+            let best = errs.iter().copied().fold(f64::INFINITY, f64::min);
+            let sum = |f: fn(&LoopState) -> u64| w.loops.iter().map(f).sum::<u64>();
+            let per_loop: Vec<serde_json::Value> = w
+                .loops
+                .iter()
+                .enumerate()
+                .map(|(i, lp)| {
+                    let a = layout.loops[i];
+                    let mut m = loop_json(lp, names);
+                    m.insert("loop".into(), (i + 1).into());
+                    m.insert(
+                        "plant".into(),
+                        layout.names[a.plant as usize].clone().into(),
+                    );
+                    m.insert(
+                        "controller".into(),
+                        layout.names[a.controller as usize].clone().into(),
+                    );
+                    m.insert("plant_node_id".into(), a.plant.into());
+                    m.insert("controller_node_id".into(), a.controller.into());
+                    serde_json::Value::Object(m)
+                })
+                .collect();
+            let holding = w.loops.iter().filter(|lp| energy_holds(lp)).count();
+            summary["loops"] = serde_json::json!({
+                "count": ls.count,
+                "controller": ls.controller,
+                "start_stagger_s": ls.start_stagger.as_secs_f64(),
+                "focus_joint": focus + 1,
+                "tracking_error_vs_yda_rad": {
+                    "mean_over_loops": mean_over,
+                    "best_loop_mean": best,
+                    "worst_loop_mean": worst_err,
+                    "worst_loop": worst + 1,
+                },
+                "samples_sent": sum(|l| l.counters.samples_sent),
+                "samples_received": sum(|l| l.counters.samples_received),
+                "samples_lost": sum(|l| l.counters.samples_lost),
+                "replies_sent": sum(|l| l.counters.replies_sent),
+                "replies_received": sum(|l| l.counters.replies_received),
+                "replies_lost": sum(|l| l.counters.replies_lost),
+                "null_packets": sum(|l| l.receiver.counters().null_packets),
+                "mean_sampling_interval_s":
+                    w.loops.iter().map(mean_interval).sum::<f64>() / w.loops.len() as f64,
+                "energy_holding_loops": holding,
+            });
+            summary["per_loop"] = serde_json::Value::Array(per_loop);
+            summary["energy"] = serde_json::json!({ "all_hold": all_hold });
+            let busy = summary["network"]["total"]["channel_busy_fraction"].as_f64();
+            format!(
+                "pbasc x {} loops ({}): joint {} mean |y - y_da| = {:.4} rad over loops (worst loop {}: {:.4}), {} samples sent{}, energy checks {}",
+                ls.count,
+                summary["sampling"]["policy"].as_str().unwrap_or("?"),
+                focus + 1,
+                mean_over,
+                worst + 1,
+                worst_err,
+                summary["loops"]["samples_sent"],
+                busy.map_or(String::new(), |b| format!(
+                    ", channel busy {:.1} %",
+                    100.0 * b
+                )),
+                if all_hold { "hold" } else { "FAILED" }
+            )
+        }
+    };
+    // The node CPUs; nothing is added for a run without `[nodes]` tables.
+    let cpus: Vec<&crate::component::cpu::NodeCpu> = w
+        .loops
+        .iter()
+        .map(|lp| &lp.plant_cpu)
+        .chain(w.controller_cpus.iter())
         .flatten()
         .collect();
-    let mut summary = summary;
     if !cpus.is_empty() {
         let nodes: serde_json::Map<String, serde_json::Value> = cpus
             .iter()
@@ -579,43 +816,41 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
             .collect();
         summary["nodes"] = serde_json::Value::Object(nodes);
     }
-    let focus = if n >= 2 { 1 } else { 0 };
-    let headline = format!(
-        "pbasc ({}): joint {} mean |y - y_da| = {:.4} rad, {} samples sent, energy checks {}",
-        summary["sampling"]["policy"].as_str().unwrap_or("?"),
-        focus + 1,
-        w.err_yda[focus].sum_abs / w.err_yda[focus].count.max(1) as f64,
-        c.samples_sent,
-        if summary["energy"]["all_hold"].as_bool() == Some(true) {
-            "hold"
-        } else {
-            "FAILED"
-        }
-    );
     let resolved = to_toml(l, s)?;
     let mut files = Vec::new();
     if opts.outputs {
-        files.push((
-            "trace.csv".to_string(),
-            std::mem::take(&mut w.trace).into_bytes(),
-        ));
-        let mut sm =
-            String::from("seq,t_s,interval_s,e_norm_rad,s_norm_rad_per_s,up_norm,vcd_norm\n");
-        for r in &w.samples {
-            sm.push_str(&format!(
-                "{},{},{},{},{},{},{}\n",
-                r.seq,
-                fmt_time_s(r.t),
-                fmt_f64(r.interval.as_secs_f64()),
-                fmt_f64(r.e_norm),
-                fmt_f64(r.s_norm),
-                fmt_f64(r.up_norm),
-                fmt_f64(r.vcd_norm)
+        for (i, lp) in w.loops.iter_mut().enumerate() {
+            if !traced(i) {
+                continue;
+            }
+            let suffix = if i == 0 {
+                String::new()
+            } else {
+                format!("_loop{}", i + 1)
+            };
+            files.push((
+                format!("trace{suffix}.csv"),
+                std::mem::take(&mut lp.trace).into_bytes(),
             ));
+            files.push((format!("samples{suffix}.csv"), samples_csv(lp)));
         }
-        files.push(("samples.csv".to_string(), sm.into_bytes()));
+        if s.loops.is_some() {
+            files.push(("loops.csv".to_string(), loops_csv(&w, &layout)));
+        }
         files.extend(super::network_files(w.host.net.as_ref())?);
-        for c in &cpus {
+        let plant_cpus = w
+            .loops
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| traced(*i))
+            .filter_map(|(_, lp)| lp.plant_cpu.as_ref());
+        let ctrl_cpus = w
+            .controller_cpus
+            .iter()
+            .zip(&layout.controllers)
+            .filter(|(_, (_, served))| served.iter().any(|&i| traced(i)))
+            .filter_map(|(c, _)| c.as_ref());
+        for c in plant_cpus.chain(ctrl_cpus) {
             files.push((
                 format!("schedule_{}.csv", c.name()),
                 c.schedule_csv().into_bytes(),
