@@ -642,9 +642,22 @@ pub fn plan(opts: &SweepOptions) -> Result<Plan, SweepError> {
 
 /// Flattens the numeric leaves of a summary into dotted names (array elements by index:
 /// `network.directions.0.delay_mean_s`). The top-level `seed` is not a metric; strings,
-/// booleans and nulls are skipped.
+/// booleans and nulls are skipped. A multi-loop run (its summary has `per_loop`) contributes
+/// its aggregates only: `per_loop`, `network.nodes` and `nodes` (one entry per loop or node,
+/// thousands of metrics at K = 50, most absent at smaller K) are left out; the per-loop
+/// figures are in each run's `loops.csv`.
 pub fn flatten_metrics(summary: &Value) -> Map<String, Value> {
-    fn walk(prefix: &str, v: &Value, out: &mut Map<String, Value>) {
+    let multi = summary.get("per_loop").is_some();
+    let left_out = |path: &str| multi && matches!(path, "per_loop" | "network.nodes" | "nodes");
+    fn walk(
+        prefix: &str,
+        v: &Value,
+        out: &mut Map<String, Value>,
+        left_out: &dyn Fn(&str) -> bool,
+    ) {
+        if left_out(prefix) {
+            return;
+        }
         let join = |k: &str| {
             if prefix.is_empty() {
                 k.to_string()
@@ -661,19 +674,19 @@ pub fn flatten_metrics(summary: &Value) -> Map<String, Value> {
                     if prefix.is_empty() && k == "seed" {
                         continue;
                     }
-                    walk(&join(k), x, out);
+                    walk(&join(k), x, out, left_out);
                 }
             }
             Value::Array(a) => {
                 for (i, x) in a.iter().enumerate() {
-                    walk(&join(&i.to_string()), x, out);
+                    walk(&join(&i.to_string()), x, out, left_out);
                 }
             }
             _ => {}
         }
     }
     let mut out = Map::new();
-    walk("", summary, &mut out);
+    walk("", summary, &mut out, &left_out);
     out
 }
 
@@ -1393,6 +1406,32 @@ mod tests {
                 "network.total.delay_mean_s",
                 "x"
             ]
+        );
+    }
+
+    #[test]
+    fn a_multi_loop_run_contributes_its_aggregates_only() {
+        let s = json!({
+            "loops": { "count": 2, "samples_sent": 10 },
+            "per_loop": [ { "samples_sent": 4 }, { "samples_sent": 6 } ],
+            "network": { "nodes": [ { "attempts": 3 } ], "total": { "attempts": 3 } },
+            "nodes": { "plant.1": { "tasks": { "sampler": { "jobs": 4 } } } },
+        });
+        let m = flatten_metrics(&s);
+        let names: Vec<&str> = m.keys().map(String::as_str).collect();
+        assert_eq!(
+            names,
+            [
+                "loops.count",
+                "loops.samples_sent",
+                "network.total.attempts"
+            ]
+        );
+        // Without `per_loop`, per-node entries are metrics as before.
+        let single = json!({ "network": { "nodes": [ { "attempts": 3 } ] } });
+        assert_eq!(
+            flatten_metrics(&single).keys().collect::<Vec<_>>(),
+            ["network.nodes.0.attempts"]
         );
     }
 

@@ -297,6 +297,7 @@ pub fn draw_run(dir: &Path, fmt: Format) -> Result<Vec<String>, String> {
             }
         }
     }
+    written.extend(super::plot_kinds::draw_loops(dir, fmt)?);
     written.extend(super::plot_kinds::draw_network(dir, fmt, &summary)?);
     written.extend(super::plot_schedule::draw_schedules(dir, fmt)?);
     Ok(written)

@@ -184,7 +184,17 @@ pub fn draw_network(
             pts.push((i as f64 + 0.4, 0.0));
         }
         let chart = Chart {
-            title: format!("Delivered payload per node (nodes: {})", names.join(", ")),
+            // Up to six names fit the title; beyond that the ids are in summary.json.
+            title: if names.len() <= 6 {
+                format!("Delivered payload per node (nodes: {})", names.join(", "))
+            } else {
+                format!(
+                    "Delivered payload per node ({} nodes: {} ... {}; ids in summary.json network.nodes)",
+                    names.len(),
+                    names[0],
+                    names[names.len() - 1]
+                )
+            },
             x_label: "node id".into(),
             y_label: "throughput (Mbit/s)".into(),
             series: vec![Series {
@@ -196,4 +206,43 @@ pub fn draw_network(
         out.push(write_chart(dir, "throughput_per_node", fmt, &chart)?);
     }
     Ok(out)
+}
+
+/// `loops.svg` for multi-loop PBASC runs (`loops.csv`): each loop's mean and maximum
+/// |y - y_da| of every joint whose reference moves, against the loop number.
+pub fn draw_loops(dir: &Path, fmt: Format) -> Result<Vec<String>, String> {
+    let Some(lc) = Columns::read(&dir.join("loops.csv"))? else {
+        return Ok(Vec::new());
+    };
+    let Some(idx) = lc.get("loop") else {
+        return Ok(Vec::new());
+    };
+    let mut series = Vec::new();
+    for j in 1.. {
+        let Some(mean) = lc.get(&format!("err_yda_mean_j{j}_rad")) else {
+            break;
+        };
+        let max = lc.get(&format!("err_yda_max_j{j}_rad")).unwrap_or(&[]);
+        // Joints that hold still with no bias in every loop add nothing to read.
+        if mean.iter().chain(max).all(|v| v.abs() < 1e-3) {
+            continue;
+        }
+        for (what, col) in [("mean", mean), ("max", max)] {
+            series.push(Series {
+                label: format!("joint {j}: {what} |y - y_da|"),
+                points: idx.iter().copied().zip(col.iter().copied()).collect(),
+                step: false,
+            });
+        }
+    }
+    if series.is_empty() {
+        return Ok(Vec::new());
+    }
+    let chart = Chart {
+        title: "Tracking error per loop".into(),
+        x_label: "loop".into(),
+        y_label: "|y - y_da| (rad)".into(),
+        series,
+    };
+    Ok(vec![write_chart(dir, "loops", fmt, &chart)?])
 }
