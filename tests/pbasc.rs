@@ -956,3 +956,95 @@ fn rho_table() {
     let (times, _) = closed_form::simulate_sampled(&p, &fsp, rc, ReplyTiming::OnArrival, end);
     assert_eq!(times.len(), 2001, "FSP at T_min: t = 0, 10 ms, ..., 20 s");
 }
+
+/// Central-difference Jacobian of an ODE's first `k` columns.
+fn fd_jacobian(sys: &dyn kairos::ode::OdeSystem, t: f64, x: &DVector<f64>) -> DMatrix<f64> {
+    let (n, k) = (sys.dim(), sys.coupled_dim());
+    let mut j = DMatrix::zeros(n, k);
+    for c in 0..k {
+        let d = 1e-6 * x[c].abs().max(1.0);
+        let (mut xp, mut xm) = (x.clone(), x.clone());
+        xp[c] += d;
+        xm[c] -= d;
+        let (mut fp, mut fm) = (DVector::zeros(n), DVector::zeros(n));
+        sys.rhs(t, &xp, &mut fp);
+        sys.rhs(t, &xm, &mut fm);
+        j.set_column(c, &((fp - fm) / (2.0 * d)));
+    }
+    j
+}
+
+/// The Jacobian the arm loop supplies to the Rosenbrock-W method drops the Coriolis product's
+/// and M(q)'s derivatives (`docs/ode.md`). Both vanish where s = 0, q' = 0 and v_cd = 0 (the
+/// arm resting on its trajectory, nothing received): there it must equal the true Jacobian
+/// (central differences) for the paper's 4-DOF arm with damping. Moving, off the trajectory,
+/// with a held wave, the position columns differ (∂M⁻¹/∂q is dropped) but the velocity columns,
+/// which carry the stiff rates b / λ(M), stay within 2 %.
+#[test]
+fn the_supplied_arm_jacobian_is_exact_where_the_dropped_terms_vanish() {
+    use kairos::component::pbasc::ArmLoop;
+    use kairos::dynamics::Chain;
+    use kairos::ode::OdeSystem;
+    let urdf = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/scenarios/robots/pbasc_arm.urdf"
+    );
+    let mut chain = Chain::from_urdf_file(std::path::Path::new(urdf)).unwrap();
+    for i in 0..chain.dof() {
+        chain.set_damping(i, 0.05 * (i + 1) as f64).unwrap();
+    }
+    let n = chain.dof();
+    let rest = [0.3, -0.5, 0.7, 0.2];
+    let traj = JointTrajectories(
+        rest.iter()
+            .map(|&v| Trajectory::Constant { value: v })
+            .collect(),
+    );
+    let lambda = DVector::from_element(n, 10.0);
+    let sys = ArmLoop::new(
+        chain.clone(),
+        traj,
+        lambda.clone(),
+        Scattering::new(1.0).unwrap(),
+    );
+    let mut x = DVector::zeros(3 * n + 3);
+    for j in 0..n {
+        x[j] = rest[j];
+    }
+    // Largest difference relative to the largest entry, over all columns or over the
+    // velocity columns n..2n (∂/∂q', where the stiff rates b / λ(M) are).
+    let compare = |sys: &ArmLoop, x: &DVector<f64>, cols: std::ops::Range<usize>| {
+        let mut sup = DMatrix::zeros(sys.dim(), sys.coupled_dim());
+        assert!(sys.jacobian(0.0, x, &mut sup), "a Jacobian is supplied");
+        let fd = fd_jacobian(sys, 0.0, x);
+        let w = cols.len();
+        let d = (&sup - &fd).columns(cols.start, w).amax();
+        d / fd.columns(cols.start, w).amax()
+    };
+    let at_rest = compare(&sys, &x, 0..2 * n);
+    assert!(at_rest < 1e-7, "at rest: relative difference {at_rest}");
+    // Moving, off the trajectory, with a held wave: the dropped terms are small, not zero.
+    for j in 0..n {
+        x[j] += 0.05 * (j as f64 + 1.0);
+        x[n + j] = 0.3 - 0.2 * j as f64;
+    }
+    let mut moving = ArmLoop::new(
+        chain,
+        JointTrajectories(
+            rest.iter()
+                .map(|&v| Trajectory::Constant { value: v })
+                .collect(),
+        ),
+        lambda,
+        Scattering::new(1.0).unwrap(),
+    );
+    moving.v_cd = DVector::from_element(n, 0.2);
+    let all = compare(&moving, &x, 0..2 * n);
+    let stiff = compare(&moving, &x, n..2 * n);
+    assert!(all > 1e-6, "moving: the dropped terms are not zero ({all})");
+    eprintln!("supplied Jacobian, moving: all columns {all:.3e}, velocity columns {stiff:.3e}");
+    assert!(
+        stiff < 0.02,
+        "moving: ∂/∂q' block off by {stiff} (relative)"
+    );
+}

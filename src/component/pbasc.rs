@@ -209,6 +209,66 @@ impl OdeSystem for ArmLoop {
         dx[3 * n + 1] = vcd_sq;
         dx[3 * n + 2] = port;
     }
+
+    /// The Jacobian of the right-hand side without the terms of the Coriolis product and of
+    /// M(q)'s dependence on q (`docs/ode.md`, "Supplied Jacobian"): with
+    /// `q'' = y_r'' + M⁻¹(r_p − z − C(q, q') s − D q' − F_c sign q')`, `z = b s − √(2b) v_cd`,
+    /// `s = q' − y_d' + Λ(q − y_d)` and `y_r'' = y_d'' − Λ(q' − y_d')`,
+    ///
+    /// - ∂q''/∂q ≈ −b M⁻¹ Λ and ∂q''/∂q' ≈ −Λ − M⁻¹(b I + D): exact for the scattering (18),
+    ///   the sliding variable (34), H_lc's reference (32) and viscous friction — the part that
+    ///   makes the system stiff (rates b / λ(M), up to 6 000 1/s for the paper's arm);
+    /// - the quadrature rows exactly: ∂u_p/∂q' = √(2b) I (and Λ times it for q),
+    ///   ∂|u_p|²/∂q'_j = 2 √(2b) u_pj, ∂(sᵀz)/∂q'_j = z_j + b s_j.
+    ///
+    /// It costs one CRBA and one Cholesky factorisation instead of 2n + 1 right-hand sides.
+    fn jacobian(&self, t: f64, x: &DVector<f64>, jac: &mut DMatrix<f64>) -> bool {
+        let n = self.n;
+        let mut sc = self.scratch.borrow_mut();
+        let Scratch {
+            ws,
+            m,
+            q,
+            rhs,
+            traj,
+            ..
+        } = &mut *sc;
+        q.copy_from_slice(&x.as_slice()[..n]);
+        self.chain.mass_matrix_with(ws, q, m);
+        if crate::dynamics::cholesky_factor_in_place(m).is_err() {
+            return false;
+        }
+        self.traj.sample_into(t, traj);
+        let b = self.scat.b();
+        let sqrt_2b = self.scat.sqrt_2b();
+        for j in 0..n {
+            // Column j of M⁻¹.
+            rhs.fill(0.0);
+            rhs[j] = 1.0;
+            crate::dynamics::cholesky_solve_factored(m, rhs);
+            let lam = self.lambda[j];
+            jac[(j, n + j)] = 1.0;
+            for i in 0..n {
+                jac[(n + i, j)] = -b * lam * rhs[i];
+                jac[(n + i, n + j)] = -(b + self.chain.joint_damping(j)) * rhs[i];
+            }
+            jac[(n + j, n + j)] -= lam;
+            let e = x[j] - traj.pos[j];
+            let sj = (x[n + j] - traj.vel[j]) + lam * e;
+            let z = b * sj - sqrt_2b * self.v_cd[j];
+            let up = (b * sj + z) / sqrt_2b;
+            // Quadratures: ∂/∂q_j = Λ_j ∂/∂q'_j, since s_j is their only dependence.
+            for (row, d) in [
+                (2 * n + j, sqrt_2b),
+                (3 * n, 2.0 * up * sqrt_2b),
+                (3 * n + 2, z + b * sj),
+            ] {
+                jac[(row, n + j)] = d;
+                jac[(row, j)] = lam * d;
+            }
+        }
+        x.iter().all(|v| v.is_finite()) && jac.iter().all(|v| v.is_finite())
+    }
 }
 
 /// The references the outputs compare against (kept apart from the ODE for logging).

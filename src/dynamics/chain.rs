@@ -501,6 +501,14 @@ impl Chain {
         self.joints.len()
     }
 
+    /// Viscous damping of joint `j` (0-based; N m s/rad or N s/m), the `D` of `D q'`.
+    ///
+    /// # Panics
+    /// If `j >= dof()`.
+    pub fn joint_damping(&self, j: usize) -> f64 {
+        self.joints[j].damping
+    }
+
     /// Names of the movable joints, base to tip.
     pub fn joint_names(&self) -> &[String] {
         &self.joint_names

@@ -116,11 +116,23 @@ pub fn cholesky_solve_in_place(
     m: &mut DMatrix<f64>,
     b: &mut [f64],
 ) -> Result<(), SingularMassMatrix> {
-    let n = b.len();
     assert!(
-        m.nrows() == n && m.ncols() == n,
+        m.nrows() == b.len() && m.ncols() == b.len(),
         "matrix and vector sizes differ"
     );
+    cholesky_factor_in_place(m)?;
+    cholesky_solve_factored(m, b);
+    Ok(())
+}
+
+/// In-place Cholesky `M = L Lᵀ`: the lower triangle of `m` is overwritten by L (the strict
+/// upper triangle is left as it was). Solve with [`cholesky_solve_factored`].
+///
+/// # Errors
+/// [`SingularMassMatrix`] naming the first non-positive (or non-finite) pivot.
+pub fn cholesky_factor_in_place(m: &mut DMatrix<f64>) -> Result<(), SingularMassMatrix> {
+    let n = m.nrows();
+    assert!(m.ncols() == n, "the matrix is not square");
     // Column-major storage: entry (i, j) is a[i + j n]. Row j of L is read along a stride, so
     // the factor is kept in the lower triangle and accessed as L[(i, k)] = a[i + k n].
     let a = m.as_mut_slice();
@@ -143,6 +155,18 @@ pub fn cholesky_solve_in_place(
             a[i + j * n] = s / ljj;
         }
     }
+    Ok(())
+}
+
+/// Solves `L Lᵀ x = b` in place, with L in the lower triangle of `l` (from
+/// [`cholesky_factor_in_place`]).
+pub fn cholesky_solve_factored(l: &DMatrix<f64>, b: &mut [f64]) {
+    let n = b.len();
+    assert!(
+        l.nrows() == n && l.ncols() == n,
+        "matrix and vector sizes differ"
+    );
+    let a = l.as_slice();
     for i in 0..n {
         let mut s = b[i];
         for k in 0..i {
@@ -157,5 +181,4 @@ pub fn cholesky_solve_in_place(
         }
         b[i] = s / a[i + i * n];
     }
-    Ok(())
 }

@@ -55,7 +55,9 @@ pub mod spatial;
 pub mod urdf;
 
 pub use chain::{Body, BuildError, Chain, ChainBuilder, JointKind, JointLimit, Workspace};
-pub use crba::{SingularMassMatrix, cholesky_solve_in_place};
+pub use crba::{
+    SingularMassMatrix, cholesky_factor_in_place, cholesky_solve_factored, cholesky_solve_in_place,
+};
 pub use urdf::UrdfError;
 
 use nalgebra::DVector;

@@ -46,11 +46,12 @@
 //! ```
 
 mod dopri5;
+mod lu;
 mod rk4;
 mod rosenbrock;
 pub mod segmented;
 
-pub use nalgebra::DVector;
+pub use nalgebra::{DMatrix, DVector};
 pub use segmented::Segmented;
 
 use crate::time::SimDuration;
@@ -70,6 +71,17 @@ pub trait OdeSystem {
     /// always correct; a smaller value is a promise the implementation must keep.
     fn coupled_dim(&self) -> usize {
         self.dim()
+    }
+    /// An approximation of the leading [`coupled_dim`](OdeSystem::coupled_dim) columns of
+    /// ∂f/∂x at (t, x), written into `jac` (`dim() × coupled_dim()`, arriving filled with
+    /// zeros); `false` (the default) means "none: difference the right-hand side".
+    ///
+    /// Only W-methods use it ([`Method::Rosenbrock`]): their order does not depend on the
+    /// matrix (Hairer & Wanner II, section IV.7), so any matrix gives a correct solution; a
+    /// matrix closer to the true Jacobian gives better stability and fewer rejected steps. A
+    /// cheap matrix that keeps the stiff part exact is the point of providing one.
+    fn jacobian(&self, _t: f64, _x: &DVector<f64>, _jac: &mut DMatrix<f64>) -> bool {
+        false
     }
 }
 
@@ -271,6 +283,9 @@ pub struct SegmentStats {
     pub rejected: u64,
     /// Evaluations of [`OdeSystem::rhs`].
     pub rhs_evals: u64,
+    /// Jacobian evaluations of the implicit method (supplied by [`OdeSystem::jacobian`] or by
+    /// differences; zero for explicit methods).
+    pub jacobians: u64,
 }
 
 impl std::ops::AddAssign for SegmentStats {
@@ -278,6 +293,7 @@ impl std::ops::AddAssign for SegmentStats {
         self.steps += o.steps;
         self.rejected += o.rejected;
         self.rhs_evals += o.rhs_evals;
+        self.jacobians += o.jacobians;
     }
 }
 

@@ -22,8 +22,9 @@
 // The coefficients are written with the digits published in [RA05], verbatim.
 #![allow(clippy::excessive_precision)]
 
+use super::lu::DenseLu;
 use super::{OdeError, OdeSystem, SegmentStats, StepParams, Workspace, all_finite, eval};
-use nalgebra::{DMatrix, DVector, Dyn, LU};
+use nalgebra::{DMatrix, DVector};
 
 /// Number of stages.
 pub(crate) const S: usize = 4;
@@ -157,9 +158,13 @@ pub(crate) struct RosWork {
     valid: bool,
     /// Accepted steps since `jac` was evaluated.
     age: u32,
-    /// LU of the leading block I/(hγ) − J₁₁ (k × k), valid for the step `lu_h` and `jac`.
-    lu: Option<LU<f64, Dyn, Dyn>>,
+    /// LU of the leading block I/(hγ) − J₁₁ (k × k), valid for the step `lu_h` and `jac`
+    /// when `lu_ok`.
+    lu: DenseLu,
+    lu_ok: bool,
     lu_h: f64,
+    /// Scratch of the triangular solves.
+    lu_scratch: Vec<f64>,
 }
 
 impl RosWork {
@@ -170,33 +175,34 @@ impl RosWork {
             k: 0,
             valid: false,
             age: 0,
-            lu: None,
+            lu: DenseLu::default(),
+            lu_ok: false,
             lu_h: f64::NAN,
+            lu_scratch: Vec::new(),
         }
     }
 
     /// Forces a fresh Jacobian at the next segment.
     pub(crate) fn invalidate(&mut self) {
         self.valid = false;
-        self.lu = None;
+        self.lu_ok = false;
     }
 
     /// Solves (I/(hγ) − J) u = r in place, `r` in `u`, with the factorisation of step `h`:
     /// u₁ = (I/(hγ) − J₁₁)⁻¹ r₁, then u₂ = hγ (r₂ + J₂₁ u₁) (the quadrature block is diagonal).
-    fn solve(&self, h: f64, u: &mut DVector<f64>) -> bool {
+    fn solve(&mut self, h: f64, u: &mut DVector<f64>) -> bool {
         let k = self.k;
-        let lu = self.lu.as_ref().expect("factorised before solving");
-        let mut top = u.rows_mut(0, k);
-        if !lu.solve_mut(&mut top) {
+        if !self.lu_ok {
             return false;
         }
+        self.lu
+            .solve(&mut u.as_mut_slice()[..k], &mut self.lu_scratch);
         let hg = h * GAMMA;
-        for i in k..u.len() {
-            let mut v = u[i];
-            for j in 0..k {
-                v += self.jac[(i, j)] * u[j];
-            }
-            u[i] = hg * v;
+        let n = u.len();
+        if n > k {
+            let j21 = self.jac.view((k, 0), (n - k, k));
+            let (top, mut low) = u.rows_range_pair_mut(0..k, k..n);
+            low.gemv(hg, &j21, &top, hg);
         }
         true
     }
@@ -228,7 +234,10 @@ fn jacobian<S: OdeSystem>(
     let ys = &mut ws.y_stage;
     ys.copy_from(x);
     let mut ok = true;
-    for j in 0..k {
+    rw.jac.fill(0.0);
+    let supplied = sys.jacobian(t, x, &mut rw.jac);
+    stats.jacobians += 1;
+    for j in (0..k).filter(|_| !supplied) {
         let xj = x[j];
         ys[j] = xj + sq * xj.abs().max(1.0);
         // The increment actually represented in floating point.
@@ -252,7 +261,7 @@ fn jacobian<S: OdeSystem>(
     } else {
         ok = false;
     }
-    rw.lu = None;
+    rw.lu_ok = false;
     rw.age = 0;
     let ok = ok && rw.jac.iter().all(|v| v.is_finite()) && all_finite(&rw.f_t);
     rw.valid = ok;
@@ -262,13 +271,15 @@ fn jacobian<S: OdeSystem>(
 /// Factorises the leading block I/(hγ) − J₁₁ for step `h` unless the current factorisation is
 /// for that step.
 fn factorise(rw: &mut RosWork, h: f64) {
-    if rw.lu.is_some() && rw.lu_h == h {
+    if rw.lu_ok && rw.lu_h == h {
         return;
     }
     let k = rw.k;
     let d = 1.0 / (h * GAMMA);
-    let m = DMatrix::from_fn(k, k, |i, j| if i == j { d } else { 0.0 } - rw.jac[(i, j)]);
-    rw.lu = Some(m.lu());
+    let jac = &rw.jac;
+    rw.lu_ok = rw
+        .lu
+        .factor(k, |i, j| if i == j { d } else { 0.0 } - jac[(i, j)]);
     rw.lu_h = h;
 }
 
