@@ -280,8 +280,7 @@ pub fn network_files(net: &dyn crate::net::Network) -> Result<Vec<(String, Vec<u
         files.push(("packets.csv".to_string(), pk));
     }
     if let Some(frames) = net.frames() {
-        let mut buf = Vec::new();
-        crate::net::pcap::write_pcap(frames, &crate::net::pcap::default_node_mac, &mut buf)
+        let buf = crate::net::pcap::pcap_bytes(frames, &crate::net::pcap::default_node_mac)
             .map_err(|e| RunError::Simulation(format!("frames.pcap: {e}")))?;
         files.push(("frames.pcap".to_string(), buf));
     }

@@ -346,7 +346,24 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
     if let Some(ls) = &s.loops {
         super::loops::check(l, ls, s.simulation.duration, &s.network)?;
     }
-    expand_network(&s.network, &layout).check(l, &layout.names)?;
+    expand_network(&s.network, &layout)
+        .check(l, &layout.names)
+        .map_err(|mut e| {
+            // A name of the classic layout (or of the other [loops] layout) in a traffic or
+            // loss entry: say what the loop nodes are called here.
+            if s.loops.is_some() && e.message.contains("unknown node") {
+                let k = layout.plant_names.len();
+                let ctrl = match layout.controllers.as_slice() {
+                    [(only, _)] if only == "controller" => "controller".to_string(),
+                    _ => format!("controller.1 ... controller.{k}"),
+                };
+                e.message.push_str(&format!(
+                    " (with [loops] the loop nodes are plant.1 ... plant.{k} and {ctrl}; \
+                     docs/multi-loop.md)"
+                ));
+            }
+            e
+        })?;
     super::nodes::check(l, &s.nodes)?;
     Ok(Prepared {
         s,

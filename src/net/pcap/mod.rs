@@ -143,12 +143,13 @@ fn radiotap_of(index: usize, f: &FrameRecord) -> io::Result<RadiotapRepr> {
     })
 }
 
-/// The MPDU bytes (header, body, FCS) of a frame.
-fn mpdu_of(
+/// Appends the MPDU bytes (header, body, FCS) of a frame to `out`.
+fn push_mpdu(
+    out: &mut Vec<u8>,
     index: usize,
     f: &FrameRecord,
     node_mac: &dyn Fn(NodeId) -> MacAddr,
-) -> io::Result<Vec<u8>> {
+) -> io::Result<()> {
     let hdr = header_len(f.kind);
     let len = f.mpdu_bytes as usize;
     match f.kind {
@@ -173,15 +174,17 @@ fn mpdu_of(
         bssid: (f.kind == FrameKind::Data).then_some(BSSID),
         seq: if f.kind == FrameKind::Data { f.seq } else { 0 },
     };
-    let mut b = vec![0u8; len];
-    repr.emit(&mut b);
+    let at = out.len();
+    out.resize(at + len, 0);
+    let b = &mut out[at..];
+    repr.emit(b);
     let body = &mut b[hdr..len - FCS_LEN];
     if body.len() >= LLC_SNAP.len() {
         body[..LLC_SNAP.len()].copy_from_slice(&LLC_SNAP);
     }
     let fcs = crc32::crc32(&b[..len - FCS_LEN]);
     b[len - FCS_LEN..].copy_from_slice(&fcs.to_le_bytes());
-    Ok(b)
+    Ok(())
 }
 
 /// Writes `frames` as a pcap file (see the module doc for the layout); `node_mac` maps node
@@ -191,11 +194,26 @@ pub fn write_pcap(
     node_mac: &dyn Fn(NodeId) -> MacAddr,
     w: &mut dyn Write,
 ) -> io::Result<()> {
-    let mut records = Vec::with_capacity(frames.len());
+    w.write_all(&pcap_bytes(frames, node_mac)?)
+}
+
+/// The bytes of the pcap file [`write_pcap`] writes, built in one buffer (no copy per frame).
+pub fn pcap_bytes(
+    frames: &[FrameRecord],
+    node_mac: &dyn Fn(NodeId) -> MacAddr,
+) -> io::Result<Vec<u8>> {
+    let records: usize = frames.iter().map(|f| 16 + 32 + f.mpdu_bytes as usize).sum();
+    let mut out = Vec::with_capacity(24 + records);
+    out.extend_from_slice(&MAGIC_NANOS.to_le_bytes());
+    out.extend_from_slice(&2u16.to_le_bytes());
+    out.extend_from_slice(&4u16.to_le_bytes());
+    out.extend_from_slice(&0i32.to_le_bytes()); // thiszone
+    out.extend_from_slice(&0u32.to_le_bytes()); // sigfigs
+    out.extend_from_slice(&SNAPLEN.to_le_bytes());
+    out.extend_from_slice(&LINKTYPE_IEEE802_11_RADIOTAP.to_le_bytes());
     for (i, f) in frames.iter().enumerate() {
         let rt = radiotap_of(i, f)?;
-        let mpdu = mpdu_of(i, f, node_mac)?;
-        let captured = rt.buffer_len() + mpdu.len();
+        let captured = rt.buffer_len() + f.mpdu_bytes as usize;
         if captured > SNAPLEN as usize {
             return Err(invalid(i, format!("{captured} bytes exceed the snaplen")));
         }
@@ -203,30 +221,20 @@ pub fn write_pcap(
         let sec = u32::try_from(ns / NANOS_PER_SEC)
             .map_err(|_| invalid(i, "start beyond 2^32 s".to_string()))?;
         let nsec = (ns % NANOS_PER_SEC) as u32;
-        let mut rec = Vec::with_capacity(16 + captured);
-        rec.extend_from_slice(&sec.to_le_bytes());
-        rec.extend_from_slice(&nsec.to_le_bytes());
-        rec.extend_from_slice(&(captured as u32).to_le_bytes());
-        rec.extend_from_slice(&(captured as u32).to_le_bytes());
-        let at = rec.len();
-        rec.resize(at + rt.buffer_len(), 0);
-        rt.emit(&mut rec[at..]);
-        rec.extend_from_slice(&mpdu);
-        records.push(rec);
+        let start = out.len();
+        out.extend_from_slice(&sec.to_le_bytes());
+        out.extend_from_slice(&nsec.to_le_bytes());
+        out.extend_from_slice(&(captured as u32).to_le_bytes());
+        out.extend_from_slice(&(captured as u32).to_le_bytes());
+        let at = out.len();
+        out.resize(at + rt.buffer_len(), 0);
+        rt.emit(&mut out[at..]);
+        if let Err(e) = push_mpdu(&mut out, i, f, node_mac) {
+            out.truncate(start);
+            return Err(e);
+        }
     }
-    let mut global = Vec::with_capacity(24);
-    global.extend_from_slice(&MAGIC_NANOS.to_le_bytes());
-    global.extend_from_slice(&2u16.to_le_bytes());
-    global.extend_from_slice(&4u16.to_le_bytes());
-    global.extend_from_slice(&0i32.to_le_bytes()); // thiszone
-    global.extend_from_slice(&0u32.to_le_bytes()); // sigfigs
-    global.extend_from_slice(&SNAPLEN.to_le_bytes());
-    global.extend_from_slice(&LINKTYPE_IEEE802_11_RADIOTAP.to_le_bytes());
-    w.write_all(&global)?;
-    for rec in &records {
-        w.write_all(rec)?;
-    }
-    Ok(())
+    Ok(out)
 }
 
 /// One frame read back from a pcap file.
