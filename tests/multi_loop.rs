@@ -3,39 +3,7 @@
 //! plants first come, first served, so loop k sees the delay of k computations; on 802.11b the
 //! loops load one channel and tracking degrades as K grows.
 
-use kairos::experiment::{self, RunOptions};
-use kairos::scenario;
-use std::collections::BTreeMap;
-use std::path::PathBuf;
-
-fn scenario_path(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("scenarios")
-        .join(format!("{name}.toml"))
-}
-
-/// Runs a bundled scenario with `extra` TOML appended and `sets` applied; returns (summary,
-/// files by name).
-fn run_with(
-    name: &str,
-    extra: &str,
-    sets: &[&str],
-) -> (serde_json::Value, BTreeMap<String, Vec<u8>>) {
-    let path = scenario_path(name);
-    let mut text = std::fs::read_to_string(&path).unwrap();
-    text.push_str(extra);
-    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-    let l = scenario::load_str(&path, text, &sets).unwrap_or_else(|e| panic!("{e}"));
-    let r = experiment::run(
-        &l,
-        &RunOptions {
-            outputs: true,
-            ..Default::default()
-        },
-    )
-    .unwrap_or_else(|e| panic!("{e}"));
-    (r.summary, r.files.into_iter().collect())
-}
+use crate::scenarios::run_bundled_with as run_with;
 
 /// The per-loop fields of a summary (the top level of a single-loop run), without the
 /// multi-loop identification fields.

@@ -2,8 +2,6 @@
 //! ideal clocks change nothing, byte for byte; with execution times and a drifting clock the
 //! sampling instants, response times and input-output latencies are the hand-computed ones.
 
-use kairos::experiment::{self, RunOptions};
-use kairos::scenario;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
@@ -15,19 +13,7 @@ fn scenario_path(name: &str) -> PathBuf {
 
 /// Runs a bundled scenario with `extra` TOML appended; returns (summary, files by name).
 fn run_with(name: &str, extra: &str) -> (serde_json::Value, BTreeMap<String, Vec<u8>>) {
-    let path = scenario_path(name);
-    let mut text = std::fs::read_to_string(&path).unwrap();
-    text.push_str(extra);
-    let l = scenario::load_str(&path, text, &[]).unwrap_or_else(|e| panic!("{e}"));
-    let r = experiment::run(
-        &l,
-        &RunOptions {
-            outputs: true,
-            ..Default::default()
-        },
-    )
-    .unwrap_or_else(|e| panic!("{e}"));
-    (r.summary, r.files.into_iter().collect())
+    crate::scenarios::run_bundled_with(name, extra, &[])
 }
 
 /// Every table and knob present, every execution time zero, ideal clocks.

@@ -8,6 +8,34 @@ pub fn kairos() -> Command {
     Command::cargo_bin("kairos").expect("binary built")
 }
 
+/// Runs the bundled scenario `scenarios/<name>.toml` in process with `extra` TOML appended and
+/// `sets` (`--set` overrides) applied; returns (summary, files by name).
+pub fn run_bundled_with(
+    name: &str,
+    extra: &str,
+    sets: &[&str],
+) -> (
+    serde_json::Value,
+    std::collections::BTreeMap<String, Vec<u8>>,
+) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("scenarios")
+        .join(format!("{name}.toml"));
+    let mut text = std::fs::read_to_string(&path).unwrap();
+    text.push_str(extra);
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    let l = kairos::scenario::load_str(&path, text, &sets).unwrap_or_else(|e| panic!("{e}"));
+    let r = kairos::experiment::run(
+        &l,
+        &kairos::experiment::RunOptions {
+            outputs: true,
+            ..Default::default()
+        },
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    (r.summary, r.files.into_iter().collect())
+}
+
 /// Reads a trace.csv into (header, rows).
 pub fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
     let text = std::fs::read_to_string(path).unwrap();
