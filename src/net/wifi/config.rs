@@ -262,8 +262,8 @@ pub enum TrafficKind {
     Poisson,
     /// Periodic during `on`, silent during `off`, alternating from `start`.
     OnOff,
-    /// The paper's disturbance node: every `period` draw X ~ U[0,1]; if X > d, enqueue
-    /// `count` frames.
+    /// The paper's disturbance node: every `period` draw X uniform on the unit interval; if
+    /// X > d, enqueue `count` frames.
     Disturbance,
 }
 
