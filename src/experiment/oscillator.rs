@@ -203,7 +203,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         "x_final_m": x_final,
         "x_rms_at_samples_m": rms,
         "kernel": { "events": stats.events, "same_time_ties": stats.same_time_ties },
-        "ode": { "steps": ode.steps, "rejected_steps": ode.rejected, "rhs_evals": ode.rhs_evals },
+        "ode": { "steps": ode.steps, "rejected_steps": ode.rejected, "rhs_evals": ode.rhs_evals, "jacobians": ode.jacobians },
         "network": w.host.net.summary(end),
     });
     let headline = format!(

@@ -501,7 +501,7 @@ fn loop_json(w: &LoopState, joint_names: &[String]) -> serde_json::Map<String, s
             "all_hold": energy.holds_22 && energy.holds_23 && energy.holds_24,
             "tolerance": { "rel": energy.tolerance.rel, "abs": energy.tolerance.abs },
         },
-        "ode": { "steps": ode.steps, "rejected_steps": ode.rejected, "rhs_evals": ode.rhs_evals },
+        "ode": { "steps": ode.steps, "rejected_steps": ode.rejected, "rhs_evals": ode.rhs_evals, "jacobians": ode.jacobians },
     });
     match v {
         serde_json::Value::Object(m) => m,

@@ -175,7 +175,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         "max_abs_energy_drift_j": max_drift,
         "relative_energy_drift": if e_ref.abs() > 0.0 { max_drift / e_ref.abs() } else { max_drift },
         "constant_torque": tau.as_slice(),
-        "ode": { "steps": ode.steps, "rejected_steps": ode.rejected, "rhs_evals": ode.rhs_evals },
+        "ode": { "steps": ode.steps, "rejected_steps": ode.rejected, "rhs_evals": ode.rhs_evals, "jacobians": ode.jacobians },
     });
     let headline = format!(
         "plant: {n} joints, {} s, max |energy drift| = {max_drift:.3e} J",
