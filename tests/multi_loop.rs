@@ -6,7 +6,8 @@
 use crate::scenarios::run_bundled_with as run_with;
 
 /// The per-loop fields of a summary (the top level of a single-loop run), without the
-/// multi-loop identification fields.
+/// multi-loop identification fields and `sampling` (a per-loop entry in a multi-loop run,
+/// compared on its own where loops have their own policies).
 fn loop_fields(v: &serde_json::Value) -> serde_json::Map<String, serde_json::Value> {
     let skip = [
         "kind",
@@ -79,6 +80,53 @@ fn loops_on_an_ideal_link_are_each_the_single_loop_run_byte_for_byte() {
         assert_eq!(per_loop[2]["controller"], ctrl3);
         assert_eq!(per_loop[2]["controller_node_id"], id3);
     }
+}
+
+/// `[loops] sampling` cycles over the loops: with `[fsp, (the scenario's) gamma_d]` on the ideal
+/// link, the odd loops are `fsp_ideal` and the even ones `pbasc_ideal`, byte for byte.
+#[test]
+fn per_loop_sampling_policies_alternate_fsp_and_pbasc_loops() {
+    let (pbasc, pbasc_files) = run_with("pbasc_ideal", "", &[]);
+    let (fsp, fsp_files) = run_with("fsp_ideal", "", &[]);
+    let extra = r#"
+[loops]
+count = 4
+traces = "all"
+sampling = [
+  { policy = "fsp", period = "10 ms" },
+  { policy = "gamma_d", t_min = "10 ms", t_max = "100 ms", delta = "1 ms", p = 0.5, rho = { fraction_of_rho0 = 0.5 } },
+]
+"#;
+    let (multi, files) = run_with("pbasc_ideal", extra, &[]);
+    for k in 1..=4usize {
+        let (alone, alone_files, policy) = if k % 2 == 1 {
+            (&fsp, &fsp_files, "fsp")
+        } else {
+            (&pbasc, &pbasc_files, "gamma_d")
+        };
+        let lp = &multi["per_loop"][k - 1];
+        assert_eq!(lp["sampling"]["policy"], policy, "loop {k}");
+        assert_eq!(
+            lp["sampling"], alone["sampling"],
+            "loop {k}: policy description"
+        );
+        assert!(
+            files[&trace_name(k)] == alone_files["trace.csv"],
+            "loop {k}: not the single {policy} run"
+        );
+        assert_eq!(loop_fields(lp), loop_fields(alone), "loop {k}'s summary");
+    }
+    assert_eq!(
+        multi["loops"]["samples_sent"],
+        2 * fsp["samples_sent"].as_u64().unwrap() + 2 * pbasc["samples_sent"].as_u64().unwrap()
+    );
+    let csv = std::str::from_utf8(&files["loops.csv"]).unwrap();
+    let policies: Vec<&str> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(3).unwrap())
+        .collect();
+    assert_eq!(policies, ["fsp", "gamma_d", "fsp", "gamma_d"]);
 }
 
 /// FSP every 10 ms on an ideal link, three plants sampling at the same instants, one shared

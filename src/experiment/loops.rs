@@ -22,6 +22,7 @@ use crate::scenario::{Loaded, ScenarioError, Source, require};
 use crate::time::SimDuration;
 
 use super::network_section::NetworkSection;
+use super::sampling::SamplingSection;
 
 /// The largest K accepted (flows `0 .. 2K` stay below the default traffic flows, 1000 + i).
 pub const MAX_LOOPS: u32 = 500;
@@ -44,6 +45,26 @@ pub struct LoopsSection {
     /// 1, as `trace.csv` and `samples.csv`) or `"all"` (also `trace_loop<k>.csv`, ...).
     #[serde(default)]
     pub traces: TraceSelection,
+    /// Sampling policies by loop: loop k (1-based) uses entry (k − 1) mod len, so
+    /// `[gamma_d, fsp]` alternates PBASC and FSP loops; empty (default): `[sampling]` for every
+    /// loop. Each entry has the keys of `[sampling]`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sampling: Vec<SamplingSection>,
+}
+
+impl LoopsSection {
+    /// The sampling section of loop `i` (0-based), `default` when there is no override.
+    pub fn sampling_of<'a>(
+        &'a self,
+        i: usize,
+        default: &'a SamplingSection,
+    ) -> &'a SamplingSection {
+        if self.sampling.is_empty() {
+            default
+        } else {
+            &self.sampling[i % self.sampling.len()]
+        }
+    }
 }
 
 /// Who serves the plants.

@@ -11,6 +11,7 @@ pub mod nodes;
 pub mod oscillator;
 pub mod pbasc;
 pub mod plant;
+pub mod sampling;
 pub mod sweep;
 
 use crate::kernel::Kernel;

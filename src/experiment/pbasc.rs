@@ -18,9 +18,6 @@ use crate::control::energy::{EnergyMonitor, EnergyTolerance};
 use crate::control::packet::{HoldConfig, PlantReceiver};
 use crate::control::scattering::Scattering;
 use crate::control::trajectory::{JointTrajectories, Trajectory};
-use crate::control::trigger::{
-    Comparison, Fsp, GammaD, GammaDParams, RhoSpec, SamplingPolicy, decay_rate,
-};
 use crate::dynamics::Chain;
 use crate::kernel::{ComponentId, Kernel, TieOrder};
 use crate::ode::Segmented;
@@ -110,35 +107,7 @@ impl Default for WaveSection {
     }
 }
 
-/// `[sampling]`: `policy = "gamma_d"` or `"fsp"`.
-#[derive(Debug, Clone, PartialEq, serde::Deserialize, serde::Serialize, schemars::JsonSchema)]
-#[serde(tag = "policy", rename_all = "snake_case", deny_unknown_fields)]
-#[schemars(rename = "PbascSamplingSection")]
-pub enum SamplingSection {
-    /// The self-triggered policy Γ_d (11)-(16).
-    GammaD {
-        /// T_min (15).
-        t_min: SimDuration,
-        /// T_max (16).
-        t_max: SimDuration,
-        /// Δ (14).
-        delta: SimDuration,
-        /// P of the storage function V(e) = eᵀPe (11): positive definite.
-        p: MatrixSpec,
-        /// ρ of (12)-(13): `{ fraction_of_rho0 = 0.5 }` (default) or `{ absolute_per_s = 5.0 }`.
-        #[serde(default)]
-        rho: RhoSpec,
-        /// How h_d <= 0 is decided: `{ kind = "dead_band", abs, rel }` (default) or
-        /// `{ kind = "literal" }`.
-        #[serde(default)]
-        comparison: Comparison,
-    },
-    /// A fixed sampling period (the paper's baseline uses T_min = 10 ms).
-    Fsp {
-        /// The period.
-        period: SimDuration,
-    },
-}
+pub use super::sampling::SamplingSection;
 
 /// `[controller]`: H_c (27).
 #[derive(Debug, Clone, PartialEq, serde::Deserialize, serde::Serialize, schemars::JsonSchema)]
@@ -271,76 +240,11 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
         "energy",
         "tolerances must be >= 0",
     )?;
-    match &s.sampling {
-        SamplingSection::GammaD {
-            t_min,
-            t_max,
-            delta,
-            p,
-            rho,
-            ..
-        } => {
-            require(
-                &src,
-                !delta.is_zero(),
-                "sampling.delta",
-                "Δ must be a positive duration",
-            )?;
-            require(
-                &src,
-                !t_min.is_zero(),
-                "sampling.t_min",
-                "T_min must be a positive duration",
-            )?;
-            require(
-                &src,
-                t_min <= t_max,
-                "sampling.t_min",
-                format!("T_min = {t_min} must not exceed T_max = {t_max}"),
-            )?;
-            require(
-                &src,
-                delta <= t_min,
-                "sampling.delta",
-                format!("Δ = {delta} must not exceed T_min = {t_min}"),
-            )?;
-            require(
-                &src,
-                t_min.as_nanos() % delta.as_nanos() == 0
-                    && t_max.as_nanos() % delta.as_nanos() == 0,
-                "sampling.delta",
-                "T_min and T_max must be whole multiples of Δ (every T_i lies on the Δ grid)",
-            )?;
-            let pm = p.to_matrix(n).map_err(|m| src.error_key("sampling.p", m))?;
-            require(
-                &src,
-                p.is_positive_definite(n),
-                "sampling.p",
-                "P must be symmetric positive definite (11)",
-            )?;
-            let rho_0 =
-                decay_rate(&pm, &lambda).map_err(|e| src.error_key("sampling.p", e.to_string()))?;
-            match rho {
-                RhoSpec::AbsolutePerS(r) => require(
-                    &src,
-                    *r > 0.0 && *r < rho_0,
-                    "sampling.rho",
-                    format!("ρ = {r} 1/s must satisfy 0 < ρ < ρ_0 = {rho_0} 1/s (13)"),
-                )?,
-                RhoSpec::FractionOfRho0(f) => require(
-                    &src,
-                    *f > 0.0 && *f < 1.0,
-                    "sampling.rho",
-                    format!("fraction_of_rho0 = {f} must be in (0, 1), so that 0 < ρ < ρ_0 (13)"),
-                )?,
-            }
+    super::sampling::check(&src, "sampling", &s.sampling, n, &lambda)?;
+    if let Some(ls) = &s.loops {
+        for (i, sec) in ls.sampling.iter().enumerate() {
+            super::sampling::check(&src, &format!("loops.sampling.{i}"), sec, n, &lambda)?;
         }
-        SamplingSection::Fsp { period } => require(
-            &src,
-            !period.is_zero(),
-            "sampling.period",
-            "must be a positive duration",
-        )?,
     }
     let layout = Layout::of(s.loops.as_ref());
     if let Some(ls) = &s.loops {
@@ -411,46 +315,6 @@ fn locate_trajectory_error(l: &Loaded, e: ScenarioError) -> ScenarioError {
         }
     }
     e
-}
-
-fn policy(p: &Prepared) -> Result<(Box<dyn SamplingPolicy>, serde_json::Value), String> {
-    let n = p.chain.dof();
-    match &p.s.sampling {
-        SamplingSection::GammaD {
-            t_min,
-            t_max,
-            delta,
-            p: pm,
-            rho,
-            comparison,
-        } => {
-            let g = GammaD::new(
-                pm.to_matrix(n)?,
-                p.lambda.clone(),
-                GammaDParams {
-                    t_min: *t_min,
-                    t_max: *t_max,
-                    delta: *delta,
-                    rho: *rho,
-                    comparison: *comparison,
-                },
-            )
-            .map_err(|e| e.to_string())?;
-            let info = serde_json::json!({
-                "policy": "gamma_d",
-                "rho_0_per_s": g.rho_0(),
-                "rho_per_s": g.rho(),
-                "t_min_s": t_min.as_secs_f64(),
-                "t_max_s": t_max.as_secs_f64(),
-                "delta_s": delta.as_secs_f64(),
-            });
-            Ok((Box::new(g), info))
-        }
-        SamplingSection::Fsp { period } => Ok((
-            Box::new(Fsp::new(*period).map_err(|e| e.to_string())?),
-            serde_json::json!({ "policy": "fsp", "period_s": period.as_secs_f64() }),
-        )),
-    }
 }
 
 /// The per-loop part of `summary.json` (the top level of a single-loop run; one element of
@@ -550,9 +414,9 @@ fn samples_csv(w: &LoopState) -> Vec<u8> {
 }
 
 /// `loops.csv`: one row per loop (`docs/outputs.md`).
-fn loops_csv(w: &PbascWorld, layout: &Layout) -> Vec<u8> {
+fn loops_csv(w: &PbascWorld, layout: &Layout, policies: &[serde_json::Value]) -> Vec<u8> {
     let n = w.loops.first().map_or(0, |l| l.err_yda.len());
-    let mut out = String::from("loop,plant,controller");
+    let mut out = String::from("loop,plant,controller,policy");
     for j in 1..=n {
         out.push_str(&format!(
             ",err_yda_mean_j{j}_rad,err_yda_rms_j{j}_rad,err_yda_max_j{j}_rad"
@@ -565,10 +429,14 @@ fn loops_csv(w: &PbascWorld, layout: &Layout) -> Vec<u8> {
     for (i, lp) in w.loops.iter().enumerate() {
         let a = layout.loops[i];
         out.push_str(&format!(
-            "{},{},{}",
+            "{},{},{},{}",
             i + 1,
             layout.names[a.plant as usize],
-            layout.names[a.controller as usize]
+            layout.names[a.controller as usize],
+            policies
+                .get(i)
+                .and_then(|p| p["policy"].as_str())
+                .unwrap_or("")
         ));
         for e in &lp.err_yda {
             let cnt = e.count.max(1) as f64;
@@ -677,11 +545,16 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
     let order = opts.shuffle_ties.map_or(TieOrder::Fifo, TieOrder::Shuffled);
     let mut k: Kernel<Msg, PbascWorld> = Kernel::new(world, order);
     k.add(Box::new(NetDriver));
-    let mut policy_info = serde_json::Value::Null;
+    let (_, policy_info) = super::sampling::policy(&s.sampling, n, &p.lambda).map_err(sim)?;
+    let mut loop_policy_info = Vec::with_capacity(k_loops);
     let mut plant_ids = Vec::with_capacity(k_loops);
     for (i, a) in layout.loops.iter().enumerate() {
-        let (pol, info) = policy(&p).map_err(sim)?;
-        policy_info = info;
+        let section = s
+            .loops
+            .as_ref()
+            .map_or(&s.sampling, |ls| ls.sampling_of(i, &s.sampling));
+        let (pol, info) = super::sampling::policy(section, n, &p.lambda).map_err(sim)?;
+        loop_policy_info.push(info);
         plant_ids.push(k.add(Box::new(PlantNode::new(
             *a,
             layout.plant_names[i].clone(),
@@ -770,6 +643,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
                         "controller".into(),
                         layout.names[a.controller as usize].clone().into(),
                     );
+                    m.insert("sampling".into(), loop_policy_info[i].clone());
                     m.insert("plant_node_id".into(), a.plant.into());
                     m.insert("controller_node_id".into(), a.controller.into());
                     serde_json::Value::Object(m)
@@ -804,7 +678,16 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
             format!(
                 "pbasc x {} loops ({}): joint {} mean |y - y_da| = {:.4} rad over loops (worst loop {}: {:.4}), {} samples sent{}, energy checks {}",
                 ls.count,
-                summary["sampling"]["policy"].as_str().unwrap_or("?"),
+                {
+                    // The policies in order of first use: "gamma_d", or "fsp / gamma_d".
+                    let mut names: Vec<&str> = Vec::new();
+                    for p in loop_policy_info.iter().filter_map(|p| p["policy"].as_str()) {
+                        if !names.contains(&p) {
+                            names.push(p);
+                        }
+                    }
+                    names.join(" / ")
+                },
                 focus + 1,
                 mean_over,
                 worst + 1,
@@ -852,7 +735,10 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
             files.push((format!("samples{suffix}.csv"), samples_csv(lp)));
         }
         if s.loops.is_some() {
-            files.push(("loops.csv".to_string(), loops_csv(&w, &layout)));
+            files.push((
+                "loops.csv".to_string(),
+                loops_csv(&w, &layout, &loop_policy_info),
+            ));
         }
         files.extend(super::network_files(w.host.net.as_ref())?);
         let plant_cpus = w

@@ -1,0 +1,170 @@
+//! The PBASC sampling policy section (`[sampling]`, and each entry of `[loops] sampling`):
+//! Γ_d (11)-(16) or FSP, its semantic checks and the policy it builds.
+
+use nalgebra::DVector;
+
+use crate::control::trigger::{
+    Comparison, Fsp, GammaD, GammaDParams, RhoSpec, SamplingPolicy, decay_rate,
+};
+use crate::scenario::{MatrixSpec, ScenarioError, Source, require};
+use crate::time::SimDuration;
+
+/// `[sampling]` (and `[loops] sampling` entries): `policy = "gamma_d"` or `"fsp"`.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize, serde::Serialize, schemars::JsonSchema)]
+#[serde(tag = "policy", rename_all = "snake_case", deny_unknown_fields)]
+#[schemars(rename = "PbascSamplingSection")]
+pub enum SamplingSection {
+    /// The self-triggered policy Γ_d (11)-(16).
+    GammaD {
+        /// T_min (15).
+        t_min: SimDuration,
+        /// T_max (16).
+        t_max: SimDuration,
+        /// Δ (14).
+        delta: SimDuration,
+        /// P of the storage function V(e) = eᵀPe (11): positive definite.
+        p: MatrixSpec,
+        /// ρ of (12)-(13): `{ fraction_of_rho0 = 0.5 }` (default) or `{ absolute_per_s = 5.0 }`.
+        #[serde(default)]
+        rho: RhoSpec,
+        /// How h_d <= 0 is decided: `{ kind = "dead_band", abs, rel }` (default) or
+        /// `{ kind = "literal" }`.
+        #[serde(default)]
+        comparison: Comparison,
+    },
+    /// A fixed sampling period (the paper's baseline uses T_min = 10 ms).
+    Fsp {
+        /// The period.
+        period: SimDuration,
+    },
+}
+
+/// The semantic checks of one sampling section (T_min <= T_max, Δ on the grid, P positive
+/// definite, 0 < ρ < ρ_0, ...), with errors located at `key.<field>` (`key` is `sampling` or
+/// `loops.sampling.<i>`), for `n` joints and Λ = diag(`lambda`).
+pub fn check(
+    src: &Source<'_>,
+    key: &str,
+    section: &SamplingSection,
+    n: usize,
+    lambda: &DVector<f64>,
+) -> Result<(), ScenarioError> {
+    match section {
+        SamplingSection::GammaD {
+            t_min,
+            t_max,
+            delta,
+            p,
+            rho,
+            ..
+        } => {
+            require(
+                src,
+                !delta.is_zero(),
+                &format!("{key}.delta"),
+                "Δ must be a positive duration",
+            )?;
+            require(
+                src,
+                !t_min.is_zero(),
+                &format!("{key}.t_min"),
+                "T_min must be a positive duration",
+            )?;
+            require(
+                src,
+                t_min <= t_max,
+                &format!("{key}.t_min"),
+                format!("T_min = {t_min} must not exceed T_max = {t_max}"),
+            )?;
+            require(
+                src,
+                delta <= t_min,
+                &format!("{key}.delta"),
+                format!("Δ = {delta} must not exceed T_min = {t_min}"),
+            )?;
+            require(
+                src,
+                t_min.as_nanos() % delta.as_nanos() == 0
+                    && t_max.as_nanos() % delta.as_nanos() == 0,
+                &format!("{key}.delta"),
+                "T_min and T_max must be whole multiples of Δ (every T_i lies on the Δ grid)",
+            )?;
+            let pm = p
+                .to_matrix(n)
+                .map_err(|m| src.error_key(&format!("{key}.p"), m))?;
+            require(
+                src,
+                p.is_positive_definite(n),
+                &format!("{key}.p"),
+                "P must be symmetric positive definite (11)",
+            )?;
+            let rho_0 = decay_rate(&pm, lambda)
+                .map_err(|e| src.error_key(&format!("{key}.p"), e.to_string()))?;
+            match rho {
+                RhoSpec::AbsolutePerS(r) => require(
+                    src,
+                    *r > 0.0 && *r < rho_0,
+                    &format!("{key}.rho"),
+                    format!("ρ = {r} 1/s must satisfy 0 < ρ < ρ_0 = {rho_0} 1/s (13)"),
+                )?,
+                RhoSpec::FractionOfRho0(f) => require(
+                    src,
+                    *f > 0.0 && *f < 1.0,
+                    &format!("{key}.rho"),
+                    format!("fraction_of_rho0 = {f} must be in (0, 1), so that 0 < ρ < ρ_0 (13)"),
+                )?,
+            }
+        }
+        SamplingSection::Fsp { period } => require(
+            src,
+            !period.is_zero(),
+            &format!("{key}.period"),
+            "must be a positive duration",
+        )?,
+    }
+    Ok(())
+}
+
+/// The policy a section describes, and its `summary.json` description.
+pub fn policy(
+    section: &SamplingSection,
+    n: usize,
+    lambda: &DVector<f64>,
+) -> Result<(Box<dyn SamplingPolicy>, serde_json::Value), String> {
+    match section {
+        SamplingSection::GammaD {
+            t_min,
+            t_max,
+            delta,
+            p: pm,
+            rho,
+            comparison,
+        } => {
+            let g = GammaD::new(
+                pm.to_matrix(n)?,
+                lambda.clone(),
+                GammaDParams {
+                    t_min: *t_min,
+                    t_max: *t_max,
+                    delta: *delta,
+                    rho: *rho,
+                    comparison: *comparison,
+                },
+            )
+            .map_err(|e| e.to_string())?;
+            let info = serde_json::json!({
+                "policy": "gamma_d",
+                "rho_0_per_s": g.rho_0(),
+                "rho_per_s": g.rho(),
+                "t_min_s": t_min.as_secs_f64(),
+                "t_max_s": t_max.as_secs_f64(),
+                "delta_s": delta.as_secs_f64(),
+            });
+            Ok((Box::new(g), info))
+        }
+        SamplingSection::Fsp { period } => Ok((
+            Box::new(Fsp::new(*period).map_err(|e| e.to_string())?),
+            serde_json::json!({ "policy": "fsp", "period_s": period.as_secs_f64() }),
+        )),
+    }
+}
