@@ -247,10 +247,11 @@ impl OdeSystem for ArmLoop {
             rhs[j] = 1.0;
             crate::dynamics::cholesky_solve_factored(m, rhs);
             let lam = self.lambda[j];
+            let b_d = b + self.chain.joint_damping(j);
             jac[(j, n + j)] = 1.0;
             for i in 0..n {
                 jac[(n + i, j)] = -b * lam * rhs[i];
-                jac[(n + i, n + j)] = -(b + self.chain.joint_damping(j)) * rhs[i];
+                jac[(n + i, n + j)] = -b_d * rhs[i];
             }
             jac[(n + j, n + j)] -= lam;
             let e = x[j] - traj.pos[j];
@@ -302,12 +303,19 @@ impl ErrStats {
         self.max_abs = self.max_abs.max(e.abs());
         self.count += 1;
     }
+    /// Mean |err| (0 without samples).
+    pub fn mean(&self) -> f64 {
+        self.sum_abs / self.count.max(1) as f64
+    }
+    /// RMS of err (0 without samples).
+    pub fn rms(&self) -> f64 {
+        (self.sum_sq / self.count.max(1) as f64).sqrt()
+    }
     /// `{mean, rms, max}` as JSON (radians for revolute joints).
     pub fn json(&self) -> serde_json::Value {
-        let n = self.count.max(1) as f64;
         serde_json::json!({
-            "mean": self.sum_abs / n,
-            "rms": (self.sum_sq / n).sqrt(),
+            "mean": self.mean(),
+            "rms": self.rms(),
             "max": self.max_abs,
         })
     }

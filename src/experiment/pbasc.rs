@@ -392,7 +392,7 @@ fn energy_holds(w: &LoopState) -> bool {
 
 /// Mean |y - y_da| of joint `j` over the log grid.
 fn mean_err(w: &LoopState, j: usize) -> f64 {
-    w.err_yda[j].sum_abs / w.err_yda[j].count.max(1) as f64
+    w.err_yda[j].mean()
 }
 
 /// `samples.csv` of one loop.
@@ -439,11 +439,10 @@ fn loops_csv(w: &PbascWorld, layout: &Layout, policies: &[serde_json::Value]) ->
                 .unwrap_or("")
         ));
         for e in &lp.err_yda {
-            let cnt = e.count.max(1) as f64;
             out.push_str(&format!(
                 ",{},{},{}",
-                fmt_f64(e.sum_abs / cnt),
-                fmt_f64((e.sum_sq / cnt).sqrt()),
+                fmt_f64(e.mean()),
+                fmt_f64(e.rms()),
                 fmt_f64(e.max_abs)
             ));
         }

@@ -150,6 +150,9 @@ pub(crate) fn coeffs() -> Coeffs {
 pub(crate) struct RosWork {
     /// Columns `0..k` of ∂f/∂x by forward differences (n × k; the other columns are zero).
     jac: DMatrix<f64>,
+    /// Where a system's own matrix ([`OdeSystem::jacobian`]) is written before it replaces
+    /// `jac`, so that a refusal leaves `jac` as it was.
+    jac_supplied: DMatrix<f64>,
     /// ∂f/∂t by a forward difference, at the same point as `jac`.
     f_t: DVector<f64>,
     /// The coupled dimension k the matrices were built for.
@@ -171,6 +174,7 @@ impl RosWork {
     pub(crate) fn new() -> Self {
         RosWork {
             jac: DMatrix::zeros(0, 0),
+            jac_supplied: DMatrix::zeros(0, 0),
             f_t: DVector::zeros(0),
             k: 0,
             valid: false,
@@ -226,6 +230,7 @@ fn jacobian<S: OdeSystem>(
     let rw = &mut ws.ros;
     if rw.jac.nrows() != n || rw.k != k {
         rw.jac = DMatrix::zeros(n, k);
+        rw.jac_supplied = DMatrix::zeros(n, k);
         rw.f_t = DVector::zeros(n);
         rw.k = k;
         rw.valid = false;
@@ -234,22 +239,25 @@ fn jacobian<S: OdeSystem>(
     let ys = &mut ws.y_stage;
     ys.copy_from(x);
     let mut ok = true;
-    rw.jac.fill(0.0);
-    let supplied = sys.jacobian(t, x, &mut rw.jac);
     stats.jacobians += 1;
-    for j in (0..k).filter(|_| !supplied) {
-        let xj = x[j];
-        ys[j] = xj + sq * xj.abs().max(1.0);
-        // The increment actually represented in floating point.
-        let d = ys[j] - xj;
-        eval(sys, t, ys, scratch, stats);
-        ys[j] = xj;
-        if all_finite(scratch) {
-            for i in 0..n {
-                rw.jac[(i, j)] = (scratch[i] - f0[i]) / d;
+    rw.jac_supplied.fill(0.0);
+    if sys.jacobian(t, x, &mut rw.jac_supplied) {
+        std::mem::swap(&mut rw.jac, &mut rw.jac_supplied);
+    } else {
+        for j in 0..k {
+            let xj = x[j];
+            ys[j] = xj + sq * xj.abs().max(1.0);
+            // The increment actually represented in floating point.
+            let d = ys[j] - xj;
+            eval(sys, t, ys, scratch, stats);
+            ys[j] = xj;
+            if all_finite(scratch) {
+                for i in 0..n {
+                    rw.jac[(i, j)] = (scratch[i] - f0[i]) / d;
+                }
+            } else {
+                ok = false;
             }
-        } else {
-            ok = false;
         }
     }
     let t2 = t + sq * t.abs().max(1.0);
