@@ -147,8 +147,9 @@ pub fn push_time_s(buf: &mut String, t: SimTime) {
     buf.push_str(frac);
 }
 
-/// Formats a float for CSV: the shortest decimal that round-trips (Ryū: deterministic, with
-/// an exponent when that is shorter, e.g. `3.5e-20`, `1.0`); zero (also -0) is written `0`.
+/// Formats a float for CSV: the shortest decimal that round-trips (Żmij, the algorithm
+/// `serde_json` uses: deterministic, with an exponent when that is shorter, e.g. `3.5e-20`,
+/// `1.0`, `1.2345678901234568e17`); zero (also -0) is written `0`.
 pub fn fmt_f64(x: f64) -> String {
     let mut s = String::with_capacity(24);
     push_f64(&mut s, x);
@@ -159,8 +160,18 @@ pub fn fmt_f64(x: f64) -> String {
 pub fn push_f64(buf: &mut String, x: f64) {
     if x == 0.0 {
         buf.push('0'); // also maps -0 to 0
-    } else {
-        buf.push_str(ryu::Buffer::new().format(x));
+        return;
+    }
+    let mut b = zmij::Buffer::new();
+    let s = b.format(x);
+    // Żmij writes a positive exponent as `e+17`; the CSV format has always written `e17`
+    // (values of magnitude 1e16 and above only).
+    match s.find("e+") {
+        Some(i) if x.abs() >= 1e16 => {
+            buf.push_str(&s[..i + 1]);
+            buf.push_str(&s[i + 2..]);
+        }
+        _ => buf.push_str(s),
     }
 }
 
@@ -258,4 +269,46 @@ pub fn to_bytes(f: impl FnOnce(&mut dyn Write) -> io::Result<()>) -> io::Result<
     let mut v = Vec::new();
     f(&mut v)?;
     Ok(v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn floats_are_shortest_round_trip_without_a_plus_sign() {
+        // Shortest decimals that round-trip (Steele & White / Ryū / Żmij all agree on digits).
+        let cases = [
+            (0.1, "0.1"),
+            (1.0, "1.0"),
+            (-0.0, "0"),
+            (0.0, "0"),
+            (1e-7, "1e-7"),
+            (3.5e-20, "3.5e-20"),
+            (0.17003292415659918, "0.17003292415659918"),
+            (1e16, "1e16"),
+            (1.2345678901234568e17, "1.2345678901234568e17"),
+            (-1.7976931348623157e308, "-1.7976931348623157e308"),
+            (5e-324, "5e-324"),
+            (1e15, "1000000000000000.0"),
+        ];
+        for (x, want) in cases {
+            assert_eq!(fmt_f64(x), want, "{x:e}");
+        }
+        // Round trip over a spread of magnitudes and signs.
+        let mut u: u64 = 0x9E37_79B9_7F4A_7C15;
+        for i in 0..20_000 {
+            u ^= u << 13;
+            u ^= u >> 7;
+            u ^= u << 17;
+            let x = f64::from_bits(u);
+            if !x.is_finite() {
+                continue;
+            }
+            let s = fmt_f64(x);
+            assert!(!s.contains('+'), "{s}");
+            let back: f64 = s.parse().unwrap();
+            assert!(back == x || (x == 0.0 && back == 0.0), "{i}: {x:e} -> {s}");
+        }
+    }
 }
