@@ -8,104 +8,185 @@
 //! run, `docs/performance.md`).
 
 /// `P A = L U` of a square matrix: L unit lower triangular and U upper triangular, packed in
-/// one row-major buffer, and the row permutation.
+/// one row-major buffer, and the row interchanges.
 #[derive(Clone, Debug, Default)]
 pub(crate) struct DenseLu {
     k: usize,
     /// Row-major: U on and above the diagonal, L's multipliers below.
     a: Vec<f64>,
-    /// Row `i` of `P A` is row `perm[i]` of A.
-    perm: Vec<usize>,
+    /// The interchanges of Algorithm 3.4.1 (`piv` there, 0-based): at column c, row c was
+    /// swapped with row `piv[c]` >= c. Applied in order to b they give P b.
+    piv: Vec<usize>,
 }
 
+/// The largest k with a fixed-size path: for k ≤ `FIXED_MAX` the loops run over compile-time
+/// bounds, so the compiler unrolls them and drops every bounds check; larger k take the general
+/// loops. Both compute the same operations in the same order (bit-identical results).
+const FIXED_MAX: usize = 8;
+
 impl DenseLu {
-    /// Factorises the k × k matrix whose entry (i, j) is `entry(i, j)`. Returns `false` if a
-    /// pivot is zero or not finite (the matrix is singular to working precision).
-    pub(crate) fn factor(&mut self, k: usize, entry: impl Fn(usize, usize) -> f64) -> bool {
+    /// Factorises the k × k matrix that `fill` writes, row-major, into the buffer it receives
+    /// (k·k entries; not called for k = 0). Returns `false` if a pivot is zero or not finite (the matrix is singular
+    /// to working precision).
+    pub(crate) fn factor(&mut self, k: usize, fill: impl FnOnce(&mut [f64])) -> bool {
         self.k = k;
         self.a.resize(k * k, 0.0);
-        self.perm.resize(k, 0);
-        for (i, row) in self.a.chunks_exact_mut(k.max(1)).enumerate().take(k) {
-            for (j, v) in row.iter_mut().enumerate() {
-                *v = entry(i, j);
-            }
+        self.piv.resize(k, 0);
+        if k == 0 {
+            return true;
         }
-        for (i, p) in self.perm.iter_mut().enumerate() {
-            *p = i;
+        let (a, piv) = (&mut self.a[..k * k], &mut self.piv[..k]);
+        fill(a);
+        match k {
+            1 => factor_fixed::<1>(a, piv),
+            2 => factor_fixed::<2>(a, piv),
+            3 => factor_fixed::<3>(a, piv),
+            4 => factor_fixed::<4>(a, piv),
+            5 => factor_fixed::<5>(a, piv),
+            6 => factor_fixed::<6>(a, piv),
+            7 => factor_fixed::<7>(a, piv),
+            8 => factor_fixed::<8>(a, piv),
+            _ => (0..k).all(|c| eliminate(a, piv, k, c)),
         }
-        let a = &mut self.a[..k * k];
-        for c in 0..k {
-            // Pivot: the largest |a[r][c]| for r >= c (the first one on ties).
-            let mut p = c;
-            let mut best = a[c * k + c].abs();
-            for r in (c + 1)..k {
-                let v = a[r * k + c].abs();
-                if v > best {
-                    best = v;
-                    p = r;
-                }
-            }
-            if best == 0.0 || !best.is_finite() {
-                return false;
-            }
-            if p != c {
-                let (lo, hi) = a.split_at_mut(p * k);
-                lo[c * k..(c + 1) * k].swap_with_slice(&mut hi[..k]);
-                self.perm.swap(c, p);
-            }
-            let (top, rest) = a.split_at_mut((c + 1) * k);
-            let pivot_row = &top[c * k + c..(c + 1) * k];
-            let d = pivot_row[0];
-            for row in rest.chunks_exact_mut(k) {
-                let tail = &mut row[c..];
-                let m = tail[0] / d;
-                tail[0] = m;
-                if m != 0.0 {
-                    for (x, u) in tail[1..].iter_mut().zip(&pivot_row[1..]) {
-                        *x -= m * u;
-                    }
-                }
-            }
-        }
-        true
     }
 
-    /// Solves `A x = b` in place (`b` of length k), with the last factorisation; `scratch` is
-    /// reused for the permuted right-hand side.
-    pub(crate) fn solve(&self, b: &mut [f64], scratch: &mut Vec<f64>) {
+    /// Solves `A x = b` in place (`b` of length k), with the last factorisation.
+    pub(crate) fn solve(&self, b: &mut [f64]) {
         let k = self.k;
         assert_eq!(
             b.len(),
             k,
             "right-hand side length differs from the matrix size"
         );
-        scratch.resize(k, 0.0);
-        let y = &mut scratch[..k];
-        for (yi, &r) in y.iter_mut().zip(&self.perm) {
-            *yi = b[r];
+        let (a, piv) = (&self.a[..k * k], &self.piv[..k]);
+        match k {
+            1 => solve_fixed::<1>(a, piv, b),
+            2 => solve_fixed::<2>(a, piv, b),
+            3 => solve_fixed::<3>(a, piv, b),
+            4 => solve_fixed::<4>(a, piv, b),
+            5 => solve_fixed::<5>(a, piv, b),
+            6 => solve_fixed::<6>(a, piv, b),
+            7 => solve_fixed::<7>(a, piv, b),
+            8 => solve_fixed::<8>(a, piv, b),
+            _ => solve_general(a, piv, k, b),
         }
-        let a = &self.a[..k * k];
-        // L y = P b (unit diagonal).
-        for i in 1..k {
-            let (done, cur) = y.split_at_mut(i);
-            let row = &a[i * k..i * k + i];
-            let mut s = 0.0;
-            for (l, v) in row.iter().zip(done.iter()) {
-                s += l * v;
+    }
+}
+
+/// Column c of Algorithm 3.4.1 on the row-major k × k matrix `a`: pivot search, row
+/// interchange (recorded in `piv[c]`), multipliers l_rc = a_rc / a_cc stored in place of
+/// a_rc, and the rank-1 update of the trailing block. `false` if the pivot is zero or not
+/// finite. With `k` and `c` compile-time constants (from [`factor_fixed`]) every loop has a
+/// constant trip count.
+#[inline(always)]
+fn eliminate(a: &mut [f64], piv: &mut [usize], k: usize, c: usize) -> bool {
+    let a = &mut a[..k * k];
+    // Pivot: the largest |a[r][c]| for r >= c (the first one on ties).
+    let mut p = c;
+    let mut best = a[c * k + c].abs();
+    for r in (c + 1)..k {
+        let v = a[r * k + c].abs();
+        if v > best {
+            best = v;
+            p = r;
+        }
+    }
+    if best == 0.0 || !best.is_finite() {
+        return false;
+    }
+    piv[c] = p;
+    if p != c {
+        let (lo, hi) = a.split_at_mut(p * k);
+        lo[c * k..(c + 1) * k].swap_with_slice(&mut hi[..k]);
+    }
+    let (top, rest) = a.split_at_mut((c + 1) * k);
+    let pivot_row = &top[c * k..];
+    let d = pivot_row[c];
+    for row in rest.chunks_exact_mut(k) {
+        let m = row[c] / d;
+        row[c] = m;
+        if m != 0.0 {
+            for (x, u) in row[c + 1..].iter_mut().zip(&pivot_row[c + 1..]) {
+                *x -= m * u;
             }
-            cur[0] -= s;
         }
-        // U x = y.
-        for i in (0..k).rev() {
-            let (cur, later) = y.split_at_mut(i + 1);
-            let row = &a[i * k + i..(i + 1) * k];
-            let mut s = 0.0;
-            for (u, v) in row[1..].iter().zip(later.iter()) {
-                s += u * v;
-            }
-            cur[i] = (cur[i] - s) / row[0];
+    }
+    true
+}
+
+/// [`eliminate`] for columns 0..K with K and each column index known at compile time (the
+/// calls for c ≥ K are dead and vanish).
+fn factor_fixed<const K: usize>(a: &mut [f64], piv: &mut [usize]) -> bool {
+    const { assert!(K <= FIXED_MAX) };
+    #[inline(always)]
+    fn col<const K: usize, const C: usize>(a: &mut [f64], piv: &mut [usize]) -> bool {
+        C >= K || eliminate(a, piv, K, C)
+    }
+    col::<K, 0>(a, piv)
+        && col::<K, 1>(a, piv)
+        && col::<K, 2>(a, piv)
+        && col::<K, 3>(a, piv)
+        && col::<K, 4>(a, piv)
+        && col::<K, 5>(a, piv)
+        && col::<K, 6>(a, piv)
+        && col::<K, 7>(a, piv)
+}
+
+/// Forward and back substitution (Golub & Van Loan Algorithms 3.1.1 and 3.1.2, row-oriented)
+/// for a fixed K: `y` lives in registers and the loops unroll. Same operations, in the same
+/// order, as [`solve_general`].
+#[allow(clippy::needless_range_loop)] // index notation, as in the algorithms
+fn solve_fixed<const K: usize>(a: &[f64], piv: &[usize], b: &mut [f64]) {
+    let (a, piv, b) = (&a[..K * K], &piv[..K], &mut b[..K]);
+    for (c, &p) in piv.iter().enumerate() {
+        b.swap(c, p);
+    }
+    let mut y = [0.0; K];
+    y.copy_from_slice(b);
+    // L y = P b (unit diagonal).
+    for i in 1..K {
+        let mut s = 0.0;
+        for j in 0..i {
+            s += a[i * K + j] * y[j];
         }
-        b.copy_from_slice(y);
+        y[i] -= s;
+    }
+    // U x = y.
+    for i in (0..K).rev() {
+        let mut s = 0.0;
+        for j in (i + 1)..K {
+            s += a[i * K + j] * y[j];
+        }
+        y[i] = (y[i] - s) / a[i * K + i];
+    }
+    b.copy_from_slice(&y);
+}
+
+/// Forward and back substitution for any k, in place in `b`.
+fn solve_general(a: &[f64], piv: &[usize], k: usize, b: &mut [f64]) {
+    for (c, &p) in piv.iter().enumerate() {
+        b.swap(c, p);
+    }
+    if k == 0 {
+        return;
+    }
+    // L y = P b (unit diagonal).
+    for (i, row) in a.chunks_exact(k).enumerate().skip(1) {
+        let (done, cur) = b.split_at_mut(i);
+        let mut s = 0.0;
+        for (l, v) in row[..i].iter().zip(done.iter()) {
+            s += l * v;
+        }
+        cur[0] -= s;
+    }
+    // U x = y.
+    for (i, row) in a.chunks_exact(k).enumerate().rev() {
+        let (cur, later) = b.split_at_mut(i + 1);
+        let mut s = 0.0;
+        for (u, v) in row[i + 1..].iter().zip(later.iter()) {
+            s += u * v;
+        }
+        cur[i] = (cur[i] - s) / row[i];
     }
 }
 
@@ -120,18 +201,26 @@ mod tests {
         (m * DVector::from_column_slice(x) - b).amax()
     }
 
+    /// Factorises the k × k matrix with entries `entry(i, j)`.
+    fn factor_fn(lu: &mut DenseLu, k: usize, entry: impl Fn(usize, usize) -> f64) -> bool {
+        lu.factor(k, |a| {
+            for (idx, v) in a.iter_mut().enumerate() {
+                *v = entry(idx / k, idx % k);
+            }
+        })
+    }
+
     #[test]
     fn solves_random_systems_to_rounding_and_agrees_with_nalgebra() {
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let mut lu = DenseLu::default();
-        let mut scratch = Vec::new();
         for k in 1..=12 {
             for _ in 0..20 {
                 let m = DMatrix::from_fn(k, k, |_, _| rng.random_range(-1.0..1.0));
                 let b = DVector::from_fn(k, |_, _| rng.random_range(-1.0..1.0));
-                assert!(lu.factor(k, |i, j| m[(i, j)]));
+                assert!(factor_fn(&mut lu, k, |i, j| m[(i, j)]));
                 let mut x = b.as_slice().to_vec();
-                lu.solve(&mut x, &mut scratch);
+                lu.solve(&mut x);
                 let reference = m.clone().lu().solve(&b).expect("nonsingular");
                 let scale = reference.amax().max(1.0);
                 assert!(
@@ -153,17 +242,62 @@ mod tests {
         // a[0][0] = 0: unpivoted elimination divides by zero; the solution is (2, 1).
         let m = [[0.0, 1.0], [1.0, 1.0]];
         let mut lu = DenseLu::default();
-        assert!(lu.factor(2, |i, j| m[i][j]));
+        assert!(factor_fn(&mut lu, 2, |i, j| m[i][j]));
         let mut x = vec![1.0, 3.0];
-        lu.solve(&mut x, &mut Vec::new());
+        lu.solve(&mut x);
         assert_eq!(x, vec![2.0, 1.0]);
     }
 
     #[test]
     fn a_singular_matrix_is_reported() {
         let mut lu = DenseLu::default();
-        assert!(!lu.factor(2, |i, _| if i == 0 { 1.0 } else { 2.0 } * 0.0));
-        assert!(!lu.factor(3, |i, j| (i + j) as f64)); // rank 2
-        assert!(!lu.factor(1, |_, _| f64::NAN));
+        assert!(!factor_fn(&mut lu, 2, |i, _| if i == 0 {
+            1.0
+        } else {
+            2.0
+        } * 0.0));
+        assert!(!factor_fn(&mut lu, 3, |i, j| (i + j) as f64)); // rank 2
+        assert!(!factor_fn(&mut lu, 1, |_, _| f64::NAN));
+    }
+
+    /// The fixed-size paths (k ≤ FIXED_MAX) and the general loops do the same operations in the
+    /// same order: equal to the last bit, including pivoting, zero multipliers and failures.
+    #[test]
+    fn fixed_size_paths_are_bit_identical_to_the_general_loops() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut lu = DenseLu::default();
+        for k in 1..=FIXED_MAX {
+            for trial in 0..50 {
+                let mut m: Vec<f64> = (0..k * k).map(|_| rng.random_range(-1.0..1.0)).collect();
+                // Exact zeros (skipped multipliers) and, sometimes, a zero column (singular).
+                for v in m.iter_mut().step_by(3) {
+                    *v = 0.0;
+                }
+                if trial % 10 == 9 {
+                    for i in 0..k {
+                        m[i * k + trial % k] = 0.0;
+                    }
+                }
+                let ok = lu.factor(k, |a| a.copy_from_slice(&m));
+                let mut a = m.clone();
+                let mut piv = vec![0; k];
+                let ok_general = (0..k).all(|c| eliminate(&mut a, &mut piv, k, c));
+                assert_eq!(ok, ok_general, "k = {k}");
+                if !ok {
+                    continue;
+                }
+                assert_eq!(piv, lu.piv, "k = {k}");
+                assert!(a.iter().zip(&lu.a).all(|(x, y)| x.to_bits() == y.to_bits()));
+                let b: Vec<f64> = (0..k).map(|_| rng.random_range(-1.0..1.0)).collect();
+                let (mut x, mut x_general) = (b.clone(), b);
+                lu.solve(&mut x);
+                solve_general(&a, &piv, k, &mut x_general);
+                assert!(
+                    x.iter()
+                        .zip(&x_general)
+                        .all(|(x, y)| x.to_bits() == y.to_bits())
+                );
+            }
+        }
     }
 }

@@ -161,13 +161,18 @@ pub(crate) struct RosWork {
     valid: bool,
     /// Accepted steps since `jac` was evaluated.
     age: u32,
+    /// Row-major copies of `jac`'s blocks, made once per evaluation: J₁₁ (k × k, rows
+    /// `0..k`) for the factorisation and J₂₁ ((n − k) × k, the quadrature rows).
+    j11: Vec<f64>,
+    j21: Vec<f64>,
     /// LU of the leading block I/(hγ) − J₁₁ (k × k), valid for the step `lu_h` and `jac`
     /// when `lu_ok`.
     lu: DenseLu,
     lu_ok: bool,
     lu_h: f64,
-    /// Scratch of the triangular solves.
-    lu_scratch: Vec<f64>,
+    /// hγ for `lu_h`, and hγ·J₂₁ (row-major) for the quadrature rows of the solves.
+    lu_hg: f64,
+    hg_j21: Vec<f64>,
 }
 
 impl RosWork {
@@ -179,10 +184,13 @@ impl RosWork {
             k: 0,
             valid: false,
             age: 0,
+            j11: Vec::new(),
+            j21: Vec::new(),
             lu: DenseLu::default(),
             lu_ok: false,
             lu_h: f64::NAN,
-            lu_scratch: Vec::new(),
+            lu_hg: f64::NAN,
+            hg_j21: Vec::new(),
         }
     }
 
@@ -192,23 +200,46 @@ impl RosWork {
         self.lu_ok = false;
     }
 
-    /// Solves (I/(hγ) − J) u = r in place, `r` in `u`, with the factorisation of step `h`:
-    /// u₁ = (I/(hγ) − J₁₁)⁻¹ r₁, then u₂ = hγ (r₂ + J₂₁ u₁) (the quadrature block is diagonal).
-    fn solve(&mut self, h: f64, u: &mut DVector<f64>) -> bool {
-        let k = self.k;
+    /// Solves (I/(hγ) − J) u = r in place, `r` in `u`, with the factorisation of the current
+    /// step (see [`factorise`]): u₁ = (I/(hγ) − J₁₁)⁻¹ r₁, then u₂ = hγ (r₂ + J₂₁ u₁) (the
+    /// quadrature block is diagonal). u₂ is accumulated as nalgebra's `gemv(hγ, J₂₁, u₁, hγ)`
+    /// did until session 4, term by term: hγ r₂,i + Σ_j (hγ J₂₁,ij) u₁,j.
+    fn solve(&self, u: &mut [f64]) -> bool {
         if !self.lu_ok {
             return false;
         }
-        self.lu
-            .solve(&mut u.as_mut_slice()[..k], &mut self.lu_scratch);
-        let hg = h * GAMMA;
-        let n = u.len();
-        if n > k {
-            let j21 = self.jac.view((k, 0), (n - k, k));
-            let (top, mut low) = u.rows_range_pair_mut(0..k, k..n);
-            low.gemv(hg, &j21, &top, hg);
+        let k = self.k;
+        let hg = self.lu_hg;
+        let (top, low) = u.split_at_mut(k);
+        self.lu.solve(top);
+        if k == 0 {
+            low.iter_mut().for_each(|v| *v *= hg);
+            return true;
+        }
+        for (v, row) in low.iter_mut().zip(self.hg_j21.chunks_exact(k)) {
+            let mut s = hg * *v;
+            for (a, x) in row.iter().zip(top.iter()) {
+                s += a * x;
+            }
+            *v = s;
         }
         true
+    }
+
+    /// Copies `jac`'s blocks into `j11` and `j21` (row-major).
+    fn split_jacobian(&mut self) {
+        let (n, k) = self.jac.shape();
+        self.j11.resize(k * k, 0.0);
+        self.j21.resize((n - k) * k, 0.0);
+        for (j, col) in self.jac.column_iter().enumerate() {
+            for (i, &v) in col.iter().enumerate() {
+                if i < k {
+                    self.j11[i * k + j] = v;
+                } else {
+                    self.j21[(i - k) * k + j] = v;
+                }
+            }
+        }
     }
 }
 
@@ -271,41 +302,60 @@ fn jacobian<S: OdeSystem>(
     }
     rw.lu_ok = false;
     rw.age = 0;
+    rw.split_jacobian();
     let ok = ok && rw.jac.iter().all(|v| v.is_finite()) && all_finite(&rw.f_t);
     rw.valid = ok;
     ok
 }
 
 /// Factorises the leading block I/(hγ) − J₁₁ for step `h` unless the current factorisation is
-/// for that step.
+/// for that step, and scales J₂₁ by hγ for [`RosWork::solve`].
 fn factorise(rw: &mut RosWork, h: f64) {
     if rw.lu_ok && rw.lu_h == h {
         return;
     }
     let k = rw.k;
-    let d = 1.0 / (h * GAMMA);
-    let jac = &rw.jac;
-    rw.lu_ok = rw
-        .lu
-        .factor(k, |i, j| if i == j { d } else { 0.0 } - jac[(i, j)]);
+    let hg = h * GAMMA;
+    let d = 1.0 / hg;
+    let j11 = &rw.j11;
+    rw.lu_ok = rw.lu.factor(k, |a| {
+        for (i, (row, jrow)) in a.chunks_exact_mut(k).zip(j11.chunks_exact(k)).enumerate() {
+            for (v, &jv) in row.iter_mut().zip(jrow) {
+                *v = 0.0 - jv;
+            }
+            row[i] = d - jrow[i];
+        }
+    });
     rw.lu_h = h;
+    rw.lu_hg = hg;
+    rw.hg_j21.resize(rw.j21.len(), 0.0);
+    for (s, &v) in rw.hg_j21.iter_mut().zip(&rw.j21) {
+        *s = hg * v;
+    }
 }
 
-/// Scaled RMS norm as in Dopri5 (HNW I, section II.4).
-fn error_norm(
-    p: &StepParams,
-    x: &[f64],
-    y_new: &[f64],
-    u: &[DVector<f64>],
-    m_err: &[f64; S],
-) -> f64 {
+/// Scaled RMS norm as in Dopri5 (HNW I, section II.4), of the error estimate `e`.
+fn error_norm(p: &StepParams, x: &[f64], y_new: &[f64], e: &[f64]) -> f64 {
     let mut sum = 0.0;
-    for i in 0..x.len() {
-        let e: f64 = (0..S).map(|s| m_err[s] * u[s][i]).sum();
-        let sk = p.atol + p.rtol * x[i].abs().max(y_new[i].abs());
-        sum += (e / sk) * (e / sk);
+    for ((&e, &xi), &yi) in e.iter().zip(x).zip(y_new) {
+        let sk = p.atol + p.rtol * xi.abs().max(yi.abs());
+        let q = e / sk;
+        sum += q * q;
     }
     (sum / x.len() as f64).sqrt()
+}
+
+/// `y = Σ_j w_j v_j` over the first `w.len()` vectors of `v`, summed left to right (the order
+/// of `(0..w.len()).map(|j| w[j] * v[j][r]).sum()`), one axpy pass per term. `w` not empty.
+fn combine(y: &mut [f64], w: &[f64], v: &[DVector<f64>]) {
+    for (yr, &v0) in y.iter_mut().zip(v[0].as_slice()) {
+        *yr = w[0] * v0;
+    }
+    for (&wj, vj) in w.iter().zip(v).skip(1) {
+        for (yr, &vr) in y.iter_mut().zip(vj.as_slice()) {
+            *yr += wj * vr;
+        }
+    }
 }
 
 /// Outcome of one attempted step.
@@ -330,7 +380,6 @@ fn try_step<S: OdeSystem>(
     x: &DVector<f64>,
     stats: &mut SegmentStats,
 ) -> Trial {
-    let n = x.len();
     factorise(&mut ws.ros, h);
     let Workspace {
         k,
@@ -342,14 +391,22 @@ fn try_step<S: OdeSystem>(
     let (f0, rest) = k.split_first_mut().expect("7 vectors");
     let (u, rest) = rest.split_at_mut(S);
     let f_new = &mut rest[0];
+    let xs = x.as_slice();
+    let f_t = ros.f_t.as_slice();
+    // The sums of (7.25) are formed as in `(0..i).map(|j| w_j * u_j[r]).sum()`, left to right,
+    // with the coefficients c_ij/h and γ_i h hoisted out of the loops over r.
+    let mut ch = [0.0; S];
     for i in 0..S {
         let (done, cur) = u.split_at_mut(i);
         let ui = &mut cur[0];
         if i == 0 {
             ui.copy_from(f0);
         } else {
-            for r in 0..n {
-                y_stage[r] = x[r] + (0..i).map(|j| co.a[i][j] * done[j][r]).sum::<f64>();
+            // Y_i = x + Σ_{j<i} a_ij u_j.
+            let ys = y_stage.as_mut_slice();
+            combine(ys, &co.a[i][..i], done);
+            for (y, &xr) in ys.iter_mut().zip(xs) {
+                *y += xr;
             }
             let ti = if i == S - 1 {
                 t_new
@@ -358,16 +415,32 @@ fn try_step<S: OdeSystem>(
             };
             eval(sys, ti, y_stage, ui, stats);
         }
-        for r in 0..n {
-            ui[r] += co.gamma_i[i] * h * ros.f_t[r]
-                + (0..i).map(|j| co.c[i][j] / h * done[j][r]).sum::<f64>();
+        // r_i = f(Y_i) + γ_i h f_t + Σ_{j<i} (c_ij/h) u_j; the sum goes through `y_stage`,
+        // free once f(Y_i) is evaluated.
+        let gh = co.gamma_i[i] * h;
+        if i == 0 {
+            for (v, &ft) in ui.as_mut_slice().iter_mut().zip(f_t) {
+                *v += gh * ft;
+            }
+        } else {
+            for (c, &cij) in ch.iter_mut().zip(&co.c[i][..i]) {
+                *c = cij / h;
+            }
+            let sum = y_stage.as_mut_slice();
+            combine(sum, &ch[..i], done);
+            for ((v, &ft), &sr) in ui.as_mut_slice().iter_mut().zip(f_t).zip(sum.iter()) {
+                *v += gh * ft + sr;
+            }
         }
-        if !ros.solve(h, ui) || !all_finite(ui) {
+        if !ros.solve(ui.as_mut_slice()) || !all_finite(ui) {
             return Trial::Failed;
         }
     }
-    for r in 0..n {
-        yn[r] = x[r] + (0..S).map(|j| co.m[j] * u[j][r]).sum::<f64>();
+    // x_new = x + Σ m_i u_i.
+    let yns = yn.as_mut_slice();
+    combine(yns, &co.m, u);
+    for (y, &xr) in yns.iter_mut().zip(xs) {
+        *y += xr;
     }
     if !all_finite(yn) {
         return Trial::Failed;
@@ -376,7 +449,10 @@ fn try_step<S: OdeSystem>(
     if !all_finite(f_new) {
         return Trial::Failed;
     }
-    Trial::Done(error_norm(p, x.as_slice(), yn.as_slice(), u, &co.m_err))
+    // Error estimate Σ (m_i − m̂_i) u_i, in `y_stage`.
+    let e = y_stage.as_mut_slice();
+    combine(e, &co.m_err, u);
+    Trial::Done(error_norm(p, xs, yn.as_slice(), e))
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -537,8 +613,16 @@ fn emit_samples(
         let h10 = th3 - 2.0 * th2 + th;
         let h01 = -2.0 * th3 + 3.0 * th2;
         let h11 = th3 - th2;
-        for i in 0..x.len() {
-            out[i] = h00 * x[i] + h10 * h * f0[i] + h01 * yn[i] + h11 * h * f1[i];
+        let (h10h, h11h) = (h10 * h, h11 * h);
+        for ((((o, &xi), &f0i), &yi), &f1i) in out
+            .as_mut_slice()
+            .iter_mut()
+            .zip(x.as_slice())
+            .zip(f0.as_slice())
+            .zip(yn.as_slice())
+            .zip(f1.as_slice())
+        {
+            *o = h00 * xi + h10h * f0i + h01 * yi + h11h * f1i;
         }
         observer(s, out);
     }
