@@ -51,24 +51,52 @@ impl DenseLu {
     }
 
     /// Solves `A x = b` in place (`b` of length k), with the last factorisation.
+    #[cfg(test)]
     pub(crate) fn solve(&self, b: &mut [f64]) {
-        let k = self.k;
         assert_eq!(
             b.len(),
-            k,
+            self.k,
             "right-hand side length differs from the matrix size"
         );
+        self.solve_bordered(b, 1.0, &[]);
+    }
+
+    /// Solves the block lower triangular system [[A, 0], [−C, I/β]] x = b in place, A the
+    /// factorised k × k matrix, C an m × k block given as `beta_c` = β C (row-major), `b` of
+    /// length k + m: x₁ = A⁻¹ b₁ by forward and back substitution, then x₂ = β b₂ + (β C) x₁,
+    /// each row summed left to right from β b₂,i.
+    pub(crate) fn solve_bordered(&self, b: &mut [f64], beta: f64, beta_c: &[f64]) {
+        let k = self.k;
+        assert_eq!(
+            beta_c.len(),
+            (b.len() - k) * k,
+            "right-hand side length differs from the block sizes"
+        );
         let (a, piv) = (&self.a[..k * k], &self.piv[..k]);
+        let (top, low) = b.split_at_mut(k);
         match k {
-            1 => solve_fixed::<1>(a, piv, b),
-            2 => solve_fixed::<2>(a, piv, b),
-            3 => solve_fixed::<3>(a, piv, b),
-            4 => solve_fixed::<4>(a, piv, b),
-            5 => solve_fixed::<5>(a, piv, b),
-            6 => solve_fixed::<6>(a, piv, b),
-            7 => solve_fixed::<7>(a, piv, b),
-            8 => solve_fixed::<8>(a, piv, b),
-            _ => solve_general(a, piv, k, b),
+            1 => solve_fixed::<1>(a, piv, top, low, beta, beta_c),
+            2 => solve_fixed::<2>(a, piv, top, low, beta, beta_c),
+            3 => solve_fixed::<3>(a, piv, top, low, beta, beta_c),
+            4 => solve_fixed::<4>(a, piv, top, low, beta, beta_c),
+            5 => solve_fixed::<5>(a, piv, top, low, beta, beta_c),
+            6 => solve_fixed::<6>(a, piv, top, low, beta, beta_c),
+            7 => solve_fixed::<7>(a, piv, top, low, beta, beta_c),
+            8 => solve_fixed::<8>(a, piv, top, low, beta, beta_c),
+            _ => {
+                solve_general(a, piv, k, top);
+                if k == 0 {
+                    low.iter_mut().for_each(|v| *v *= beta);
+                    return;
+                }
+                for (v, row) in low.iter_mut().zip(beta_c.chunks_exact(k)) {
+                    let mut s = beta * *v;
+                    for (c, x) in row.iter().zip(top.iter()) {
+                        s += c * x;
+                    }
+                    *v = s;
+                }
+            }
         }
     }
 }
@@ -136,7 +164,14 @@ fn factor_fixed<const K: usize>(a: &mut [f64], piv: &mut [usize]) -> bool {
 /// for a fixed K: `y` lives in registers and the loops unroll. Same operations, in the same
 /// order, as [`solve_general`].
 #[allow(clippy::needless_range_loop)] // index notation, as in the algorithms
-fn solve_fixed<const K: usize>(a: &[f64], piv: &[usize], b: &mut [f64]) {
+fn solve_fixed<const K: usize>(
+    a: &[f64],
+    piv: &[usize],
+    b: &mut [f64],
+    low: &mut [f64],
+    beta: f64,
+    beta_c: &[f64],
+) {
     let (a, piv, b) = (&a[..K * K], &piv[..K], &mut b[..K]);
     for (c, &p) in piv.iter().enumerate() {
         b.swap(c, p);
@@ -160,6 +195,14 @@ fn solve_fixed<const K: usize>(a: &[f64], piv: &[usize], b: &mut [f64]) {
         y[i] = (y[i] - s) / a[i * K + i];
     }
     b.copy_from_slice(&y);
+    // The bordered rows, as in [`DenseLu::solve_bordered`]'s general branch.
+    for (v, row) in low.iter_mut().zip(beta_c.chunks_exact(K)) {
+        let mut s = beta * *v;
+        for j in 0..K {
+            s += row[j] * y[j];
+        }
+        *v = s;
+    }
 }
 
 /// Forward and back substitution for any k, in place in `b`.
@@ -297,6 +340,35 @@ mod tests {
                         .zip(&x_general)
                         .all(|(x, y)| x.to_bits() == y.to_bits())
                 );
+            }
+        }
+    }
+
+    /// The bordered rows: x₂ = β b₂ + (β C) x₁, on both the fixed-size and the general path,
+    /// and a 0 × 0 leading block (x₂ = β b₂).
+    #[test]
+    fn bordered_solve_appends_the_lower_block_rows() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut lu = DenseLu::default();
+        for (k, m) in [(0, 2), (3, 2), (8, 7), (10, 3)] {
+            let a: Vec<f64> = (0..k * k)
+                .map(|i| rng.random_range(-1.0..1.0) + if i % (k + 1) == 0 { 4.0 } else { 0.0 })
+                .collect();
+            let beta = 0.37;
+            let beta_c: Vec<f64> = (0..m * k).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let b: Vec<f64> = (0..k + m).map(|_| rng.random_range(-1.0..1.0)).collect();
+            assert!(lu.factor(k, |buf| buf.copy_from_slice(&a)));
+            let mut x = b.clone();
+            lu.solve_bordered(&mut x, beta, &beta_c);
+            let mut x1 = b[..k].to_vec();
+            lu.solve(&mut x1);
+            assert_eq!(x[..k], x1[..], "k = {k}");
+            for i in 0..m {
+                let mut s = beta * b[k + i];
+                for j in 0..k {
+                    s += beta_c[i * k + j] * x1[j];
+                }
+                assert_eq!(x[k + i].to_bits(), s.to_bits(), "k = {k}, row {i}");
             }
         }
     }

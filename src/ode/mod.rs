@@ -477,7 +477,8 @@ impl StepParams {
 
 /// `true` if no component is NaN or infinite.
 pub(crate) fn all_finite(v: &DVector<f64>) -> bool {
-    v.iter().all(|c| c.is_finite())
+    // On the contiguous slice: nalgebra's generic (strided) iterator costs several times more.
+    v.as_slice().iter().all(|c| c.is_finite())
 }
 
 /// Evaluates `sys.rhs` into a zeroed `dx` and counts it.
@@ -489,7 +490,7 @@ pub(crate) fn eval<S: OdeSystem>(
     dx: &mut DVector<f64>,
     stats: &mut SegmentStats,
 ) {
-    dx.fill(0.0);
+    dx.as_mut_slice().fill(0.0);
     sys.rhs(t, x, dx);
     stats.rhs_evals += 1;
 }

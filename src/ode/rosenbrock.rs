@@ -208,21 +208,7 @@ impl RosWork {
         if !self.lu_ok {
             return false;
         }
-        let k = self.k;
-        let hg = self.lu_hg;
-        let (top, low) = u.split_at_mut(k);
-        self.lu.solve(top);
-        if k == 0 {
-            low.iter_mut().for_each(|v| *v *= hg);
-            return true;
-        }
-        for (v, row) in low.iter_mut().zip(self.hg_j21.chunks_exact(k)) {
-            let mut s = hg * *v;
-            for (a, x) in row.iter().zip(top.iter()) {
-                s += a * x;
-            }
-            *v = s;
-        }
+        self.lu.solve_bordered(u, self.lu_hg, &self.hg_j21);
         true
     }
 
@@ -231,13 +217,14 @@ impl RosWork {
         let (n, k) = self.jac.shape();
         self.j11.resize(k * k, 0.0);
         self.j21.resize((n - k) * k, 0.0);
-        for (j, col) in self.jac.column_iter().enumerate() {
-            for (i, &v) in col.iter().enumerate() {
-                if i < k {
-                    self.j11[i * k + j] = v;
-                } else {
-                    self.j21[(i - k) * k + j] = v;
-                }
+        // `jac` is column-major: column j is the slice j·n..(j + 1)·n.
+        for (j, col) in self.jac.as_slice().chunks_exact(n.max(1)).enumerate() {
+            let (c1, c2) = col.split_at(k);
+            for (i, &v) in c1.iter().enumerate() {
+                self.j11[i * k + j] = v;
+            }
+            for (i, &v) in c2.iter().enumerate() {
+                self.j21[i * k + j] = v;
             }
         }
     }
@@ -303,7 +290,7 @@ fn jacobian<S: OdeSystem>(
     rw.lu_ok = false;
     rw.age = 0;
     rw.split_jacobian();
-    let ok = ok && rw.jac.iter().all(|v| v.is_finite()) && all_finite(&rw.f_t);
+    let ok = ok && rw.jac.as_slice().iter().all(|v| v.is_finite()) && all_finite(&rw.f_t);
     rw.valid = ok;
     ok
 }
@@ -400,7 +387,7 @@ fn try_step<S: OdeSystem>(
         let (done, cur) = u.split_at_mut(i);
         let ui = &mut cur[0];
         if i == 0 {
-            ui.copy_from(f0);
+            ui.as_mut_slice().copy_from_slice(f0.as_slice());
         } else {
             // Y_i = x + Σ_{j<i} a_ij u_j.
             let ys = y_stage.as_mut_slice();
