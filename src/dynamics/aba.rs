@@ -5,30 +5,27 @@
 //! the articulated inertias of a child and its parent are then in the same frame and are
 //! added without a 6×6 congruence transform (RBDA §7.3 notes the choice of frame is free).
 
-use nalgebra::{Vector3, Vector6};
+use nalgebra::Vector6;
 
-use super::chain::{Chain, JointKind, Workspace};
+use super::chain::{Chain, Workspace};
+use super::compact::Frame;
 use super::crba::SingularMassMatrix;
 use super::rnea::check;
-use super::spatial::{ArticulatedInertia, cross_force, cross_motion, stack};
+use super::spatial::{ArticulatedInertia, cross_force, cross_motion};
 
 impl Chain {
     /// Fills, for every body i at `q`: `ws.x0[i]` (base -> i),
     /// `ws.sw[i]` (joint axis as a base-frame motion vector) and `ws.iw[i]` (body inertia in
-    /// base coordinates).
+    /// base coordinates), by the plain-array step of `compact.rs`.
     #[inline]
     pub(crate) fn world_kinematics(&self, ws: &mut Workspace, q: &[f64]) {
+        let mut frame = Frame::IDENTITY;
         for (i, j) in self.joints.iter().enumerate() {
-            let x = j.xform(q[i]);
-            let x0 = if i == 0 { x } else { x.compose(&ws.x0[i - 1]) };
-            // X0⁻¹ S with half of S zero: [Eᵀa; r × Eᵀa] or [0; Eᵀa].
-            let a = x0.rot.tr_mul(&j.axis);
-            ws.sw[i] = match j.kind {
-                JointKind::Revolute => stack(&a, &x0.trans.cross(&a)),
-                JointKind::Prismatic => stack(&Vector3::zeros(), &a),
-            };
-            ws.iw[i] = j.inertia.transform_to_parent(&x0);
-            ws.x0[i] = x0;
+            let (x0, sw, sl, iw) = j.fast.step(&frame, q[i]);
+            ws.sw[i] = Vector6::new(sw[0], sw[1], sw[2], sl[0], sl[1], sl[2]);
+            ws.iw[i] = iw.about_origin().to_rigid();
+            ws.x0[i] = x0.to_xform();
+            frame = x0;
         }
     }
 

@@ -3,6 +3,7 @@
 use nalgebra::{DMatrix, Isometry3, Matrix3, Matrix6, Unit, Vector3, Vector6};
 use thiserror::Error;
 
+use super::compact::{JointConsts, WorldBody};
 use super::spatial::{RigidInertia, Xform};
 
 /// Mass properties of one rigid body, in the body's own frame (the frame of the joint that
@@ -105,6 +106,8 @@ pub(crate) struct Joint {
     pub armature: f64,
     /// `Some((k, sign))` if the axis is exactly `sign * e_k` (a fast path in [`Joint::xform`]).
     pub principal: Option<(usize, f64)>,
+    /// The same, prepared for the plain-array kinematics step (`compact.rs`).
+    pub fast: JointConsts,
 }
 
 impl Joint {
@@ -455,10 +458,19 @@ impl ChainBuilder {
                         None
                     }
                 });
+                let x_tree = Xform::from_pose(&j.parent_to_joint);
+                let fast = JointConsts::new(
+                    &x_tree,
+                    a.into(),
+                    principal,
+                    j.kind == JointKind::Revolute,
+                    &j.body,
+                );
                 Joint {
                     kind: j.kind,
                     principal,
-                    x_tree: Xform::from_pose(&j.parent_to_joint),
+                    fast,
+                    x_tree,
                     axis: a,
                     s,
                     inertia: j.body,
@@ -603,6 +615,7 @@ pub struct Workspace {
     pub(crate) sdot: Vec<Vector6<f64>>,
     pub(crate) tau: Vec<f64>,
     pub(crate) m: DMatrix<f64>,
+    pub(crate) wb: Vec<WorldBody>,
 }
 
 impl Workspace {
@@ -627,6 +640,7 @@ impl Workspace {
             sdot: vec![z6; n],
             tau: vec![0.0; n],
             m: DMatrix::zeros(n, n),
+            wb: vec![WorldBody::default(); n],
         }
     }
 }

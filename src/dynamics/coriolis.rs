@@ -6,8 +6,9 @@
 use nalgebra::{DMatrix, DVector, Vector6};
 
 use super::chain::{Chain, Workspace};
+use super::compact::{Frame, SymInertia, add, cross, dot, madd, scale};
 use super::rnea::check;
-use super::spatial::{cross_force, cross_force_bar_matrix, cross_motion, cross_motion_matrix};
+use super::spatial::{cross_force_bar_matrix, cross_motion, cross_motion_matrix};
 
 impl Chain {
     /// Coriolis matrix `C(q, q')` into `c` (see the module docs for its properties).
@@ -72,43 +73,107 @@ impl Chain {
 }
 
 impl Chain {
-    /// The Christoffel product `C(q, a) b` with [`Chain::world_kinematics`] done, into
-    /// `ws.tau`: the symmetric bilinear form of the velocity-product torque
-    /// `Q(v) = h(q, v) - g(q)`, i.e. `½(Q(a + b) - Q(a) - Q(b))`, in one base-frame RNEA pass.
+    /// The fused kernel behind [`Chain::mass_matrix_and_coriolis_product_with`] and
+    /// [`Chain::mass_matrix_with`]: one base-frame kinematics pass (`compact.rs`), then
+    /// the CRBA (RBDA §6.2, Table 6.2, in base coordinates: composite inertias are plain sums,
+    /// `M_ik = S_iᵀ (I^c_k S_k)` for `i <= k`) into `m` (full symmetric `n×n`, so row- and
+    /// column-major alike, armature on the diagonal), and, with `COR`, the Christoffel product
+    /// `C(q, a) b` into `cab`.
     ///
-    /// Polarising each quadratic term of the RNEA (the same recursion as `bias_world`, without
-    /// gravity): with `vᵃᵢ = Σ_{k≤i} Sₖ aₖ`, `vᵇᵢ` likewise,
-    /// `αᵢ = Σ_{k≤i} ½(vᵃₖ × Sₖ bₖ + vᵇₖ × Sₖ aₖ)` and
-    /// `fᵢ = Iᵢ αᵢ + ½(vᵃᵢ ×* Iᵢ vᵇᵢ + vᵇᵢ ×* Iᵢ vᵃᵢ)`, `τᵢ = Sᵢᵀ Σ_{k≥i} fₖ`.
-    /// With `a = b = q'` this is `C(q, q') q'`; the C is the Christoffel-consistent one of
-    /// [`Chain::coriolis_matrix`] (symmetric in its velocity arguments, `docs/dynamics.md`).
+    /// The Christoffel product is the symmetric bilinear form of the velocity-product torque
+    /// `Q(v) = h(q, v) - g(q)`, i.e. `½(Q(a + b) - Q(a) - Q(b))`, in one base-frame RNEA pass
+    /// (RBDA §5.3) with each quadratic term polarised: with `vᵃᵢ = Σ_{k≤i} Sₖ aₖ`, `vᵇᵢ`
+    /// likewise, `αᵢ = Σ_{k≤i} ½(vᵃₖ × Sₖ bₖ + vᵇₖ × Sₖ aₖ)` and
+    /// `fᵢ = Iᵢ αᵢ + ½(vᵃᵢ ×* Iᵢ vᵇᵢ + vᵇᵢ ×* Iᵢ vᵃᵢ)`, `τᵢ = Sᵢᵀ Σ_{k≥i} fₖ`. The two
+    /// motion products of `αᵢ` are one, `½(bₖ vᵃₖ₋₁ + aₖ vᵇₖ₋₁) × Sₖ`, since `×` is linear in
+    /// its first argument and `Sₖ × Sₖ = 0`. With `a = b = q'` this is `C(q, q') q'`; the C
+    /// is the Christoffel-consistent one of [`Chain::coriolis_matrix`] (symmetric in its
+    /// velocity arguments, `docs/dynamics.md`).
     #[allow(clippy::needless_range_loop)] // several arrays indexed by joint
-    pub(crate) fn coriolis_product_world(&self, ws: &mut Workspace, a: &[f64], b: &[f64]) {
+    #[inline]
+    pub(crate) fn mass_and_coriolis_core<const COR: bool>(
+        &self,
+        ws: &mut Workspace,
+        q: &[f64],
+        a: &[f64],
+        b: &[f64],
+        m: &mut [f64],
+        cab: &mut [f64],
+    ) {
         let n = self.dof();
-        let mut va = Vector6::zeros();
-        let mut vb = Vector6::zeros();
-        let mut acc = Vector6::zeros();
-        for i in 0..n {
-            let ja = ws.sw[i] * a[i];
-            let jb = ws.sw[i] * b[i];
-            va += ja;
-            vb += jb;
-            acc += (cross_motion(&va, &jb) + cross_motion(&vb, &ja)) * 0.5;
-            let iw = &ws.iw[i];
-            ws.f[i] = iw.mul_motion(&acc)
-                + (cross_force(&va, &iw.mul_motion(&vb)) + cross_force(&vb, &iw.mul_motion(&va)))
-                    * 0.5;
+        assert!(m.len() == n * n && q.len() == n && ws.wb.len() == n);
+        if COR {
+            assert!(a.len() == n && b.len() == n && cab.len() == n);
         }
-        let mut f = Vector6::zeros();
-        for i in (0..n).rev() {
-            f += ws.f[i];
-            ws.tau[i] = ws.sw[i].dot(&f);
+        let wb = &mut ws.wb[..n];
+        let mut frame = Frame::IDENTITY;
+        let (mut va_w, mut va_l, mut vb_w, mut vb_l) = ([0.0; 3], [0.0; 3], [0.0; 3], [0.0; 3]);
+        let (mut acc_w, mut acc_l) = ([0.0; 3], [0.0; 3]);
+        for i in 0..n {
+            let (x0, sw, sl, iw) = self.joints[i].fast.step(&frame, q[i]);
+            frame = x0;
+            let body = &mut wb[i];
+            if COR {
+                let (ai, bi) = (a[i], b[i]);
+                // αᵢ += x × Sᵢ with x = ½(bᵢ vᵃᵢ₋₁ + aᵢ vᵇᵢ₋₁) (RBDA eq. 2.31 for ×).
+                let (hb, ha) = (0.5 * bi, 0.5 * ai);
+                let x_w = madd(&scale(&va_w, hb), ha, &vb_w);
+                let x_l = madd(&scale(&va_l, hb), ha, &vb_l);
+                acc_w = add(&acc_w, &cross(&x_w, &sw));
+                acc_l = add(&acc_l, &add(&cross(&x_w, &sl), &cross(&x_l, &sw)));
+                va_w = madd(&va_w, ai, &sw);
+                va_l = madd(&va_l, ai, &sl);
+                vb_w = madd(&vb_w, bi, &sw);
+                vb_l = madd(&vb_l, bi, &sl);
+                // About the centre of mass c (docs/dynamics.md, "The one-pass Christoffel
+                // product"): I v = [I_c ω + c × f; f] with f = m(v + ω × c), and
+                // v ×* I v = [ω × I_c ω + c × (ω × f); ω × f], so that fᵢ = [I_c α + c × g
+                // + ½(ωᵃ × I_c ωᵇ + ωᵇ × I_c ωᵃ); g] with
+                // g = m(½(ωᵃ × uᵇ + ωᵇ × uᵃ) + α + α_ω × c) and uᵃ = vᵃ + ωᵃ × c.
+                let c = &iw.c;
+                let ua = add(&va_l, &cross(&va_w, c));
+                let ub = add(&vb_l, &cross(&vb_w, c));
+                let quad = add(&cross(&va_w, &ub), &cross(&vb_w, &ua));
+                let g = scale(&madd(&add(&acc_l, &cross(&acc_w, c)), 0.5, &quad), iw.m);
+                let mut n_c = add(&iw.ic_mul(&acc_w), &cross(c, &g));
+                if !iw.iso {
+                    let t = add(
+                        &cross(&va_w, &iw.ic_mul(&vb_w)),
+                        &cross(&vb_w, &iw.ic_mul(&va_w)),
+                    );
+                    n_c = madd(&n_c, 0.5, &t);
+                }
+                body.fn_ = n_c;
+                body.ff = g;
+            }
+            body.sw = sw;
+            body.sl = sl;
+            body.inertia = iw.about_origin();
+        }
+        let mut ic = SymInertia::default();
+        let (mut fs_n, mut fs_f) = ([0.0; 3], [0.0; 3]);
+        for k in (0..n).rev() {
+            let bk = &wb[k];
+            ic.add_assign(&bk.inertia);
+            let (f_n, f_f) = ic.mul_motion(&bk.sw, &bk.sl);
+            m[k * n + k] = dot(&bk.sw, &f_n) + dot(&bk.sl, &f_f) + self.joints[k].armature;
+            for i in 0..k {
+                let bi = &wb[i];
+                let mik = dot(&bi.sw, &f_n) + dot(&bi.sl, &f_f);
+                m[i * n + k] = mik;
+                m[k * n + i] = mik;
+            }
+            if COR {
+                fs_n = add(&fs_n, &bk.fn_);
+                fs_f = add(&fs_f, &bk.ff);
+                cab[k] = dot(&bk.sw, &fs_n) + dot(&bk.sl, &fs_f);
+            }
         }
     }
 
     /// The mass matrix `M(q)` (armature included) into `m` and the Christoffel product
     /// `C(q, a) b` into `cab`, sharing one kinematics pass: CRBA (RBDA §6.2) plus one
-    /// polarised RNEA pass (see `coriolis_product_world`). `C(q, a) b = C(q, b) a`.
+    /// polarised RNEA pass (see `mass_and_coriolis_core`). `C(q, a) b = C(q, b) a`.
     ///
     /// # Panics
     /// If a slice length, `m`'s shape or the workspace size differs from [`Chain::dof`].
@@ -126,9 +191,6 @@ impl Chain {
             self.dof(),
             &[q.len(), a.len(), b.len(), cab.len(), m.nrows(), m.ncols()],
         );
-        self.world_kinematics(ws, q);
-        self.crba_core(ws, m);
-        self.coriolis_product_world(ws, a, b);
-        cab.copy_from_slice(&ws.tau);
+        self.mass_and_coriolis_core::<true>(ws, q, a, b, m.as_mut_slice(), cab);
     }
 }

@@ -65,8 +65,7 @@ impl Chain {
     /// If `q`, `m` or the workspace size differs from [`Chain::dof`].
     pub fn mass_matrix_with(&self, ws: &mut Workspace, q: &[f64], m: &mut DMatrix<f64>) {
         check(ws, self.dof(), &[q.len(), m.nrows(), m.ncols()]);
-        self.world_kinematics(ws, q);
-        self.crba_core(ws, m);
+        self.mass_and_coriolis_core::<false>(ws, q, &[], &[], m.as_mut_slice(), &mut []);
     }
 
     /// Joint-space mass matrix `M(q)`, symmetric positive definite, armature included.

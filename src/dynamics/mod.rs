@@ -48,6 +48,7 @@
 
 mod aba;
 mod chain;
+mod compact;
 mod coriolis;
 mod crba;
 mod rnea;
