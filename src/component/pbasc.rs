@@ -38,7 +38,7 @@ use crate::control::scattering::Scattering;
 use crate::control::trajectory::{JointTrajectories, TrajectorySample};
 use crate::control::trigger::SamplingPolicy;
 use crate::control::vps;
-use crate::dynamics::{Chain, Workspace, cholesky_solve_in_place};
+use crate::dynamics::{Chain, Workspace};
 use crate::kernel::{Component, Context, HandlerResult};
 use crate::net::{Destination, FlowId, NetEvent, NodeId, PacketId, SendRequest};
 use crate::node::{HandlerId, JobId, NodeEvent, TaskId};
@@ -170,22 +170,34 @@ impl OdeSystem for ArmLoop {
             rhs,
             traj,
         } = &mut *sc;
-        q.copy_from_slice(&x.as_slice()[..n]);
-        qd.copy_from_slice(&x.as_slice()[n..2 * n]);
+        let (x, dx) = (x.as_slice(), dx.as_mut_slice());
+        assert!(x.len() == 3 * n + 3 && dx.len() == 3 * n + 3);
+        q.copy_from_slice(&x[..n]);
+        qd.copy_from_slice(&x[n..2 * n]);
         self.traj.sample_into(t, traj);
+        let (yd, yd_vel, yd_acc) = (
+            traj.pos.as_slice(),
+            traj.vel.as_slice(),
+            traj.acc.as_slice(),
+        );
+        let (lambda, v_cd, r_p) = (
+            self.lambda.as_slice(),
+            self.v_cd.as_slice(),
+            self.r_p.as_slice(),
+        );
         let sqrt_2b = self.scat.sqrt_2b();
         let b = self.scat.b();
         let (mut up_sq, mut vcd_sq, mut port) = (0.0, 0.0, 0.0);
         for j in 0..n {
-            let e = q[j] - traj.pos[j];
-            let s = (qd[j] - traj.vel[j]) + self.lambda[j] * e; // (34)
-            let z = b * s - sqrt_2b * self.v_cd[j]; // (18)
+            let e = q[j] - yd[j];
+            let s = (qd[j] - yd_vel[j]) + lambda[j] * e; // (34)
+            let z = b * s - sqrt_2b * v_cd[j]; // (18)
             let up = (b * s + z) / sqrt_2b; // (18)
-            rhs[j] = self.r_p[j] - z; // f_p: negative feedback, Fig. 2
+            rhs[j] = r_p[j] - z; // f_p: negative feedback, Fig. 2
             sv[j] = s;
             dx[2 * n + j] = up; // VPS integral (25)
             up_sq += up * up;
-            vcd_sq += self.v_cd[j] * self.v_cd[j];
+            vcd_sq += v_cd[j] * v_cd[j];
             port += s * z; // (17)
         }
         // H_lc (31)-(32) in the plant (30): tau = M y_r'' + C y_r' + g + f_p and
@@ -198,10 +210,11 @@ impl OdeSystem for ArmLoop {
         for j in 0..n {
             rhs[j] += -c_s[j] - fr[j];
         }
-        let ok = cholesky_solve_in_place(m, rhs).is_ok();
+        // M is symmetric, so its column-major storage is also row-major.
+        let ok = crate::dynamics::dense_cholesky_solve_in_place(m.as_mut_slice(), rhs).is_ok();
         for j in 0..n {
             // y_r'' = y_d'' - Lambda e' (32).
-            let yr_acc = traj.acc[j] - self.lambda[j] * (qd[j] - traj.vel[j]);
+            let yr_acc = yd_acc[j] - lambda[j] * (qd[j] - yd_vel[j]);
             dx[j] = qd[j];
             dx[n + j] = if ok { yr_acc + rhs[j] } else { f64::NAN };
         }
@@ -235,7 +248,9 @@ impl OdeSystem for ArmLoop {
         } = &mut *sc;
         q.copy_from_slice(&x.as_slice()[..n]);
         self.chain.mass_matrix_with(ws, q, m);
-        if crate::dynamics::cholesky_factor_in_place(m).is_err() {
+        // M is symmetric, so its column-major storage is also row-major.
+        let m = m.as_mut_slice();
+        if crate::dynamics::dense_cholesky_factor(m, n).is_err() {
             return false;
         }
         self.traj.sample_into(t, traj);
@@ -245,7 +260,7 @@ impl OdeSystem for ArmLoop {
             // Column j of M⁻¹.
             rhs.fill(0.0);
             rhs[j] = 1.0;
-            crate::dynamics::cholesky_solve_factored(m, rhs);
+            crate::dynamics::dense_cholesky_solve(m, rhs);
             let lam = self.lambda[j];
             let b_d = b + self.chain.joint_damping(j);
             jac[(j, n + j)] = 1.0;

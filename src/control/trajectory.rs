@@ -197,6 +197,7 @@ impl Trajectory {
     }
 
     /// `(y_d, y_d', y_d'')` at `t_s` seconds.
+    #[inline]
     pub fn eval(&self, t_s: f64) -> (f64, f64, f64) {
         match self {
             Trajectory::Constant { value } => (*value, 0.0, 0.0),
@@ -307,11 +308,13 @@ impl JointTrajectories {
     /// Writes the sample at `t_s` seconds into `out` (which must have `self.len()` joints).
     pub fn sample_into(&self, t_s: f64, out: &mut TrajectorySample) {
         debug_assert_eq!(out.len(), self.len());
-        for (j, t) in self.0.iter().enumerate() {
-            let (p, v, a) = t.eval(t_s);
-            out.pos[j] = p;
-            out.vel[j] = v;
-            out.acc[j] = a;
+        let (pos, vel, acc) = (
+            out.pos.as_mut_slice(),
+            out.vel.as_mut_slice(),
+            out.acc.as_mut_slice(),
+        );
+        for (((t, p), v), a) in self.0.iter().zip(pos).zip(vel).zip(acc) {
+            (*p, *v, *a) = t.eval(t_s);
         }
     }
 }

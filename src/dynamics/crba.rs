@@ -181,3 +181,165 @@ pub fn cholesky_solve_factored(l: &DMatrix<f64>, b: &mut [f64]) {
         b[i] = s / a[i + i * n];
     }
 }
+
+/// In-place Cholesky `M = L Lᵀ` of a symmetric `n×n` matrix stored densely in `a`
+/// (row-major, `n = √len`): L overwrites the lower triangle in row-major order (the strict
+/// upper part is left as it was), rows of L contiguous. For the hot paths of the crate
+/// (the mass matrix of the ODE right-hand side); the arithmetic is that of
+/// [`cholesky_factor_in_place`] (RBDA §6.1). Sizes up to 8 are unrolled.
+///
+/// # Errors
+/// [`SingularMassMatrix`] naming the first non-positive (or non-finite) pivot.
+pub(crate) fn dense_cholesky_factor(a: &mut [f64], n: usize) -> Result<(), SingularMassMatrix> {
+    assert_eq!(a.len(), n * n, "the matrix is not n×n");
+    match n {
+        1 => factor_fixed::<1>(a),
+        2 => factor_fixed::<2>(a),
+        3 => factor_fixed::<3>(a),
+        4 => factor_fixed::<4>(a),
+        5 => factor_fixed::<5>(a),
+        6 => factor_fixed::<6>(a),
+        7 => factor_fixed::<7>(a),
+        8 => factor_fixed::<8>(a),
+        _ => factor_rows(a, n),
+    }
+}
+
+/// Solves `L Lᵀ x = b` in place with L from [`dense_cholesky_factor`].
+pub(crate) fn dense_cholesky_solve(l: &[f64], b: &mut [f64]) {
+    let n = b.len();
+    assert_eq!(l.len(), n * n, "matrix and vector sizes differ");
+    match n {
+        1 => solve_fixed::<1>(l, b),
+        2 => solve_fixed::<2>(l, b),
+        3 => solve_fixed::<3>(l, b),
+        4 => solve_fixed::<4>(l, b),
+        5 => solve_fixed::<5>(l, b),
+        6 => solve_fixed::<6>(l, b),
+        7 => solve_fixed::<7>(l, b),
+        8 => solve_fixed::<8>(l, b),
+        _ => solve_rows(l, n, b),
+    }
+}
+
+/// [`dense_cholesky_factor`] then [`dense_cholesky_solve`].
+pub(crate) fn dense_cholesky_solve_in_place(
+    a: &mut [f64],
+    b: &mut [f64],
+) -> Result<(), SingularMassMatrix> {
+    dense_cholesky_factor(a, b.len())?;
+    dense_cholesky_solve(a, b);
+    Ok(())
+}
+
+fn factor_fixed<const N: usize>(a: &mut [f64]) -> Result<(), SingularMassMatrix> {
+    let rows: &mut [[f64; N]; N] = a.as_chunks_mut::<N>().0.try_into().expect("n×n");
+    for j in 0..N {
+        let mut d = rows[j][j];
+        for k in 0..j {
+            d -= rows[j][k] * rows[j][k];
+        }
+        if !d.is_finite() || d <= 0.0 {
+            return Err(SingularMassMatrix { joint: j });
+        }
+        let ljj = d.sqrt();
+        rows[j][j] = ljj;
+        for i in (j + 1)..N {
+            let mut s = rows[i][j];
+            for k in 0..j {
+                s -= rows[i][k] * rows[j][k];
+            }
+            rows[i][j] = s / ljj;
+        }
+    }
+    Ok(())
+}
+
+fn factor_rows(a: &mut [f64], n: usize) -> Result<(), SingularMassMatrix> {
+    for j in 0..n {
+        let mut d = a[j * n + j];
+        for k in 0..j {
+            d -= a[j * n + k] * a[j * n + k];
+        }
+        if !d.is_finite() || d <= 0.0 {
+            return Err(SingularMassMatrix { joint: j });
+        }
+        let ljj = d.sqrt();
+        a[j * n + j] = ljj;
+        for i in (j + 1)..n {
+            let mut s = a[i * n + j];
+            for k in 0..j {
+                s -= a[i * n + k] * a[j * n + k];
+            }
+            a[i * n + j] = s / ljj;
+        }
+    }
+    Ok(())
+}
+
+fn solve_fixed<const N: usize>(l: &[f64], b: &mut [f64]) {
+    let rows: &[[f64; N]; N] = l.as_chunks::<N>().0.try_into().expect("n×n");
+    let b: &mut [f64; N] = b.try_into().expect("n");
+    for i in 0..N {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= rows[i][k] * b[k];
+        }
+        b[i] = s / rows[i][i];
+    }
+    for i in (0..N).rev() {
+        let mut s = b[i];
+        for k in (i + 1)..N {
+            s -= rows[k][i] * b[k];
+        }
+        b[i] = s / rows[i][i];
+    }
+}
+
+fn solve_rows(l: &[f64], n: usize, b: &mut [f64]) {
+    for i in 0..n {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= l[i * n + k] * b[k];
+        }
+        b[i] = s / l[i * n + i];
+    }
+    for i in (0..n).rev() {
+        let mut s = b[i];
+        for k in (i + 1)..n {
+            s -= l[k * n + i] * b[k];
+        }
+        b[i] = s / l[i * n + i];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dense_cholesky_equals_the_dmatrix_one() {
+        for n in [1usize, 3, 4, 6, 9] {
+            // A symmetric positive definite matrix: B Bᵀ + n 1.
+            let b = DMatrix::from_fn(n, n, |i, j| ((i * 7 + j * 3) % 5) as f64 - 1.5);
+            let m = &b * b.transpose() + DMatrix::identity(n, n) * n as f64;
+            let rhs: Vec<f64> = (0..n).map(|i| i as f64 - 0.5).collect();
+            let (mut m1, mut x1) = (m.clone(), rhs.clone());
+            cholesky_solve_in_place(&mut m1, &mut x1).unwrap();
+            let (mut a, mut x2) = (m.as_slice().to_vec(), rhs.clone());
+            dense_cholesky_solve_in_place(&mut a, &mut x2).unwrap();
+            assert_eq!(x1, x2, "n = {n}");
+            for i in 0..n {
+                for j in 0..=i {
+                    assert_eq!(a[i * n + j], m1[(i, j)], "n = {n}");
+                }
+            }
+            let mut bad = m.as_slice().to_vec();
+            bad[n * n - 1] = -1.0;
+            assert_eq!(
+                dense_cholesky_factor(&mut bad, n),
+                Err(SingularMassMatrix { joint: n - 1 })
+            );
+        }
+    }
+}

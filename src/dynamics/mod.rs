@@ -59,6 +59,7 @@ pub use chain::{Body, BuildError, Chain, ChainBuilder, JointKind, JointLimit, Wo
 pub use crba::{
     SingularMassMatrix, cholesky_factor_in_place, cholesky_solve_factored, cholesky_solve_in_place,
 };
+pub(crate) use crba::{dense_cholesky_factor, dense_cholesky_solve, dense_cholesky_solve_in_place};
 pub use urdf::UrdfError;
 
 use nalgebra::DVector;
