@@ -75,7 +75,7 @@ impl Frame {
         r: [0.0; 3],
     };
 
-    pub fn to_xform(&self) -> Xform {
+    pub fn to_xform(self) -> Xform {
         let e = &self.e;
         Xform {
             rot: Matrix3::new(
@@ -124,7 +124,7 @@ impl SymInertia {
         )
     }
 
-    pub fn to_rigid(&self) -> RigidInertia {
+    pub fn to_rigid(self) -> RigidInertia {
         let i = &self.i;
         RigidInertia {
             mass: self.m,

@@ -232,29 +232,13 @@ pub(crate) fn dense_cholesky_solve_in_place(
     Ok(())
 }
 
+/// `a` is `N×N` row-major; with `N` a constant the loops unroll and the index checks fold.
 fn factor_fixed<const N: usize>(a: &mut [f64]) -> Result<(), SingularMassMatrix> {
-    let rows: &mut [[f64; N]; N] = a.as_chunks_mut::<N>().0.try_into().expect("n×n");
-    for j in 0..N {
-        let mut d = rows[j][j];
-        for k in 0..j {
-            d -= rows[j][k] * rows[j][k];
-        }
-        if !d.is_finite() || d <= 0.0 {
-            return Err(SingularMassMatrix { joint: j });
-        }
-        let ljj = d.sqrt();
-        rows[j][j] = ljj;
-        for i in (j + 1)..N {
-            let mut s = rows[i][j];
-            for k in 0..j {
-                s -= rows[i][k] * rows[j][k];
-            }
-            rows[i][j] = s / ljj;
-        }
-    }
-    Ok(())
+    assert_eq!(a.len(), N * N, "the matrix is not n×n");
+    factor_rows(a, N)
 }
 
+#[inline(always)]
 fn factor_rows(a: &mut [f64], n: usize) -> Result<(), SingularMassMatrix> {
     for j in 0..n {
         let mut d = a[j * n + j];
@@ -278,24 +262,14 @@ fn factor_rows(a: &mut [f64], n: usize) -> Result<(), SingularMassMatrix> {
 }
 
 fn solve_fixed<const N: usize>(l: &[f64], b: &mut [f64]) {
-    let rows: &[[f64; N]; N] = l.as_chunks::<N>().0.try_into().expect("n×n");
-    let b: &mut [f64; N] = b.try_into().expect("n");
-    for i in 0..N {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= rows[i][k] * b[k];
-        }
-        b[i] = s / rows[i][i];
-    }
-    for i in (0..N).rev() {
-        let mut s = b[i];
-        for k in (i + 1)..N {
-            s -= rows[k][i] * b[k];
-        }
-        b[i] = s / rows[i][i];
-    }
+    assert!(
+        l.len() == N * N && b.len() == N,
+        "matrix and vector sizes differ"
+    );
+    solve_rows(l, N, b)
 }
 
+#[inline(always)]
 fn solve_rows(l: &[f64], n: usize, b: &mut [f64]) {
     for i in 0..n {
         let mut s = b[i];
