@@ -433,6 +433,20 @@ fn one_pass_coriolis_product_is_the_polarised_rnea_and_symmetric() {
                 (&m - chain.mass_matrix(&q)).amax() < 1e-12 * (1.0 + m.amax()),
                 "{name}: mass matrix differs from the CRBA"
             );
+            // Independently of the base-frame kernel both of the above share: column j of M
+            // is tau(q, 0, e_j) - tau(q, 0, 0) by the local-frame RNEA (at q' = 0 neither
+            // Coriolis, damping nor Coulomb friction contribute).
+            let zero = DVector::zeros(n);
+            let g = chain.inverse_dynamics(&q, &zero, &zero);
+            for j in 0..n {
+                let mut e = DVector::zeros(n);
+                e[j] = 1.0;
+                let col = chain.inverse_dynamics(&q, &zero, &e) - &g;
+                assert!(
+                    (m.column(j) - col).amax() < 1e-11 * (1.0 + m.amax()),
+                    "{name}: mass matrix column {j} differs from the RNEA"
+                );
+            }
         }
     }
 }

@@ -166,12 +166,13 @@ pub fn push_f64(buf: &mut String, x: f64) {
     let s = b.format(x);
     // Żmij writes a positive exponent as `e+17`; the CSV format has always written `e17`
     // (values of magnitude 1e16 and above only).
-    match s.find("e+") {
-        Some(i) if x.abs() >= 1e16 => {
-            buf.push_str(&s[..i + 1]);
-            buf.push_str(&s[i + 2..]);
-        }
-        _ => buf.push_str(s),
+    if x.abs() >= 1e16
+        && let Some(i) = s.bytes().position(|c| c == b'+')
+    {
+        buf.push_str(&s[..i]);
+        buf.push_str(&s[i + 1..]);
+    } else {
+        buf.push_str(s);
     }
 }
 
