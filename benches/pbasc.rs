@@ -22,6 +22,8 @@ fn run_set(path: &Path, dir: Option<&Path>, sets: &[String]) -> serde_json::Valu
         &l,
         &RunOptions {
             outputs: dir.is_some(),
+            // As `kairos run`: the large files go straight into the directory.
+            stream_dir: dir.map(Path::to_path_buf),
             ..Default::default()
         },
     )

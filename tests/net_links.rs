@@ -447,7 +447,7 @@ mod pcap {
     use kairos::net::pcap::radiotap::{FLAG_FCS_AT_END, FLAG_SHORT_PREAMBLE};
     use kairos::net::pcap::{
         BROADCAST, BSSID, LLC_SNAP, PLCP_LONG_US, PLCP_SHORT_US, default_node_mac,
-        node_of_default_mac, read_pcap, write_pcap,
+        node_of_default_mac, pcap_chunks, read_pcap, write_pcap,
     };
     use kairos::net::{FrameKind, FrameRecord, NodeId};
     use kairos::time::{SimDuration, SimTime};
@@ -589,6 +589,30 @@ mod pcap {
         let mut file = Vec::new();
         write_pcap(frames, &default_node_mac, &mut file).expect("valid frames");
         file
+    }
+
+    /// The chunked writer (`kairos run` streams `frames.pcap` with it) hands over exactly the
+    /// bytes of the one-buffer writer, every record whole, for chunk sizes from one byte up.
+    #[test]
+    fn chunks_concatenate_to_the_whole_file() {
+        let frames = synthetic();
+        let whole = written(&frames);
+        for chunk in [1, 100, 4096, 1 << 20] {
+            let mut pieces: Vec<Vec<u8>> = Vec::new();
+            pcap_chunks(&frames, &default_node_mac, chunk, &mut |b| {
+                pieces.push(b.to_vec())
+            })
+            .expect("valid frames");
+            assert_eq!(pieces.concat(), whole, "chunk {chunk}");
+            // Every piece but the last reaches the chunk size and ends on a record boundary.
+            let mut at = 0;
+            for p in &pieces[..pieces.len() - 1] {
+                assert!(p.len() >= chunk.min(whole.len()), "chunk {chunk}");
+                at += p.len();
+                let ok = at == 24 || read_pcap(&whole[..at]).is_ok();
+                assert!(ok, "chunk {chunk}: piece ends inside a record at byte {at}");
+            }
+        }
     }
 
     #[test]

@@ -219,3 +219,56 @@ fn free_swing_conserves_energy_and_names_its_columns() {
     assert!(drift < 1e-8, "relative energy drift {drift}");
     assert_eq!(rows.len(), 2001, "2 s at 1 ms, both ends included");
 }
+
+/// `kairos run` streams `trace.csv`, `trace_loop<k>.csv` and `frames.pcap` into the output
+/// directory during the run (`RunOptions::stream_dir`); a library run returns every file in
+/// memory. The two must agree byte for byte, manifest included, and the streamed run must
+/// leave nothing else behind.
+#[test]
+fn streamed_outputs_equal_the_in_memory_files() {
+    let cases: [(&str, &[&str]); 2] = [
+        ("pbasc_delay", &[]),
+        (
+            "multi_loop",
+            &[
+                "loops.count=3",
+                "loops.traces=\"all\"",
+                "simulation.duration=\"2 s\"",
+            ],
+        ),
+    ];
+    for (name, sets) in cases {
+        let (_, files) = run_bundled_with(name, "", sets);
+        let tmp = tempfile::tempdir().unwrap();
+        let out = tmp.path().join("run");
+        let mut cmd = kairos();
+        cmd.arg("run")
+            .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("scenarios/{name}.toml")))
+            .arg("--out")
+            .arg(&out)
+            .args(["-q", "--no-plots"]);
+        for s in sets {
+            cmd.args(["--set", s]);
+        }
+        cmd.assert().success();
+        let mut on_disk: Vec<String> = std::fs::read_dir(&out)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        on_disk.sort();
+        let in_memory: Vec<String> = files.keys().cloned().collect();
+        assert_eq!(on_disk, in_memory, "{name}: file sets differ");
+        assert!(files.contains_key("trace.csv") && files.contains_key("frames.pcap"));
+        for (f, bytes) in &files {
+            let disk = std::fs::read(out.join(f)).unwrap();
+            assert!(
+                disk == *bytes,
+                "{name}: {f} differs ({} vs {} bytes)",
+                disk.len(),
+                bytes.len()
+            );
+        }
+        // Nothing but the run directory was created next to it.
+        assert_eq!(std::fs::read_dir(tmp.path()).unwrap().count(), 1, "{name}");
+    }
+}

@@ -133,12 +133,16 @@ pub fn main() -> i32 {
                 run_index: 0,
                 progress: !quiet && std::io::stderr().is_terminal(),
                 outputs: true,
+                stream_dir: Some(dir.tmp_path().to_path_buf()),
             };
             let result = match experiment::run(&loaded, &opts) {
                 Ok(r) => r,
                 Err(RunError::Scenario(e)) => return fail(2, &e),
                 Err(e) => return fail(1, &e),
             };
+            for (name, _) in &result.streamed {
+                dir.adopt(name);
+            }
             for (name, bytes) in &result.files {
                 if let Err(e) = dir.write(name, bytes) {
                     return fail(1, &e);

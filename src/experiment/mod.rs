@@ -31,6 +31,11 @@ pub struct RunOptions {
     pub progress: bool,
     /// Produce output files (false in sweeps: summary only).
     pub outputs: bool,
+    /// The directory being written (`OutputDir::tmp_path`), if any: the large files
+    /// (`trace.csv` of a PBASC run, `frames.pcap`) are then streamed into it during the run
+    /// ([`crate::output::FileStream`]) instead of being returned in [`RunResult::files`]; they
+    /// are listed in [`RunResult::streamed`]. The bytes are the same either way.
+    pub stream_dir: Option<std::path::PathBuf>,
 }
 
 /// Why a run failed.
@@ -60,6 +65,9 @@ pub struct RunResult {
     pub summary: serde_json::Value,
     /// Output files (name, bytes), in the order they should be written.
     pub files: Vec<(String, Vec<u8>)>,
+    /// Files already written into [`RunOptions::stream_dir`] (name, SHA-256 hex); empty
+    /// without it. `manifest.json` covers them as well.
+    pub streamed: Vec<(String, String)>,
     /// A one-line human summary for the terminal.
     pub headline: String,
 }
@@ -183,6 +191,7 @@ pub fn finish_files(
     seed: u64,
     summary: &serde_json::Value,
     mut files: Vec<(String, Vec<u8>)>,
+    streamed: &[(String, String)],
 ) -> Vec<(String, Vec<u8>)> {
     use crate::output::{json_bytes, sha256_hex};
     files.push(("summary.json".into(), json_bytes(summary)));
@@ -193,6 +202,9 @@ pub fn finish_files(
     let mut hashes = serde_json::Map::new();
     for (name, bytes) in &files {
         hashes.insert(name.clone(), sha256_hex(bytes).into());
+    }
+    for (name, sha) in streamed {
+        hashes.insert(name.clone(), sha.clone().into());
     }
     let manifest = serde_json::json!({
         "kairos_version": env!("CARGO_PKG_VERSION"),
@@ -271,19 +283,49 @@ pub fn load_robot(
 
 /// `packets.csv` and `frames.pcap` of a network model that keeps those logs (none for link
 /// models without a packet log).
-pub fn network_files(net: &dyn crate::net::Network) -> Result<Vec<(String, Vec<u8>)>, RunError> {
-    let mut files = Vec::new();
+pub fn network_files(
+    net: &dyn crate::net::Network,
+    stream_dir: Option<&std::path::Path>,
+) -> Result<NetworkFiles, RunError> {
+    let mut out = NetworkFiles::default();
     let mut pk = Vec::new();
     if net
         .write_packets_csv(&mut pk)
         .map_err(|e| RunError::Simulation(e.to_string()))?
     {
-        files.push(("packets.csv".to_string(), pk));
+        out.files.push(("packets.csv".to_string(), pk));
     }
     if let Some(frames) = net.frames() {
-        let buf = crate::net::pcap::pcap_bytes(frames, &crate::net::pcap::default_node_mac)
-            .map_err(|e| RunError::Simulation(format!("frames.pcap: {e}")))?;
-        files.push(("frames.pcap".to_string(), buf));
+        let bad = |e: std::io::Error| RunError::Simulation(format!("frames.pcap: {e}"));
+        let mac = &crate::net::pcap::default_node_mac;
+        match stream_dir {
+            Some(dir) => {
+                let mut st = crate::output::FileStream::create(&dir.join("frames.pcap"))
+                    .map_err(|e| RunError::Simulation(e.to_string()))?;
+                crate::net::pcap::pcap_chunks(frames, mac, crate::output::STREAM_CHUNK, &mut |b| {
+                    st.write(b)
+                })
+                .map_err(bad)?;
+                let sha = st
+                    .finish()
+                    .map_err(|e| RunError::Simulation(e.to_string()))?;
+                out.streamed.push(("frames.pcap".to_string(), sha));
+            }
+            None => {
+                let buf = crate::net::pcap::pcap_bytes(frames, mac).map_err(bad)?;
+                out.files.push(("frames.pcap".to_string(), buf));
+            }
+        }
     }
-    Ok(files)
+    Ok(out)
+}
+
+/// What [`network_files`] produced: files in memory and files streamed into the output
+/// directory (name, SHA-256 hex).
+#[derive(Debug, Default)]
+pub struct NetworkFiles {
+    /// In memory (name, bytes).
+    pub files: Vec<(String, Vec<u8>)>,
+    /// Streamed (name, SHA-256 hex).
+    pub streamed: Vec<(String, String)>,
 }

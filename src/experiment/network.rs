@@ -71,13 +71,17 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
     );
     let resolved = to_toml(l, &s)?;
     let mut files = Vec::new();
+    let mut streamed = Vec::new();
     if opts.outputs {
-        files.extend(super::network_files(&net)?);
+        let nf = super::network_files(&net, opts.stream_dir.as_deref())?;
+        files.extend(nf.files);
+        streamed.extend(nf.streamed);
     }
-    let files = finish_files(l, &resolved, seed, &summary, files);
+    let files = finish_files(l, &resolved, seed, &summary, files, &streamed);
     Ok(RunResult {
         summary,
         files,
+        streamed,
         headline,
     })
 }

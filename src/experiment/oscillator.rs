@@ -220,10 +220,11 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
             std::mem::take(&mut w.trace).into_bytes(),
         ));
     }
-    let files = finish_files(l, &resolved, seed, &summary, files);
+    let files = finish_files(l, &resolved, seed, &summary, files, &[]);
     Ok(RunResult {
         summary,
         files,
+        streamed: Vec::new(),
         headline,
     })
 }

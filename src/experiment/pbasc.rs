@@ -520,6 +520,11 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         let record = opts.outputs && traced(i);
         lp.trace.set_recording(record);
         if record {
+            if let Some(dir) = &opts.stream_dir {
+                lp.trace
+                    .stream_to(&dir.join(trace_file_name(i)))
+                    .map_err(|e| RunError::Simulation(e.to_string()))?;
+            }
             lp.trace.reserve_rows(usize::try_from(rows).unwrap_or(0));
         }
         lp.plant_cpu = super::nodes::build_plant(&s.nodes, plant_name, &streams).map_err(sim)?;
@@ -717,20 +722,23 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
     }
     let resolved = to_toml(l, s)?;
     let mut files = Vec::new();
+    let mut streamed = Vec::new();
     if opts.outputs {
         for (i, lp) in w.loops.iter_mut().enumerate() {
             if !traced(i) {
                 continue;
             }
-            let suffix = if i == 0 {
-                String::new()
-            } else {
-                format!("_loop{}", i + 1)
-            };
-            files.push((
-                format!("trace{suffix}.csv"),
-                std::mem::take(&mut lp.trace).into_bytes(),
-            ));
+            let suffix = loop_file_suffix(i);
+            match lp.trace.finish_stream() {
+                Some(sha) => streamed.push((
+                    trace_file_name(i),
+                    sha.map_err(|e| RunError::Simulation(e.to_string()))?,
+                )),
+                None => files.push((
+                    trace_file_name(i),
+                    std::mem::take(&mut lp.trace).into_bytes(),
+                )),
+            }
             files.push((format!("samples{suffix}.csv"), samples_csv(lp)));
         }
         if s.loops.is_some() {
@@ -739,7 +747,9 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
                 loops_csv(&w, &layout, &loop_policy_info),
             ));
         }
-        files.extend(super::network_files(w.host.net.as_ref())?);
+        let nf = super::network_files(w.host.net.as_ref(), opts.stream_dir.as_deref())?;
+        files.extend(nf.files);
+        streamed.extend(nf.streamed);
         let plant_cpus = w
             .loops
             .iter()
@@ -759,10 +769,25 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
             ));
         }
     }
-    let files = finish_files(l, &resolved, seed, &summary, files);
+    let files = finish_files(l, &resolved, seed, &summary, files, &streamed);
     Ok(RunResult {
         summary,
         files,
+        streamed,
         headline,
     })
+}
+
+/// `""` for loop 1, `_loop<k>` for loop k > 1 (`trace_loop3.csv`, `samples_loop3.csv`).
+fn loop_file_suffix(i: usize) -> String {
+    if i == 0 {
+        String::new()
+    } else {
+        format!("_loop{}", i + 1)
+    }
+}
+
+/// `trace.csv` of loop 1, `trace_loop<k>.csv` of loop k.
+fn trace_file_name(i: usize) -> String {
+    format!("trace{}.csv", loop_file_suffix(i))
 }

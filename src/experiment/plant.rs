@@ -187,10 +187,11 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         files.push(("trace.csv".to_string(), trace.into_bytes()));
     }
     let seed = opts.seed.unwrap_or(s.simulation.seed);
-    let files = finish_files(l, &resolved, seed, &summary, files);
+    let files = finish_files(l, &resolved, seed, &summary, files, &[]);
     Ok(RunResult {
         summary,
         files,
+        streamed: Vec::new(),
         headline,
     })
 }

@@ -700,6 +700,7 @@ fn run_one(plan: &Plan, g: u64, k: u64) -> String {
         run_index: r,
         progress: false,
         outputs: false,
+        stream_dir: None,
     };
     let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(l, &opts)));
     let mut m = Map::new();

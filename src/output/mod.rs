@@ -91,6 +91,12 @@ impl OutputDir {
         Ok(())
     }
 
+    /// Records a file that was streamed into [`OutputDir::tmp_path`] during the run
+    /// ([`FileStream`]).
+    pub fn adopt(&mut self, name: &str) {
+        self.files.push(name.to_string());
+    }
+
     /// Names of the files written so far, in order.
     pub fn files(&self) -> &[String] {
         &self.files
@@ -176,14 +182,82 @@ pub fn push_f64(buf: &mut String, x: f64) {
     }
 }
 
+/// Size of the chunks a [`FileStream`] is fed with (fits the L2 cache: the bytes are hashed
+/// and copied to the page cache while still hot).
+pub const STREAM_CHUNK: usize = 128 * 1024;
+
+/// A file written into an output directory while the run is going, in chunks, each hashed
+/// (SHA-256, for `manifest.json`) on the way. Large files (`trace.csv`, `frames.pcap`) go this
+/// way under `kairos run` so that they never sit whole in memory: the file buffers' page faults
+/// were 14 % of the `pbasc_delay` run (`docs/performance.md`). The first I/O error is kept and
+/// reported by [`FileStream::finish`]; later chunks are dropped. A failed run's directory is
+/// removed whole by [`OutputDir`], so a half-written stream is never seen.
+pub struct FileStream {
+    file: std::fs::File,
+    hasher: sha2::Sha256,
+    path: PathBuf,
+    error: Option<io::Error>,
+}
+
+impl std::fmt::Debug for FileStream {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FileStream")
+            .field("path", &self.path)
+            .finish_non_exhaustive()
+    }
+}
+
+impl FileStream {
+    /// Creates (truncates) the file.
+    pub fn create(path: &Path) -> Result<FileStream, OutputError> {
+        use sha2::Digest;
+        let file = std::fs::File::create(path).map_err(|source| OutputError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Ok(FileStream {
+            file,
+            hasher: sha2::Sha256::new(),
+            path: path.to_path_buf(),
+            error: None,
+        })
+    }
+
+    /// Appends `bytes` to the file and to the hash.
+    pub fn write(&mut self, bytes: &[u8]) {
+        use sha2::Digest;
+        if self.error.is_some() {
+            return;
+        }
+        self.hasher.update(bytes);
+        if let Err(e) = self.file.write_all(bytes) {
+            self.error = Some(e);
+        }
+    }
+
+    /// Closes the file; the lower-case hex SHA-256 of everything written, as [`sha256_hex`].
+    pub fn finish(self) -> Result<String, OutputError> {
+        use sha2::Digest;
+        if let Some(source) = self.error {
+            return Err(OutputError::Io {
+                path: self.path,
+                source,
+            });
+        }
+        Ok(hex(&self.hasher.finalize()))
+    }
+}
+
 /// A CSV trace: a header of named columns, `t` (seconds) first, then rows of numbers.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Default)]
 pub struct Trace {
     columns: Vec<String>,
     buf: String,
     rows: usize,
     /// `false`: rows are counted but not formatted (runs whose files nobody writes).
     discard: bool,
+    /// Where full chunks of `buf` go, if the trace is streamed ([`Trace::stream_to`]).
+    stream: Option<FileStream>,
 }
 
 impl Trace {
@@ -200,7 +274,29 @@ impl Trace {
             buf,
             rows: 0,
             discard: false,
+            stream: None,
         }
+    }
+    /// Streams the trace into the file at `path` (created now) instead of keeping it in memory:
+    /// every [`STREAM_CHUNK`] bytes of rows are written out; [`Trace::finish_stream`] writes the
+    /// rest. The file's bytes are those [`Trace::into_bytes`] would have returned.
+    pub fn stream_to(&mut self, path: &Path) -> Result<(), OutputError> {
+        self.stream = Some(FileStream::create(path)?);
+        self.buf
+            .reserve(STREAM_CHUNK + 64 * (self.columns.len() + 1));
+        Ok(())
+    }
+    /// Whether the trace is streamed to a file.
+    pub fn is_streamed(&self) -> bool {
+        self.stream.is_some()
+    }
+    /// Writes what is left of a streamed trace and closes the file: its SHA-256 (hex);
+    /// `None` if the trace is not streamed.
+    pub fn finish_stream(&mut self) -> Option<Result<String, OutputError>> {
+        let mut st = self.stream.take()?;
+        st.write(self.buf.as_bytes());
+        self.buf.clear();
+        Some(st.finish())
     }
     /// Stops (`false`) or resumes (`true`) formatting rows: a run that writes no files (a sweep
     /// replication) keeps counting rows without paying for the text.
@@ -209,13 +305,13 @@ impl Trace {
     }
     /// Reserves room for `rows` more rows (an estimate; the buffer still grows if needed).
     pub fn reserve_rows(&mut self, rows: usize) {
-        if !self.discard {
+        if !self.discard && self.stream.is_none() {
             // `t` plus typically 18-22 characters per column.
             self.buf
                 .reserve(rows.saturating_mul(12 + 22 * self.columns.len()));
         }
     }
-    /// The CSV text as bytes, without copying.
+    /// The CSV text as bytes, without copying (of a streamed trace: what is not yet written).
     pub fn into_bytes(self) -> Vec<u8> {
         self.buf.into_bytes()
     }
@@ -236,12 +332,18 @@ impl Trace {
             push_f64(&mut self.buf, v);
         }
         self.buf.push('\n');
+        if self.buf.len() >= STREAM_CHUNK
+            && let Some(st) = self.stream.as_mut()
+        {
+            st.write(self.buf.as_bytes());
+            self.buf.clear();
+        }
     }
     /// Number of rows.
     pub fn rows(&self) -> usize {
         self.rows
     }
-    /// The CSV text.
+    /// The CSV text (of a streamed trace: what is not yet written).
     pub fn as_str(&self) -> &str {
         &self.buf
     }
@@ -257,9 +359,12 @@ pub fn json_bytes(v: &serde_json::Value) -> Vec<u8> {
 /// Lower-case hex SHA-256 of bytes.
 pub fn sha256_hex(bytes: &[u8]) -> String {
     use sha2::{Digest, Sha256};
-    let d = Sha256::digest(bytes);
-    let mut s = String::with_capacity(64);
-    for b in d.iter() {
+    hex(&Sha256::digest(bytes))
+}
+
+fn hex(d: &[u8]) -> String {
+    let mut s = String::with_capacity(2 * d.len());
+    for b in d {
         let _ = write!(s, "{b:02x}");
     }
     s

@@ -204,6 +204,34 @@ pub fn pcap_bytes(
 ) -> io::Result<Vec<u8>> {
     let records: usize = frames.iter().map(|f| 16 + 32 + f.mpdu_bytes as usize).sum();
     let mut out = Vec::with_capacity(24 + records);
+    pcap_build(frames, node_mac, &mut out, usize::MAX, &mut |_| {})?;
+    Ok(out)
+}
+
+/// The same bytes as [`pcap_bytes`], handed to `sink` in pieces of about `chunk` bytes
+/// (every record whole), so that a large capture never sits whole in memory. An invalid frame
+/// stops it with an error after the records before it were handed over.
+pub fn pcap_chunks(
+    frames: &[FrameRecord],
+    node_mac: &dyn Fn(NodeId) -> MacAddr,
+    chunk: usize,
+    sink: &mut dyn FnMut(&[u8]),
+) -> io::Result<()> {
+    let mut out = Vec::with_capacity(chunk + usize::from(u16::MAX) + 64);
+    pcap_build(frames, node_mac, &mut out, chunk, sink)?;
+    sink(&out);
+    Ok(())
+}
+
+/// Appends the file header and the records to `out`; whenever `out` holds `chunk` bytes or
+/// more, hands them to `sink` and clears it.
+fn pcap_build(
+    frames: &[FrameRecord],
+    node_mac: &dyn Fn(NodeId) -> MacAddr,
+    out: &mut Vec<u8>,
+    chunk: usize,
+    sink: &mut dyn FnMut(&[u8]),
+) -> io::Result<()> {
     out.extend_from_slice(&MAGIC_NANOS.to_le_bytes());
     out.extend_from_slice(&2u16.to_le_bytes());
     out.extend_from_slice(&4u16.to_le_bytes());
@@ -229,12 +257,16 @@ pub fn pcap_bytes(
         let at = out.len();
         out.resize(at + rt.buffer_len(), 0);
         rt.emit(&mut out[at..]);
-        if let Err(e) = push_mpdu(&mut out, i, f, node_mac) {
+        if let Err(e) = push_mpdu(out, i, f, node_mac) {
             out.truncate(start);
             return Err(e);
         }
+        if out.len() >= chunk {
+            sink(out);
+            out.clear();
+        }
     }
-    Ok(out)
+    Ok(())
 }
 
 /// One frame read back from a pcap file.
