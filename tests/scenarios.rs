@@ -272,3 +272,31 @@ fn streamed_outputs_equal_the_in_memory_files() {
         assert_eq!(std::fs::read_dir(tmp.path()).unwrap().count(), 1, "{name}");
     }
 }
+
+/// A streamed file that cannot be written fails the run with the path in the message (no
+/// panic, no half result).
+#[test]
+fn an_unwritable_stream_directory_fails_the_run_with_its_path() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/pbasc_nominal.toml");
+    let l = kairos::scenario::load(&path, &[]).unwrap();
+    let missing = tempfile::tempdir().unwrap().path().join("no/such/dir");
+    let err = kairos::experiment::run(
+        &l,
+        &kairos::experiment::RunOptions {
+            outputs: true,
+            stream_dir: Some(missing.clone()),
+            ..Default::default()
+        },
+    )
+    .err()
+    .expect("the run must fail");
+    assert!(
+        matches!(err, kairos::experiment::RunError::Output(_)),
+        "{err:?}"
+    );
+    let msg = err.to_string();
+    assert!(
+        msg.contains("trace.csv") && msg.contains("no/such/dir"),
+        "{msg}"
+    );
+}

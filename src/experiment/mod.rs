@@ -47,6 +47,10 @@ pub enum RunError {
     /// The simulation failed (exit code 1): divergence, a handler error.
     #[error("simulation failed: {0}")]
     Simulation(String),
+    /// A file streamed into the output directory during the run could not be written (exit
+    /// code 1; the partial directory is removed).
+    #[error("{0}")]
+    Output(#[from] crate::output::OutputError),
 }
 
 /// A validated scenario.
@@ -300,8 +304,7 @@ pub fn network_files(
         let mac = &crate::net::pcap::default_node_mac;
         match stream_dir {
             Some(dir) => {
-                let mut st = crate::output::FileStream::create(&dir.join("frames.pcap"))
-                    .map_err(|e| RunError::Simulation(e.to_string()))?;
+                let mut st = crate::output::FileStream::create(&dir.join("frames.pcap"))?;
                 crate::net::pcap::pcap_chunks(frames, mac, crate::output::STREAM_CHUNK, &mut |b| {
                     st.write(b)
                 })

@@ -521,9 +521,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         lp.trace.set_recording(record);
         if record {
             if let Some(dir) = &opts.stream_dir {
-                lp.trace
-                    .stream_to(&dir.join(trace_file_name(i)))
-                    .map_err(|e| RunError::Simulation(e.to_string()))?;
+                lp.trace.stream_to(&dir.join(trace_file_name(i)))?;
             }
             lp.trace.reserve_rows(usize::try_from(rows).unwrap_or(0));
         }
@@ -730,10 +728,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
             }
             let suffix = loop_file_suffix(i);
             match lp.trace.finish_stream() {
-                Some(sha) => streamed.push((
-                    trace_file_name(i),
-                    sha.map_err(|e| RunError::Simulation(e.to_string()))?,
-                )),
+                Some(sha) => streamed.push((trace_file_name(i), sha?)),
                 None => files.push((
                     trace_file_name(i),
                     std::mem::take(&mut lp.trace).into_bytes(),
