@@ -288,8 +288,7 @@ fn an_unwritable_stream_directory_fails_the_run_with_its_path() {
             ..Default::default()
         },
     )
-    .err()
-    .expect("the run must fail");
+    .expect_err("the run must fail");
     assert!(
         matches!(err, kairos::experiment::RunError::Output(_)),
         "{err:?}"
