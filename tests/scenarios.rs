@@ -220,13 +220,13 @@ fn free_swing_conserves_energy_and_names_its_columns() {
     assert_eq!(rows.len(), 2001, "2 s at 1 ms, both ends included");
 }
 
-/// `kairos run` streams `trace.csv`, `trace_loop<k>.csv` and `frames.pcap` into the output
-/// directory during the run (`RunOptions::stream_dir`); a library run returns every file in
-/// memory. The two must agree byte for byte, manifest included, and the streamed run must
-/// leave nothing else behind.
+/// `kairos run` streams every `trace*.csv` and `frames.pcap` into the output directory during
+/// the run (`RunOptions::stream_dir`); a library run returns every file in memory. The two
+/// must agree byte for byte, manifest included, and the streamed run must leave nothing else
+/// behind. One scenario of each kind that writes a trace.
 #[test]
 fn streamed_outputs_equal_the_in_memory_files() {
-    let cases: [(&str, &[&str]); 2] = [
+    let cases: [(&str, &[&str]); 4] = [
         ("pbasc_delay", &[]),
         (
             "multi_loop",
@@ -236,6 +236,8 @@ fn streamed_outputs_equal_the_in_memory_files() {
                 "simulation.duration=\"2 s\"",
             ],
         ),
+        ("oscillator", &[]),
+        ("pbasc_arm_freeswing", &[]),
     ];
     for (name, sets) in cases {
         let (_, files) = run_bundled_with(name, "", sets);
@@ -258,7 +260,10 @@ fn streamed_outputs_equal_the_in_memory_files() {
         on_disk.sort();
         let in_memory: Vec<String> = files.keys().cloned().collect();
         assert_eq!(on_disk, in_memory, "{name}: file sets differ");
-        assert!(files.contains_key("trace.csv") && files.contains_key("frames.pcap"));
+        assert!(files.contains_key("trace.csv"), "{name}");
+        if name.starts_with("pbasc_d") || name == "multi_loop" {
+            assert!(files.contains_key("frames.pcap"), "{name}");
+        }
         for (f, bytes) in &files {
             let disk = std::fs::read(out.join(f)).unwrap();
             assert!(

@@ -15,6 +15,7 @@ pub mod sampling;
 pub mod sweep;
 
 use crate::kernel::Kernel;
+use crate::output::Trace;
 use crate::scenario::{Kind, Loaded, ScenarioError};
 use crate::time::SimTime;
 
@@ -32,7 +33,7 @@ pub struct RunOptions {
     /// Produce output files (false in sweeps: summary only).
     pub outputs: bool,
     /// The directory being written (`OutputDir::tmp_path`), if any: the large files
-    /// (`trace.csv` of a PBASC run, `frames.pcap`) are then streamed into it during the run
+    /// (every `trace*.csv`, `frames.pcap`) are then streamed into it during the run
     /// ([`crate::output::FileStream`]) instead of being returned in [`RunResult::files`]; they
     /// are listed in [`RunResult::streamed`]. The bytes are the same either way.
     pub stream_dir: Option<std::path::PathBuf>,
@@ -194,20 +195,16 @@ pub fn finish_files(
     resolved_toml: &str,
     seed: u64,
     summary: &serde_json::Value,
-    mut files: Vec<(String, Vec<u8>)>,
-    streamed: &[(String, String)],
-) -> Vec<(String, Vec<u8>)> {
+    mut out: RunFiles,
+) -> RunFiles {
     use crate::output::{json_bytes, sha256_hex};
-    files.push(("summary.json".into(), json_bytes(summary)));
-    files.push((
-        "scenario.resolved.toml".into(),
-        resolved_toml.as_bytes().to_vec(),
-    ));
+    out.push("summary.json", json_bytes(summary));
+    out.push("scenario.resolved.toml", resolved_toml.as_bytes().to_vec());
     let mut hashes = serde_json::Map::new();
-    for (name, bytes) in &files {
+    for (name, bytes) in &out.files {
         hashes.insert(name.clone(), sha256_hex(bytes).into());
     }
-    for (name, sha) in streamed {
+    for (name, sha) in &out.streamed {
         hashes.insert(name.clone(), sha.clone().into());
     }
     let manifest = serde_json::json!({
@@ -219,8 +216,8 @@ pub fn finish_files(
         "files_sha256": hashes,
         "note": "no wall-clock time is recorded in any output file, so same scenario + seed gives byte-identical directories",
     });
-    files.push(("manifest.json".into(), json_bytes(&manifest)));
-    files
+    out.push("manifest.json", json_bytes(&manifest));
+    out
 }
 
 /// Runs a kernel to `end`, with a progress bar on stderr when `progress` is set and the run
@@ -290,14 +287,14 @@ pub fn load_robot(
 pub fn network_files(
     net: &dyn crate::net::Network,
     stream_dir: Option<&std::path::Path>,
-) -> Result<NetworkFiles, RunError> {
-    let mut out = NetworkFiles::default();
+    out: &mut RunFiles,
+) -> Result<(), RunError> {
     let mut pk = Vec::new();
     if net
         .write_packets_csv(&mut pk)
         .map_err(|e| RunError::Simulation(e.to_string()))?
     {
-        out.files.push(("packets.csv".to_string(), pk));
+        out.push("packets.csv", pk);
     }
     if let Some(frames) = net.frames() {
         let bad = |e: std::io::Error| RunError::Simulation(format!("frames.pcap: {e}"));
@@ -309,26 +306,47 @@ pub fn network_files(
                     st.write(b)
                 })
                 .map_err(bad)?;
-                let sha = st
-                    .finish()
-                    .map_err(|e| RunError::Simulation(e.to_string()))?;
-                out.streamed.push(("frames.pcap".to_string(), sha));
+                out.streamed.push(("frames.pcap".to_string(), st.finish()?));
             }
             None => {
                 let buf = crate::net::pcap::pcap_bytes(frames, mac).map_err(bad)?;
-                out.files.push(("frames.pcap".to_string(), buf));
+                out.push("frames.pcap", buf);
             }
         }
     }
-    Ok(out)
+    Ok(())
 }
 
-/// What [`network_files`] produced: files in memory and files streamed into the output
-/// directory (name, SHA-256 hex).
+/// The output files of a run as it collects them: in memory (name, bytes), or already streamed
+/// into [`RunOptions::stream_dir`] (name, SHA-256 hex).
 #[derive(Debug, Default)]
-pub struct NetworkFiles {
-    /// In memory (name, bytes).
+pub struct RunFiles {
+    /// In memory (name, bytes), in the order they should be written.
     pub files: Vec<(String, Vec<u8>)>,
     /// Streamed (name, SHA-256 hex).
     pub streamed: Vec<(String, String)>,
+}
+
+impl RunFiles {
+    /// Adds a file held in memory.
+    pub fn push(&mut self, name: impl Into<String>, bytes: Vec<u8>) {
+        self.files.push((name.into(), bytes));
+    }
+    /// Adds a finished trace: its SHA-256 if it was streamed ([`stream_trace`]), else its text.
+    pub fn push_trace(&mut self, name: String, trace: &mut Trace) -> Result<(), RunError> {
+        match trace.finish_stream() {
+            Some(sha) => self.streamed.push((name, sha?)),
+            None => self.files.push((name, std::mem::take(trace).into_bytes())),
+        }
+        Ok(())
+    }
+}
+
+/// Starts streaming `trace` into the file `name` of [`RunOptions::stream_dir`], if the run
+/// writes files and has that directory; otherwise the trace stays in memory.
+pub fn stream_trace(trace: &mut Trace, opts: &RunOptions, name: &str) -> Result<(), RunError> {
+    if let (true, Some(dir)) = (opts.outputs, &opts.stream_dir) {
+        trace.stream_to(&dir.join(name))?;
+    }
+    Ok(())
 }

@@ -2,7 +2,7 @@
 //! for MAC timing studies. Outputs `packets.csv`, `frames.pcap` and the channel statistics.
 
 use super::network_section::NetworkSection;
-use super::{RunError, RunOptions, RunResult, finish_files, to_toml};
+use super::{RunError, RunFiles, RunOptions, RunResult, finish_files, to_toml};
 use crate::net::Network;
 use crate::net::wifi::run_network_only;
 use crate::rng::StreamFactory;
@@ -70,18 +70,15 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         s.simulation.duration.as_secs_f64()
     );
     let resolved = to_toml(l, &s)?;
-    let mut files = Vec::new();
-    let mut streamed = Vec::new();
+    let mut out = RunFiles::default();
     if opts.outputs {
-        let nf = super::network_files(&net, opts.stream_dir.as_deref())?;
-        files.extend(nf.files);
-        streamed.extend(nf.streamed);
+        super::network_files(&net, opts.stream_dir.as_deref(), &mut out)?;
     }
-    let files = finish_files(l, &resolved, seed, &summary, files, &streamed);
+    let out = finish_files(l, &resolved, seed, &summary, out);
     Ok(RunResult {
         summary,
-        files,
-        streamed,
+        files: out.files,
+        streamed: out.streamed,
         headline,
     })
 }

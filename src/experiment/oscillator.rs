@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use nalgebra::DVector;
 
 use super::network_section::NetworkSection;
-use super::{RunError, RunOptions, RunResult, finish_files, to_toml};
+use super::{RunError, RunFiles, RunOptions, RunResult, finish_files, to_toml};
 use crate::component::oscillator::{Controller, MassSpring, OscWorld, Sensor};
 use crate::component::{Msg, NetDriver, NetHost};
 use crate::kernel::{Kernel, TieOrder};
@@ -155,10 +155,12 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         Some(s.simulation.log_period),
     );
     let order = opts.shuffle_ties.map_or(TieOrder::Fifo, TieOrder::Shuffled);
+    let mut trace = Trace::new(vec!["x_m".into(), "v_m_per_s".into(), "u_n".into()]);
+    super::stream_trace(&mut trace, opts, "trace.csv")?;
     // Component ids are assigned in order: 0 network driver, 1 plant, 2 controller.
     let world = OscWorld {
         plant,
-        trace: Trace::new(vec!["x_m".into(), "v_m_per_s".into(), "u_n".into()]),
+        trace,
         host: NetHost::new(
             net,
             crate::kernel::ComponentId(0),
@@ -213,18 +215,15 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         rms
     );
     let resolved = to_toml(l, &s)?;
-    let mut files = Vec::new();
+    let mut out = RunFiles::default();
     if opts.outputs {
-        files.push((
-            "trace.csv".to_string(),
-            std::mem::take(&mut w.trace).into_bytes(),
-        ));
+        out.push_trace("trace.csv".to_string(), &mut w.trace)?;
     }
-    let files = finish_files(l, &resolved, seed, &summary, files, &[]);
+    let out = finish_files(l, &resolved, seed, &summary, out);
     Ok(RunResult {
         summary,
-        files,
-        streamed: Vec::new(),
+        files: out.files,
+        streamed: out.streamed,
         headline,
     })
 }

@@ -8,7 +8,7 @@ use nalgebra::DVector;
 use super::loops::{Layout, LoopsSection, TraceSelection, expand_network};
 use super::network_section::NetworkSection;
 use super::nodes::NodesSection;
-use super::{RunError, RunOptions, RunResult, finish_files, to_toml};
+use super::{RunError, RunFiles, RunOptions, RunResult, finish_files, to_toml};
 use crate::component::pbasc::{
     ArmLoop, ControllerNode, LoopState, PbascWorld, PlantNode, Reference, TIMER_SAMPLE,
 };
@@ -520,9 +520,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         let record = opts.outputs && traced(i);
         lp.trace.set_recording(record);
         if record {
-            if let Some(dir) = &opts.stream_dir {
-                lp.trace.stream_to(&dir.join(trace_file_name(i)))?;
-            }
+            super::stream_trace(&mut lp.trace, opts, &trace_file_name(i))?;
             lp.trace.reserve_rows(usize::try_from(rows).unwrap_or(0));
         }
         lp.plant_cpu = super::nodes::build_plant(&s.nodes, plant_name, &streams).map_err(sim)?;
@@ -719,32 +717,22 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         summary["nodes"] = serde_json::Value::Object(nodes);
     }
     let resolved = to_toml(l, s)?;
-    let mut files = Vec::new();
-    let mut streamed = Vec::new();
+    let mut out = RunFiles::default();
     if opts.outputs {
         for (i, lp) in w.loops.iter_mut().enumerate() {
             if !traced(i) {
                 continue;
             }
-            let suffix = loop_file_suffix(i);
-            match lp.trace.finish_stream() {
-                Some(sha) => streamed.push((trace_file_name(i), sha?)),
-                None => files.push((
-                    trace_file_name(i),
-                    std::mem::take(&mut lp.trace).into_bytes(),
-                )),
-            }
-            files.push((format!("samples{suffix}.csv"), samples_csv(lp)));
+            out.push_trace(trace_file_name(i), &mut lp.trace)?;
+            out.push(
+                format!("samples{}.csv", loop_file_suffix(i)),
+                samples_csv(lp),
+            );
         }
         if s.loops.is_some() {
-            files.push((
-                "loops.csv".to_string(),
-                loops_csv(&w, &layout, &loop_policy_info),
-            ));
+            out.push("loops.csv", loops_csv(&w, &layout, &loop_policy_info));
         }
-        let nf = super::network_files(w.host.net.as_ref(), opts.stream_dir.as_deref())?;
-        files.extend(nf.files);
-        streamed.extend(nf.streamed);
+        super::network_files(w.host.net.as_ref(), opts.stream_dir.as_deref(), &mut out)?;
         let plant_cpus = w
             .loops
             .iter()
@@ -758,17 +746,17 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
             .filter(|(_, (_, served))| served.iter().any(|&i| traced(i)))
             .filter_map(|(c, _)| c.as_ref());
         for c in plant_cpus.chain(ctrl_cpus) {
-            files.push((
+            out.push(
                 format!("schedule_{}.csv", c.name()),
                 c.schedule_csv().into_bytes(),
-            ));
+            );
         }
     }
-    let files = finish_files(l, &resolved, seed, &summary, files, &streamed);
+    let out = finish_files(l, &resolved, seed, &summary, out);
     Ok(RunResult {
         summary,
-        files,
-        streamed,
+        files: out.files,
+        streamed: out.streamed,
         headline,
     })
 }

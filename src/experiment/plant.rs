@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use nalgebra::DVector;
 
-use super::{RunError, RunOptions, RunResult, finish_files, to_toml};
+use super::{RunError, RunFiles, RunOptions, RunResult, finish_files, to_toml};
 use crate::dynamics::Chain;
 use crate::ode::{OdeSystem, Segmented};
 use crate::output::Trace;
@@ -143,6 +143,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         "total_energy_j".into(),
     ]);
     let mut trace = Trace::new(cols);
+    super::stream_trace(&mut trace, opts, "trace.csv")?;
     let mut seg = Segmented::new(
         sys,
         x0,
@@ -182,16 +183,16 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         s.simulation.duration.as_secs_f64()
     );
     let resolved = to_toml(l, &s)?;
-    let mut files = Vec::new();
+    let mut out = RunFiles::default();
     if opts.outputs {
-        files.push(("trace.csv".to_string(), trace.into_bytes()));
+        out.push_trace("trace.csv".to_string(), &mut trace)?;
     }
     let seed = opts.seed.unwrap_or(s.simulation.seed);
-    let files = finish_files(l, &resolved, seed, &summary, files, &[]);
+    let out = finish_files(l, &resolved, seed, &summary, out);
     Ok(RunResult {
         summary,
-        files,
-        streamed: Vec::new(),
+        files: out.files,
+        streamed: out.streamed,
         headline,
     })
 }
