@@ -184,8 +184,11 @@ proptest! {
         lam in prop::collection::vec(0.5f64..30.0, 4),
         frac in 0.05f64..0.95,
         literal in any::<bool>(),
+        shared in any::<bool>(),
     ) {
-        let lam = DVector::from_vec(lam[..m].to_vec());
+        // `shared`: one Λ for every joint, as in the paper (`decide` evaluates its
+        // exponentials once per run of equal values).
+        let lam = DVector::from_fn(m, |j, _| if shared { lam[0] } else { lam[j] });
         let mut params = paper_params();
         params.rho = RhoSpec::FractionOfRho0(frac);
         if literal { params.comparison = Comparison::Literal; }

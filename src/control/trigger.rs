@@ -346,11 +346,17 @@ impl GammaD {
         for c in 0..=self.n_max {
             // tau from the integer grid: no accumulated float time.
             let tau = SimDuration::from_nanos(c * delta_ns).as_secs_f64();
+            // Joints usually share one Λ_j: the two exponentials are evaluated once per
+            // distinct value in a run of equal ones (the same numbers, fewer libm calls).
+            let (mut l_prev, mut x, mut g) = (f64::NAN, 0.0, 0.0);
             for j in 0..n {
                 let l = self.lambda[j];
-                let x = (-l * tau).exp();
-                // (1 - exp(-l tau)) / l, accurate for small l tau.
-                let g = -(-l * tau).exp_m1() / l;
+                if l.to_bits() != l_prev.to_bits() {
+                    x = (-l * tau).exp();
+                    // (1 - exp(-l tau)) / l, accurate for small l tau.
+                    g = -(-l * tau).exp_m1() / l;
+                    l_prev = l;
+                }
                 pred[j] = e[j] * x + s[j] * g;
             }
             let h = self.storage(&pred) - v0 * (-self.rho * tau).exp();
