@@ -1052,3 +1052,104 @@ fn rosenbrock_quadrature_states_cost_no_jacobian_column() {
         rhs_calls[0]
     );
 }
+
+/// StiffLinear driven by a held input `u` on x₀, plus the quadrature x₂' = x₀² + u, which the
+/// right-hand side never reads (`coupled_dim` = 2): the shape of the PBASC loop.
+struct HeldStiff {
+    u: f64,
+}
+impl OdeSystem for HeldStiff {
+    fn dim(&self) -> usize {
+        3
+    }
+    fn rhs(&self, t: f64, x: &DVector<f64>, dx: &mut DVector<f64>) {
+        StiffLinear.rhs(t, &DVector::from_column_slice(&x.as_slice()[..2]), dx);
+        dx[0] += self.u;
+        dx[2] = x[0] * x[0] + self.u;
+    }
+    fn coupled_dim(&self) -> usize {
+        2
+    }
+}
+
+/// `Segmented` starts a Rosenbrock segment from the right-hand side the previous one ended
+/// with when nothing it reads changed (no `system_mut`, the coupled state untouched); every
+/// other boundary recomputes it. Checked against the same segments integrated by direct
+/// `integrate_segment` calls, which always recompute: the states agree bit for bit at every
+/// boundary, across input changes, jumps of a coupled state and quadrature restarts, and the
+/// `rhs` count is lower by exactly the number of boundaries with nothing changed.
+#[test]
+fn segmented_reuses_the_end_rhs_only_while_inputs_and_coupled_state_are_unchanged() {
+    let m = ros(1e-8);
+    let segs = 120u64;
+    // Boundary k (start of segment k): the input changes where k % 7 == 3, x₀ jumps where
+    // k % 11 == 5, the quadrature restarts everywhere (as the VPS does at every sample).
+    let u_at = |k: u64| 0.1 * (k / 7) as f64;
+    let (changes, jumps) = (|k: u64| k % 7 == 3, |k: u64| k % 11 == 5);
+    let x0 = DVector::from_vec(vec![1.0, 0.0, 0.0]);
+    let mut seg = Segmented::new(HeldStiff { u: 0.0 }, x0.clone(), m.clone(), None);
+    let (mut sys, mut x, mut ws) = (HeldStiff { u: 0.0 }, x0, Workspace::new());
+    let mut direct = SegmentStats::default();
+    let mut unchanged_boundaries = 0;
+    for k in 0..segs {
+        if k > 0 {
+            if changes(k) {
+                seg.system_mut().u = u_at(k);
+                sys.u = u_at(k);
+            }
+            if jumps(k) {
+                seg.state_mut()[0] += 0.25;
+                x[0] += 0.25;
+            }
+            if !changes(k) && !jumps(k) {
+                unchanged_boundaries += 1;
+            }
+            seg.state_mut()[2] = 0.0;
+            x[2] = 0.0;
+        }
+        let t1 = SimTime::from_nanos((k + 1) * 8_000_000);
+        seg.advance_to(t1, &mut no_log).unwrap();
+        direct += integrate_segment(
+            &sys,
+            &m,
+            &mut ws,
+            SimTime::from_nanos(k * 8_000_000).as_secs_f64(),
+            t1.as_secs_f64(),
+            &mut x,
+            &[],
+            &mut no_log,
+        )
+        .unwrap();
+        let same = seg
+            .state()
+            .iter()
+            .zip(x.iter())
+            .all(|(a, b)| a.to_bits() == b.to_bits());
+        assert!(same, "segment {k}: {:?} vs {:?}", seg.state(), x);
+    }
+    assert!(unchanged_boundaries > 80, "{unchanged_boundaries}");
+    let s = seg.stats();
+    assert_eq!((s.steps, s.rejected), (direct.steps, direct.rejected));
+    assert_eq!(s.rhs_evals + unchanged_boundaries, direct.rhs_evals);
+    // `system_mut` alone (the value as it was) also recomputes: the segment then costs what
+    // the direct call costs.
+    let (t0, t1) = (
+        SimTime::from_nanos(segs * 8_000_000),
+        SimTime::from_nanos((segs + 1) * 8_000_000),
+    );
+    let before = seg.stats().rhs_evals;
+    seg.system_mut();
+    seg.advance_to(t1, &mut no_log).unwrap();
+    let d = integrate_segment(
+        &sys,
+        &m,
+        &mut ws,
+        t0.as_secs_f64(),
+        t1.as_secs_f64(),
+        &mut x,
+        &[],
+        &mut no_log,
+    )
+    .unwrap();
+    assert_eq!(seg.stats().rhs_evals - before, d.rhs_evals);
+}

@@ -694,7 +694,16 @@ impl PlantNode {
         // A6 / VPH (26): close the period [t_{i-1}, t_i) and decide what is held from t_i.
         if i >= 1 {
             let held = w.receiver.at_sample(now).clone();
-            w.plant.system_mut().v_cd.copy_from(&held);
+            // Through `system_mut` only on a change: an untouched system lets the next ODE
+            // segment start from the right-hand side the last one ended with.
+            let v_cd = &w.plant.system().v_cd;
+            if v_cd
+                .iter()
+                .zip(held.iter())
+                .any(|(a, b)| a.to_bits() != b.to_bits())
+            {
+                w.plant.system_mut().v_cd.copy_from(&held);
+            }
             w.energy.hold_changed(now, &held);
         }
         // Γ_d (15)-(16) or FSP: T_i from e(t_i), s(t_i).

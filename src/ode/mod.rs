@@ -323,6 +323,13 @@ pub struct Workspace {
     pub(crate) err_old: f64,
     /// Jacobian and factorised iteration matrix of [`Method::Rosenbrock`].
     pub(crate) ros: rosenbrock::RosWork,
+    /// Set by [`Segmented`] only, for the next segment: the system's inputs are those of the
+    /// last successful segment. Cleared by every [`integrate_segment`] call, so a direct
+    /// caller (who may change the system between calls) never relies on it.
+    pub(crate) inputs_unchanged: bool,
+    /// After a successful Rosenbrock segment: its end time and the coupled part of the end
+    /// state, at which `k[0]` holds the right-hand side (see `rosenbrock::integrate`).
+    pub(crate) f_end: Option<(f64, Vec<f64>)>,
 }
 
 impl Default for Workspace {
@@ -344,6 +351,8 @@ impl Workspace {
             h_hint_s: None,
             err_old: dopri5::ERR_OLD_INIT,
             ros: rosenbrock::RosWork::new(),
+            inputs_unchanged: false,
+            f_end: None,
         }
     }
 
@@ -365,6 +374,7 @@ impl Workspace {
         self.h_hint_s = None;
         self.err_old = dopri5::ERR_OLD_INIT;
         self.ros.invalidate();
+        self.f_end = None;
     }
 
     fn ensure_dim(&mut self, n: usize) {
@@ -374,6 +384,7 @@ impl Workspace {
             }
             self.y_new = DVector::zeros(n);
             self.y_stage = DVector::zeros(n);
+            self.f_end = None;
         }
     }
 }
@@ -400,6 +411,11 @@ pub fn integrate_segment<S: OdeSystem>(
     samples: &[f64],
     observer: &mut dyn FnMut(f64, &DVector<f64>),
 ) -> Result<SegmentStats, OdeError> {
+    // Only the call that `Segmented` prepared may rely on unchanged inputs.
+    let inputs_unchanged = std::mem::take(&mut ws.inputs_unchanged);
+    if !inputs_unchanged {
+        ws.f_end = None;
+    }
     method.validate()?;
     let invalid = |reason| Err(OdeError::InvalidSegment { t_s: t0, reason });
     if !(t0.is_finite() && t1.is_finite()) {
@@ -433,6 +449,7 @@ pub fn integrate_segment<S: OdeSystem>(
     ws.ensure_dim(x.len());
     match method {
         Method::Rk4 { step } => {
+            ws.f_end = None;
             rk4::integrate(sys, step.as_secs_f64(), ws, t0, t1, x, samples, observer)
         }
         Method::Dopri5 {
@@ -442,6 +459,7 @@ pub fn integrate_segment<S: OdeSystem>(
             h_init,
         } => {
             let p = StepParams::new(*rtol, *atol, *h_max, *h_init);
+            ws.f_end = None;
             dopri5::integrate(sys, &p, ws, t0, t1, x, samples, observer)
         }
         Method::Rosenbrock {

@@ -455,13 +455,23 @@ pub(super) fn integrate<S: OdeSystem>(
 ) -> Result<SegmentStats, OdeError> {
     let co = coeffs();
     let mut stats = SegmentStats::default();
-    // Inputs may have changed at the event that starts this segment: f0 is recomputed; J is
-    // kept from the previous segment unless it is missing, too old, or for another dimension.
-    eval(sys, t0, x, &mut ws.k[0], &mut stats);
-    if !all_finite(&ws.k[0]) {
-        return Err(OdeError::NonFinite { t_s: t0 });
-    }
     let k = sys.coupled_dim().min(x.len());
+    // Inputs may have changed at the event that starts this segment: f0 is recomputed, unless
+    // `Segmented` vouches for unchanged inputs and the segment starts where the last one
+    // ended, at the same coupled state (`rhs` reads nothing else, see
+    // `OdeSystem::coupled_dim`): then `k[0]` still holds f there, bit for bit. J is kept from
+    // the previous segment unless it is missing, too old, or for another dimension.
+    let mut end_state = match ws.f_end.take() {
+        Some((t_end, xc)) if t_end == t0 && same_bits(&xc, &x.as_slice()[..k]) => Some(xc),
+        other => {
+            eval(sys, t0, x, &mut ws.k[0], &mut stats);
+            if !all_finite(&ws.k[0]) {
+                return Err(OdeError::NonFinite { t_s: t0 });
+            }
+            other.map(|(_, xc)| xc)
+        }
+    }
+    .unwrap_or_default();
     let reuse =
         ws.ros.valid && ws.ros.k == k && ws.ros.jac.nrows() == x.len() && ws.ros.age < JAC_MAX_AGE;
     // `true` while J was evaluated at the current (t, x).
@@ -519,6 +529,10 @@ pub(super) fn integrate<S: OdeSystem>(
             ws.ros.age += 1;
             if last {
                 ws.h_hint_s = Some(if hs < h { h_new.max(h) } else { h_new });
+                // k[0] = f(t, x) (the last step's f_new).
+                end_state.clear();
+                end_state.extend_from_slice(&x.as_slice()[..k]);
+                ws.f_end = Some((t, end_state));
                 return Ok(stats);
             }
             // An old J, or a controller that shrinks the step although the step passed, is the
@@ -535,6 +549,11 @@ pub(super) fn integrate<S: OdeSystem>(
             refresh_jacobian(sys, ws, t, x, &mut jac_fresh, &mut stats);
         }
     }
+}
+
+/// Whether `a` and `b` hold the same f64 bit patterns.
+fn same_bits(a: &[f64], b: &[f64]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(u, v)| u.to_bits() == v.to_bits())
 }
 
 /// Re-evaluates J at (t, x) unless it already was evaluated there. Non-finite difference

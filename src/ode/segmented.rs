@@ -57,6 +57,8 @@ pub struct Segmented<S: OdeSystem> {
     samples_s: Vec<f64>,
     stats: SegmentStats,
     failed: Option<OdeError>,
+    /// `system_mut` was called since the last successful segment (the inputs may differ).
+    inputs_touched: bool,
 }
 
 impl<S: OdeSystem> Segmented<S> {
@@ -74,6 +76,7 @@ impl<S: OdeSystem> Segmented<S> {
             samples_s: Vec::new(),
             stats: SegmentStats::default(),
             failed: None,
+            inputs_touched: true,
         }
     }
 
@@ -93,8 +96,11 @@ impl<S: OdeSystem> Segmented<S> {
     pub fn system(&self) -> &S {
         &self.sys
     }
-    /// The system, to change the held inputs at an event.
+    /// The system, to change the held inputs at an event. (The next segment then recomputes
+    /// the right-hand side at its start; without this call it may reuse the one the last
+    /// segment ended with, when it starts at the same state.)
     pub fn system_mut(&mut self) -> &mut S {
+        self.inputs_touched = true;
         &mut self.sys
     }
     /// The integration method.
@@ -161,6 +167,7 @@ impl<S: OdeSystem> Segmented<S> {
             return Ok(());
         }
         let k_before = self.next_log_k - self.samples_s.len() as u64;
+        self.ws.inputs_unchanged = !self.inputs_touched;
         match integrate_segment(
             &self.sys,
             &self.method,
@@ -174,6 +181,7 @@ impl<S: OdeSystem> Segmented<S> {
             Ok(s) => {
                 self.stats += s;
                 self.t = t;
+                self.inputs_touched = false;
                 Ok(())
             }
             Err(e @ (OdeError::InvalidSegment { .. } | OdeError::InvalidMethod { .. })) => {
