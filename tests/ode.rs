@@ -994,9 +994,11 @@ fn rosenbrock_reports_a_nan_derivative_at_the_right_time() {
 }
 
 /// StiffLinear plus a quadrature x₂' = x₀², which the right-hand side never reads:
-/// ∫₀ᵗ (a + b)² with a = ½e^{λ₁s}, b = ½e^{λ₂s}. `declare` sets `coupled_dim` to 2.
+/// ∫₀ᵗ (a + b)² with a = ½e^{λ₁s}, b = ½e^{λ₂s}. `declare` sets `coupled_dim` to 2. A held
+/// input `u` (0 for the closed form) is added to x₀' and x₂': the shape of the PBASC loop.
 struct StiffWithQuadrature {
     declare: bool,
+    u: f64,
 }
 impl OdeSystem for StiffWithQuadrature {
     fn dim(&self) -> usize {
@@ -1004,7 +1006,8 @@ impl OdeSystem for StiffWithQuadrature {
     }
     fn rhs(&self, t: f64, x: &DVector<f64>, dx: &mut DVector<f64>) {
         StiffLinear.rhs(t, &DVector::from_column_slice(&x.as_slice()[..2]), dx);
-        dx[2] = x[0] * x[0];
+        dx[0] += self.u;
+        dx[2] = x[0] * x[0] + self.u;
     }
     fn coupled_dim(&self) -> usize {
         if self.declare { 2 } else { 3 }
@@ -1025,7 +1028,7 @@ fn rosenbrock_quadrature_states_cost_no_jacobian_column() {
     let t_end = 1.0;
     let mut rhs_calls = Vec::new();
     for declare in [false, true] {
-        let sys = StiffWithQuadrature { declare };
+        let sys = StiffWithQuadrature { declare, u: 0.0 };
         let r = run(&sys, &ros(tol), &[1.0, 0.0, 0.0], t_end, &[]);
         let [x0, x1] = stiff_exact(t_end);
         let q = quadrature_exact(t_end);
@@ -1053,25 +1056,6 @@ fn rosenbrock_quadrature_states_cost_no_jacobian_column() {
     );
 }
 
-/// StiffLinear driven by a held input `u` on x₀, plus the quadrature x₂' = x₀² + u, which the
-/// right-hand side never reads (`coupled_dim` = 2): the shape of the PBASC loop.
-struct HeldStiff {
-    u: f64,
-}
-impl OdeSystem for HeldStiff {
-    fn dim(&self) -> usize {
-        3
-    }
-    fn rhs(&self, t: f64, x: &DVector<f64>, dx: &mut DVector<f64>) {
-        StiffLinear.rhs(t, &DVector::from_column_slice(&x.as_slice()[..2]), dx);
-        dx[0] += self.u;
-        dx[2] = x[0] * x[0] + self.u;
-    }
-    fn coupled_dim(&self) -> usize {
-        2
-    }
-}
-
 /// `Segmented` starts a Rosenbrock segment from the right-hand side the previous one ended
 /// with when nothing it reads changed (no `system_mut`, the coupled state untouched); every
 /// other boundary recomputes it. Checked against the same segments integrated by direct
@@ -1087,8 +1071,23 @@ fn segmented_reuses_the_end_rhs_only_while_inputs_and_coupled_state_are_unchange
     let u_at = |k: u64| 0.1 * (k / 7) as f64;
     let (changes, jumps) = (|k: u64| k % 7 == 3, |k: u64| k % 11 == 5);
     let x0 = DVector::from_vec(vec![1.0, 0.0, 0.0]);
-    let mut seg = Segmented::new(HeldStiff { u: 0.0 }, x0.clone(), m.clone(), None);
-    let (mut sys, mut x, mut ws) = (HeldStiff { u: 0.0 }, x0, Workspace::new());
+    let mut seg = Segmented::new(
+        StiffWithQuadrature {
+            declare: true,
+            u: 0.0,
+        },
+        x0.clone(),
+        m.clone(),
+        None,
+    );
+    let (mut sys, mut x, mut ws) = (
+        StiffWithQuadrature {
+            declare: true,
+            u: 0.0,
+        },
+        x0,
+        Workspace::new(),
+    );
     let mut direct = SegmentStats::default();
     let mut unchanged_boundaries = 0;
     for k in 0..segs {

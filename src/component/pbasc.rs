@@ -696,12 +696,7 @@ impl PlantNode {
             let held = w.receiver.at_sample(now).clone();
             // Through `system_mut` only on a change: an untouched system lets the next ODE
             // segment start from the right-hand side the last one ended with.
-            let v_cd = &w.plant.system().v_cd;
-            if v_cd
-                .iter()
-                .zip(held.iter())
-                .any(|(a, b)| a.to_bits() != b.to_bits())
-            {
+            if !crate::ode::same_bits(w.plant.system().v_cd.as_slice(), held.as_slice()) {
                 w.plant.system_mut().v_cd.copy_from(&held);
             }
             w.energy.hold_changed(now, &held);

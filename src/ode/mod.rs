@@ -389,6 +389,12 @@ impl Workspace {
     }
 }
 
+/// Whether `a` and `b` hold the same f64 bit patterns (stricter than `==`: -0 differs from 0,
+/// a NaN equals itself).
+pub(crate) fn same_bits(a: &[f64], b: &[f64]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(u, v)| u.to_bits() == v.to_bits())
+}
+
 /// Integrates one segment [t0, t1] (seconds) in place, with inputs held constant.
 ///
 /// `samples` are strictly increasing times in (t0, t1] at which `observer(t, &x_t)` is called:
@@ -411,7 +417,8 @@ pub fn integrate_segment<S: OdeSystem>(
     samples: &[f64],
     observer: &mut dyn FnMut(f64, &DVector<f64>),
 ) -> Result<SegmentStats, OdeError> {
-    // Only the call that `Segmented` prepared may rely on unchanged inputs.
+    // Only the call that `Segmented` prepared may rely on unchanged inputs (and only Rosenbrock
+    // segments set `f_end`; a `Segmented` keeps its method).
     let inputs_unchanged = std::mem::take(&mut ws.inputs_unchanged);
     if !inputs_unchanged {
         ws.f_end = None;
@@ -449,7 +456,6 @@ pub fn integrate_segment<S: OdeSystem>(
     ws.ensure_dim(x.len());
     match method {
         Method::Rk4 { step } => {
-            ws.f_end = None;
             rk4::integrate(sys, step.as_secs_f64(), ws, t0, t1, x, samples, observer)
         }
         Method::Dopri5 {
@@ -459,7 +465,6 @@ pub fn integrate_segment<S: OdeSystem>(
             h_init,
         } => {
             let p = StepParams::new(*rtol, *atol, *h_max, *h_init);
-            ws.f_end = None;
             dopri5::integrate(sys, &p, ws, t0, t1, x, samples, observer)
         }
         Method::Rosenbrock {

@@ -23,7 +23,9 @@
 #![allow(clippy::excessive_precision)]
 
 use super::lu::DenseLu;
-use super::{OdeError, OdeSystem, SegmentStats, StepParams, Workspace, all_finite, eval};
+use super::{
+    OdeError, OdeSystem, SegmentStats, StepParams, Workspace, all_finite, eval, same_bits,
+};
 use nalgebra::{DMatrix, DVector};
 
 /// Number of stages.
@@ -549,11 +551,6 @@ pub(super) fn integrate<S: OdeSystem>(
             refresh_jacobian(sys, ws, t, x, &mut jac_fresh, &mut stats);
         }
     }
-}
-
-/// Whether `a` and `b` hold the same f64 bit patterns.
-fn same_bits(a: &[f64], b: &[f64]) -> bool {
-    a.len() == b.len() && a.iter().zip(b).all(|(u, v)| u.to_bits() == v.to_bits())
 }
 
 /// Re-evaluates J at (t, x) unless it already was evaluated there. Non-finite difference
