@@ -115,6 +115,38 @@ impl SimDuration {
     pub const fn is_zero(self) -> bool {
         self.0 == 0
     }
+    /// `self + d`, or `None` on overflow (for sums of user-given durations).
+    pub const fn checked_add(self, d: SimDuration) -> Option<SimDuration> {
+        match self.0.checked_add(d.0) {
+            Some(n) => Some(SimDuration(n)),
+            None => None,
+        }
+    }
+    /// `self - d`, or `None` if `d` is longer.
+    pub const fn checked_sub(self, d: SimDuration) -> Option<SimDuration> {
+        match self.0.checked_sub(d.0) {
+            Some(n) => Some(SimDuration(n)),
+            None => None,
+        }
+    }
+    /// `self * k`, or `None` on overflow (for products such as backoff slots x slot time).
+    pub const fn checked_mul(self, k: u64) -> Option<SimDuration> {
+        match self.0.checked_mul(k) {
+            Some(n) => Some(SimDuration(n)),
+            None => None,
+        }
+    }
+    /// The interval nearest to `secs` seconds, or `None` if `secs` is NaN, infinite, negative
+    /// or beyond `u64::MAX` ns (for durations computed from user input, e.g. a propagation
+    /// delay from positions: [`SimDuration::from_secs_f64`] would clamp or saturate silently).
+    pub fn checked_from_secs_f64(secs: f64) -> Option<SimDuration> {
+        if !secs.is_finite() || secs < 0.0 {
+            return None;
+        }
+        let ns = (secs * NANOS_PER_SEC as f64).round();
+        // u64::MAX as f64 rounds up to 2^64, so `<` excludes every value that does not fit.
+        (ns < u64::MAX as f64).then_some(SimDuration(ns as u64))
+    }
 
     /// Parses a duration with a unit: a decimal number (no exponent), optional white space, and
     /// one of `ns`, `us` (or `µs`), `ms`, `s`, `min`, `h`. The value must be a whole number of

@@ -75,6 +75,9 @@ pub struct Loaded {
     /// The `[sweep]` table, if any (read by `kairos sweep`; every kind's schema has a `sweep`
     /// field that accepts and ignores it, so that error locations stay those of the file).
     pub sweep: Option<toml::Table>,
+    /// `--allow-large`: lift the soft resource limits (event rates, output rows, sweep size;
+    /// `docs/limits.md`). Never lifts a limit that protects correctness.
+    pub allow_large: bool,
 }
 
 impl Loaded {
@@ -180,6 +183,7 @@ pub fn load_str(path: &Path, raw: String, overrides: &[String]) -> Result<Loaded
         text,
         kind,
         sweep,
+        allow_large: false,
     })
 }
 
