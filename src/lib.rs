@@ -10,6 +10,8 @@
 //! - [`kernel`]: the event set, handlers, tie-breaking and tracing. Knows no domain.
 //! - [`ode`]: ODE trait, RK4 and Dormand-Prince 5(4) with dense output; segment integration.
 //! - [`dynamics`]: rigid-body serial chains (RNEA, CRBA, forward dynamics), URDF loading.
+//! - [`lti`]: linear time-invariant plants advanced exactly (matrix exponential) with their
+//!   quadratic cost (Van Loan).
 //! - [`control`]: the PBASC maths: scattering, VPS/VPH, trigger policies, controllers.
 //! - [`net`]: sans-IO network models: links and the 802.11b PHY/MAC, pcap output.
 //! - [`node`]: sans-IO real-time node kernels: tasks, schedulers, interrupts, local clocks.
@@ -31,6 +33,7 @@ pub mod control;
 pub mod dynamics;
 pub mod experiment;
 pub mod kernel;
+pub mod lti;
 pub mod net;
 pub mod node;
 pub mod ode;

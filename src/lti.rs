@@ -1,0 +1,620 @@
+//! Linear time-invariant plants, advanced exactly between events, with their quadratic cost.
+//!
+//! The plant is
+//!
+//! ```text
+//! x' = A x + B u + G w,     y = C x + D u,
+//! ```
+//!
+//! with n states, m inputs u, p disturbance inputs w and q outputs y. Between two events the
+//! inputs are held (the hold at the plant changes u only when a control arrives; a
+//! piecewise-constant disturbance changes w only at its own instants), so over an interval of
+//! length h the state moves by the zero-order-hold discretisation (Åström & Wittenmark,
+//! *Computer-Controlled Systems*, 3rd ed., eq. (2.4)-(2.5)):
+//!
+//! ```text
+//! x(t + h) = Φ(h) x(t) + Γ(h) v,   v = [u; w],   Φ(h) = e^{A h},   Γ(h) = ∫_0^h e^{A s} ds [B G],
+//! ```
+//!
+//! both read off one block exponential, `exp([[A, [B G]], [0, 0]] h) = [[Φ, Γ], [0, I]]`
+//! (Van Loan 1978, *Computing integrals involving the matrix exponential*, Theorem 1). No
+//! step-size integrator is involved: the only errors are those of the matrix exponential
+//! (nalgebra's scaling-and-squaring Padé approximant, Higham 2005) and of rounding.
+//!
+//! The running cost of a loop is
+//!
+//! ```text
+//! J = ∫ (xᵀ Q_x x + eᵀ Q_y e + uᵀ R u) dt,   e = r − y = r − C x − D u,
+//! ```
+//!
+//! with the reference r held over the interval as well. With z = [x; v; r] the integrand is
+//! zᵀ Q̄ z and z' = F z, F = [[A, [B G], 0], [0, 0, 0], [0, 0, 0]], so the cost of an interval is
+//! z(t)ᵀ W(h) z(t) with `W(h) = ∫_0^h e^{Fᵀ s} Q̄ e^{F s} ds`. Van Loan's Theorem 1 gives it from
+//! one more block exponential: `exp([[−Fᵀ, Q̄], [0, F]] h) = [[·, M12], [0, M22]]` and
+//! `W(h) = M22ᵀ M12`.
+//!
+//! Interval lengths repeat (a periodic sampler, a constant network delay, the trace grid), so
+//! the matrices of each length are computed once and kept, keyed by the length in integer
+//! nanoseconds, in a bounded cache ([`CACHE_ENTRIES`]).
+//!
+//! Everything here is sans-IO: [`LtiPlant::advance`] takes the interval and the held values and
+//! returns the cost it accrued.
+
+use std::collections::HashMap;
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::time::SimDuration;
+
+/// How many interval lengths an [`LtiPlant`] keeps the matrices of. Past it the cache is
+/// emptied and refilled (bounded memory whatever the timing; each entry is O((n+m+p+q)²)).
+pub const CACHE_ENTRIES: usize = 4096;
+
+/// Why a plant description was rejected (the scenario layer locates it at the key).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LtiError {
+    /// A matrix has the wrong shape.
+    #[error("`{name}` is {rows}x{cols}; expected {want}")]
+    Shape {
+        /// The matrix (`a`, `b`, `c`, `d`, `g`, `x0`, `q_x`, `q_y`, `r`).
+        name: &'static str,
+        /// Its rows.
+        rows: usize,
+        /// Its columns.
+        cols: usize,
+        /// What was expected, in words.
+        want: String,
+    },
+    /// A weight is not symmetric positive semidefinite.
+    #[error("`{name}` must be symmetric positive semidefinite: {why}")]
+    NotPsd {
+        /// The weight.
+        name: &'static str,
+        /// What fails.
+        why: String,
+    },
+    /// A number is NaN or infinite.
+    #[error("`{0}` has a NaN or infinite entry")]
+    NotFinite(&'static str),
+}
+
+/// The matrices of a linear time-invariant system (see the module doc).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Lti {
+    /// n x n.
+    pub a: DMatrix<f64>,
+    /// n x m.
+    pub b: DMatrix<f64>,
+    /// n x p (p = 0 without a disturbance input).
+    pub g: DMatrix<f64>,
+    /// q x n.
+    pub c: DMatrix<f64>,
+    /// q x m.
+    pub d: DMatrix<f64>,
+}
+
+fn shape(
+    name: &'static str,
+    m: &DMatrix<f64>,
+    rows: usize,
+    cols: usize,
+    want: impl FnOnce() -> String,
+) -> Result<(), LtiError> {
+    if m.iter().any(|v| !v.is_finite()) {
+        return Err(LtiError::NotFinite(name));
+    }
+    if m.nrows() != rows || m.ncols() != cols {
+        return Err(LtiError::Shape {
+            name,
+            rows: m.nrows(),
+            cols: m.ncols(),
+            want: want(),
+        });
+    }
+    Ok(())
+}
+
+impl Lti {
+    /// Checks the shapes: `a` square (n x n), `b` n x m, `c` q x n; `d` (default 0) q x m and
+    /// `g` (default none) n x p.
+    pub fn new(
+        a: DMatrix<f64>,
+        b: DMatrix<f64>,
+        c: DMatrix<f64>,
+        d: Option<DMatrix<f64>>,
+        g: Option<DMatrix<f64>>,
+    ) -> Result<Lti, LtiError> {
+        let n = a.nrows();
+        shape("a", &a, n, n, || "a square matrix".into())?;
+        if n == 0 {
+            return Err(LtiError::Shape {
+                name: "a",
+                rows: 0,
+                cols: 0,
+                want: "at least one state".into(),
+            });
+        }
+        let m = b.ncols();
+        shape("b", &b, n, m, || format!("{n} rows, as `a` has"))?;
+        let q = c.nrows();
+        shape("c", &c, q, n, || {
+            format!("{n} columns, as `a` has {n} states")
+        })?;
+        let d = d.unwrap_or_else(|| DMatrix::zeros(q, m));
+        shape("d", &d, q, m, || {
+            format!("{q}x{m} (outputs of `c` x inputs of `b`)")
+        })?;
+        let g = g.unwrap_or_else(|| DMatrix::zeros(n, 0));
+        shape("g", &g, n, g.ncols(), || format!("{n} rows, as `a` has"))?;
+        Ok(Lti { a, b, g, c, d })
+    }
+    /// States n.
+    pub fn states(&self) -> usize {
+        self.a.nrows()
+    }
+    /// Control inputs m.
+    pub fn inputs(&self) -> usize {
+        self.b.ncols()
+    }
+    /// Disturbance inputs p.
+    pub fn disturbances(&self) -> usize {
+        self.g.ncols()
+    }
+    /// Outputs q.
+    pub fn outputs(&self) -> usize {
+        self.c.nrows()
+    }
+    /// y = C x + D u.
+    pub fn output(&self, x: &DVector<f64>, u: &DVector<f64>) -> DVector<f64> {
+        &self.c * x + &self.d * u
+    }
+}
+
+/// The weights of J = ∫ (xᵀ Q_x x + eᵀ Q_y e + uᵀ R u) dt; each symmetric positive semidefinite.
+#[derive(Clone, Debug, PartialEq)]
+pub struct QuadraticCost {
+    /// n x n.
+    pub q_x: DMatrix<f64>,
+    /// q x q (on e = r − y).
+    pub q_y: DMatrix<f64>,
+    /// m x m.
+    pub r: DMatrix<f64>,
+}
+
+/// Symmetric (to 1e-12 relative) with no eigenvalue below −1e-12 of the largest magnitude.
+fn check_psd(name: &'static str, m: &DMatrix<f64>) -> Result<(), LtiError> {
+    let scale = m.iter().fold(0.0f64, |s, v| s.max(v.abs()));
+    for i in 0..m.nrows() {
+        for j in 0..i {
+            if (m[(i, j)] - m[(j, i)]).abs() > 1e-12 * scale {
+                return Err(LtiError::NotPsd {
+                    name,
+                    why: format!(
+                        "entry ({}, {}) differs from ({}, {})",
+                        i + 1,
+                        j + 1,
+                        j + 1,
+                        i + 1
+                    ),
+                });
+            }
+        }
+    }
+    if m.nrows() > 0 && scale > 0.0 {
+        let ev = m.clone().symmetric_eigen().eigenvalues;
+        let min = ev.iter().cloned().fold(f64::INFINITY, f64::min);
+        if min < -1e-12 * scale {
+            return Err(LtiError::NotPsd {
+                name,
+                why: format!("it has the eigenvalue {min:e}"),
+            });
+        }
+    }
+    Ok(())
+}
+
+impl QuadraticCost {
+    /// Checks shapes against `sys` (a missing weight is zero) and that each is symmetric
+    /// positive semidefinite.
+    pub fn new(
+        sys: &Lti,
+        q_x: Option<DMatrix<f64>>,
+        q_y: Option<DMatrix<f64>>,
+        r: Option<DMatrix<f64>>,
+    ) -> Result<QuadraticCost, LtiError> {
+        let (n, m, q) = (sys.states(), sys.inputs(), sys.outputs());
+        let q_x = q_x.unwrap_or_else(|| DMatrix::zeros(n, n));
+        let q_y = q_y.unwrap_or_else(|| DMatrix::zeros(q, q));
+        let r = r.unwrap_or_else(|| DMatrix::zeros(m, m));
+        shape("q_x", &q_x, n, n, || {
+            format!("{n}x{n} (the plant's states)")
+        })?;
+        shape("q_y", &q_y, q, q, || {
+            format!("{q}x{q} (the plant's outputs)")
+        })?;
+        shape("r", &r, m, m, || format!("{m}x{m} (the plant's inputs)"))?;
+        check_psd("q_x", &q_x)?;
+        check_psd("q_y", &q_y)?;
+        check_psd("r", &r)?;
+        Ok(QuadraticCost { q_x, q_y, r })
+    }
+
+    /// Q̄ over z = [x; u; w; r] (see the module doc): the integrand is zᵀ Q̄ z.
+    fn augmented(&self, sys: &Lti) -> DMatrix<f64> {
+        let (n, m, p, q) = (
+            sys.states(),
+            sys.inputs(),
+            sys.disturbances(),
+            sys.outputs(),
+        );
+        // e = r − C x − D u = E z with E = [−C, −D, 0, I].
+        let mut e = DMatrix::zeros(q, n + m + p + q);
+        e.view_mut((0, 0), (q, n)).copy_from(&(-&sys.c));
+        e.view_mut((0, n), (q, m)).copy_from(&(-&sys.d));
+        e.view_mut((0, n + m + p), (q, q))
+            .copy_from(&DMatrix::identity(q, q));
+        let mut qbar = e.transpose() * &self.q_y * &e;
+        let mut xx = qbar.view_mut((0, 0), (n, n));
+        xx += &self.q_x;
+        let mut uu = qbar.view_mut((n, n), (m, m));
+        uu += &self.r;
+        qbar
+    }
+}
+
+/// The matrices of one interval length.
+#[derive(Clone, Debug)]
+struct Step {
+    /// e^{A h}.
+    phi: DMatrix<f64>,
+    /// ∫_0^h e^{A s} ds [B G].
+    gamma: DMatrix<f64>,
+    /// W(h) over z = [x; u; w; r] (empty without a cost).
+    w: DMatrix<f64>,
+}
+
+/// An LTI plant's state, its accrued cost, and the cache of interval matrices.
+#[derive(Clone, Debug)]
+pub struct LtiPlant {
+    sys: Lti,
+    cost: Option<(QuadraticCost, DMatrix<f64>)>,
+    x: DVector<f64>,
+    cache: HashMap<u64, Step>,
+    /// Matrix exponentials computed (cache misses), for the summary and the tests.
+    exponentials: u64,
+}
+
+impl LtiPlant {
+    /// A plant at `x0` (n entries).
+    pub fn new(
+        sys: Lti,
+        x0: DVector<f64>,
+        cost: Option<QuadraticCost>,
+    ) -> Result<LtiPlant, LtiError> {
+        let n = sys.states();
+        if x0.iter().any(|v| !v.is_finite()) {
+            return Err(LtiError::NotFinite("x0"));
+        }
+        if x0.len() != n {
+            return Err(LtiError::Shape {
+                name: "x0",
+                rows: x0.len(),
+                cols: 1,
+                want: format!("{n} entries, one per state"),
+            });
+        }
+        let cost = cost.map(|c| {
+            let qbar = c.augmented(&sys);
+            (c, qbar)
+        });
+        Ok(LtiPlant {
+            sys,
+            cost,
+            x: x0,
+            cache: HashMap::new(),
+            exponentials: 0,
+        })
+    }
+
+    /// The system.
+    pub fn system(&self) -> &Lti {
+        &self.sys
+    }
+    /// The state now.
+    pub fn state(&self) -> &DVector<f64> {
+        &self.x
+    }
+    /// Matrix exponentials computed so far (one or two per distinct interval length).
+    pub fn exponentials(&self) -> u64 {
+        self.exponentials
+    }
+
+    /// Makes sure the matrices of `h` are cached.
+    fn ensure(&mut self, h: SimDuration) {
+        if !self.cache.contains_key(&h.as_nanos()) {
+            if self.cache.len() >= CACHE_ENTRIES {
+                self.cache.clear();
+            }
+            let s = self.compute(h.as_secs_f64());
+            self.cache.insert(h.as_nanos(), s);
+        }
+    }
+
+    fn compute(&mut self, h: f64) -> Step {
+        let sys = &self.sys;
+        let (n, m, p, q) = (
+            sys.states(),
+            sys.inputs(),
+            sys.disturbances(),
+            sys.outputs(),
+        );
+        let k = n + m + p;
+        // [[A, [B G]], [0, 0]] h.
+        let mut f = DMatrix::zeros(k, k);
+        f.view_mut((0, 0), (n, n)).copy_from(&sys.a);
+        f.view_mut((0, n), (n, m)).copy_from(&sys.b);
+        f.view_mut((0, n + m), (n, p)).copy_from(&sys.g);
+        let e = (&f * h).exp();
+        self.exponentials += 1;
+        let phi = e.view((0, 0), (n, n)).into_owned();
+        let gamma = e.view((0, n), (n, m + p)).into_owned();
+        let w = match &self.cost {
+            None => DMatrix::zeros(0, 0),
+            Some((_, qbar)) => {
+                // F over z = [x; v; r]: the reference rows and columns are zero.
+                let kz = k + q;
+                let mut fz = DMatrix::zeros(kz, kz);
+                fz.view_mut((0, 0), (k, k)).copy_from(&f);
+                let mut big = DMatrix::zeros(2 * kz, 2 * kz);
+                big.view_mut((0, 0), (kz, kz)).copy_from(&(-fz.transpose()));
+                big.view_mut((0, kz), (kz, kz)).copy_from(qbar);
+                big.view_mut((kz, kz), (kz, kz)).copy_from(&fz);
+                let eb = (big * h).exp();
+                self.exponentials += 1;
+                let m12 = eb.view((0, kz), (kz, kz));
+                let m22 = eb.view((kz, kz), (kz, kz));
+                let w = m22.transpose() * m12;
+                // W is symmetric in exact arithmetic; keep it so to the last bit.
+                (&w + w.transpose()) * 0.5
+            }
+        };
+        Step { phi, gamma, w }
+    }
+
+    /// Advances the state by `h` with u, w and r held (`w` empty without a disturbance input,
+    /// `r` empty without outputs); returns the cost accrued over the interval (0 without a
+    /// cost).
+    pub fn advance(&mut self, h: SimDuration, u: &[f64], w: &[f64], r: &[f64]) -> f64 {
+        assert_eq!(u.len(), self.sys.inputs(), "u has one entry per input");
+        assert_eq!(w.len(), self.sys.disturbances(), "w per disturbance input");
+        if h.is_zero() {
+            return 0.0;
+        }
+        self.ensure(h);
+        let step = &self.cache[&h.as_nanos()];
+        let mut v = DVector::zeros(u.len() + w.len());
+        v.rows_mut(0, u.len()).copy_from_slice(u);
+        v.rows_mut(u.len(), w.len()).copy_from_slice(w);
+        let j = if self.cost.is_some() {
+            assert_eq!(r.len(), self.sys.outputs(), "r has one entry per output");
+            let z = DVector::from_iterator(
+                self.x.len() + v.len() + r.len(),
+                self.x.iter().chain(v.iter()).chain(r.iter()).copied(),
+            );
+            z.dot(&(&step.w * &z))
+        } else {
+            0.0
+        };
+        self.x = &step.phi * &self.x + &step.gamma * &v;
+        j
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ms(v: u64) -> SimDuration {
+        SimDuration::from_millis(v)
+    }
+
+    fn rel(a: f64, b: f64) -> f64 {
+        (a - b).abs() / b.abs().max(1e-300)
+    }
+
+    #[test]
+    fn a_first_order_plant_follows_its_closed_form_state_and_cost() {
+        // x' = −α x + β u; x(h) = e^{−αh} x0 + β/α (1 − e^{−αh}) u.
+        let (alpha, beta, q, rho, x0, u) = (3.0, 2.0, 5.0, 0.25, 1.5, -0.7);
+        let sys = Lti::new(
+            DMatrix::from_element(1, 1, -alpha),
+            DMatrix::from_element(1, 1, beta),
+            DMatrix::from_element(1, 1, 1.0),
+            None,
+            None,
+        )
+        .unwrap();
+        let cost = QuadraticCost::new(
+            &sys,
+            Some(DMatrix::from_element(1, 1, q)),
+            None,
+            Some(DMatrix::from_element(1, 1, rho)),
+        )
+        .unwrap();
+        let mut p = LtiPlant::new(sys, DVector::from_element(1, x0), Some(cost)).unwrap();
+        let h = 0.4;
+        let j = p.advance(ms(400), &[u], &[], &[0.0]);
+        let e1 = (-alpha * h).exp();
+        let xinf = beta * u / alpha;
+        let want_x = e1 * x0 + xinf * (1.0 - e1);
+        assert!(
+            rel(p.state()[0], want_x) < 1e-13,
+            "{} {want_x}",
+            p.state()[0]
+        );
+        // ∫ x² = x∞² h + 2 x∞ (x0 − x∞)(1 − e^{−αh})/α + (x0 − x∞)²(1 − e^{−2αh})/(2α).
+        let d = x0 - xinf;
+        let int_x2 = xinf * xinf * h
+            + 2.0 * xinf * d * (1.0 - e1) / alpha
+            + d * d * (1.0 - e1 * e1) / (2.0 * alpha);
+        let want_j = q * int_x2 + rho * u * u * h;
+        assert!(rel(j, want_j) < 1e-12, "{j} {want_j}");
+    }
+
+    #[test]
+    fn the_dc_servo_moves_as_its_closed_form_zero_order_hold_model() {
+        // G(s) = 1000/(s(s+1)): x1' = x2, x2' = −x2 + 1000 u.
+        // Φ = [[1, 1 − e^{−h}], [0, e^{−h}]], Γ = 1000 [h − 1 + e^{−h}, 1 − e^{−h}]ᵀ.
+        let sys = Lti::new(
+            DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 0.0, -1.0]),
+            DMatrix::from_row_slice(2, 1, &[0.0, 1000.0]),
+            DMatrix::from_row_slice(1, 2, &[1.0, 0.0]),
+            None,
+            None,
+        )
+        .unwrap();
+        let (x0, u) = ([0.3, -2.0], 0.01);
+        let mut p = LtiPlant::new(sys, DVector::from_row_slice(&x0), None).unwrap();
+        let h = 0.006;
+        p.advance(ms(6), &[u], &[], &[]);
+        let eh = (-h as f64).exp();
+        let want = [
+            x0[0] + (1.0 - eh) * x0[1] + 1000.0 * (h - 1.0 + eh) * u,
+            eh * x0[1] + 1000.0 * (1.0 - eh) * u,
+        ];
+        for i in 0..2 {
+            assert!(
+                rel(p.state()[i], want[i]) < 1e-12,
+                "{i}: {} {}",
+                p.state()[i],
+                want[i]
+            );
+        }
+    }
+
+    #[test]
+    fn intervals_compose_and_cost_adds_up() {
+        // Φ(a)Φ(b) = Φ(a + b) and W splits additively along the trajectory: advancing 7 ms
+        // then 5 ms equals advancing 12 ms, with a disturbance input and a reference held.
+        let sys = Lti::new(
+            DMatrix::from_row_slice(3, 3, &[0.0, 1.0, 0.0, -4.0, -0.4, 1.0, 0.0, 0.0, -2.0]),
+            DMatrix::from_row_slice(3, 2, &[0.0, 0.0, 1.0, 0.5, 0.0, 2.0]),
+            DMatrix::from_row_slice(2, 3, &[1.0, 0.0, 0.0, 0.0, 0.0, 1.0]),
+            Some(DMatrix::from_row_slice(2, 2, &[0.0, 0.0, 0.1, 0.0])),
+            Some(DMatrix::from_row_slice(3, 1, &[0.0, 1.0, 0.0])),
+        )
+        .unwrap();
+        let cost = QuadraticCost::new(
+            &sys,
+            Some(DMatrix::from_row_slice(
+                3,
+                3,
+                &[2.0, 0.5, 0.0, 0.5, 1.0, 0.0, 0.0, 0.0, 0.1],
+            )),
+            Some(DMatrix::from_row_slice(2, 2, &[1.0, 0.0, 0.0, 3.0])),
+            Some(DMatrix::from_row_slice(2, 2, &[0.01, 0.0, 0.0, 0.02])),
+        )
+        .unwrap();
+        let x0 = DVector::from_row_slice(&[0.2, -0.1, 0.4]);
+        let (u, w, r) = ([0.3, -0.2], [0.05], [1.0, -0.5]);
+        let mut one = LtiPlant::new(sys.clone(), x0.clone(), Some(cost.clone())).unwrap();
+        let j1 = one.advance(ms(12), &u, &w, &r);
+        let mut two = LtiPlant::new(sys, x0, Some(cost)).unwrap();
+        let j2 = two.advance(ms(7), &u, &w, &r) + two.advance(ms(5), &u, &w, &r);
+        for i in 0..3 {
+            assert!(rel(one.state()[i], two.state()[i]) < 1e-12);
+        }
+        assert!(rel(j1, j2) < 1e-12, "{j1} {j2}");
+        assert!(j1 > 0.0);
+    }
+
+    #[test]
+    fn the_cost_integral_matches_quadrature_of_the_exact_trajectory() {
+        // An independent oracle: Simpson's rule on 2 000 panels of the integrand, with the
+        // state at each node from x(t) = e^{At} x0 + ∫ e^{As} ds B u computed by a separate
+        // exponential per node (not through the cached W).
+        let a = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, -9.0, -0.6]);
+        let b = DMatrix::from_row_slice(2, 1, &[0.0, 1.0]);
+        let c = DMatrix::from_row_slice(1, 2, &[1.0, 0.0]);
+        let sys = Lti::new(a.clone(), b.clone(), c.clone(), None, None).unwrap();
+        let qx = DMatrix::from_row_slice(2, 2, &[1.0, 0.2, 0.2, 0.5]);
+        let qy = DMatrix::from_element(1, 1, 4.0);
+        let rr = DMatrix::from_element(1, 1, 0.3);
+        let cost =
+            QuadraticCost::new(&sys, Some(qx.clone()), Some(qy.clone()), Some(rr.clone())).unwrap();
+        let x0 = DVector::from_row_slice(&[1.0, -0.5]);
+        let (u, r) = (0.7, 0.25);
+        let mut p = LtiPlant::new(sys, x0.clone(), Some(cost)).unwrap();
+        let h = 0.8;
+        let j = p.advance(ms(800), &[u], &[], &[r]);
+        let state_at = |t: f64| {
+            let mut f = DMatrix::zeros(3, 3);
+            f.view_mut((0, 0), (2, 2)).copy_from(&a);
+            f.view_mut((0, 2), (2, 1)).copy_from(&b);
+            let e = (f * t).exp();
+            e.view((0, 0), (2, 2)) * &x0 + e.view((0, 2), (2, 1)) * DVector::from_element(1, u)
+        };
+        let integrand = |t: f64| {
+            let x = state_at(t);
+            let e = r - (&c * &x)[0];
+            (x.transpose() * &qx * &x)[(0, 0)] + qy[(0, 0)] * e * e + rr[(0, 0)] * u * u
+        };
+        let panels = 2000;
+        let dt = h / panels as f64;
+        let mut s = integrand(0.0) + integrand(h);
+        for k in 1..panels {
+            s += integrand(k as f64 * dt) * if k % 2 == 1 { 4.0 } else { 2.0 };
+        }
+        let want = s * dt / 3.0;
+        assert!(rel(j, want) < 1e-10, "{j} {want}");
+    }
+
+    #[test]
+    fn repeated_interval_lengths_reuse_their_matrices() {
+        let sys = Lti::new(
+            DMatrix::from_element(1, 1, -1.0),
+            DMatrix::from_element(1, 1, 1.0),
+            DMatrix::from_element(1, 1, 1.0),
+            None,
+            None,
+        )
+        .unwrap();
+        let mut p = LtiPlant::new(sys, DVector::from_element(1, 1.0), None).unwrap();
+        for _ in 0..50 {
+            p.advance(ms(10), &[0.0], &[], &[]);
+            p.advance(ms(3), &[0.0], &[], &[]);
+        }
+        assert_eq!(p.exponentials(), 2);
+        // 50 x 13 ms of free decay from 1.
+        assert!(rel(p.state()[0], (-0.65f64).exp()) < 1e-12);
+    }
+
+    #[test]
+    fn bad_shapes_and_weights_are_named() {
+        let a = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 0.0, -1.0]);
+        let b3 = DMatrix::from_row_slice(3, 1, &[0.0, 1.0, 2.0]);
+        let c = DMatrix::from_row_slice(1, 2, &[1.0, 0.0]);
+        let e = Lti::new(a.clone(), b3, c.clone(), None, None).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                LtiError::Shape {
+                    name: "b",
+                    rows: 3,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        let ns = DMatrix::from_row_slice(2, 3, &[0.0; 6]);
+        let e = Lti::new(ns, DMatrix::zeros(2, 1), c.clone(), None, None).unwrap_err();
+        assert!(matches!(e, LtiError::Shape { name: "a", .. }), "{e}");
+        let sys = Lti::new(a, DMatrix::from_row_slice(2, 1, &[0.0, 1.0]), c, None, None).unwrap();
+        let asym = DMatrix::from_row_slice(2, 2, &[1.0, 0.5, 0.0, 1.0]);
+        let e = QuadraticCost::new(&sys, Some(asym), None, None).unwrap_err();
+        assert!(matches!(e, LtiError::NotPsd { name: "q_x", .. }), "{e}");
+        let indefinite = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
+        let e = QuadraticCost::new(&sys, Some(indefinite), None, None).unwrap_err();
+        assert!(matches!(e, LtiError::NotPsd { name: "q_x", .. }), "{e}");
+    }
+}
