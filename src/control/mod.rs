@@ -19,6 +19,14 @@
 //! | [`energy`] | (22)-(24), (17), (19) | passivity monitors | all events, end of run |
 //! | [`closed_form`] | (27)+(20)+(33) with `K_c = b` | exact 1-DOF reference solution | tests |
 //!
+//! The parts of `kind = "control"` loops (`docs/control-loops.md`) live beside them:
+//!
+//! | module | source | role |
+//! |---|---|---|
+//! | [`law`] | Åström & Wittenmark sec. 8.2 | the [`law::ControlLaw`] trait; state feedback, discrete state space |
+//! | [`pid`] | Åström & Wittenmark listing 8.1 | PID with set-point weighting, filtered derivative, anti-windup |
+//! | [`sampling_rule`] | Heemels et al. 2013; Miskowicz 2006 | periodic, event-triggered and send-on-delta sampling decisions |
+//!
 //! Every reading of the paper that had to be chosen is listed in `docs/pbasc.md`.
 //!
 //! ## Guarantees
@@ -31,8 +39,11 @@
 pub mod closed_form;
 pub mod controller;
 pub mod energy;
+pub mod law;
 pub mod local;
 pub mod packet;
+pub mod pid;
+pub mod sampling_rule;
 pub mod scattering;
 pub mod trajectory;
 pub mod trigger;
@@ -54,6 +65,14 @@ pub enum ControlError {
     /// A parameter that must be positive (and finite) is not.
     #[error("{what} must be positive and finite, got {value}")]
     NotPositive {
+        /// Which parameter.
+        what: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// A parameter is NaN or infinite.
+    #[error("{what} must be finite, got {value}")]
+    NotFinite {
         /// Which parameter.
         what: &'static str,
         /// Its value.
