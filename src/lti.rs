@@ -239,6 +239,19 @@ impl QuadraticCost {
         Ok(QuadraticCost { q_x, q_y, r })
     }
 
+    /// The squared error of output `j` alone (0-based): Q_y = e_j e_jᵀ, Q_x = 0, R = 0, so
+    /// that its integral is the integral of (r_j − y_j)² (the ISE of that output).
+    pub fn output_error(sys: &Lti, j: usize) -> QuadraticCost {
+        let (n, m, q) = (sys.states(), sys.inputs(), sys.outputs());
+        let mut q_y = DMatrix::zeros(q, q);
+        q_y[(j, j)] = 1.0;
+        QuadraticCost {
+            q_x: DMatrix::zeros(n, n),
+            q_y,
+            r: DMatrix::zeros(m, m),
+        }
+    }
+
     /// Q̄ over z = [x; u; w; r] (see the module doc): the integrand is zᵀ Q̄ z.
     fn augmented(&self, sys: &Lti) -> DMatrix<f64> {
         let (n, m, p, q) = (
@@ -269,15 +282,17 @@ struct Step {
     phi: DMatrix<f64>,
     /// ∫_0^h e^{A s} ds [B G].
     gamma: DMatrix<f64>,
-    /// W(h) over z = [x; u; w; r] (empty without a cost).
-    w: DMatrix<f64>,
+    /// W(h) over z = [x; u; w; r], one per quadratic form.
+    w: Vec<DMatrix<f64>>,
 }
 
-/// An LTI plant's state, its accrued cost, and the cache of interval matrices.
+/// An LTI plant's state, the quadratic forms whose integrals it accrues, and the cache of
+/// interval matrices.
 #[derive(Clone, Debug)]
 pub struct LtiPlant {
     sys: Lti,
-    cost: Option<(QuadraticCost, DMatrix<f64>)>,
+    /// Q̄ of each form.
+    forms: Vec<DMatrix<f64>>,
     x: DVector<f64>,
     cache: HashMap<u64, Step>,
     /// Matrix exponentials computed (cache misses), for the summary and the tests.
@@ -285,12 +300,9 @@ pub struct LtiPlant {
 }
 
 impl LtiPlant {
-    /// A plant at `x0` (n entries).
-    pub fn new(
-        sys: Lti,
-        x0: DVector<f64>,
-        cost: Option<QuadraticCost>,
-    ) -> Result<LtiPlant, LtiError> {
+    /// A plant at `x0` (n entries) that integrates each of `forms` along its trajectory
+    /// ([`LtiPlant::advance`] adds the integrals, in this order).
+    pub fn new(sys: Lti, x0: DVector<f64>, forms: &[QuadraticCost]) -> Result<LtiPlant, LtiError> {
         let n = sys.states();
         if x0.iter().any(|v| !v.is_finite()) {
             return Err(LtiError::NotFinite("x0"));
@@ -303,13 +315,10 @@ impl LtiPlant {
                 want: format!("{n} entries, one per state"),
             });
         }
-        let cost = cost.map(|c| {
-            let qbar = c.augmented(&sys);
-            (c, qbar)
-        });
+        let forms = forms.iter().map(|c| c.augmented(&sys)).collect();
         Ok(LtiPlant {
             sys,
-            cost,
+            forms,
             x: x0,
             cache: HashMap::new(),
             exponentials: 0,
@@ -358,55 +367,65 @@ impl LtiPlant {
         self.exponentials += 1;
         let phi = e.view((0, 0), (n, n)).into_owned();
         let gamma = e.view((0, n), (n, m + p)).into_owned();
-        let w = match &self.cost {
-            None => DMatrix::zeros(0, 0),
-            Some((_, qbar)) => {
-                // F over z = [x; v; r]: the reference rows and columns are zero.
-                let kz = k + q;
-                let mut fz = DMatrix::zeros(kz, kz);
-                fz.view_mut((0, 0), (k, k)).copy_from(&f);
-                let mut big = DMatrix::zeros(2 * kz, 2 * kz);
-                big.view_mut((0, 0), (kz, kz)).copy_from(&(-fz.transpose()));
-                big.view_mut((0, kz), (kz, kz)).copy_from(qbar);
-                big.view_mut((kz, kz), (kz, kz)).copy_from(&fz);
-                let eb = (big * h).exp();
-                self.exponentials += 1;
-                let m12 = eb.view((0, kz), (kz, kz));
-                let m22 = eb.view((kz, kz), (kz, kz));
-                let w = m22.transpose() * m12;
-                // W is symmetric in exact arithmetic; keep it so to the last bit.
-                (&w + w.transpose()) * 0.5
-            }
-        };
+        // F over z = [x; v; r]: the reference rows and columns are zero.
+        let kz = k + q;
+        let mut fz = DMatrix::zeros(kz, kz);
+        fz.view_mut((0, 0), (k, k)).copy_from(&f);
+        let mut w = Vec::with_capacity(self.forms.len());
+        for qbar in &self.forms {
+            let mut big = DMatrix::zeros(2 * kz, 2 * kz);
+            big.view_mut((0, 0), (kz, kz)).copy_from(&(-fz.transpose()));
+            big.view_mut((0, kz), (kz, kz)).copy_from(qbar);
+            big.view_mut((kz, kz), (kz, kz)).copy_from(&fz);
+            let eb = (big * h).exp();
+            self.exponentials += 1;
+            let m12 = eb.view((0, kz), (kz, kz));
+            let m22 = eb.view((kz, kz), (kz, kz));
+            let wk = m22.transpose() * m12;
+            // W is symmetric in exact arithmetic; keep it so to the last bit.
+            w.push((&wk + wk.transpose()) * 0.5);
+        }
         Step { phi, gamma, w }
     }
 
-    /// Advances the state by `h` with u, w and r held (`w` empty without a disturbance input,
-    /// `r` empty without outputs); returns the cost accrued over the interval (0 without a
-    /// cost).
-    pub fn advance(&mut self, h: SimDuration, u: &[f64], w: &[f64], r: &[f64]) -> f64 {
+    /// Advances the state by `h` with u, w and r held (`w` empty without a disturbance input)
+    /// and adds the integral of each quadratic form over the interval to `acc` (one entry per
+    /// form; `r` has one entry per output).
+    pub fn advance(&mut self, h: SimDuration, u: &[f64], w: &[f64], r: &[f64], acc: &mut [f64]) {
         assert_eq!(u.len(), self.sys.inputs(), "u has one entry per input");
         assert_eq!(w.len(), self.sys.disturbances(), "w per disturbance input");
+        assert_eq!(acc.len(), self.forms.len(), "one accumulator per form");
         if h.is_zero() {
-            return 0.0;
+            return;
         }
         self.ensure(h);
         let step = &self.cache[&h.as_nanos()];
-        let mut v = DVector::zeros(u.len() + w.len());
-        v.rows_mut(0, u.len()).copy_from_slice(u);
-        v.rows_mut(u.len(), w.len()).copy_from_slice(w);
-        let j = if self.cost.is_some() {
+        let v = Self::held(u, w);
+        if !self.forms.is_empty() {
             assert_eq!(r.len(), self.sys.outputs(), "r has one entry per output");
             let z = DVector::from_iterator(
                 self.x.len() + v.len() + r.len(),
                 self.x.iter().chain(v.iter()).chain(r.iter()).copied(),
             );
-            z.dot(&(&step.w * &z))
-        } else {
-            0.0
-        };
+            for (a, wk) in acc.iter_mut().zip(&step.w) {
+                *a += z.dot(&(wk * &z));
+            }
+        }
         self.x = &step.phi * &self.x + &step.gamma * &v;
-        j
+    }
+
+    /// The state `h` from now with u and w held, without moving the plant.
+    pub fn peek(&mut self, h: SimDuration, u: &[f64], w: &[f64]) -> DVector<f64> {
+        if h.is_zero() {
+            return self.x.clone();
+        }
+        self.ensure(h);
+        let step = &self.cache[&h.as_nanos()];
+        &step.phi * &self.x + &step.gamma * Self::held(u, w)
+    }
+
+    fn held(u: &[f64], w: &[f64]) -> DVector<f64> {
+        DVector::from_iterator(u.len() + w.len(), u.iter().chain(w).copied())
     }
 }
 
@@ -441,9 +460,11 @@ mod tests {
             Some(DMatrix::from_element(1, 1, rho)),
         )
         .unwrap();
-        let mut p = LtiPlant::new(sys, DVector::from_element(1, x0), Some(cost)).unwrap();
+        let mut p = LtiPlant::new(sys, DVector::from_element(1, x0), &[cost]).unwrap();
         let h = 0.4;
-        let j = p.advance(ms(400), &[u], &[], &[0.0]);
+        let mut acc = [0.0];
+        p.advance(ms(400), &[u], &[], &[0.0], &mut acc);
+        let j = acc[0];
         let e1 = (-alpha * h).exp();
         let xinf = beta * u / alpha;
         let want_x = e1 * x0 + xinf * (1.0 - e1);
@@ -474,9 +495,11 @@ mod tests {
         )
         .unwrap();
         let (x0, u) = ([0.3, -2.0], 0.01);
-        let mut p = LtiPlant::new(sys, DVector::from_row_slice(&x0), None).unwrap();
+        let mut p = LtiPlant::new(sys, DVector::from_row_slice(&x0), &[]).unwrap();
         let h = 0.006;
-        p.advance(ms(6), &[u], &[], &[]);
+        let peeked = p.peek(ms(6), &[u], &[]);
+        p.advance(ms(6), &[u], &[], &[], &mut []);
+        assert_eq!(&peeked, p.state());
         let eh = (-h as f64).exp();
         let want = [
             x0[0] + (1.0 - eh) * x0[1] + 1000.0 * (h - 1.0 + eh) * u,
@@ -517,15 +540,23 @@ mod tests {
         .unwrap();
         let x0 = DVector::from_row_slice(&[0.2, -0.1, 0.4]);
         let (u, w, r) = ([0.3, -0.2], [0.05], [1.0, -0.5]);
-        let mut one = LtiPlant::new(sys.clone(), x0.clone(), Some(cost.clone())).unwrap();
-        let j1 = one.advance(ms(12), &u, &w, &r);
-        let mut two = LtiPlant::new(sys, x0, Some(cost)).unwrap();
-        let j2 = two.advance(ms(7), &u, &w, &r) + two.advance(ms(5), &u, &w, &r);
+        let forms = [
+            cost,
+            QuadraticCost::output_error(&sys, 0),
+            QuadraticCost::output_error(&sys, 1),
+        ];
+        let mut one = LtiPlant::new(sys.clone(), x0.clone(), &forms).unwrap();
+        let mut j1 = [0.0; 3];
+        one.advance(ms(12), &u, &w, &r, &mut j1);
+        let mut two = LtiPlant::new(sys, x0, &forms).unwrap();
+        let mut j2 = [0.0; 3];
+        two.advance(ms(7), &u, &w, &r, &mut j2);
+        two.advance(ms(5), &u, &w, &r, &mut j2);
         for i in 0..3 {
             assert!(rel(one.state()[i], two.state()[i]) < 1e-12);
+            assert!(rel(j1[i], j2[i]) < 1e-12, "{j1:?} {j2:?}");
+            assert!(j1[i] > 0.0);
         }
-        assert!(rel(j1, j2) < 1e-12, "{j1} {j2}");
-        assert!(j1 > 0.0);
     }
 
     #[test]
@@ -544,9 +575,12 @@ mod tests {
             QuadraticCost::new(&sys, Some(qx.clone()), Some(qy.clone()), Some(rr.clone())).unwrap();
         let x0 = DVector::from_row_slice(&[1.0, -0.5]);
         let (u, r) = (0.7, 0.25);
-        let mut p = LtiPlant::new(sys, x0.clone(), Some(cost)).unwrap();
+        let ise = QuadraticCost::output_error(&sys, 0);
+        let mut p = LtiPlant::new(sys, x0.clone(), &[cost, ise]).unwrap();
         let h = 0.8;
-        let j = p.advance(ms(800), &[u], &[], &[r]);
+        let mut acc = [0.0; 2];
+        p.advance(ms(800), &[u], &[], &[r], &mut acc);
+        let j = acc[0];
         let state_at = |t: f64| {
             let mut f = DMatrix::zeros(3, 3);
             f.view_mut((0, 0), (2, 2)).copy_from(&a);
@@ -559,14 +593,20 @@ mod tests {
             let e = r - (&c * &x)[0];
             (x.transpose() * &qx * &x)[(0, 0)] + qy[(0, 0)] * e * e + rr[(0, 0)] * u * u
         };
-        let panels = 2000;
-        let dt = h / panels as f64;
-        let mut s = integrand(0.0) + integrand(h);
-        for k in 1..panels {
-            s += integrand(k as f64 * dt) * if k % 2 == 1 { 4.0 } else { 2.0 };
-        }
-        let want = s * dt / 3.0;
+        let sq_err = |t: f64| (r - (&c * state_at(t))[0]).powi(2);
+        let simpson = |f: &dyn Fn(f64) -> f64| {
+            let panels = 2000;
+            let dt = h / panels as f64;
+            let mut s = f(0.0) + f(h);
+            for k in 1..panels {
+                s += f(k as f64 * dt) * if k % 2 == 1 { 4.0 } else { 2.0 };
+            }
+            s * dt / 3.0
+        };
+        let want = simpson(&integrand);
         assert!(rel(j, want) < 1e-10, "{j} {want}");
+        let want_ise = simpson(&sq_err);
+        assert!(rel(acc[1], want_ise) < 1e-10, "{} {want_ise}", acc[1]);
     }
 
     #[test]
@@ -579,10 +619,10 @@ mod tests {
             None,
         )
         .unwrap();
-        let mut p = LtiPlant::new(sys, DVector::from_element(1, 1.0), None).unwrap();
+        let mut p = LtiPlant::new(sys, DVector::from_element(1, 1.0), &[]).unwrap();
         for _ in 0..50 {
-            p.advance(ms(10), &[0.0], &[], &[]);
-            p.advance(ms(3), &[0.0], &[], &[]);
+            p.advance(ms(10), &[0.0], &[], &[], &mut []);
+            p.advance(ms(3), &[0.0], &[], &[], &mut []);
         }
         assert_eq!(p.exponentials(), 2);
         // 50 x 13 ms of free decay from 1.

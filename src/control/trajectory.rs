@@ -79,6 +79,17 @@ pub enum Trajectory {
         /// The knots.
         knots: Vec<Knot>,
     },
+    /// `offset + amplitude` over the first half of each period, `offset − amplitude` over the
+    /// second (`[k T, k T + T/2)` and `[k T + T/2, (k + 1) T)`); derivatives zero (impulses
+    /// ignored). TrueTime's servo example uses such a reference.
+    Square {
+        /// Half the peak-to-peak swing.
+        amplitude: f64,
+        /// Period T (a positive, even number of nanoseconds, so that T/2 is exact).
+        period: SimDuration,
+        /// Mean value (default 0).
+        offset: f64,
+    },
 }
 
 /// The serde form of [`Trajectory`] (checked by `TryFrom`); its schema is the trajectory's.
@@ -119,6 +130,17 @@ enum TrajectoryRaw {
         /// The knots: `knots = [{ at = "0 s", value = 0.0 }, ...]`.
         knots: Vec<Knot>,
     },
+    /// `offset + amplitude` over the first half of each period, `offset − amplitude` over the
+    /// second; derivatives zero.
+    Square {
+        /// Half the peak-to-peak swing.
+        amplitude: f64,
+        /// Period (a positive, even number of nanoseconds).
+        period: SimDuration,
+        /// Mean value (default 0).
+        #[serde(default)]
+        offset: f64,
+    },
 }
 
 impl TryFrom<TrajectoryRaw> for Trajectory {
@@ -139,6 +161,15 @@ impl TryFrom<TrajectoryRaw> for Trajectory {
             },
             TrajectoryRaw::Step { before, after, at } => Trajectory::Step { before, after, at },
             TrajectoryRaw::PiecewiseLinear { knots } => Trajectory::PiecewiseLinear { knots },
+            TrajectoryRaw::Square {
+                amplitude,
+                period,
+                offset,
+            } => Trajectory::Square {
+                amplitude,
+                period,
+                offset,
+            },
         };
         t.validate()?;
         Ok(t)
@@ -193,7 +224,72 @@ impl Trajectory {
                 }
                 Ok(())
             }
+            Trajectory::Square {
+                amplitude,
+                period,
+                offset,
+            } => {
+                finite(*amplitude, "amplitude")?;
+                finite(*offset, "offset")?;
+                if period.is_zero() || period.as_nanos() % 2 != 0 {
+                    return Err(format!(
+                        "square trajectory period must be a positive, even number of nanoseconds \
+                         (so that the half period is exact), got {period}"
+                    ));
+                }
+                Ok(())
+            }
         }
+    }
+
+    /// The value at the instant `t_ns` (nanoseconds): for the piecewise-constant kinds (`step`,
+    /// `square`) decided in integer arithmetic, so the switch happens exactly at its instant;
+    /// the others as [`Trajectory::eval`].
+    pub fn value_at_ns(&self, t_ns: u64) -> f64 {
+        match self {
+            Trajectory::Step { before, after, at } => {
+                if t_ns < at.as_nanos() {
+                    *before
+                } else {
+                    *after
+                }
+            }
+            Trajectory::Square {
+                amplitude,
+                period,
+                offset,
+            } => {
+                if t_ns % period.as_nanos() < period.as_nanos() / 2 {
+                    offset + amplitude
+                } else {
+                    offset - amplitude
+                }
+            }
+            _ => self.eval(t_ns as f64 / 1e9).0,
+        }
+    }
+
+    /// For the piecewise-constant kinds (`constant`, `step`, `square`): the first instant after
+    /// `t_ns` at which the value may change (`None`: never). The continuous kinds (`sine`,
+    /// `piecewise_linear`) return `None` as well; [`Trajectory::is_piecewise_constant`] tells
+    /// them apart.
+    pub fn next_switch_after_ns(&self, t_ns: u64) -> Option<u64> {
+        match self {
+            Trajectory::Step { at, .. } => (t_ns < at.as_nanos()).then_some(at.as_nanos()),
+            Trajectory::Square { period, .. } => {
+                let half = period.as_nanos() / 2;
+                (t_ns / half).checked_add(1)?.checked_mul(half)
+            }
+            _ => None,
+        }
+    }
+
+    /// `true` for `constant`, `step` and `square`.
+    pub fn is_piecewise_constant(&self) -> bool {
+        matches!(
+            self,
+            Trajectory::Constant { .. } | Trajectory::Step { .. } | Trajectory::Square { .. }
+        )
     }
 
     /// `(y_d, y_d', y_d'')` at `t_s` seconds.
@@ -243,6 +339,23 @@ impl Trajectory {
                 let (ta, tb) = (a.at.as_secs_f64(), b.at.as_secs_f64());
                 let slope = (b.value - a.value) / (tb - ta);
                 (a.value + slope * (t_s - ta), slope, 0.0)
+            }
+            Trajectory::Square {
+                amplitude,
+                period,
+                offset,
+            } => {
+                let p = period.as_secs_f64();
+                let phase = t_s.rem_euclid(p);
+                (
+                    if phase < 0.5 * p {
+                        offset + amplitude
+                    } else {
+                        offset - amplitude
+                    },
+                    0.0,
+                    0.0,
+                )
             }
         }
     }
@@ -336,6 +449,36 @@ mod tests {
             );
             assert!(p0.is_finite());
         }
+    }
+
+    #[test]
+    fn a_square_wave_switches_exactly_at_each_half_period() {
+        let t: Trajectory =
+            toml::from_str("kind = \"square\"\namplitude = 1.0\nperiod = \"2 s\"\noffset = 0.5\n")
+                .unwrap();
+        let s = 1_000_000_000u64;
+        assert_eq!(t.value_at_ns(0), 1.5);
+        assert_eq!(t.value_at_ns(s - 1), 1.5);
+        assert_eq!(t.value_at_ns(s), -0.5);
+        assert_eq!(t.value_at_ns(2 * s - 1), -0.5);
+        assert_eq!(t.value_at_ns(2 * s), 1.5);
+        assert_eq!(t.next_switch_after_ns(0), Some(s));
+        assert_eq!(t.next_switch_after_ns(s), Some(2 * s));
+        assert_eq!(t.next_switch_after_ns(s - 1), Some(s));
+        assert_eq!(t.eval(0.25), (1.5, 0.0, 0.0));
+        assert_eq!(t.eval(1.25), (-0.5, 0.0, 0.0));
+        let odd =
+            toml::from_str::<Trajectory>("kind = \"square\"\namplitude = 1.0\nperiod = \"3 ns\"\n");
+        assert!(odd.is_err());
+        let step = Trajectory::Step {
+            before: 0.0,
+            after: 2.0,
+            at: SimDuration::from_millis(5),
+        };
+        assert_eq!(step.next_switch_after_ns(0), Some(5_000_000));
+        assert_eq!(step.next_switch_after_ns(5_000_000), None);
+        assert_eq!(step.value_at_ns(4_999_999), 0.0);
+        assert_eq!(step.value_at_ns(5_000_000), 2.0);
     }
 
     #[test]
