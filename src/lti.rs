@@ -38,7 +38,8 @@
 //! nanoseconds, in a bounded cache ([`CACHE_ENTRIES`]).
 //!
 //! Everything here is sans-IO: [`LtiPlant::advance`] takes the interval and the held values and
-//! returns the cost it accrued.
+//! adds the integrals of its quadratic forms (the loop cost, each output's squared error) over
+//! the interval to the caller's accumulators.
 
 use std::collections::HashMap;
 
