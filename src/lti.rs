@@ -283,8 +283,9 @@ struct Step {
     phi: DMatrix<f64>,
     /// ∫_0^h e^{A s} ds [B G].
     gamma: DMatrix<f64>,
-    /// W(h) over z = [x; u; w; r], one per quadratic form.
-    w: Vec<DMatrix<f64>>,
+    /// W(h) over z = [x; u; w; r], one per quadratic form; computed on first use (a state
+    /// [`LtiPlant::peek`]ed at an interval never advanced over needs none).
+    w: Option<Vec<DMatrix<f64>>>,
 }
 
 /// An LTI plant's state, the quadratic forms whose integrals it accrues, and the cache of
@@ -339,37 +340,61 @@ impl LtiPlant {
         self.exponentials
     }
 
-    /// Makes sure the matrices of `h` are cached.
-    fn ensure(&mut self, h: SimDuration) {
-        if !self.cache.contains_key(&h.as_nanos()) {
+    /// Makes sure Φ and Γ of `h` are cached, and the forms' W as well if `with_w`.
+    fn ensure(&mut self, h: SimDuration, with_w: bool) {
+        let key = h.as_nanos();
+        if !self.cache.contains_key(&key) {
             if self.cache.len() >= CACHE_ENTRIES {
                 self.cache.clear();
             }
-            let s = self.compute(h.as_secs_f64());
-            self.cache.insert(h.as_nanos(), s);
+            let (phi, gamma) = self.transition(h.as_secs_f64());
+            self.cache.insert(
+                key,
+                Step {
+                    phi,
+                    gamma,
+                    w: None,
+                },
+            );
+        }
+        if with_w && self.cache[&key].w.is_none() {
+            let w = self.weights(h.as_secs_f64());
+            if let Some(step) = self.cache.get_mut(&key) {
+                step.w = Some(w);
+            }
         }
     }
 
-    fn compute(&mut self, h: f64) -> Step {
+    /// [[A, [B G]], [0, 0]]: the generator of (x, v) with v held.
+    fn generator(&self) -> DMatrix<f64> {
         let sys = &self.sys;
-        let (n, m, p, q) = (
-            sys.states(),
-            sys.inputs(),
-            sys.disturbances(),
-            sys.outputs(),
-        );
+        let (n, m, p) = (sys.states(), sys.inputs(), sys.disturbances());
         let k = n + m + p;
-        // [[A, [B G]], [0, 0]] h.
         let mut f = DMatrix::zeros(k, k);
         f.view_mut((0, 0), (n, n)).copy_from(&sys.a);
         f.view_mut((0, n), (n, m)).copy_from(&sys.b);
         f.view_mut((0, n + m), (n, p)).copy_from(&sys.g);
-        let e = (&f * h).exp();
+        f
+    }
+
+    /// Φ(h), Γ(h) from one block exponential.
+    fn transition(&mut self, h: f64) -> (DMatrix<f64>, DMatrix<f64>) {
+        let n = self.sys.states();
+        let k = n + self.sys.inputs() + self.sys.disturbances();
+        let e = (self.generator() * h).exp();
         self.exponentials += 1;
-        let phi = e.view((0, 0), (n, n)).into_owned();
-        let gamma = e.view((0, n), (n, m + p)).into_owned();
+        (
+            e.view((0, 0), (n, n)).into_owned(),
+            e.view((0, n), (n, k - n)).into_owned(),
+        )
+    }
+
+    /// W(h) of every form, one Van Loan block exponential each.
+    fn weights(&mut self, h: f64) -> Vec<DMatrix<f64>> {
+        let f = self.generator();
+        let k = f.nrows();
         // F over z = [x; v; r]: the reference rows and columns are zero.
-        let kz = k + q;
+        let kz = k + self.sys.outputs();
         let mut fz = DMatrix::zeros(kz, kz);
         fz.view_mut((0, 0), (k, k)).copy_from(&f);
         let mut w = Vec::with_capacity(self.forms.len());
@@ -379,14 +404,14 @@ impl LtiPlant {
             big.view_mut((0, kz), (kz, kz)).copy_from(qbar);
             big.view_mut((kz, kz), (kz, kz)).copy_from(&fz);
             let eb = (big * h).exp();
-            self.exponentials += 1;
             let m12 = eb.view((0, kz), (kz, kz));
             let m22 = eb.view((kz, kz), (kz, kz));
             let wk = m22.transpose() * m12;
             // W is symmetric in exact arithmetic; keep it so to the last bit.
             w.push((&wk + wk.transpose()) * 0.5);
         }
-        Step { phi, gamma, w }
+        self.exponentials += self.forms.len() as u64;
+        w
     }
 
     /// Advances the state by `h` with u, w and r held (`w` empty without a disturbance input)
@@ -399,16 +424,16 @@ impl LtiPlant {
         if h.is_zero() {
             return;
         }
-        self.ensure(h);
+        self.ensure(h, !self.forms.is_empty());
         let step = &self.cache[&h.as_nanos()];
         let v = Self::held(u, w);
-        if !self.forms.is_empty() {
+        if let Some(ws) = &step.w {
             assert_eq!(r.len(), self.sys.outputs(), "r has one entry per output");
             let z = DVector::from_iterator(
                 self.x.len() + v.len() + r.len(),
                 self.x.iter().chain(v.iter()).chain(r.iter()).copied(),
             );
-            for (a, wk) in acc.iter_mut().zip(&step.w) {
+            for (a, wk) in acc.iter_mut().zip(ws) {
                 *a += z.dot(&(wk * &z));
             }
         }
@@ -420,7 +445,7 @@ impl LtiPlant {
         if h.is_zero() {
             return self.x.clone();
         }
-        self.ensure(h);
+        self.ensure(h, false);
         let step = &self.cache[&h.as_nanos()];
         &step.phi * &self.x + &step.gamma * Self::held(u, w)
     }
@@ -497,22 +522,17 @@ mod tests {
         .unwrap();
         let (x0, u) = ([0.3, -2.0], 0.01);
         let mut p = LtiPlant::new(sys, DVector::from_row_slice(&x0), &[]).unwrap();
-        let h = 0.006;
+        let h: f64 = 0.006;
         let peeked = p.peek(ms(6), &[u], &[]);
         p.advance(ms(6), &[u], &[], &[], &mut []);
         assert_eq!(&peeked, p.state());
-        let eh = (-h as f64).exp();
+        let eh = (-h).exp();
         let want = [
             x0[0] + (1.0 - eh) * x0[1] + 1000.0 * (h - 1.0 + eh) * u,
             eh * x0[1] + 1000.0 * (1.0 - eh) * u,
         ];
-        for i in 0..2 {
-            assert!(
-                rel(p.state()[i], want[i]) < 1e-12,
-                "{i}: {} {}",
-                p.state()[i],
-                want[i]
-            );
+        for (i, w) in want.iter().enumerate() {
+            assert!(rel(p.state()[i], *w) < 1e-12, "{i}: {} {w}", p.state()[i]);
         }
     }
 

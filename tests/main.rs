@@ -1,5 +1,6 @@
 //! One integration-test binary (links once). Each module tests one area.
 mod bad_scenarios;
+mod control_loops;
 mod control_timing;
 mod dynamics;
 pub mod guard;

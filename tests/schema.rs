@@ -150,7 +150,10 @@ fn schema_selects_the_kind_by_simulation_kind() {
                 .to_string()
         })
         .collect();
-    assert_eq!(kinds, ["oscillator", "plant", "network", "pbasc"]);
+    assert_eq!(
+        kinds,
+        ["oscillator", "plant", "network", "pbasc", "control"]
+    );
 }
 
 #[test]

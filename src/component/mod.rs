@@ -7,6 +7,7 @@
 //! network's next deadline. The [`NetDriver`] component polls the network at that instant and
 //! forwards each outcome to the component of the receiving (or sending, for drops) node.
 
+pub mod control_loop;
 pub mod cpu;
 pub mod oscillator;
 pub mod pbasc;

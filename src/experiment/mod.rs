@@ -4,6 +4,7 @@
 //! returns the resolved scenario; [`run`] runs once and returns the output files as bytes, in
 //! memory, so that the caller writes them atomically and sweeps can keep only summaries.
 
+pub mod control;
 pub mod loops;
 pub mod network;
 pub mod network_section;
@@ -84,6 +85,7 @@ pub fn check(l: &Loaded) -> Result<Checked, ScenarioError> {
         Kind::Pbasc => to_toml(l, &pbasc::prepare(l)?.s)?,
         Kind::Plant => to_toml(l, &plant::prepare(l)?.0)?,
         Kind::Network => to_toml(l, &network::check(l)?)?,
+        Kind::Control => control::resolved_toml(l)?,
     };
     Ok(Checked {
         kind: l.kind,
@@ -98,6 +100,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         Kind::Pbasc => pbasc::run(l, opts),
         Kind::Plant => plant::run(l, opts),
         Kind::Network => network::run(l, opts),
+        Kind::Control => control::run(l, opts),
     }
 }
 
@@ -115,7 +118,7 @@ pub fn to_toml<T: serde::Serialize>(l: &Loaded, v: &T) -> Result<String, Scenari
 /// The JSON Schema (draft 2020-12) of the scenario format, as `kairos schema` prints it and
 /// `docs/kairos.schema.json` stores it (a test keeps the two equal).
 ///
-/// One document for every kind: `oneOf` the four kind schemas, each of which pins
+/// One document for every kind: `oneOf` the five kind schemas, each of which pins
 /// `simulation.kind` to its name with a `const`, so a validator (or an editor such as Taplo)
 /// picks the kind's keys from that one value. The kind schemas are derived from the same serde
 /// structures that read the files (`schemars` follows the serde attributes: defaults, renames,
@@ -134,7 +137,7 @@ pub fn json_schema() -> String {
 pub fn json_schema_value() -> serde_json::Value {
     use serde_json::{Value, json};
     let mut generator = schemars::generate::SchemaSettings::draft2020_12().into_generator();
-    let kinds: [(&str, Value); 4] = [
+    let kinds: [(&str, Value); 5] = [
         (
             "oscillator",
             generator
@@ -154,6 +157,12 @@ pub fn json_schema_value() -> serde_json::Value {
         (
             "pbasc",
             generator.subschema_for::<pbasc::PbascScenario>().to_value(),
+        ),
+        (
+            "control",
+            generator
+                .subschema_for::<control::ControlScenario>()
+                .to_value(),
         ),
     ];
     let mut defs = generator.take_definitions(true);
@@ -181,7 +190,7 @@ pub fn json_schema_value() -> serde_json::Value {
     json!({
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "title": "kairos scenario",
-        "description": "A kairos scenario file (TOML). `simulation.kind` selects the kind: oscillator, plant, network or pbasc. Every key is documented in docs/scenario-format.md; `kairos check FILE` validates a file, including the semantic rules this schema cannot express.",
+        "description": "A kairos scenario file (TOML). `simulation.kind` selects the kind: oscillator, plant, network, pbasc or control. Every key is documented in docs/scenario-format.md; `kairos check FILE` validates a file, including the semantic rules this schema cannot express.",
         "type": "object",
         "required": ["simulation"],
         "oneOf": one_of,

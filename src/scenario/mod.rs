@@ -20,7 +20,8 @@ use crate::time::SimDuration;
 #[derive(Debug, Clone, serde::Deserialize, serde::Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Simulation {
-    /// Which experiment this file describes: `oscillator`, `plant`, `network` or `pbasc`.
+    /// Which experiment this file describes: `oscillator`, `plant`, `network`, `pbasc` or
+    /// `control`.
     pub kind: Kind,
     /// Free text, copied to the summary.
     #[serde(default)]
@@ -59,6 +60,8 @@ pub enum Kind {
     Network,
     /// The paper's PBASC (or FSP) architecture around a URDF robot.
     Pbasc,
+    /// Loops composed of parts: plants, samplers, controllers, holds (`docs/control-loops.md`).
+    Control,
 }
 
 /// A scenario read from disk, overrides applied, not yet typed.
@@ -142,17 +145,21 @@ pub fn load_str(path: &Path, raw: String, overrides: &[String]) -> Result<Loaded
             "plant" => Kind::Plant,
             "network" => Kind::Network,
             "pbasc" => Kind::Pbasc,
+            "control" => Kind::Control,
             other => {
                 let src = Source {
                     file: path,
                     text: &text,
                 };
-                let hint = diag::closest(other, &["oscillator", "plant", "network", "pbasc"])
-                    .map(|s| format!("; did you mean `{s}`?"))
-                    .unwrap_or_default();
+                let hint = diag::closest(
+                    other,
+                    &["oscillator", "plant", "network", "pbasc", "control"],
+                )
+                .map(|s| format!("; did you mean `{s}`?"))
+                .unwrap_or_default();
                 return Err(src.error_key(
                     "simulation.kind",
-                    format!("unknown kind `{other}`: expected one of `oscillator`, `plant`, `network`, `pbasc`{hint}"),
+                    format!("unknown kind `{other}`: expected one of `oscillator`, `plant`, `network`, `pbasc`, `control`{hint}"),
                 ));
             }
         },
@@ -168,7 +175,7 @@ pub fn load_str(path: &Path, raw: String, overrides: &[String]) -> Result<Loaded
                 file: path,
                 text: &text,
             };
-            let msg = "missing `[simulation]` table with `kind = \"...\"` (oscillator, plant, network or pbasc)";
+            let msg = "missing `[simulation]` table with `kind = \"...\"` (oscillator, plant, network, pbasc or control)";
             return Err(if doc.contains_key("simulation") {
                 src.error_key("simulation.kind", msg)
             } else {

@@ -1,0 +1,518 @@
+//! The loop engine of `kind = "control"`: K loops, each composed of parts (an LTI plant, a
+//! sampling rule, a control law, a hold), on one network (`docs/control-loops.md`).
+//!
+//! Timing without node CPUs: a sample taken at t_k is sent at t_k; the controller computes
+//! when it arrives and sends the control at once; the plant applies the control when it
+//! arrives and holds it (zero-order hold) until the next one. Every network node that is a loop
+//! endpoint is one [`Node`] component, so one controller node may serve several loops.
+//!
+//! The plants live in the world and are advanced lazily to `now` by whoever reads or changes
+//! them ([`LoopRt::advance_to`]); an advance splits at every switch of a piecewise-constant
+//! reference, so the cost integrals are exact for those references. A [`Logger`] component
+//! fires on the `log_period` grid, advances every loop and writes one `trace.csv` row: the
+//! trace and the integrals are split at the same instants whether or not the files are written,
+//! so a sweep's summary equals a single run's.
+//!
+//! Flows: loop i (0-based) sends its samples on flow 2i and its controls on flow 2i + 1.
+
+use std::collections::BTreeMap;
+
+use nalgebra::DVector;
+
+use super::{HasNet, Msg, NetHost, arm};
+use crate::control::law::ControlLaw;
+use crate::control::sampling_rule::Trigger;
+use crate::control::trajectory::Trajectory;
+use crate::kernel::{Component, ComponentId, Context, HandlerResult};
+use crate::lti::LtiPlant;
+use crate::net::{Destination, FlowId, NetEvent, NodeId, PacketId, SendRequest};
+use crate::output::Trace;
+use crate::time::{SimDuration, SimTime};
+
+/// What the plant does at a check while the control of its last sample has not arrived.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OnMissing {
+    /// Keep applying the last control (a plain zero-order hold).
+    Hold,
+    /// Apply u = 0 from that check on, until a control arrives.
+    Zero,
+}
+
+/// Per-loop counters (the `loops` entries of `summary.json`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LoopCounters {
+    /// Sampler checks (every `period`).
+    pub checks: u64,
+    /// Samples the sampler sent.
+    pub samples_sent: u64,
+    /// Samples that reached the controller.
+    pub samples_received: u64,
+    /// Samples the network dropped.
+    pub samples_lost: u64,
+    /// Controls the controller sent.
+    pub controls_sent: u64,
+    /// Controls that reached the plant.
+    pub controls_received: u64,
+    /// Controls applied by the hold (received and newer than the one applied).
+    pub controls_applied: u64,
+    /// Controls that arrived after a newer one had been applied (ignored).
+    pub controls_stale: u64,
+    /// Controls the network dropped.
+    pub controls_lost: u64,
+    /// Checks at which `on_missing = "zero"` set u to zero.
+    pub zeroed: u64,
+}
+
+/// One sample's timeline (a `samples.csv` row).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SampleRecord {
+    /// Sequence number (1, 2, ... per loop).
+    pub seq: u64,
+    /// Sampling instant.
+    pub sampled: SimTime,
+    /// Arrival at the controller.
+    pub received: Option<SimTime>,
+    /// Application of its control at the plant.
+    pub applied: Option<SimTime>,
+}
+
+/// The network addresses of a loop.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LoopAddr {
+    /// Plant node id.
+    pub plant: NodeId,
+    /// Controller node id.
+    pub controller: NodeId,
+    /// Flow of the samples.
+    pub samples: FlowId,
+    /// Flow of the controls.
+    pub controls: FlowId,
+    /// Payload bytes of a sample and of a control.
+    pub sample_bytes: u32,
+    /// Payload bytes of a control.
+    pub control_bytes: u32,
+}
+
+/// One loop at run time.
+#[derive(Debug)]
+pub struct LoopRt {
+    /// Its name.
+    pub name: String,
+    /// The addresses.
+    pub addr: LoopAddr,
+    /// The plant and its integrals.
+    pub plant: LtiPlant,
+    /// The plant's time.
+    pub t: SimTime,
+    /// The control held at the plant.
+    pub u: Vec<f64>,
+    /// The disturbance input held (empty without `g`).
+    pub w: Vec<f64>,
+    /// References, one per output.
+    pub refs: Vec<Trajectory>,
+    /// The next instant at which a reference switches (`SimTime::MAX`: none).
+    next_switch: SimTime,
+    /// Integrals of the plant's forms: the loop cost, then the squared error of each output.
+    pub integrals: Vec<f64>,
+    /// ∫ |r_j − y_j| dt per output (composite Simpson over the segments).
+    pub iae: Vec<f64>,
+    /// The sampling rule.
+    pub trigger: Trigger,
+    /// Check period.
+    pub period: SimDuration,
+    /// Index of the next check.
+    pub k: u64,
+    /// The control law.
+    pub law: Box<dyn ControlLaw>,
+    /// Whether the law is told the actual interval between the samples it computes from
+    /// (aperiodic samplers) or the period.
+    pub actual_interval: bool,
+    /// Sampling instant of the last sample the controller computed from.
+    last_computed: Option<SimTime>,
+    /// What the hold does when a control is missing.
+    pub on_missing: OnMissing,
+    /// Sequence number of the last sample sent.
+    seq_sent: u64,
+    /// Sequence number of the control applied.
+    seq_applied: u64,
+    /// Counters.
+    pub counters: LoopCounters,
+    /// Every sample sent (recorded when the files are written or for the summary's delays).
+    pub samples: Vec<SampleRecord>,
+}
+
+impl LoopRt {
+    /// A loop at t = 0 with u = 0.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        name: String,
+        addr: LoopAddr,
+        plant: LtiPlant,
+        refs: Vec<Trajectory>,
+        trigger: Trigger,
+        period: SimDuration,
+        law: Box<dyn ControlLaw>,
+        actual_interval: bool,
+        on_missing: OnMissing,
+        forms: usize,
+    ) -> LoopRt {
+        let sys = plant.system();
+        let (m, p, q) = (sys.inputs(), sys.disturbances(), sys.outputs());
+        let mut lp = LoopRt {
+            name,
+            addr,
+            plant,
+            t: SimTime::ZERO,
+            u: vec![0.0; m],
+            w: vec![0.0; p],
+            refs,
+            next_switch: SimTime::MAX,
+            integrals: vec![0.0; forms],
+            iae: vec![0.0; q],
+            trigger,
+            period,
+            k: 0,
+            law,
+            actual_interval,
+            last_computed: None,
+            on_missing,
+            seq_sent: 0,
+            seq_applied: 0,
+            counters: LoopCounters::default(),
+            samples: Vec::new(),
+        };
+        lp.next_switch = lp.switch_after(SimTime::ZERO);
+        lp
+    }
+
+    fn switch_after(&self, t: SimTime) -> SimTime {
+        self.refs
+            .iter()
+            .filter_map(|r| r.next_switch_after_ns(t.as_nanos()))
+            .min()
+            .map_or(SimTime::MAX, SimTime::from_nanos)
+    }
+
+    /// The references at `t`.
+    pub fn r_at(&self, t: SimTime) -> Vec<f64> {
+        self.refs
+            .iter()
+            .map(|r| r.value_at_ns(t.as_nanos()))
+            .collect()
+    }
+
+    /// y = C x + D u now.
+    pub fn y(&self) -> DVector<f64> {
+        self.plant
+            .system()
+            .output(self.plant.state(), &DVector::from_column_slice(&self.u))
+    }
+
+    /// Advances the plant to `t` with the held u, w, splitting at reference switches.
+    pub fn advance_to(&mut self, t: SimTime) {
+        while self.t < t {
+            let end = t.min(self.next_switch);
+            self.segment(end);
+            if self.t == self.next_switch {
+                self.next_switch = self.switch_after(self.t);
+            }
+        }
+    }
+
+    fn segment(&mut self, end: SimTime) {
+        let h = end - self.t;
+        let r = self.r_at(self.t);
+        // IAE by Simpson's rule on the segment (the trapezoid when h is an odd number of ns).
+        let sys = self.plant.system().clone();
+        let uv = DVector::from_column_slice(&self.u);
+        let err = |x: &DVector<f64>| -> Vec<f64> {
+            let y = sys.output(x, &uv);
+            r.iter().zip(y.iter()).map(|(r, y)| (r - y).abs()).collect()
+        };
+        let e0 = err(self.plant.state());
+        let mid = (h.as_nanos() % 2 == 0).then(|| {
+            err(&self
+                .plant
+                .peek(SimDuration::from_nanos(h.as_nanos() / 2), &self.u, &self.w))
+        });
+        self.plant
+            .advance(h, &self.u, &self.w, &r, &mut self.integrals);
+        let e1 = err(self.plant.state());
+        let hs = h.as_secs_f64();
+        for j in 0..self.iae.len() {
+            self.iae[j] += match &mid {
+                Some(em) => hs / 6.0 * (e0[j] + 4.0 * em[j] + e1[j]),
+                None => hs / 2.0 * (e0[j] + e1[j]),
+            };
+        }
+        self.t = end;
+    }
+
+    /// The values of a trace row: x, y, r, u.
+    fn trace_row(&self, row: &mut Vec<f64>) {
+        row.extend(self.plant.state().iter());
+        row.extend(self.y().iter());
+        row.extend(self.r_at(self.t));
+        row.extend(self.u.iter());
+    }
+
+    /// Trace columns of a loop named `name` with n states, q outputs, m inputs (1-based).
+    pub fn trace_columns(name: &str, n: usize, q: usize, m: usize) -> Vec<String> {
+        let mut c = Vec::with_capacity(n + 2 * q + m);
+        c.extend((1..=n).map(|i| format!("{name}.x{i}")));
+        c.extend((1..=q).map(|j| format!("{name}.y{j}")));
+        c.extend((1..=q).map(|j| format!("{name}.r{j}")));
+        c.extend((1..=m).map(|k| format!("{name}.u{k}")));
+        c
+    }
+}
+
+/// A packet's content.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Payload {
+    /// A measurement of loop `lp`.
+    Sample {
+        /// Loop index.
+        lp: usize,
+        /// Its sequence number.
+        seq: u64,
+        /// Sampling instant.
+        at: SimTime,
+        /// y.
+        y: Vec<f64>,
+    },
+    /// A control of loop `lp`, computed from sample `seq`.
+    Control {
+        /// Loop index.
+        lp: usize,
+        /// The sample it answers.
+        seq: u64,
+        /// u.
+        u: Vec<f64>,
+    },
+}
+
+/// The shared state of a `kind = "control"` run.
+pub struct ControlWorld {
+    /// The network.
+    pub host: NetHost,
+    /// The loops, in scenario order.
+    pub loops: Vec<LoopRt>,
+    /// Packets in flight.
+    pub payloads: BTreeMap<PacketId, Payload>,
+    /// `trace.csv`.
+    pub trace: Trace,
+    /// Scratch row.
+    row: Vec<f64>,
+}
+
+impl ControlWorld {
+    /// A world around `host` with `loops`.
+    pub fn new(host: NetHost, loops: Vec<LoopRt>, trace: Trace) -> ControlWorld {
+        ControlWorld {
+            host,
+            loops,
+            payloads: BTreeMap::new(),
+            trace,
+            row: Vec::new(),
+        }
+    }
+    /// Advances every loop to `t`.
+    pub fn advance_all(&mut self, t: SimTime) {
+        for lp in &mut self.loops {
+            lp.advance_to(t);
+        }
+    }
+}
+
+impl HasNet for ControlWorld {
+    fn net_host(&mut self) -> &mut NetHost {
+        &mut self.host
+    }
+}
+
+/// Writes a trace row of every loop on the `log_period` grid.
+pub struct Logger {
+    /// The grid step.
+    pub period: SimDuration,
+    /// The last instant of the run (the last row is at the last grid point at or before it).
+    pub end: SimTime,
+    /// Index of the next row.
+    pub k: u64,
+}
+
+impl Component<Msg, ControlWorld> for Logger {
+    fn name(&self) -> &str {
+        "trace"
+    }
+    fn handle(&mut self, _msg: Msg, ctx: &mut Context<'_, Msg, ControlWorld>) -> HandlerResult {
+        let now = ctx.now();
+        let w = ctx.world();
+        w.advance_all(now);
+        let mut row = std::mem::take(&mut w.row);
+        row.clear();
+        for lp in &w.loops {
+            lp.trace_row(&mut row);
+        }
+        w.trace.push(now, &row);
+        w.row = row;
+        self.k += 1;
+        if let Some(next) = self
+            .period
+            .checked_mul(self.k)
+            .map(|d| SimTime::ZERO + d)
+            .filter(|t| *t <= self.end)
+        {
+            ctx.schedule_at(next, ctx.me(), Msg::Timer(0))?;
+        }
+        Ok(())
+    }
+}
+
+/// A network node that is a loop endpoint: the sampler and hold of the loops whose plant it
+/// carries, the control law of the loops whose controller it carries.
+pub struct Node {
+    /// Its name.
+    pub name: String,
+    /// Its node id.
+    pub id: NodeId,
+    /// The end of the run: sampler checks happen at instants before it.
+    pub end: SimTime,
+}
+
+/// Timer tags: the sampler check of loop `i` is `Timer(i)`.
+pub fn check_tag(lp: usize) -> u32 {
+    lp as u32
+}
+
+impl Component<Msg, ControlWorld> for Node {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn handle(&mut self, msg: Msg, ctx: &mut Context<'_, Msg, ControlWorld>) -> HandlerResult {
+        let now = ctx.now();
+        match msg {
+            Msg::Timer(tag) => {
+                let i = tag as usize;
+                let w = ctx.world();
+                let lp = &mut w.loops[i];
+                lp.advance_to(now);
+                lp.counters.checks += 1;
+                if lp.on_missing == OnMissing::Zero && lp.seq_applied < lp.seq_sent {
+                    lp.u.iter_mut().for_each(|u| *u = 0.0);
+                    lp.counters.zeroed += 1;
+                }
+                let y: Vec<f64> = lp.y().iter().copied().collect();
+                if lp.trigger.check(&y) {
+                    lp.seq_sent += 1;
+                    lp.counters.samples_sent += 1;
+                    let seq = lp.seq_sent;
+                    lp.samples.push(SampleRecord {
+                        seq,
+                        sampled: now,
+                        received: None,
+                        applied: None,
+                    });
+                    let a = lp.addr;
+                    let id = w.host.send(
+                        now,
+                        SendRequest {
+                            src: a.plant,
+                            dst: Destination::Node(a.controller),
+                            flow: a.samples,
+                            bytes: a.sample_bytes,
+                        },
+                    );
+                    w.payloads.insert(
+                        id,
+                        Payload::Sample {
+                            lp: i,
+                            seq,
+                            at: now,
+                            y,
+                        },
+                    );
+                    arm(ctx)?;
+                }
+                let lp = &mut ctx.world().loops[i];
+                lp.k += 1;
+                // k * period from integers: the grid never drifts. Checks happen at t < T: a
+                // sample at the end instant could change nothing in the run.
+                let end = self.end;
+                if let Some(next) = lp
+                    .period
+                    .checked_mul(lp.k)
+                    .map(|d| SimTime::ZERO + d)
+                    .filter(|t| *t < end)
+                {
+                    ctx.schedule_at(next, ctx.me(), Msg::Timer(tag))?;
+                }
+            }
+            Msg::Net(NetEvent::Delivered { id, .. }) => {
+                let w = ctx.world();
+                match w.payloads.remove(&id) {
+                    Some(Payload::Sample { lp: i, seq, at, y }) => {
+                        let lp = &mut w.loops[i];
+                        lp.counters.samples_received += 1;
+                        if let Some(rec) = lp.samples.get_mut(seq as usize - 1) {
+                            rec.received = Some(now);
+                        }
+                        let r = lp.r_at(now);
+                        let h = match (lp.actual_interval, lp.last_computed) {
+                            (true, Some(prev)) if at > prev => (at - prev).as_secs_f64(),
+                            _ => lp.period.as_secs_f64(),
+                        };
+                        lp.last_computed = Some(lp.last_computed.map_or(at, |p| p.max(at)));
+                        let mut u = vec![0.0; lp.law.controls()];
+                        lp.law.compute(&y, &r, h, &mut u);
+                        lp.counters.controls_sent += 1;
+                        let a = lp.addr;
+                        let id = w.host.send(
+                            now,
+                            SendRequest {
+                                src: a.controller,
+                                dst: Destination::Node(a.plant),
+                                flow: a.controls,
+                                bytes: a.control_bytes,
+                            },
+                        );
+                        w.payloads.insert(id, Payload::Control { lp: i, seq, u });
+                        arm(ctx)?;
+                    }
+                    Some(Payload::Control { lp: i, seq, u }) => {
+                        let lp = &mut w.loops[i];
+                        lp.advance_to(now);
+                        lp.counters.controls_received += 1;
+                        if seq > lp.seq_applied {
+                            lp.u.copy_from_slice(&u);
+                            lp.seq_applied = seq;
+                            lp.counters.controls_applied += 1;
+                            if let Some(rec) = lp.samples.get_mut(seq as usize - 1) {
+                                rec.applied = Some(now);
+                            }
+                        } else {
+                            lp.counters.controls_stale += 1;
+                        }
+                    }
+                    None => {}
+                }
+            }
+            Msg::Net(NetEvent::Dropped { id, .. }) => {
+                let w = ctx.world();
+                match w.payloads.remove(&id) {
+                    Some(Payload::Sample { lp, .. }) => w.loops[lp].counters.samples_lost += 1,
+                    Some(Payload::Control { lp, .. }) => w.loops[lp].counters.controls_lost += 1,
+                    None => {}
+                }
+            }
+            Msg::NetPoll => {}
+        }
+        Ok(())
+    }
+}
+
+/// The component id of network node `node` in a control run (0 is the network driver, 1 the
+/// logger, then one component per endpoint node in node-id order).
+pub fn node_component(node: NodeId) -> ComponentId {
+    ComponentId(2 + node)
+}

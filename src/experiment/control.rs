@@ -1,0 +1,940 @@
+//! `kind = "control"`: loops composed of parts in TOML (`docs/control-loops.md`), run by
+//! [`crate::component::control_loop`].
+//!
+//! Each `[[loops]]` entry names its parts by `kind`; the parts are read in two stages so that
+//! every error is located at its key: the tables are first taken as TOML, then each is read as
+//! the part its `kind` names, and an error in a part is placed at `loops.<i>.<part>.<field>`.
+
+use nalgebra::{DMatrix, DVector};
+
+use super::network_section::NetworkSection;
+use super::{RunError, RunFiles, RunOptions, RunResult, finish_files, to_toml};
+use crate::component::control_loop::{
+    ControlWorld, Logger, LoopAddr, LoopRt, Node, OnMissing, check_tag, node_component,
+};
+use crate::component::{Msg, NetDriver, NetHost};
+use crate::control::law::{ControlLaw, DiscreteLti, StateFeedback};
+use crate::control::pid::{Pid, PidParams};
+use crate::control::sampling_rule::{SamplingRule, Trigger};
+use crate::control::trajectory::Trajectory;
+use crate::kernel::{ComponentId, Kernel, TieOrder};
+use crate::lti::{Lti, LtiError, LtiPlant, QuadraticCost};
+use crate::output::{Trace, fmt_f64, fmt_time_s};
+use crate::rng::StreamFactory;
+use crate::scenario::{Loaded, ScenarioError, Simulation, check_simulation, require};
+use crate::time::{SimDuration, SimTime};
+
+/// The largest number of loops (flows 0 .. 2K stay below the traffic sources' default flows,
+/// 1000 + i).
+pub const MAX_LOOPS: usize = 500;
+
+/// Most sampler checks a run may ask for, summed over the loops (a soft limit, lifted by
+/// `--allow-large`; `docs/limits.md`).
+pub const MAX_CHECKS: u64 = 100_000_000;
+
+/// A matrix written row by row: `[[1.0, 0.0], [0.0, 1.0]]`.
+pub type Rows = Vec<Vec<f64>>;
+
+/// The whole file of a `kind = "control"` scenario, as read.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize, serde::Serialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ControlScenario {
+    /// `[simulation]`.
+    pub simulation: Simulation,
+    /// `[network]` (default: ideal).
+    #[serde(default)]
+    pub network: NetworkSection,
+    /// `[[loops]]`: one entry per loop.
+    pub loops: Vec<LoopEntry>,
+    /// `[sweep]`: read by `kairos sweep`, ignored by a single run.
+    #[serde(default, skip_serializing)]
+    #[schemars(with = "Option<serde_json::Map<String, serde_json::Value>>")]
+    pub sweep: Option<toml::Table>,
+}
+
+/// One `[[loops]]` entry as read: its parts are TOML tables until their `kind` is known.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize, serde::Serialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+#[schemars(rename = "ControlLoop")]
+pub struct LoopEntry {
+    /// Unique name (letters, digits, `_`, `-`); its nodes are `<name>.plant` and
+    /// `<name>.controller` unless `plant_node` / `controller_node` name others.
+    pub name: String,
+    /// The network node of the plant, sampler and hold (default `<name>.plant`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plant_node: Option<String>,
+    /// The network node of the controller (default `<name>.controller`; several loops may
+    /// name the same one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub controller_node: Option<String>,
+    /// `[loops.plant]`.
+    #[schemars(with = "PlantSpec")]
+    pub plant: toml::Table,
+    /// `[loops.sampler]`.
+    #[schemars(with = "SamplerSpec")]
+    pub sampler: toml::Table,
+    /// `[loops.controller]`.
+    #[schemars(with = "ControllerSpec")]
+    pub controller: toml::Table,
+    /// `[[loops.reference]]`: one per output (default: 0 for every output).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    #[schemars(with = "Vec<Trajectory>")]
+    pub reference: Vec<toml::Table>,
+    /// `[loops.cost]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(with = "Option<CostSpec>")]
+    pub cost: Option<toml::Table>,
+    /// `[loops.hold]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(with = "Option<HoldSpec>")]
+    pub hold: Option<toml::Table>,
+}
+
+/// `[loops.plant]`.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize, serde::Serialize, schemars::JsonSchema)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum PlantSpec {
+    /// x' = A x + B u (+ G w), y = C x (+ D u), advanced by the matrix exponential.
+    Lti {
+        /// A, n x n.
+        a: Rows,
+        /// B, n x m.
+        b: Rows,
+        /// C, q x n.
+        c: Rows,
+        /// D, q x m (default 0).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        d: Option<Rows>,
+        /// G, n x p (default: no disturbance input).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        g: Option<Rows>,
+        /// x(0) (default 0).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        x0: Option<Vec<f64>>,
+    },
+}
+
+/// `[loops.sampler]` (runs on the plant node).
+#[derive(Debug, Clone, PartialEq, serde::Deserialize, serde::Serialize, schemars::JsonSchema)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum SamplerSpec {
+    /// A sample every `period`, the first at t = 0.
+    Periodic {
+        /// The period.
+        period: SimDuration,
+    },
+    /// Periodic event-triggered control (Heemels et al. 2013): checked every `period`, sends
+    /// iff ‖y − ŷ‖₂ > σ ‖y‖₂ (ŷ: the last sample sent); the first check always sends.
+    EventTriggered {
+        /// The check period.
+        period: SimDuration,
+        /// σ ≥ 0.
+        sigma: f64,
+    },
+    /// Send-on-delta checked every `period`: sends iff ‖y − ŷ‖∞ > δ; the first check always
+    /// sends.
+    SendOnDelta {
+        /// The check period.
+        period: SimDuration,
+        /// δ ≥ 0.
+        delta: f64,
+    },
+}
+
+impl SamplerSpec {
+    fn period(&self) -> SimDuration {
+        match self {
+            SamplerSpec::Periodic { period }
+            | SamplerSpec::EventTriggered { period, .. }
+            | SamplerSpec::SendOnDelta { period, .. } => *period,
+        }
+    }
+    fn rule(&self) -> SamplingRule {
+        match *self {
+            SamplerSpec::Periodic { .. } => SamplingRule::Periodic,
+            SamplerSpec::EventTriggered { sigma, .. } => SamplingRule::EventTriggered { sigma },
+            SamplerSpec::SendOnDelta { delta, .. } => SamplingRule::SendOnDelta { delta },
+        }
+    }
+}
+
+/// `[loops.controller]` (runs on the controller node when a sample arrives).
+#[derive(Debug, Clone, PartialEq, serde::Deserialize, serde::Serialize, schemars::JsonSchema)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ControllerSpec {
+    /// u = −K y (+ L r).
+    StateFeedback {
+        /// K, m x q.
+        k: Rows,
+        /// L, m x q (default 0).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        l: Option<Rows>,
+    },
+    /// Åström & Wittenmark's PID, listing 8.1 (one input, one output).
+    Pid {
+        /// Gain K.
+        k: f64,
+        /// Integral time T_i (default: no integral action).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        ti: Option<SimDuration>,
+        /// Derivative time T_d (default 0: no derivative action).
+        #[serde(default)]
+        td: SimDuration,
+        /// Derivative filter N (default 10).
+        #[serde(default = "default_n")]
+        n: f64,
+        /// Set-point weight b (default 1).
+        #[serde(default = "default_b")]
+        b: f64,
+        /// Lower limit of u (default none).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        u_min: Option<f64>,
+        /// Upper limit of u (default none).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        u_max: Option<f64>,
+        /// Anti-windup tracking time T_t (default: no tracking).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        tt: Option<SimDuration>,
+    },
+    /// x_c⁺ = A_c x_c + B_c e, u = C_c x_c + D_c e, e = r − y.
+    DiscreteLti {
+        /// A_c.
+        a: Rows,
+        /// B_c.
+        b: Rows,
+        /// C_c.
+        c: Rows,
+        /// D_c.
+        d: Rows,
+    },
+}
+
+fn default_n() -> f64 {
+    10.0
+}
+fn default_b() -> f64 {
+    1.0
+}
+
+/// `[loops.cost]`: J = ∫ (xᵀ Q_x x + eᵀ Q_y e + uᵀ R u) dt, e = r − y; each weight optional
+/// (default 0), symmetric positive semidefinite.
+#[derive(
+    Debug, Clone, Default, PartialEq, serde::Deserialize, serde::Serialize, schemars::JsonSchema,
+)]
+#[serde(deny_unknown_fields)]
+pub struct CostSpec {
+    /// Q_x, n x n.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub q_x: Option<Rows>,
+    /// Q_y, q x q.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub q_y: Option<Rows>,
+    /// R, m x m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub r: Option<Rows>,
+}
+
+/// `[loops.hold]` at the plant.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize, serde::Serialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct HoldSpec {
+    /// `"zoh"` (the only hold so far): the last control that arrived is applied from its
+    /// arrival until the next; u = 0 before the first.
+    #[serde(default = "default_hold")]
+    pub kind: String,
+    /// `"hold"` (default): keep the last control; `"zero"`: at a check where the control of
+    /// the last sample sent has not arrived, apply u = 0 until one arrives.
+    #[serde(default)]
+    pub on_missing: OnMissingSpec,
+}
+
+fn default_hold() -> String {
+    "zoh".into()
+}
+
+impl Default for HoldSpec {
+    fn default() -> Self {
+        HoldSpec {
+            kind: default_hold(),
+            on_missing: OnMissingSpec::Hold,
+        }
+    }
+}
+
+/// `on_missing`.
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    Eq,
+    serde::Deserialize,
+    serde::Serialize,
+    schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum OnMissingSpec {
+    /// Keep the last control.
+    #[default]
+    Hold,
+    /// Apply zero.
+    Zero,
+}
+
+/// One loop, every part read and every default filled in (what `kairos explain` prints).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ResolvedLoop {
+    /// Name.
+    pub name: String,
+    /// Plant node.
+    pub plant_node: String,
+    /// Controller node.
+    pub controller_node: String,
+    /// Plant.
+    pub plant: PlantSpec,
+    /// Sampler.
+    pub sampler: SamplerSpec,
+    /// Controller.
+    pub controller: ControllerSpec,
+    /// One reference per output.
+    pub reference: Vec<Trajectory>,
+    /// Cost weights.
+    pub cost: CostSpec,
+    /// Hold.
+    pub hold: HoldSpec,
+}
+
+/// The resolved scenario.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Resolved {
+    /// `[simulation]`.
+    pub simulation: Simulation,
+    /// `[network]`.
+    pub network: NetworkSection,
+    /// `[[loops]]`.
+    pub loops: Vec<ResolvedLoop>,
+}
+
+/// A checked scenario with its built parts' matrices.
+pub struct Prepared {
+    /// The resolved scenario.
+    pub s: Resolved,
+    /// Per loop: the plant system, x0 and the cost weights.
+    pub plants: Vec<(Lti, DVector<f64>, QuadraticCost)>,
+    /// Network node names in node-id order (the loop endpoints).
+    pub nodes: Vec<String>,
+}
+
+/// Reads `table` as `T`, locating an error at `key.<field>` when the message names a field
+/// of the table, else at `key`.
+fn part<T: serde::de::DeserializeOwned>(
+    l: &Loaded,
+    key: &str,
+    table: &toml::Table,
+) -> Result<T, ScenarioError> {
+    T::deserialize(toml::Value::Table(table.clone())).map_err(|e| {
+        let msg = e.message().to_string();
+        let field = table.keys().filter(|k| k.as_str() != "kind").find(|k| {
+            msg.split(|c: char| !c.is_alphanumeric() && c != '_')
+                .any(|w| w == k.as_str())
+        });
+        let at = match field {
+            Some(f) => format!("{key}.{f}"),
+            None if msg.starts_with("unknown variant") && table.contains_key("kind") => {
+                format!("{key}.kind")
+            }
+            None => key.to_string(),
+        };
+        l.source().error_key(&at, msg)
+    })
+}
+
+/// A row-major matrix from rows of equal length; the message says what is wrong.
+fn matrix(rows: &Rows) -> Result<DMatrix<f64>, String> {
+    let cols = rows.first().map_or(0, Vec::len);
+    if let Some((i, r)) = rows.iter().enumerate().find(|(_, r)| r.len() != cols) {
+        return Err(format!(
+            "row {} has {} entries but row 1 has {cols}: every row of a matrix has the same length",
+            i + 1,
+            r.len()
+        ));
+    }
+    Ok(DMatrix::from_fn(rows.len(), cols, |i, j| rows[i][j]))
+}
+
+fn lti_error(l: &Loaded, base: &str, e: LtiError) -> ScenarioError {
+    let name = match &e {
+        LtiError::Shape { name, .. } | LtiError::NotPsd { name, .. } => *name,
+        LtiError::NotFinite(name) => name,
+    };
+    l.source()
+        .error_key(&format!("{base}.{name}"), e.to_string())
+}
+
+fn valid_name(n: &str) -> bool {
+    !n.is_empty()
+        && n.len() <= 64
+        && n.chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+}
+
+/// Parses and validates; builds nothing that runs.
+pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
+    let s: ControlScenario = l
+        .typed()
+        .map_err(|e| super::network_section::locate_network_error(l, e))?;
+    let src = l.source();
+    check_simulation(&src, &s.simulation)?;
+    require(
+        &src,
+        !s.loops.is_empty(),
+        "loops",
+        "a control scenario needs at least one [[loops]] entry",
+    )?;
+    require(
+        &src,
+        s.loops.len() <= MAX_LOOPS,
+        "loops",
+        format!(
+            "{} loops; at most {MAX_LOOPS} (their flows must stay below the traffic sources')",
+            s.loops.len()
+        ),
+    )?;
+    let mut loops = Vec::with_capacity(s.loops.len());
+    let mut plants = Vec::with_capacity(s.loops.len());
+    let mut nodes: Vec<String> = Vec::new();
+    // Where each node was named: `Some(key)` when a loop gave it explicitly.
+    let mut origin: Vec<Option<String>> = Vec::new();
+    let mut checks: u64 = 0;
+    for (i, e) in s.loops.iter().enumerate() {
+        let base = format!("loops.{i}");
+        require(
+            &src,
+            valid_name(&e.name),
+            &format!("{base}.name"),
+            format!(
+                "`{}`: a loop name is 1 to 64 letters, digits, `_` or `-`",
+                e.name
+            ),
+        )?;
+        if let Some(j) = s.loops[..i].iter().position(|o| o.name == e.name) {
+            return Err(src.error_key(
+                &format!("{base}.name"),
+                format!("loop name `{}` is already used by loop {}", e.name, j + 1),
+            ));
+        }
+        let plant: PlantSpec = part(l, &format!("{base}.plant"), &e.plant)?;
+        let sampler: SamplerSpec = part(l, &format!("{base}.sampler"), &e.sampler)?;
+        let controller: ControllerSpec = part(l, &format!("{base}.controller"), &e.controller)?;
+        let cost: CostSpec = match &e.cost {
+            Some(t) => part(l, &format!("{base}.cost"), t)?,
+            None => CostSpec::default(),
+        };
+        let hold: HoldSpec = match &e.hold {
+            Some(t) => part(l, &format!("{base}.hold"), t)?,
+            None => HoldSpec::default(),
+        };
+        require(
+            &src,
+            hold.kind == "zoh",
+            &format!("{base}.hold.kind"),
+            format!("unknown hold `{}`: expected `zoh`", hold.kind),
+        )?;
+        // The plant.
+        let pk = format!("{base}.plant");
+        let PlantSpec::Lti { a, b, c, d, g, x0 } = &plant;
+        let m = |key: &str, rows: &Rows| {
+            matrix(rows).map_err(|msg| src.error_key(&format!("{pk}.{key}"), msg))
+        };
+        let am = m("a", a)?;
+        let bm = m("b", b)?;
+        let cm = m("c", c)?;
+        let dm = d.as_ref().map(|d| m("d", d)).transpose()?;
+        let gm = g.as_ref().map(|g| m("g", g)).transpose()?;
+        let sys = Lti::new(am, bm, cm, dm, gm).map_err(|e| lti_error(l, &pk, e))?;
+        let (n, mi, q) = (sys.states(), sys.inputs(), sys.outputs());
+        require(
+            &src,
+            mi > 0,
+            &format!("{pk}.b"),
+            "the plant needs at least one input (a column of b)",
+        )?;
+        require(
+            &src,
+            q > 0,
+            &format!("{pk}.c"),
+            "the plant needs at least one output (a row of c)",
+        )?;
+        let x0 = match x0 {
+            Some(v) => {
+                require(
+                    &src,
+                    v.len() == n,
+                    &format!("{pk}.x0"),
+                    format!("{} entries; the plant has {n} states", v.len()),
+                )?;
+                DVector::from_column_slice(v)
+            }
+            None => DVector::zeros(n),
+        };
+        LtiPlant::new(sys.clone(), x0.clone(), &[]).map_err(|e| lti_error(l, &pk, e))?;
+        // The sampler.
+        let sk = format!("{base}.sampler");
+        let period = sampler.period();
+        require(
+            &src,
+            !period.is_zero(),
+            &format!("{sk}.period"),
+            "must be a positive duration",
+        )?;
+        Trigger::new(sampler.rule()).map_err(|e| {
+            let key = match sampler {
+                SamplerSpec::EventTriggered { .. } => "sigma",
+                _ => "delta",
+            };
+            src.error_key(&format!("{sk}.{key}"), e.to_string())
+        })?;
+        checks = checks.saturating_add(s.simulation.duration.as_nanos() / period.as_nanos() + 1);
+        // The controller.
+        let ck = format!("{base}.controller");
+        build_law(l, &ck, &controller, n, mi, q)?;
+        // References.
+        require(
+            &src,
+            e.reference.is_empty() || e.reference.len() == q,
+            &format!("{base}.reference"),
+            format!(
+                "{} references given; the plant has {q} outputs (one [[loops.reference]] per output, or none for 0)",
+                e.reference.len()
+            ),
+        )?;
+        let mut reference = Vec::with_capacity(q);
+        for (j, t) in e.reference.iter().enumerate() {
+            reference.push(part::<Trajectory>(l, &format!("{base}.reference.{j}"), t)?);
+        }
+        if reference.is_empty() {
+            reference = vec![Trajectory::Constant { value: 0.0 }; q];
+        }
+        // The cost.
+        let ok = format!("{base}.cost");
+        let w = |key: &str, rows: &Option<Rows>| {
+            rows.as_ref()
+                .map(|r| matrix(r).map_err(|msg| src.error_key(&format!("{ok}.{key}"), msg)))
+                .transpose()
+        };
+        let qc = QuadraticCost::new(
+            &sys,
+            w("q_x", &cost.q_x)?,
+            w("q_y", &cost.q_y)?,
+            w("r", &cost.r)?,
+        )
+        .map_err(|e| lti_error(l, &ok, e))?;
+        // Nodes.
+        let plant_node = e
+            .plant_node
+            .clone()
+            .unwrap_or_else(|| format!("{}.plant", e.name));
+        let controller_node = e
+            .controller_node
+            .clone()
+            .unwrap_or_else(|| format!("{}.controller", e.name));
+        require(
+            &src,
+            plant_node != controller_node,
+            &format!("{base}.controller_node"),
+            format!(
+                "`{controller_node}` is also the loop's plant node: a loop's two ends are two nodes"
+            ),
+        )?;
+        for (nm, field, given) in [
+            (&plant_node, "plant_node", e.plant_node.is_some()),
+            (
+                &controller_node,
+                "controller_node",
+                e.controller_node.is_some(),
+            ),
+        ] {
+            if !nodes.contains(nm) {
+                nodes.push(nm.clone());
+                origin.push(given.then(|| format!("{base}.{field}")));
+            }
+        }
+        plants.push((sys, x0, qc));
+        loops.push(ResolvedLoop {
+            name: e.name.clone(),
+            plant_node,
+            controller_node,
+            plant,
+            sampler,
+            controller,
+            reference,
+            cost,
+            hold,
+        });
+    }
+    require(
+        &src,
+        l.allow_large || checks <= MAX_CHECKS,
+        "loops",
+        format!(
+            "the samplers would check {checks} times over the run (duration / period summed over the loops), \
+             more than the limit of {MAX_CHECKS}; lengthen a period or shorten the run, or pass --allow-large (docs/limits.md)"
+        ),
+    )?;
+    let network = order_network(&s.network, &nodes);
+    if let NetworkSection::Wifi80211b(c) = &network {
+        for (i, nm) in nodes.iter().enumerate() {
+            if c.nodes.get(i).is_none_or(|n| &n.name != nm) {
+                // A name the user wrote in a loop is reported there; a default name
+                // (`<loop>.plant`) at the node list that lacks it.
+                let key = origin[i].as_deref().unwrap_or("network.nodes");
+                return Err(src.error_key(
+                    key,
+                    format!(
+                        "no [[network.nodes]] entry named `{nm}`: on the 802.11b model every loop endpoint ({}) needs one, with its position",
+                        nodes.join(", ")
+                    ),
+                ));
+            }
+        }
+    }
+    network.check(l, &nodes)?;
+    Ok(Prepared {
+        s: Resolved {
+            simulation: s.simulation,
+            network,
+            loops,
+        },
+        plants,
+        nodes,
+    })
+}
+
+/// The 802.11b node list with the loop endpoints first, in node-id order, then the other
+/// nodes (a disturbance station) in their order; other models unchanged.
+fn order_network(net: &NetworkSection, endpoints: &[String]) -> NetworkSection {
+    let NetworkSection::Wifi80211b(c) = net else {
+        return net.clone();
+    };
+    let mut c = c.as_ref().clone();
+    let mut nodes = Vec::with_capacity(c.nodes.len());
+    for nm in endpoints {
+        if let Some(n) = c.nodes.iter().find(|n| &n.name == nm) {
+            nodes.push(n.clone());
+        }
+    }
+    nodes.extend(
+        c.nodes
+            .iter()
+            .filter(|n| !endpoints.contains(&n.name))
+            .cloned(),
+    );
+    c.nodes = nodes;
+    NetworkSection::Wifi80211b(Box::new(c))
+}
+
+/// Builds the control law of `spec` for a plant with n states, m inputs, q outputs.
+fn build_law(
+    l: &Loaded,
+    key: &str,
+    spec: &ControllerSpec,
+    _n: usize,
+    m: usize,
+    q: usize,
+) -> Result<Box<dyn ControlLaw>, ScenarioError> {
+    let src = l.source();
+    let mat = |k: &str, rows: &Rows| {
+        matrix(rows).map_err(|msg| src.error_key(&format!("{key}.{k}"), msg))
+    };
+    let shape = |k: &str, mm: &DMatrix<f64>, r: usize, c: usize, what: &str| {
+        require(
+            &src,
+            mm.nrows() == r && mm.ncols() == c,
+            &format!("{key}.{k}"),
+            format!(
+                "is {}x{}; expected {r}x{c} ({what})",
+                mm.nrows(),
+                mm.ncols()
+            ),
+        )
+    };
+    let ctl = |e: crate::control::ControlError, k: &str| {
+        src.error_key(&format!("{key}.{k}"), e.to_string())
+    };
+    Ok(match spec {
+        ControllerSpec::StateFeedback { k, l: lm } => {
+            let km = mat("k", k)?;
+            shape("k", &km, m, q, "plant inputs x plant outputs")?;
+            let lm = lm.as_ref().map(|r| mat("l", r)).transpose()?;
+            if let Some(lm) = &lm {
+                shape("l", lm, m, q, "plant inputs x plant outputs")?;
+            }
+            Box::new(StateFeedback::new(km, lm).map_err(|e| ctl(e, "k"))?)
+        }
+        ControllerSpec::Pid {
+            k,
+            ti,
+            td,
+            n,
+            b,
+            u_min,
+            u_max,
+            tt,
+        } => {
+            require(
+                &src,
+                m == 1 && q == 1,
+                key,
+                format!(
+                    "a PID has one input and one output; the plant has {m} inputs and {q} outputs (use state_feedback or discrete_lti)"
+                ),
+            )?;
+            let p = PidParams {
+                k: *k,
+                ti_s: ti.map(|t| t.as_secs_f64()),
+                td_s: td.as_secs_f64(),
+                n: *n,
+                b: *b,
+                u_min: u_min.unwrap_or(f64::NEG_INFINITY),
+                u_max: u_max.unwrap_or(f64::INFINITY),
+                tt_s: tt.map(|t| t.as_secs_f64()),
+            };
+            require(
+                &src,
+                ti.is_none_or(|t| !t.is_zero()),
+                &format!("{key}.ti"),
+                "must be a positive duration (omit it for no integral action)",
+            )?;
+            require(
+                &src,
+                tt.is_none_or(|t| !t.is_zero()),
+                &format!("{key}.tt"),
+                "must be a positive duration (omit it for no tracking)",
+            )?;
+            let which = |e: &crate::control::ControlError| match e {
+                crate::control::ControlError::NotPositive { what, .. }
+                | crate::control::ControlError::NotFinite { what, .. } => what.to_string(),
+                crate::control::ControlError::Invalid(m) if m.starts_with("td") => "td".into(),
+                crate::control::ControlError::Invalid(_) => "u_max".into(),
+                _ => "k".into(),
+            };
+            Box::new(Pid::new(p).map_err(|e| {
+                let w = which(&e);
+                ctl(e, &w)
+            })?)
+        }
+        ControllerSpec::DiscreteLti { a, b, c, d } => {
+            let (am, bm, cm, dm) = (mat("a", a)?, mat("b", b)?, mat("c", c)?, mat("d", d)?);
+            let nc = am.nrows();
+            shape("a", &am, nc, nc, "square")?;
+            shape("b", &bm, nc, q, "controller states x plant outputs")?;
+            shape("c", &cm, m, nc, "plant inputs x controller states")?;
+            shape("d", &dm, m, q, "plant inputs x plant outputs")?;
+            Box::new(DiscreteLti::new(am, bm, cm, dm).map_err(|e| ctl(e, "a"))?)
+        }
+    })
+}
+
+/// The resolved scenario as TOML.
+pub fn resolved_toml(l: &Loaded) -> Result<String, ScenarioError> {
+    to_toml(l, &prepare(l)?.s)
+}
+
+/// Runs once.
+pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
+    let p = prepare(l)?;
+    let s = &p.s;
+    let seed = opts.seed.unwrap_or(s.simulation.seed);
+    let streams = StreamFactory::new(seed, opts.run_index);
+    let net = s.network.build(l, &p.nodes, &streams)?;
+    let node_id = |nm: &str| p.nodes.iter().position(|n| n == nm).unwrap_or(0) as u32;
+    let mut loops = Vec::with_capacity(s.loops.len());
+    let mut columns = Vec::new();
+    for (i, (lp, (sys, x0, cost))) in s.loops.iter().zip(&p.plants).enumerate() {
+        let q = sys.outputs();
+        let mut forms = vec![cost.clone()];
+        forms.extend((0..q).map(|j| QuadraticCost::output_error(sys, j)));
+        let plant = LtiPlant::new(sys.clone(), x0.clone(), &forms)
+            .map_err(|e| RunError::Simulation(e.to_string()))?;
+        let law = build_law(
+            l,
+            &format!("loops.{i}.controller"),
+            &lp.controller,
+            sys.states(),
+            sys.inputs(),
+            q,
+        )?;
+        let trigger =
+            Trigger::new(lp.sampler.rule()).map_err(|e| RunError::Simulation(e.to_string()))?;
+        columns.extend(LoopRt::trace_columns(
+            &lp.name,
+            sys.states(),
+            q,
+            sys.inputs(),
+        ));
+        let addr = LoopAddr {
+            plant: node_id(&lp.plant_node),
+            controller: node_id(&lp.controller_node),
+            samples: (2 * i) as u32,
+            controls: (2 * i + 1) as u32,
+            sample_bytes: 8 * q as u32 + 8,
+            control_bytes: 8 * sys.inputs() as u32 + 8,
+        };
+        let on_missing = match lp.hold.on_missing {
+            OnMissingSpec::Hold => OnMissing::Hold,
+            OnMissingSpec::Zero => OnMissing::Zero,
+        };
+        loops.push(LoopRt::new(
+            lp.name.clone(),
+            addr,
+            plant,
+            lp.reference.clone(),
+            trigger,
+            lp.sampler.period(),
+            law,
+            !matches!(lp.sampler, SamplerSpec::Periodic { .. }),
+            on_missing,
+            forms.len(),
+        ));
+    }
+    let mut trace = Trace::new(columns);
+    trace.set_recording(opts.outputs);
+    super::stream_trace(&mut trace, opts, "trace.csv")?;
+    let n_endpoints = p.nodes.len();
+    // Nodes after the endpoints (a disturbance station) have no component: the driver finds
+    // no entry for them and their outcomes are only counted by the model.
+    let endpoints: Vec<Option<ComponentId>> = (0..n_endpoints as u32)
+        .map(|i| Some(node_component(i)))
+        .collect();
+    let host = NetHost::new(net, ComponentId(0), endpoints);
+    let world = ControlWorld::new(host, loops, trace);
+    let order = opts.shuffle_ties.map_or(TieOrder::Fifo, TieOrder::Shuffled);
+    let mut k: Kernel<Msg, ControlWorld> = Kernel::new(world, order);
+    let end = SimTime::ZERO + s.simulation.duration;
+    k.add(Box::new(NetDriver));
+    let logger = k.add(Box::new(Logger {
+        period: s.simulation.log_period,
+        end,
+        k: 0,
+    }));
+    for (i, nm) in p.nodes.iter().enumerate() {
+        let id = k.add(Box::new(Node {
+            name: nm.clone(),
+            id: i as u32,
+            end,
+        }));
+        debug_assert_eq!(id, node_component(i as u32));
+    }
+    let sim = |e: crate::kernel::ScheduleError| RunError::Simulation(e.to_string());
+    k.schedule_at(SimTime::ZERO, logger, Msg::Timer(0))
+        .map_err(sim)?;
+    for (i, lp) in s.loops.iter().enumerate() {
+        k.schedule_at(
+            SimTime::ZERO,
+            node_component(node_id(&lp.plant_node)),
+            Msg::Timer(check_tag(i)),
+        )
+        .map_err(sim)?;
+    }
+    super::drive(&mut k, end, opts.progress)?;
+    let stats = k.stats();
+    let mut w = k.into_world();
+    w.advance_all(end);
+    let t_s = s.simulation.duration.as_secs_f64();
+    let loops_json: Vec<serde_json::Value> = w
+        .loops
+        .iter()
+        .map(|lp| {
+            let c = lp.counters;
+            let outputs: Vec<serde_json::Value> = (0..lp.iae.len())
+                .map(|j| {
+                    serde_json::json!({
+                        "output": j + 1,
+                        "iae": lp.iae[j],
+                        "ise": lp.integrals[1 + j],
+                    })
+                })
+                .collect();
+            serde_json::json!({
+                "name": lp.name,
+                "checks": c.checks,
+                "samples_sent": c.samples_sent,
+                "samples_received": c.samples_received,
+                "samples_lost": c.samples_lost,
+                "controls_sent": c.controls_sent,
+                "controls_received": c.controls_received,
+                "controls_applied": c.controls_applied,
+                "controls_stale": c.controls_stale,
+                "controls_lost": c.controls_lost,
+                "controls_zeroed": c.zeroed,
+                "cost": { "integral": lp.integrals[0], "mean": lp.integrals[0] / t_s },
+                "outputs": outputs,
+                "matrix_exponentials": lp.plant.exponentials(),
+            })
+        })
+        .collect();
+    let summary = serde_json::json!({
+        "kind": "control",
+        "seed": seed,
+        "duration_s": t_s,
+        "loops": loops_json,
+        "kernel": { "events": stats.events, "same_time_ties": stats.same_time_ties },
+        "network": w.host.net.summary(end),
+    });
+    let headline = {
+        let parts: Vec<String> = w
+            .loops
+            .iter()
+            .map(|lp| {
+                format!(
+                    "{}: J = {} ({} samples, {} controls applied)",
+                    lp.name,
+                    fmt_f64(lp.integrals[0]),
+                    lp.counters.samples_sent,
+                    lp.counters.controls_applied
+                )
+            })
+            .collect();
+        let shown = parts.iter().take(3).cloned().collect::<Vec<_>>().join("; ");
+        let more = parts.len().saturating_sub(3);
+        if more > 0 {
+            format!("control: {shown}; and {more} more loops (summary.json)")
+        } else {
+            format!("control: {shown}")
+        }
+    };
+    let resolved = to_toml(l, s)?;
+    let mut out = RunFiles::default();
+    if opts.outputs {
+        out.push_trace("trace.csv".to_string(), &mut w.trace)?;
+        out.push("samples.csv", samples_csv(&w));
+        super::network_files(w.host.net.as_ref(), opts.stream_dir.as_deref(), &mut out)?;
+    }
+    let out = finish_files(l, &resolved, seed, &summary, out);
+    Ok(RunResult {
+        summary,
+        files: out.files,
+        streamed: out.streamed,
+        headline,
+    })
+}
+
+/// `samples.csv`: one row per sample sent, every loop.
+fn samples_csv(w: &ControlWorld) -> Vec<u8> {
+    let mut s = String::from("loop,seq,t_sampled_s,t_received_s,t_applied_s\n");
+    let opt = |t: Option<SimTime>| t.map(fmt_time_s).unwrap_or_default();
+    for lp in &w.loops {
+        for r in &lp.samples {
+            s.push_str(&format!(
+                "{},{},{},{},{}\n",
+                lp.name,
+                r.seq,
+                fmt_time_s(r.sampled),
+                opt(r.received),
+                opt(r.applied)
+            ));
+        }
+    }
+    s.into_bytes()
+}

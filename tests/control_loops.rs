@@ -1,0 +1,550 @@
+//! `kind = "control"` (`docs/control-loops.md`) against oracles computed here, independently of
+//! the simulator: the exact sampled-data recursion with constant delays written event by event
+//! with closed-form exponentials (Åström & Wittenmark ch. 2-3), the cost integral by Gauss-
+//! Legendre quadrature (exact for the polynomial trajectories used) and a scalar closed form,
+//! the PID of listing 8.1 on a first-order plant, and the event-triggered rule's sample count.
+//! Bad input: exit 2 at the key.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use crate::guard::expect_input_error;
+
+/// Runs a control scenario given as text in process; returns (summary, files).
+fn run(text: &str) -> (serde_json::Value, BTreeMap<String, Vec<u8>>) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/control_test.toml");
+    let l =
+        kairos::scenario::load_str(&path, text.to_string(), &[]).unwrap_or_else(|e| panic!("{e}"));
+    let r = kairos::experiment::run(
+        &l,
+        &kairos::experiment::RunOptions {
+            outputs: true,
+            ..Default::default()
+        },
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    (r.summary, r.files.into_iter().collect())
+}
+
+/// A CSV file as (header, rows of strings).
+fn csv(files: &BTreeMap<String, Vec<u8>>, name: &str) -> (Vec<String>, Vec<Vec<String>>) {
+    let text = String::from_utf8(files[name].clone()).unwrap();
+    let mut lines = text.lines();
+    let header = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    let rows = lines
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
+    (header, rows)
+}
+
+/// The column `name` of a numeric CSV, parsed.
+fn column(files: &BTreeMap<String, Vec<u8>>, file: &str, name: &str) -> Vec<f64> {
+    let (h, rows) = csv(files, file);
+    let i = h
+        .iter()
+        .position(|c| c == name)
+        .unwrap_or_else(|| panic!("{file} has no column {name}: {h:?}"));
+    rows.iter().map(|r| r[i].parse().unwrap()).collect()
+}
+
+fn close(a: f64, b: f64, rel: f64, scale: f64) -> bool {
+    (a - b).abs() <= rel * b.abs().max(scale)
+}
+
+/// The double integrator x1' = x2, x2' = u: over `s` seconds with u held,
+/// x1 += x2 s + u s²/2, x2 += u s (the closed-form e^{As} and ∫e^{Aσ}dσ B).
+fn di_step(x: [f64; 2], u: f64, s: f64) -> [f64; 2] {
+    [x[0] + x[1] * s + u * s * s / 2.0, x[1] + u * s]
+}
+
+/// ∫_0^s (q1 x1² + q2 x2² + r u²) dσ along [`di_step`] by 4-point Gauss-Legendre, exact for
+/// the polynomial of degree 4 the integrand is.
+fn di_cost(x: [f64; 2], u: f64, s: f64, q: [f64; 2], r: f64) -> f64 {
+    let a = (3.0 / 7.0 - 2.0 / 7.0 * (6.0f64 / 5.0).sqrt()).sqrt();
+    let b = (3.0 / 7.0 + 2.0 / 7.0 * (6.0f64 / 5.0).sqrt()).sqrt();
+    let wa = (18.0 + 30f64.sqrt()) / 36.0;
+    let wb = (18.0 - 30f64.sqrt()) / 36.0;
+    [(-b, wb), (-a, wa), (a, wa), (b, wb)]
+        .iter()
+        .map(|&(node, w)| {
+            let t = s / 2.0 * (node + 1.0);
+            let xt = di_step(x, u, t);
+            w * s / 2.0 * (q[0] * xt[0] * xt[0] + q[1] * xt[1] * xt[1] + r * u * u)
+        })
+        .sum()
+}
+
+/// The exact sampled-data loop of the double integrator under u = −K x with a constant loop
+/// delay `delay_s` (sample → control applied), sampled every `h_s` from t = 0, u = 0 before the
+/// first control: returns the states at every sampling instant k h ≤ T and the cost integral.
+/// Written as a timeline of the two kinds of events (sample, control applied), which is the
+/// augmented-state recursion of Åström & Wittenmark §2.3 for any delay, shorter or longer
+/// than h.
+fn di_delayed(
+    k: [f64; 2],
+    x0: [f64; 2],
+    h_ns: u64,
+    delay_ns: u64,
+    t_ns: u64,
+    q: [f64; 2],
+    r: f64,
+) -> (Vec<[f64; 2]>, f64) {
+    let mut x = x0;
+    let mut u = 0.0;
+    let mut t = 0u64;
+    let mut cost = 0.0;
+    let mut pending: std::collections::VecDeque<(u64, f64)> = Default::default();
+    let mut states = Vec::new();
+    let mut next_sample = 0u64;
+    loop {
+        let next_apply = pending.front().map_or(u64::MAX, |p| p.0);
+        let next = next_sample.min(next_apply).min(t_ns);
+        let s = (next - t) as f64 * 1e-9;
+        cost += di_cost(x, u, s, q, r);
+        x = di_step(x, u, s);
+        t = next;
+        if t == t_ns && next_sample > t_ns {
+            break;
+        }
+        if next_apply == t {
+            u = pending.pop_front().unwrap().1;
+        } else if next_sample == t {
+            states.push(x);
+            pending.push_back((t + delay_ns, -(k[0] * x[0] + k[1] * x[1])));
+            next_sample += h_ns;
+        } else {
+            break;
+        }
+    }
+    (states, cost)
+}
+
+fn di_scenario(delay: &str, k: [f64; 2]) -> String {
+    format!(
+        r#"
+[simulation]
+kind = "control"
+duration = "1 s"
+log_period = "10 ms"
+
+[network]
+model = "delay"
+delay = {{ kind = "constant", value = "{delay}" }}
+
+[[loops]]
+name = "di"
+[loops.plant]
+kind = "lti"
+a = [[0.0, 1.0], [0.0, 0.0]]
+b = [[0.0], [1.0]]
+c = [[1.0, 0.0], [0.0, 1.0]]
+x0 = [1.0, 0.5]
+[loops.sampler]
+kind = "periodic"
+period = "10 ms"
+[loops.controller]
+kind = "state_feedback"
+k = [[{}, {}]]
+[loops.cost]
+q_x = [[1.0, 0.0], [0.0, 0.5]]
+r = [[0.01]]
+"#,
+        k[0], k[1]
+    )
+}
+
+/// States at every sampling instant and the cost, against the delayed recursion; the network
+/// delay is one way, so the loop delay is twice it.
+fn check_delayed(delay_one_way_ns: u64) {
+    let k = [10.0, 5.0];
+    let text = di_scenario(&format!("{delay_one_way_ns} ns"), k);
+    let (summary, files) = run(&text);
+    let h = 10_000_000;
+    let (states, cost) = di_delayed(
+        k,
+        [1.0, 0.5],
+        h,
+        2 * delay_one_way_ns,
+        1_000_000_000,
+        [1.0, 0.5],
+        0.01,
+    );
+    let t = column(&files, "trace.csv", "t");
+    let x1 = column(&files, "trace.csv", "di.x1");
+    let x2 = column(&files, "trace.csv", "di.x2");
+    assert_eq!(t.len(), 101, "one trace row per 10 ms from 0 to 1 s");
+    assert_eq!(states.len(), 101);
+    for (i, s) in states.iter().enumerate() {
+        assert!((t[i] - i as f64 * 0.01).abs() < 1e-12);
+        let scale = s[0].abs().max(s[1].abs()).max(1e-12);
+        assert!(
+            close(x1[i], s[0], 1e-9, scale) && close(x2[i], s[1], 1e-9, scale),
+            "delay {delay_one_way_ns} ns, t = {} s: kairos ({}, {}), recursion ({}, {})",
+            t[i],
+            x1[i],
+            x2[i],
+            s[0],
+            s[1]
+        );
+    }
+    let lp = &summary["loops"][0];
+    let j = lp["cost"]["integral"].as_f64().unwrap();
+    assert!(close(j, cost, 1e-9, 0.0), "cost {j} vs {cost}");
+    assert!(close(
+        lp["cost"]["mean"].as_f64().unwrap(),
+        cost,
+        1e-12,
+        0.0
+    ));
+    // Every sample's control is applied exactly one loop delay after it was taken.
+    let (hdr, rows) = csv(&files, "samples.csv");
+    assert_eq!(
+        hdr,
+        ["loop", "seq", "t_sampled_s", "t_received_s", "t_applied_s"]
+    );
+    let applied = rows.iter().filter(|r| !r[4].is_empty()).count();
+    assert_eq!(lp["controls_applied"], applied as u64);
+    for r in rows.iter().filter(|r| !r[4].is_empty()) {
+        let ts: f64 = r[2].parse().unwrap();
+        let ta: f64 = r[4].parse().unwrap();
+        assert!(
+            (ta - ts - 2e-9 * delay_one_way_ns as f64).abs() < 1e-12,
+            "{r:?}"
+        );
+    }
+}
+
+#[test]
+fn states_at_sampling_instants_follow_the_exact_recursion_with_a_delay_shorter_than_h() {
+    check_delayed(3_000_000); // loop delay 6 ms < h = 10 ms
+}
+
+#[test]
+fn states_at_sampling_instants_follow_the_exact_recursion_with_a_delay_longer_than_h() {
+    check_delayed(7_000_000); // loop delay 14 ms > h = 10 ms: two controls in flight
+}
+
+#[test]
+fn scalar_cost_equals_the_closed_form_sum_over_intervals() {
+    // x' = a x + b u, u = −k x(t_k) held over [t_k, t_k + h), ideal link (no delay):
+    // x(t_k + s) = e^{as}(x_k + c) − c with c = b u_k / a, so over one interval
+    // ∫ q x² + r u² = q[(x_k+c)² (e^{2ah}−1)/(2a) − 2c(x_k+c)(e^{ah}−1)/a + c² h] + r u_k² h.
+    let (a, b, k, q, r, h) = (0.5, 2.0, 1.5, 3.0, 0.2, 0.02);
+    let text = format!(
+        r#"
+[simulation]
+kind = "control"
+duration = "2 s"
+[[loops]]
+name = "s"
+[loops.plant]
+kind = "lti"
+a = [[{a}]]
+b = [[{b}]]
+c = [[1.0]]
+x0 = [1.0]
+[loops.sampler]
+kind = "periodic"
+period = "20 ms"
+[loops.controller]
+kind = "state_feedback"
+k = [[{k}]]
+[loops.cost]
+q_x = [[{q}]]
+r = [[{r}]]
+"#
+    );
+    let (summary, _) = run(&text);
+    let mut x: f64 = 1.0;
+    let mut cost = 0.0;
+    for _ in 0..100 {
+        let u = -k * x;
+        let c = b * u / a;
+        let e1 = (a * h).exp();
+        let e2 = (2.0 * a * h).exp();
+        cost += q
+            * ((x + c).powi(2) * (e2 - 1.0) / (2.0 * a) - 2.0 * c * (x + c) * (e1 - 1.0) / a
+                + c * c * h)
+            + r * u * u * h;
+        x = e1 * (x + c) - c;
+    }
+    let lp = &summary["loops"][0];
+    let j = lp["cost"]["integral"].as_f64().unwrap();
+    assert!(close(j, cost, 1e-9, 0.0), "cost {j} vs closed form {cost}");
+    assert_eq!(lp["samples_sent"], 100, "samples at 0, 20 ms, ..., 1.98 s");
+    assert_eq!(lp["controls_applied"], 100);
+}
+
+#[test]
+fn output_errors_integrate_to_ise_and_iae() {
+    // r = 0, y = x: ISE_j = ∫ x_j², exact; IAE_j = ∫ |x_j| by Simpson's rule per segment
+    // between events (docs/control-loops.md), compared to a fine quadrature of the closed
+    // form at 1e-4 (Simpson loses accuracy on a segment where the error crosses zero).
+    let k = [10.0, 5.0];
+    let text = di_scenario("3 ms", k);
+    let (summary, _) = run(&text);
+    let (_, ise1) = di_delayed(
+        k,
+        [1.0, 0.5],
+        10_000_000,
+        6_000_000,
+        1_000_000_000,
+        [1.0, 0.0],
+        0.0,
+    );
+    let (_, ise2) = di_delayed(
+        k,
+        [1.0, 0.5],
+        10_000_000,
+        6_000_000,
+        1_000_000_000,
+        [0.0, 1.0],
+        0.0,
+    );
+    let outs = &summary["loops"][0]["outputs"];
+    assert!(close(outs[0]["ise"].as_f64().unwrap(), ise1, 1e-9, 0.0));
+    assert!(close(outs[1]["ise"].as_f64().unwrap(), ise2, 1e-9, 0.0));
+    // IAE: the trajectory on 1 µs steps from the same timeline (trapezoid error ~ 1e-12).
+    let fine = |idx: usize| -> f64 {
+        let mut x = [1.0, 0.5];
+        let mut u = 0.0;
+        let mut pend: std::collections::VecDeque<(u64, f64)> = Default::default();
+        let mut acc = 0.0;
+        let step = 1_000u64;
+        let mut t = 0u64;
+        while t < 1_000_000_000 {
+            if t % 10_000_000 == 0 {
+                pend.push_back((t + 6_000_000, -(k[0] * x[0] + k[1] * x[1])));
+            }
+            if pend.front().is_some_and(|p| p.0 == t) {
+                u = pend.pop_front().unwrap().1;
+            }
+            let x1 = di_step(x, u, step as f64 * 1e-9);
+            acc += (x[idx].abs() + x1[idx].abs()) / 2.0 * step as f64 * 1e-9;
+            x = x1;
+            t += step;
+        }
+        acc
+    };
+    for (j, o) in outs.as_array().unwrap().iter().enumerate() {
+        let iae = o["iae"].as_f64().unwrap();
+        let want = fine(j);
+        assert!(close(iae, want, 1e-4, 0.0), "iae{}: {iae} vs {want}", j + 1);
+    }
+}
+
+#[test]
+fn pid_follows_listing_8_1_on_a_first_order_plant() {
+    // x' = −x + u, y = x, r = 1; h = 10 ms, no delay. Listing 8.1 with y_old = y(0), limits
+    // [−1.2, 1.2] and tracking time T_t = 0.1 s, so anti-windup acts early on.
+    let (kp, ti, td, n, bw, umin, umax, tt, h) = (2.0, 0.5, 0.05, 10.0, 0.7, -1.2, 1.2, 0.1, 0.01);
+    let text = format!(
+        r#"
+[simulation]
+kind = "control"
+duration = "3 s"
+log_period = "10 ms"
+[[loops]]
+name = "p"
+[loops.plant]
+kind = "lti"
+a = [[-1.0]]
+b = [[1.0]]
+c = [[1.0]]
+[loops.sampler]
+kind = "periodic"
+period = "10 ms"
+[loops.controller]
+kind = "pid"
+k = {kp}
+ti = "0.5 s"
+td = "50 ms"
+n = {n}
+b = {bw}
+u_min = {umin}
+u_max = {umax}
+tt = "100 ms"
+[[loops.reference]]
+kind = "constant"
+value = 1.0
+"#
+    );
+    let (_, files) = run(&text);
+    let x = column(&files, "trace.csv", "p.x1");
+    let (mut xs, mut i, mut d, mut y_old) = (0.0f64, 0.0, 0.0, None::<f64>);
+    let (ad, bd) = (td / (td + n * h), kp * td * n / (td + n * h));
+    let mut saturated = 0;
+    for (k, xk) in x.iter().enumerate() {
+        assert!(
+            close(*xk, xs, 1e-9, 1e-9),
+            "t = {} s: kairos {xk}, recursion {xs}",
+            k as f64 * h
+        );
+        let y = xs;
+        let p = kp * (bw * 1.0 - y);
+        d = ad * d + bd * (y_old.unwrap_or(y) - y);
+        let v = p + i + d;
+        let u = v.clamp(umin, umax);
+        saturated += usize::from(u != v);
+        i += kp * h / ti * (1.0 - y) + h / tt * (u - v);
+        y_old = Some(y);
+        xs = (-h).exp() * xs + (1.0 - (-h).exp()) * u;
+    }
+    assert_eq!(x.len(), 301);
+    assert!(saturated > 0, "the test must exercise the limits");
+}
+
+#[test]
+fn event_triggered_sends_what_the_rule_says_on_the_period_grid() {
+    // Scalar x' = x + u, u = −3 y, checks every 10 ms, sends iff |y − ŷ| > σ |y|; ideal link,
+    // so the control changes at the instant of a sample.
+    let sigma = 0.1;
+    let scen = |sampler: &str| {
+        format!(
+            r#"
+[simulation]
+kind = "control"
+duration = "2 s"
+[[loops]]
+name = "e"
+[loops.plant]
+kind = "lti"
+a = [[1.0]]
+b = [[1.0]]
+c = [[1.0]]
+x0 = [1.0]
+[loops.sampler]
+{sampler}
+[loops.controller]
+kind = "state_feedback"
+k = [[3.0]]
+[loops.cost]
+q_x = [[1.0]]
+"#
+        )
+    };
+    let (et, files) = run(&scen(&format!(
+        "kind = \"event_triggered\"\nperiod = \"10 ms\"\nsigma = {sigma}"
+    )));
+    let (per, _) = run(&scen("kind = \"periodic\"\nperiod = \"10 ms\""));
+    let h: f64 = 0.01;
+    let (mut x, mut u, mut last, mut sent) = (1.0f64, 0.0, None::<f64>, 0u64);
+    let mut times = Vec::new();
+    for k in 0..200 {
+        let send = last.is_none_or(|l| (x - l).abs() > sigma * x.abs());
+        if send {
+            sent += 1;
+            last = Some(x);
+            u = -3.0 * x;
+            times.push(k);
+        }
+        x = h.exp() * x + (h.exp() - 1.0) * u;
+    }
+    let lp = &et["loops"][0];
+    assert_eq!(lp["checks"], 200);
+    assert_eq!(lp["samples_sent"], sent, "the recursion sends {sent}");
+    let sampled = column(&files, "samples.csv", "t_sampled_s");
+    let grid: Vec<f64> = times.iter().map(|k| *k as f64 * h).collect();
+    assert_eq!(sampled.len(), grid.len());
+    for (a, b) in sampled.iter().zip(&grid) {
+        assert!((a - b).abs() < 1e-12, "sample at {a} s, rule at {b} s");
+    }
+    assert!(sent < per["loops"][0]["samples_sent"].as_u64().unwrap() / 2);
+}
+
+fn bad(dir: &Path, body: &str, needles: &[&str]) {
+    let p = dir.join("bad.toml");
+    std::fs::write(&p, body).unwrap();
+    expect_input_error(dir, &["check", "bad.toml"], needles);
+}
+
+const GOOD_LOOP: &str = r#"
+[simulation]
+kind = "control"
+duration = "1 s"
+[[loops]]
+name = "l"
+[loops.plant]
+kind = "lti"
+a = [[0.0, 1.0], [0.0, -1.0]]
+b = [[0.0], [1000.0]]
+c = [[1.0, 0.0]]
+[loops.sampler]
+kind = "periodic"
+period = "10 ms"
+[loops.controller]
+kind = "pid"
+k = 0.96
+ti = "0.12 s"
+td = "49 ms"
+"#;
+
+#[test]
+fn bad_loops_exit_2_at_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // The good scenario passes, so each case below fails for its own reason.
+    let p = d.join("good.toml");
+    std::fs::write(&p, GOOD_LOOP).unwrap();
+    crate::guard::kairos_bounded(d)
+        .args(["check", "good.toml"])
+        .assert()
+        .success();
+    bad(
+        d,
+        &GOOD_LOOP.replace("b = [[0.0], [1000.0]]", "b = [[0.0], [1000.0], [1.0]]"),
+        &["loops.0.plant.b", "3x1", "expected 2 rows"],
+    );
+    bad(
+        d,
+        &GOOD_LOOP.replace("a = [[0.0, 1.0], [0.0, -1.0]]", "a = [[0.0, 1.0]]"),
+        &["loops.0.plant.a", "square"],
+    );
+    bad(
+        d,
+        &GOOD_LOOP.replace("ti = \"0.12 s\"", "ti = \"0 s\""),
+        &["loops.0.controller.ti"],
+    );
+    let sf = GOOD_LOOP.replace(
+        "kind = \"pid\"\nk = 0.96\nti = \"0.12 s\"\ntd = \"49 ms\"",
+        "kind = \"state_feedback\"\nk = [[1.0, 2.0]]",
+    );
+    bad(d, &sf, &["loops.0.controller.k"]);
+    bad(
+        d,
+        &format!("{GOOD_LOOP}[loops.cost]\nq_x = [[1.0, 2.0], [0.0, 1.0]]\n"),
+        &["loops.0.cost.q_x", "symmetric"],
+    );
+    bad(
+        d,
+        &format!("{GOOD_LOOP}[loops.cost]\nq_x = [[-1.0, 0.0], [0.0, 1.0]]\n"),
+        &["loops.0.cost.q_x", "positive semidefinite"],
+    );
+    // On 802.11b every endpoint needs a station: a controller node the loop names but the
+    // node list lacks is an unknown node.
+    let wifi = "[network]\nmodel = \"wifi80211b\"\n[[network.nodes]]\nname = \"l.plant\"\nposition_m = [0.0, 0.0, 0.0]\n[[network.nodes]]\nname = \"l.controller\"\nposition_m = [3.0, 0.0, 0.0]\n";
+    let with_wifi = GOOD_LOOP.replace("[[loops]]", &format!("{wifi}[[loops]]"));
+    std::fs::write(&p, &with_wifi).unwrap();
+    crate::guard::kairos_bounded(d)
+        .args(["check", "good.toml"])
+        .assert()
+        .success();
+    bad(
+        d,
+        &with_wifi.replace(
+            "name = \"l\"",
+            "name = \"l\"\ncontroller_node = \"nowhere\"",
+        ),
+        &["loops.0.controller_node", "nowhere"],
+    );
+    bad(
+        d,
+        &GOOD_LOOP.replace("kind = \"periodic\"", "kind = \"gamma_e\""),
+        &["loops.0.sampler.kind", "gamma_e"],
+    );
+}
