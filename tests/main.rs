@@ -3,6 +3,7 @@ mod bad_scenarios;
 mod control_timing;
 mod dynamics;
 pub mod guard;
+mod hostile_inputs;
 mod kernel;
 mod multi_loop;
 mod mutation;

@@ -8,7 +8,9 @@
 //!
 //! Rejected, with an error that names the element: `floating`, `planar` and `spherical`
 //! joints, `<mimic>`, two movable branches, a link with two parents (closed loop), cycles,
-//! missing links, several or no root links, non-physical inertias, a zero axis.
+//! missing links, several or no root links, non-physical inertias (not positive definite, a
+//! triangle inequality violated, inertia without mass), a zero axis, XML nested deeper than
+//! [`MAX_URDF_DEPTH`] levels; files that are not regular files or exceed [`MAX_URDF_BYTES`].
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -18,6 +20,7 @@ use thiserror::Error;
 
 use super::chain::{Body, BuildError, Chain, ChainBuilder, JointKind, JointLimit};
 use super::spatial::{RigidInertia, Xform};
+use crate::scenario::limits::{MAX_URDF_BYTES, MAX_URDF_DEPTH};
 
 /// Why a URDF robot description could not be turned into a [`Chain`]. Every variant names
 /// the file (or `<string>`) and, where there is one, the offending joint or link. In every
@@ -159,6 +162,20 @@ pub enum UrdfError {
         /// The axis as written.
         axis: [f64; 3],
     },
+    /// XML elements nested deeper than [`MAX_URDF_DEPTH`] (checked on the text before parsing:
+    /// the parser recurses once per level, so a deep file would overflow the stack).
+    #[error(
+        "`{file}`: XML elements are nested deeper than {limit} levels (line {line}); the \
+         nesting depth limit is {limit} (a hard limit, docs/limits.md), no robot was loaded"
+    )]
+    TooDeep {
+        /// File path.
+        file: String,
+        /// 1-based line of the first element beyond the limit.
+        line: usize,
+        /// The limit.
+        limit: usize,
+    },
     /// Non-physical mass properties.
     #[error("link `{link}` in `{file}`: {reason}; no robot was loaded")]
     InvalidInertial {
@@ -204,11 +221,16 @@ pub enum UrdfError {
 impl Chain {
     /// Loads a serial chain from a URDF file (see the `kairos::dynamics::urdf` module docs for
     /// what is supported).
+    ///
+    /// The file must be a regular file of at most [`MAX_URDF_BYTES`] (anything else, such as
+    /// `/dev/zero` or a FIFO, is refused before it is read).
     pub fn from_urdf_file(path: &Path) -> Result<Chain, UrdfError> {
         let file = path.display().to_string();
-        let xml = std::fs::read_to_string(path).map_err(|source| UrdfError::Io {
-            file: file.clone(),
-            source,
+        let xml = crate::scenario::read_input_file(path, MAX_URDF_BYTES, "URDF").map_err(|m| {
+            UrdfError::Io {
+                file: file.clone(),
+                source: std::io::Error::other(m),
+            }
         })?;
         load(&xml, &file)
     }
@@ -217,6 +239,77 @@ impl Chain {
     pub fn from_urdf_str(xml: &str) -> Result<Chain, UrdfError> {
         load(xml, "<string>")
     }
+}
+
+/// The byte offset of the first element that lies more than `limit` levels deep, if any.
+///
+/// A linear scan of the text that counts start and end tags; comments, CDATA sections,
+/// processing instructions and declarations (`<!DOCTYPE ...>`, with its internal subset) are
+/// skipped, and a `>` inside a quoted attribute value does not end a tag. It only has to be
+/// right for text the XML parser accepts; on anything else the parser reports the error.
+pub fn xml_depth_beyond(xml: &str, limit: usize) -> Option<usize> {
+    let b = xml.as_bytes();
+    let find = |from: usize, pat: &[u8]| -> usize {
+        b.get(from..)
+            .and_then(|r| r.windows(pat.len()).position(|w| w == pat))
+            .map_or(b.len(), |p| from + p + pat.len())
+    };
+    let mut depth = 0usize;
+    let mut i = 0;
+    while i < b.len() {
+        let Some(p) = b[i..].iter().position(|&c| c == b'<').map(|p| p + i) else {
+            break;
+        };
+        let rest = &b[p..];
+        if rest.starts_with(b"<!--") {
+            i = find(p + 4, b"-->");
+        } else if rest.starts_with(b"<![CDATA[") {
+            i = find(p + 9, b"]]>");
+        } else if rest.starts_with(b"<?") {
+            i = find(p + 2, b"?>");
+        } else if rest.starts_with(b"<!") {
+            // A declaration: up to the `>` outside brackets and quotes.
+            let (mut j, mut brackets, mut quote) = (p + 2, 0usize, None);
+            while j < b.len() {
+                let c = b[j];
+                match quote {
+                    Some(q) if c == q => quote = None,
+                    Some(_) => {}
+                    None if c == b'"' || c == b'\'' => quote = Some(c),
+                    None if c == b'[' => brackets += 1,
+                    None if c == b']' => brackets = brackets.saturating_sub(1),
+                    None if c == b'>' && brackets == 0 => break,
+                    None => {}
+                }
+                j += 1;
+            }
+            i = j + 1;
+        } else {
+            // A start, end or empty-element tag: up to the `>` outside quotes.
+            let (mut j, mut quote) = (p + 1, None);
+            while j < b.len() {
+                let c = b[j];
+                match quote {
+                    Some(q) if c == q => quote = None,
+                    Some(_) => {}
+                    None if c == b'"' || c == b'\'' => quote = Some(c),
+                    None if c == b'>' => break,
+                    None => {}
+                }
+                j += 1;
+            }
+            if rest.starts_with(b"</") {
+                depth = depth.saturating_sub(1);
+            } else if !(j < b.len() && b[j - 1] == b'/') {
+                depth += 1;
+                if depth > limit {
+                    return Some(p);
+                }
+            }
+            i = j + 1;
+        }
+    }
+    None
 }
 
 fn pose(p: &urdf_rs::Pose) -> Isometry3<f64> {
@@ -247,6 +340,7 @@ fn link_inertia(link: &urdf_rs::Link, file: &str) -> Result<RigidInertia, UrdfEr
     let local = Matrix3::new(
         t.ixx, t.ixy, t.ixz, t.ixy, t.iyy, t.iyz, t.ixz, t.iyz, t.izz,
     );
+    physical_inertia(i.mass.value, &local).map_err(err)?;
     let frame = pose(&i.origin);
     let r = frame.rotation.to_rotation_matrix().into_inner();
     let body = Body::new(
@@ -256,6 +350,44 @@ fn link_inertia(link: &urdf_rs::Link, file: &str) -> Result<RigidInertia, UrdfEr
     );
     body.validate().map_err(err)?;
     Ok(RigidInertia::from_com(body.mass, &body.com, &body.inertia))
+}
+
+/// The rotational inertia about the centre of mass of a body of `mass` kg must be that of
+/// some mass distribution: zero (a massless link, or a point mass), or positive definite with
+/// principal moments that satisfy the triangle inequality (each at most the sum of the other
+/// two: `I_zz = ∫(x² + y²) dm <= I_xx + I_yy = ∫(x² + y² + 2z²) dm`, and cyclic; checked on the
+/// principal moments, which implies it in every frame). A non-zero inertia needs a positive mass.
+/// Tolerances are relative, 1e-9 of the largest moment, for values rounded in the file.
+fn physical_inertia(mass: f64, i: &Matrix3<f64>) -> Result<(), String> {
+    if !(mass.is_finite() && i.iter().all(|v| v.is_finite())) {
+        return Err("mass or inertia is not finite".into());
+    }
+    if i.iter().all(|&v| v == 0.0) {
+        return Ok(());
+    }
+    if mass <= 0.0 {
+        return Err(format!(
+            "mass {mass} kg with a non-zero inertia tensor: a rotational inertia needs a \
+             positive mass"
+        ));
+    }
+    let mut eig: Vec<f64> = i.symmetric_eigenvalues().iter().copied().collect();
+    eig.sort_by(f64::total_cmp);
+    let (a, b, c) = (eig[0], eig[1], eig[2]);
+    let tol = 1e-9 * c.abs();
+    if a <= tol {
+        return Err(format!(
+            "inertia tensor is not positive definite (principal moments {a:e}, {b:e}, {c:e} \
+             kg m^2)"
+        ));
+    }
+    if a + b < c - tol {
+        return Err(format!(
+            "inertia tensor violates the triangle inequality: principal moments {a:e} + {b:e} \
+             < {c:e} kg m^2 (ixx + iyy >= izz and cyclic must hold for any real body)"
+        ));
+    }
+    Ok(())
 }
 
 fn type_name(t: &urdf_rs::JointType) -> &'static str {
@@ -339,6 +471,13 @@ impl Tree<'_> {
 
 fn load(xml: &str, file: &str) -> Result<Chain, UrdfError> {
     let f = || file.to_string();
+    if let Some(at) = xml_depth_beyond(xml, MAX_URDF_DEPTH) {
+        return Err(UrdfError::TooDeep {
+            file: f(),
+            line: xml[..at].matches('\n').count() + 1,
+            limit: MAX_URDF_DEPTH,
+        });
+    }
     let robot = urdf_rs::read_from_string(xml).map_err(|e| UrdfError::Parse {
         file: f(),
         message: e.to_string(),
@@ -570,4 +709,125 @@ fn load(xml: &str, file: &str) -> Result<Chain, UrdfError> {
             what: what.to_string(),
         },
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// One revolute joint whose moving link has the given mass and inertia attributes.
+    fn one_link(mass: &str, inertia: &str) -> String {
+        format!(
+            r#"<robot name="r"><link name="base"/>
+  <link name="arm"><inertial><origin xyz="0.1 0 0"/><mass value="{mass}"/>
+    <inertia {inertia}/></inertial></link>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="arm"/>
+    <axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>"#
+        )
+    }
+
+    fn diag(ixx: f64, iyy: f64, izz: f64) -> String {
+        format!(r#"ixx="{ixx}" ixy="0" ixz="0" iyy="{iyy}" iyz="0" izz="{izz}""#)
+    }
+
+    fn inertial_reason(xml: &str) -> String {
+        match Chain::from_urdf_str(xml) {
+            Err(UrdfError::InvalidInertial { link, reason, .. }) => {
+                assert_eq!(link, "arm");
+                reason
+            }
+            other => panic!("expected an inertial error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn inertia_must_satisfy_the_triangle_inequality_in_every_axis() {
+        // izz > ixx + iyy, then the cyclic cases.
+        for (a, b, c) in [(0.01, 0.01, 0.05), (0.05, 0.01, 0.01), (0.01, 0.05, 0.01)] {
+            let r = inertial_reason(&one_link("1", &diag(a, b, c)));
+            assert!(r.contains("triangle inequality"), "{r}");
+        }
+        // Equality (a thin disc: izz = ixx + iyy) is a real body.
+        Chain::from_urdf_str(&one_link("1", &diag(0.01, 0.01, 0.02))).unwrap();
+        // Off-diagonal terms: the principal moments decide. The tensor
+        // [[a, d, 0], [d, a, 0], [0, 0, c]] has moments a - d, a + d, c.
+        let rotated = r#"ixx="0.02" ixy="0.015" ixz="0" iyy="0.02" iyz="0" izz="0.03""#; // 0.005 0.035 0.03
+        Chain::from_urdf_str(&one_link("1", rotated)).unwrap();
+        let bad = r#"ixx="0.02" ixy="0.019" ixz="0" iyy="0.02" iyz="0" izz="0.035""#; // 0.001 0.039 0.035
+        let r = inertial_reason(&one_link("1", bad));
+        assert!(r.contains("triangle inequality"), "{r}");
+    }
+
+    #[test]
+    fn inertia_must_be_positive_definite_and_need_a_mass() {
+        let r = inertial_reason(&one_link("1", &diag(0.01, 0.01, 0.0)));
+        assert!(r.contains("not positive definite"), "{r}");
+        let r = inertial_reason(&one_link("1", &diag(0.01, -0.01, 0.01)));
+        assert!(r.contains("not positive definite"), "{r}");
+        let r = inertial_reason(&one_link("0", &diag(0.01, 0.01, 0.01)));
+        assert!(r.contains("positive mass"), "{r}");
+        // A point mass (zero inertia about its centre) and a massless link stay accepted.
+        Chain::from_urdf_str(&one_link("1", &diag(0.0, 0.0, 0.0))).unwrap();
+        let e = Chain::from_urdf_str(&one_link("0", &diag(0.0, 0.0, 0.0))).unwrap_err();
+        assert!(matches!(e, UrdfError::MasslessSubtree { .. }), "{e}");
+        // The message names the link and the file.
+        let e = Chain::from_urdf_str(&one_link("1", &diag(0.01, 0.01, 0.05))).unwrap_err();
+        let m = e.to_string();
+        assert!(m.contains("link `arm`") && m.contains("<string>"), "{m}");
+    }
+
+    fn nested(depth: usize) -> String {
+        // `depth` levels in all: the robot element and depth - 1 ignored elements inside it.
+        let inner = depth - 1;
+        format!(
+            "{}<robot name=\"r\"><link name=\"base\"/>{}{}</robot>",
+            "<?xml version=\"1.0\"?>",
+            "<a>".repeat(inner),
+            "</a>".repeat(inner)
+        )
+    }
+
+    #[test]
+    fn xml_nesting_beyond_the_limit_is_refused_before_parsing() {
+        // 20 000 levels overflowed the parser's stack; now an error names the file and line.
+        let e = Chain::from_urdf_str(&nested(20_000)).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                UrdfError::TooDeep {
+                    line: 1,
+                    limit: MAX_URDF_DEPTH,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        assert!(e.to_string().contains("<string>"), "{e}");
+        let e = Chain::from_urdf_str(&nested(MAX_URDF_DEPTH + 1)).unwrap_err();
+        assert!(matches!(e, UrdfError::TooDeep { .. }), "{e}");
+        // At the limit the parser runs (in a test thread's 2 MiB stack, like a worker
+        // thread's) and reports what is really wrong: no joint.
+        let e = Chain::from_urdf_str(&nested(MAX_URDF_DEPTH)).unwrap_err();
+        assert!(matches!(e, UrdfError::NoMovableJoint { .. }), "{e}");
+    }
+
+    #[test]
+    fn the_depth_scan_skips_comments_declarations_and_quoted_brackets() {
+        // Empty-element tags close themselves: <c> is the second level, <b/> does not count.
+        assert_eq!(xml_depth_beyond("<a><b/><c></c></a>", 2), None);
+        assert_eq!(xml_depth_beyond("<a><b/><c></c></a>", 1), Some(7));
+        assert_eq!(xml_depth_beyond("<a><b><c/></b></a>", 1), Some(3));
+        assert_eq!(xml_depth_beyond("<a><b><c/></b></a>", 2), None);
+        assert_eq!(xml_depth_beyond("<a><!-- <b><c> --></a>", 1), None);
+        assert_eq!(xml_depth_beyond("<a><![CDATA[<b><c>]]></a>", 1), None);
+        assert_eq!(xml_depth_beyond("<?xml version=\"1.0\"?><a/>", 0), None);
+        assert_eq!(
+            xml_depth_beyond("<!DOCTYPE a [<!ELEMENT a ANY>]><a x=\"<b>\" y='/>'></a>", 1),
+            None
+        );
+        // An unterminated tag at the end counts as open, and nothing panics.
+        assert_eq!(xml_depth_beyond("<a><b", 1), Some(3));
+        assert_eq!(xml_depth_beyond("<", 0), Some(0));
+        assert_eq!(xml_depth_beyond("", 0), None);
+    }
 }

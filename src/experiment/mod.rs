@@ -256,6 +256,22 @@ pub fn drive<M, W>(k: &mut Kernel<M, W>, end: SimTime, progress: bool) -> Result
     Ok(())
 }
 
+/// The log grid of a run with `loops` loops against the row limits (`docs/limits.md`; soft,
+/// lifted by [`Loaded::allow_large`]).
+pub fn limits_log_grid(
+    l: &Loaded,
+    sim: &crate::scenario::Simulation,
+    loops: u64,
+) -> Result<(), ScenarioError> {
+    crate::scenario::limits::check_log_grid(
+        &l.source(),
+        l.allow_large,
+        sim.duration,
+        sim.log_period,
+        loops,
+    )
+}
+
 /// Loads the robot of `[plant]`: `urdf` relative to the scenario file, optional gravity
 /// (m/s²). Errors are located at `plant.urdf`.
 pub fn load_robot(

@@ -19,7 +19,8 @@ use crate::node::{
     OverrunPolicy, SchedulerConfig, SegmentConfig, TaskConfig,
 };
 use crate::rng::StreamFactory;
-use crate::scenario::{Loaded, ScenarioError};
+use crate::scenario::limits::{MAX_CLOCK_OFFSET_NS, MAX_DRIFT_PPB, TimerBudget, ticks};
+use crate::scenario::{Loaded, ScenarioError, require};
 use crate::time::SimDuration;
 
 /// `[nodes]`: optional CPUs of the loop's nodes.
@@ -260,12 +261,14 @@ pub fn configs(s: &NodesSection) -> (Option<NodeKernelConfig>, Option<NodeKernel
 }
 
 /// Validates every table by building its kernel; errors are located at the key they are about
-/// (`nodes.<node>.<loop task>`, `nodes.<node>.background.<i>`, `.net_rx`, `.clock`).
+/// (`nodes.<node>.<loop task>`, `nodes.<node>.background.<i>`, `.net_rx`, `.clock.drift_ppb`,
+/// `.clock.offset_ns`).
 pub fn check(l: &Loaded, s: &NodesSection) -> Result<(), ScenarioError> {
     let (p, c) = configs(s);
     let streams = StreamFactory::new(0, 0);
     for (node, loop_task, cfg) in [("plant", "sampler", p), ("controller", "controller", c)] {
         let Some(cfg) = cfg else { continue };
+        check_clock(l, &format!("nodes.{node}.clock"), &cfg.clock)?;
         if let Err(e) = NodeKernel::new(&cfg, &streams) {
             let task_key = |name: &str| match cfg.tasks.iter().rposition(|t| t.name == name) {
                 Some(0) | None => format!("nodes.{node}.{loop_task}"),
@@ -282,6 +285,78 @@ pub fn check(l: &Loaded, s: &NodesSection) -> Result<(), ScenarioError> {
         }
     }
     Ok(())
+}
+
+/// The clock's range (hard limits, [`MAX_DRIFT_PPB`], [`MAX_CLOCK_OFFSET_NS`]), at `key.drift_ppb`
+/// and `key.offset_ns`.
+fn check_clock(l: &Loaded, key: &str, c: &ClockConfig) -> Result<(), ScenarioError> {
+    let src = l.source();
+    require(
+        &src,
+        c.drift_ppb.unsigned_abs() <= MAX_DRIFT_PPB as u64,
+        &format!("{key}.drift_ppb"),
+        format!(
+            "drift {} ppb is outside ±{MAX_DRIFT_PPB} ppb (a hard limit: a clock much faster or \
+             slower than simulated time would fire its timers ever closer together or almost \
+             never; docs/limits.md)",
+            c.drift_ppb
+        ),
+    )?;
+    require(
+        &src,
+        c.offset_ns.unsigned_abs() <= MAX_CLOCK_OFFSET_NS as u64,
+        &format!("{key}.offset_ns"),
+        format!(
+            "offset {} ns is outside ±{MAX_CLOCK_OFFSET_NS} ns (100 days, a hard limit that \
+             keeps local instants and their conversions in range; docs/limits.md)",
+            c.offset_ns
+        ),
+    )
+}
+
+/// The periodic releases of the background tasks of `[nodes.<node>]` ("plant" or
+/// "controller") on one node in `duration`, by its clock, each with its key
+/// (`nodes.<node>.background.<i>.period`).
+pub fn background_releases(
+    s: &NodesSection,
+    node: &str,
+    duration: SimDuration,
+) -> Vec<(String, u128)> {
+    let table = match node {
+        "plant" => s.plant.as_ref().map(|p| (&p.background, p.clock)),
+        _ => s.controller.as_ref().map(|c| (&c.background, c.clock)),
+    };
+    let Some((tasks, clock)) = table else {
+        return Vec::new();
+    };
+    tasks
+        .iter()
+        .enumerate()
+        .filter_map(|(i, t)| {
+            let p = t.period?;
+            Some((
+                format!("nodes.{node}.background.{i}.period"),
+                ticks(duration, p, clock.drift_ppb),
+            ))
+        })
+        .collect()
+}
+
+/// Adds the periodic releases of the background tasks to `budget`: each task of
+/// `[nodes.plant]` runs on `plants` nodes, each of `[nodes.controller]` on `controllers`, by
+/// its node's clock.
+pub fn add_timers(
+    s: &NodesSection,
+    duration: SimDuration,
+    plants: usize,
+    controllers: usize,
+    budget: &mut TimerBudget,
+) {
+    for (node, copies) in [("plant", plants), ("controller", controllers)] {
+        for (key, n) in background_releases(s, node, duration) {
+            budget.add(key, n * copies as u128, "releases");
+        }
+    }
 }
 
 fn make(cfg: Option<NodeKernelConfig>, streams: &StreamFactory) -> Result<Option<NodeCpu>, String> {

@@ -132,6 +132,15 @@ pub fn check(l: &Loaded) -> Result<OscillatorScenario, ScenarioError> {
         "sampling.period",
         "must be a positive duration",
     )?;
+    super::limits_log_grid(l, &s.simulation, 1)?;
+    crate::scenario::limits::check_timer_duration(&src, "sampling.period", s.sampling.period)?;
+    let mut budget = crate::scenario::limits::TimerBudget::default();
+    budget.add(
+        "sampling.period",
+        crate::scenario::limits::ticks(s.simulation.duration, s.sampling.period, 0),
+        "sampling instants",
+    );
+    budget.check(&src, l.allow_large)?;
     s.network.check(l, &node_names())?;
     Ok(s)
 }

@@ -269,12 +269,132 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
             e
         })?;
     super::nodes::check(l, &s.nodes)?;
+    check_limits(l, &s, &layout)?;
     Ok(Prepared {
         s,
         chain,
         lambda,
         k_c,
     })
+}
+
+/// The limits of a PBASC run (`docs/limits.md`), before any work: the log grid of the K loops;
+/// every sampling section's durations and Γ_d search; the sampling instants of every loop (at
+/// most one per T_min or FSP period of its plant's clock) and the rows of their `samples.csv`;
+/// the releases of the background tasks on every node; the timer events of all of them.
+fn check_limits(l: &Loaded, s: &PbascScenario, layout: &Layout) -> Result<(), ScenarioError> {
+    let src = l.source();
+    let big = l.allow_large;
+    let d = s.simulation.duration;
+    let k = layout.loops.len();
+    super::limits_log_grid(l, &s.simulation, k as u64)?;
+    super::sampling::check_limits(&src, "sampling", &s.sampling, big)?;
+    let overrides = s
+        .loops
+        .as_ref()
+        .map_or(&[][..], |ls| ls.sampling.as_slice());
+    for (i, sec) in overrides.iter().enumerate() {
+        super::sampling::check_limits(&src, &format!("loops.sampling.{i}"), sec, big)?;
+    }
+    let all_traced = s
+        .loops
+        .as_ref()
+        .is_some_and(|ls| ls.traces == TraceSelection::All);
+    let drift = s.nodes.plant.as_ref().map_or(0, |p| p.clock.drift_ppb);
+    // Sampling instants by the key of the interval that bounds them.
+    let mut by_key: std::collections::BTreeMap<String, u128> = Default::default();
+    let mut samples: Vec<(String, u128)> = Vec::with_capacity(k);
+    for i in 0..k {
+        let (key, sec) = if overrides.is_empty() {
+            ("sampling".to_string(), &s.sampling)
+        } else {
+            let j = i % overrides.len();
+            (format!("loops.sampling.{j}"), &overrides[j])
+        };
+        let (key, t) = super::sampling::min_interval(&key, sec);
+        let n = crate::scenario::limits::ticks(d, t, drift);
+        if i == 0 || all_traced {
+            crate::scenario::limits::check_rows(
+                &src,
+                big,
+                &key,
+                &format!("samples{}.csv", loop_file_suffix(i)),
+                n,
+                &format!("at most one sample per {t} in {d}, plus the one at 0"),
+            )?;
+        }
+        *by_key.entry(key.clone()).or_default() += n;
+        samples.push((key, n));
+    }
+    check_schedule_rows(l, s, layout, &samples, all_traced)?;
+    let mut budget = crate::scenario::limits::TimerBudget::default();
+    for (key, n) in by_key {
+        budget.add(key, n, "sampling instants");
+    }
+    super::nodes::add_timers(
+        &s.nodes,
+        d,
+        layout.plant_names.len(),
+        layout.controllers.len(),
+        &mut budget,
+    );
+    budget.check(&src, big)
+}
+
+/// Rows of each `schedule_<node>.csv` (soft, [`crate::scenario::limits::MAX_ROWS_PER_FILE`]):
+/// at least three (release, start, finish) per job, one job per sample of each loop the node
+/// serves (`samples`: the loop's sampling instants and the key bounding them) and one per
+/// release of its background tasks. The error is at the key contributing most.
+fn check_schedule_rows(
+    l: &Loaded,
+    s: &PbascScenario,
+    layout: &Layout,
+    samples: &[(String, u128)],
+    all_traced: bool,
+) -> Result<(), ScenarioError> {
+    const ROWS_PER_JOB: u128 = 3;
+    let traced = |i: usize| i == 0 || all_traced;
+    let d = s.simulation.duration;
+    let mut files: Vec<(String, Vec<(String, u128)>)> = Vec::new();
+    if s.nodes.plant.is_some() {
+        let bg = super::nodes::background_releases(&s.nodes, "plant", d);
+        for (i, name) in layout
+            .plant_names
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| traced(*i))
+        {
+            let mut jobs = bg.clone();
+            jobs.push(samples[i].clone());
+            files.push((name.clone(), jobs));
+        }
+    }
+    if s.nodes.controller.is_some() {
+        let bg = super::nodes::background_releases(&s.nodes, "controller", d);
+        for (name, served) in &layout.controllers {
+            if !served.iter().any(|&i| traced(i)) {
+                continue;
+            }
+            let mut jobs = bg.clone();
+            jobs.extend(served.iter().map(|&i| samples[i].clone()));
+            files.push((name.clone(), jobs));
+        }
+    }
+    for (node, jobs) in files {
+        let total: u128 = jobs.iter().map(|j| j.1).sum();
+        let Some((key, _)) = jobs.iter().max_by_key(|j| j.1) else {
+            continue;
+        };
+        crate::scenario::limits::check_rows(
+            &l.source(),
+            l.allow_large,
+            key,
+            &format!("schedule_{node}.csv"),
+            ROWS_PER_JOB * total,
+            &format!("at least {ROWS_PER_JOB} rows for each of about {total} jobs"),
+        )?;
+    }
+    Ok(())
 }
 
 /// A trajectory rejected by its own checks (`try_from`) is reported by toml at the whole

@@ -88,6 +88,7 @@ pub fn prepare(l: &Loaded) -> Result<(PlantScenario, Chain), ScenarioError> {
     let s: PlantScenario = l.typed()?;
     let src = l.source();
     check_simulation(&src, &s.simulation)?;
+    super::limits_log_grid(l, &s.simulation, 1)?;
     let chain = super::load_robot(l, &s.plant.urdf, s.plant.gravity_m_per_s2)?;
     let n = chain.dof();
     for (key, v) in [

@@ -6,6 +6,7 @@ use nalgebra::DVector;
 use crate::control::trigger::{
     Comparison, Fsp, GammaD, GammaDParams, RhoSpec, SamplingPolicy, decay_rate,
 };
+use crate::scenario::limits::{MAX_GAMMA_D_STEPS, check_timer_duration, soft};
 use crate::scenario::{MatrixSpec, ScenarioError, Source, require};
 use crate::time::SimDuration;
 
@@ -123,6 +124,53 @@ pub fn check(
         )?,
     }
     Ok(())
+}
+
+/// The range and work limits of one sampling section (`docs/limits.md`): every duration at
+/// most [`MAX_DURATION`] (hard: the plant node adds `T_i` to the clock), and Γ_d's
+/// `N_max = T_max / Δ` predictions per decision at most [`MAX_GAMMA_D_STEPS`] (soft). Run after
+/// [`check`] (Δ > 0).
+pub fn check_limits(
+    src: &Source<'_>,
+    key: &str,
+    section: &SamplingSection,
+    allow_large: bool,
+) -> Result<(), ScenarioError> {
+    match section {
+        SamplingSection::GammaD {
+            t_min,
+            t_max,
+            delta,
+            ..
+        } => {
+            for (k, d) in [("t_min", t_min), ("t_max", t_max), ("delta", delta)] {
+                check_timer_duration(src, &format!("{key}.{k}"), *d)?;
+            }
+            let n_max = u128::from(t_max.as_nanos() / delta.as_nanos().max(1));
+            soft(
+                src,
+                allow_large,
+                n_max <= MAX_GAMMA_D_STEPS,
+                &format!("{key}.t_max"),
+                format!(
+                    "Γ_d would evaluate up to N_max = T_max / Δ = {t_max} / {delta} = {n_max} \
+                     predictions per sample, above the limit of {MAX_GAMMA_D_STEPS}"
+                ),
+            )
+        }
+        SamplingSection::Fsp { period } => {
+            check_timer_duration(src, &format!("{key}.period"), *period)
+        }
+    }
+}
+
+/// The shortest interval between two samples of a section (T_min, or the FSP period), and the
+/// key it is written at (`key.t_min`, `key.period`).
+pub fn min_interval(key: &str, section: &SamplingSection) -> (String, SimDuration) {
+    match section {
+        SamplingSection::GammaD { t_min, .. } => (format!("{key}.t_min"), *t_min),
+        SamplingSection::Fsp { period } => (format!("{key}.period"), *period),
+    }
 }
 
 /// The policy a section describes, and its `summary.json` description.

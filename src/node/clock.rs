@@ -24,6 +24,17 @@ use crate::time::SimTime;
 /// Parts per billion in one (the drift denominator).
 pub const PPB: i128 = 1_000_000_000;
 
+/// The largest clock drift accepted, in either direction: 10^6 ppb (0.1 %, ten times a cheap
+/// crystal's worst case). A clock much faster than simulated time would fire its timers ever
+/// closer together (at 9e18 ppb every local millisecond is below a simulated nanosecond and
+/// simulated time stops); one near -1e9 ppb would almost stand still.
+pub const MAX_DRIFT_PPB: i64 = 1_000_000;
+
+/// The largest clock offset accepted, in either direction: 100 days in ns (the longest
+/// simulated duration), so that every local instant of a run and its conversions stay far
+/// inside the 64-bit range.
+pub const MAX_CLOCK_OFFSET_NS: i64 = 100 * 86_400 * 1_000_000_000;
+
 /// A local clock (see the module doc).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct LocalClock {
@@ -38,13 +49,15 @@ impl LocalClock {
         drift_ppb: 0,
     };
 
-    /// A clock with `offset_ns` and `drift_ppb`; `None` unless `drift_ppb > -1e9` (the clock
-    /// must move forward).
+    /// A clock with `offset_ns` and `drift_ppb`; `None` unless `|drift_ppb| <=`
+    /// [`MAX_DRIFT_PPB`] and `|offset_ns| <=` [`MAX_CLOCK_OFFSET_NS`].
     pub fn new(offset_ns: i64, drift_ppb: i64) -> Option<LocalClock> {
-        (PPB + drift_ppb as i128 > 0).then_some(LocalClock {
-            offset_ns,
-            drift_ppb,
-        })
+        (drift_ppb.unsigned_abs() <= MAX_DRIFT_PPB as u64
+            && offset_ns.unsigned_abs() <= MAX_CLOCK_OFFSET_NS as u64)
+            .then_some(LocalClock {
+                offset_ns,
+                drift_ppb,
+            })
     }
     /// Offset in ns.
     pub fn offset_ns(&self) -> i64 {
@@ -65,7 +78,8 @@ impl LocalClock {
         if local < self.offset_ns as i128 {
             return None;
         }
-        let num = (local - self.offset_ns as i128) * PPB;
+        // Checked: `local` comes from callers (a local instant plus a user interval).
+        let num = (local - self.offset_ns as i128).checked_mul(PPB)?;
         let den = PPB + self.drift_ppb as i128;
         let q = num.div_euclid(den);
         let t = if num.rem_euclid(den) == 0 { q } else { q + 1 };

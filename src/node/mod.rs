@@ -47,7 +47,7 @@ mod clock;
 mod config;
 mod kernel;
 
-pub use clock::{LocalClock, PPB};
+pub use clock::{LocalClock, MAX_CLOCK_OFFSET_NS, MAX_DRIFT_PPB, PPB};
 pub use config::{
     ClockConfig, ExecTime, InterruptConfig, NodeKernelConfig, OverrunPolicy, SchedulerConfig,
     SchedulingPolicy, SegmentConfig, TaskConfig,
@@ -239,8 +239,11 @@ impl TaskStats {
 /// A configuration the kernel cannot run.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum NodeConfigError {
-    /// The clock's drift is -100 % or less (`drift_ppb <= -1e9`).
-    #[error("clock drift must be greater than -1e9 ppb (the clock must move forward)")]
+    /// The clock's drift or offset is out of range ([`MAX_DRIFT_PPB`], [`MAX_CLOCK_OFFSET_NS`]).
+    #[error(
+        "clock drift must be within ±1000000 ppb and the offset within ±8640000000000000 ns \
+         (100 days)"
+    )]
     Clock,
     /// Two tasks have the same name.
     #[error("duplicate task name {0:?}")]

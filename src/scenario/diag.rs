@@ -37,14 +37,43 @@ impl fmt::Display for ScenarioError {
         write!(f, "{}", self.message)?;
         if let (Some(src), Some((l, c))) = (&self.source_line, self.location) {
             let gutter = l.to_string().len();
+            let (shown, caret) = excerpt(src, c);
             write!(
                 f,
-                "\n {:gutter$} |\n {l} | {src}\n {:gutter$} | {:>c$}",
+                "\n {:gutter$} |\n {l} | {shown}\n {:gutter$} | {:>caret$}",
                 "", "", "^"
             )?;
         }
         Ok(())
     }
+}
+
+/// Characters of a source line shown on each side of the error column.
+const EXCERPT_HALF: usize = 60;
+
+/// The part of `line` shown under an error at 1-based column `col`, and the caret's column in
+/// it: the whole line if it is short, else a window of [`EXCERPT_HALF`] characters either
+/// side with `...` where it is cut (a minified or generated line can be megabytes long, and a
+/// format width must stay small).
+fn excerpt(line: &str, col: usize) -> (String, usize) {
+    let n = line.chars().count();
+    if n <= 2 * EXCERPT_HALF {
+        return (line.to_string(), col.clamp(1, n + 1));
+    }
+    let col = col.clamp(1, n + 1);
+    let start = col.saturating_sub(EXCERPT_HALF + 1);
+    let end = (col + EXCERPT_HALF).min(n);
+    let mut shown = String::new();
+    let mut caret = col - start;
+    if start > 0 {
+        shown.push_str("...");
+        caret += 3;
+    }
+    shown.extend(line.chars().skip(start).take(end - start));
+    if end < n {
+        shown.push_str("...");
+    }
+    (shown, caret)
 }
 
 /// 1-based (line, column) of a byte offset.
@@ -401,6 +430,40 @@ fn levenshtein(a: &str, b: &str) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_error_far_along_a_long_line_shows_a_window_around_its_column() {
+        // A column beyond 65535 used to be a format width: the Display impl panicked.
+        let line = format!("x = [{}]", "1, ".repeat(40_000));
+        let e = ScenarioError {
+            file: "f.toml".into(),
+            location: Some((1, 100_000)),
+            key: Some("x".into()),
+            message: "bad".into(),
+            source_line: Some(line.clone()),
+        };
+        let text = e.to_string();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines[0], "f.toml:1:100000: error: `x`: bad");
+        let shown = lines[2].split_once("| ").unwrap().1;
+        let caret = lines[3].split_once("| ").unwrap().1;
+        assert!(
+            shown.starts_with("...") && shown.ends_with("..."),
+            "{shown}"
+        );
+        assert_eq!(shown.chars().count(), 3 + 2 * EXCERPT_HALF + 1 + 3);
+        // The caret sits under the character at column 100000 of the line.
+        let at = caret.chars().count();
+        assert_eq!(caret.trim_start(), "^");
+        assert_eq!(
+            shown.chars().nth(at - 1),
+            line.chars().nth(100_000 - 1),
+            "{shown}\n{caret}"
+        );
+        assert_eq!(at, 3 + EXCERPT_HALF + 1);
+        // A short line is shown whole.
+        assert_eq!(excerpt("ab = 1", 6), ("ab = 1".to_string(), 6));
+    }
 
     #[test]
     fn locates_keys_and_suggests() {

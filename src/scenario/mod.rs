@@ -6,6 +6,7 @@
 //! [`ScenarioError`] (exit code 2); nothing is run or written before all checks pass.
 
 pub mod diag;
+pub mod limits;
 pub mod matrix;
 
 use std::path::{Path, PathBuf};
@@ -97,15 +98,72 @@ impl Loaded {
 
 /// Reads a scenario and applies `--set dotted.key=value` overrides (each value parsed as a TOML
 /// value, or taken as a string if it is not one).
+///
+/// The file must be a regular file of at most [`limits::MAX_SCENARIO_BYTES`]
+/// ([`read_input_file`]).
 pub fn load(path: &Path, overrides: &[String]) -> Result<Loaded, ScenarioError> {
-    let raw = std::fs::read_to_string(path).map_err(|e| ScenarioError {
-        file: path.to_path_buf(),
-        location: None,
-        key: None,
-        message: format!("cannot read the scenario file: {e}"),
-        source_line: None,
+    let raw = read_input_file(path, limits::MAX_SCENARIO_BYTES, "scenario").map_err(|m| {
+        ScenarioError {
+            file: path.to_path_buf(),
+            location: None,
+            key: None,
+            message: format!("cannot read the scenario file: {m}"),
+            source_line: None,
+        }
     })?;
     load_str(path, raw, overrides)
+}
+
+/// Reads a text input file (a scenario, a URDF) of at most `limit` bytes, as UTF-8.
+///
+/// Anything that is not a regular file is refused before it is opened: a FIFO would block the
+/// read, a device such as `/dev/zero` never ends, a directory has no text. The size is checked
+/// twice: from the metadata before reading, and by reading at most `limit + 1` bytes (a file
+/// that grows meanwhile, or a file system that reports no size). `what` names the kind of file
+/// in the message ("scenario", "URDF"). No flag lifts the limit (`docs/limits.md`).
+pub fn read_input_file(path: &Path, limit: u64, what: &str) -> Result<String, String> {
+    use std::io::Read;
+    let not_regular = || {
+        format!(
+            "`{}` is not a regular file (a directory, device, FIFO or socket); a {what} \
+             file must be a regular file",
+            path.display()
+        )
+    };
+    let too_large = |size: String| {
+        format!(
+            "`{}` is {size}, above the limit of {limit} bytes ({} MiB) for a {what} file \
+             (a hard limit, docs/limits.md)",
+            path.display(),
+            limit / (1024 * 1024)
+        )
+    };
+    let meta = std::fs::metadata(path).map_err(|e| format!("`{}`: {e}", path.display()))?;
+    if !meta.is_file() {
+        return Err(not_regular());
+    }
+    if meta.len() > limit {
+        return Err(too_large(format!("{} bytes", meta.len())));
+    }
+    let file = std::fs::File::open(path).map_err(|e| format!("`{}`: {e}", path.display()))?;
+    // The path may have been replaced between the two calls: check what was opened.
+    if !file.metadata().is_ok_and(|m| m.is_file()) {
+        return Err(not_regular());
+    }
+    let mut bytes = Vec::with_capacity(usize::try_from(meta.len()).unwrap_or(0));
+    file.take(limit.saturating_add(1))
+        .read_to_end(&mut bytes)
+        .map_err(|e| format!("`{}`: {e}", path.display()))?;
+    if bytes.len() as u64 > limit {
+        return Err(too_large(format!("more than {limit} bytes")));
+    }
+    String::from_utf8(bytes).map_err(|e| {
+        format!(
+            "`{}` is not UTF-8 text (invalid byte at offset {})",
+            path.display(),
+            e.utf8_error().valid_up_to()
+        )
+    })
 }
 
 /// [`load`] of a text already in memory, as if read from `path` (which names the file in
@@ -136,6 +194,16 @@ pub fn load_str(path: &Path, raw: String, overrides: &[String]) -> Result<Loaded
         }
         toml::to_string(&doc).map_err(|e| err(format!("cannot re-serialise after --set: {e}")))?
     };
+    {
+        let src = Source {
+            file: path,
+            text: &text,
+        };
+        check_finite(&src, &doc, "")?;
+        if let Some(t) = &sweep {
+            check_finite(&src, t, "sweep.")?;
+        }
+    }
     let kind = match doc.get("simulation").and_then(|s| s.get("kind")) {
         Some(toml::Value::String(k)) => match k.as_str() {
             "oscillator" => Kind::Oscillator,
@@ -185,6 +253,55 @@ pub fn load_str(path: &Path, raw: String, overrides: &[String]) -> Result<Loaded
         sweep,
         allow_large: false,
     })
+}
+
+/// Rejects NaN and infinities anywhere in a parsed document (after `--set` overrides), at their
+/// dotted key (array elements by index: `plant.q0.1`). TOML accepts `nan` and `inf` as floats;
+/// no key of any kind means them, and downstream checks written as `x >= 0.0` or `a <= b` let
+/// NaN through, so this is done once for every number. `prefix` is prepended to every key.
+pub fn check_finite(
+    src: &Source<'_>,
+    table: &toml::Table,
+    prefix: &str,
+) -> Result<(), ScenarioError> {
+    fn walk(src: &Source<'_>, v: &toml::Value, key: &mut String) -> Result<(), ScenarioError> {
+        match v {
+            toml::Value::Float(x) if !x.is_finite() => Err(src.error_key(
+                key,
+                format!(
+                    "must be a finite number, got {x} (NaN and infinities are not accepted \
+                     anywhere in a scenario)"
+                ),
+            )),
+            toml::Value::Table(t) => {
+                for (k, v) in t {
+                    let len = key.len();
+                    if !key.is_empty() && !key.ends_with('.') {
+                        key.push('.');
+                    }
+                    key.push_str(k);
+                    walk(src, v, key)?;
+                    key.truncate(len);
+                }
+                Ok(())
+            }
+            toml::Value::Array(a) => {
+                for (i, v) in a.iter().enumerate() {
+                    let len = key.len();
+                    key.push_str(&format!(".{i}"));
+                    walk(src, v, key)?;
+                    key.truncate(len);
+                }
+                Ok(())
+            }
+            _ => Ok(()),
+        }
+    }
+    for (k, v) in table {
+        let mut key = format!("{prefix}{k}");
+        walk(src, v, &mut key)?;
+    }
+    Ok(())
 }
 
 /// Applies one `dotted.key=value` override to a TOML table, creating tables on the way.
@@ -264,7 +381,7 @@ pub fn check_simulation(src: &Source<'_>, s: &Simulation) -> Result<(), Scenario
     // (`src/time.rs`); beyond it instants would also come close to u64 overflow.
     require(
         src,
-        s.duration <= SimDuration::from_secs(100 * 86_400),
+        s.duration <= limits::MAX_DURATION,
         "simulation.duration",
         "must not exceed 100 days (2^53 ns is the limit of exact float seconds)",
     )?;
@@ -287,7 +404,18 @@ pub fn check_simulation(src: &Source<'_>, s: &Simulation) -> Result<(), Scenario
             "simulation.integrator.step",
             "must be a positive duration",
         ),
-        Method::Dopri5 { rtol, atol, .. } | Method::Rosenbrock { rtol, atol, .. } => {
+        Method::Dopri5 {
+            rtol,
+            atol,
+            h_max,
+            h_init,
+        }
+        | Method::Rosenbrock {
+            rtol,
+            atol,
+            h_max,
+            h_init,
+        } => {
             require(
                 src,
                 *rtol > 0.0 && rtol.is_finite(),
@@ -299,7 +427,28 @@ pub fn check_simulation(src: &Source<'_>, s: &Simulation) -> Result<(), Scenario
                 *atol > 0.0 && atol.is_finite(),
                 "simulation.integrator.atol",
                 "must be a positive number",
-            )
+            )?;
+            require(
+                src,
+                !h_max.is_some_and(SimDuration::is_zero),
+                "simulation.integrator.h_max",
+                "must be a positive duration (the largest step)",
+            )?;
+            require(
+                src,
+                !h_init.is_some_and(SimDuration::is_zero),
+                "simulation.integrator.h_init",
+                "must be a positive duration (the first step)",
+            )?;
+            if let (Some(h0), Some(hm)) = (h_init, h_max) {
+                require(
+                    src,
+                    h0 <= hm,
+                    "simulation.integrator.h_init",
+                    format!("the first step h_init = {h0} must not exceed h_max = {hm}"),
+                )?;
+            }
+            Ok(())
         }
     }
 }

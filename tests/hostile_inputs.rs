@@ -1,0 +1,508 @@
+//! Hostile scenario, URDF and node input (`docs/limits.md`, "Scenario and model input"): each
+//! must end in exit 2 with the file and the key, within seconds and under the memory limit of
+//! [`crate::guard`], never in a panic, an abort, a hang or an unbounded output.
+
+use std::path::{Path, PathBuf};
+
+use crate::guard::{expect_input_error, kairos_bounded};
+
+/// The crate root (bundled scenarios and robots).
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// A bundled scenario's text with `extra` appended.
+fn bundled(name: &str, extra: &str) -> String {
+    let mut t = std::fs::read_to_string(root().join("scenarios").join(name)).unwrap();
+    t.push('\n');
+    t.push_str(extra);
+    t
+}
+
+/// A temporary project: `robots/` holds the bundled robots, then `files` (name, text).
+fn project(files: &[(&str, &str)]) -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::create_dir(dir.path().join("robots")).unwrap();
+    for r in ["pbasc_arm.urdf", "ur5_like.urdf"] {
+        std::fs::copy(
+            root().join("scenarios/robots").join(r),
+            dir.path().join("robots").join(r),
+        )
+        .unwrap();
+    }
+    for (name, text) in files {
+        std::fs::write(dir.path().join(name), text).unwrap();
+    }
+    dir
+}
+
+/// `kairos check FILE` and `kairos run FILE` (extra args appended to both) exit 2 with every
+/// needle on stderr, and the run leaves no output directory.
+fn check_and_run_refused(dir: &Path, file: &str, extra: &[&str], needles: &[&str]) {
+    let mut args = vec!["check", file];
+    args.extend_from_slice(extra);
+    expect_input_error(dir, &args, needles);
+    let mut args = vec!["run", file, "--out", "out", "--no-plots", "-q"];
+    args.extend_from_slice(extra);
+    expect_input_error(dir, &args, needles);
+    assert!(!dir.join("out").exists(), "a refused run wrote its output");
+}
+
+/// A plant-kind scenario around `urdf`.
+fn plant_scenario(urdf: &str) -> String {
+    format!(
+        "[simulation]\nkind = \"plant\"\nduration = \"1 s\"\nlog_period = \"10 ms\"\n\n\
+         [plant]\nurdf = \"{urdf}\"\n"
+    )
+}
+
+/// A one-joint URDF whose moving link has the given mass and diagonal inertia.
+fn one_link_urdf(mass: &str, ixx: &str, iyy: &str, izz: &str) -> String {
+    format!(
+        r#"<robot name="r">
+  <link name="base"/>
+  <link name="arm"><inertial><origin xyz="0.1 0 0"/><mass value="{mass}"/>
+    <inertia ixx="{ixx}" ixy="0" ixz="0" iyy="{iyy}" iyz="0" izz="{izz}"/></inertial></link>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="arm"/>
+    <axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+</robot>
+"#
+    )
+}
+
+/// A URDF with `depth` nested elements inside its `<robot>`.
+fn deep_urdf(depth: usize) -> String {
+    format!(
+        "<robot name=\"r\">{}{}</robot>",
+        "<a>".repeat(depth),
+        "</a>".repeat(depth)
+    )
+}
+
+// ---- input files -------------------------------------------------------------------------
+
+#[test]
+fn urdf_nested_20000_deep_is_refused_at_plant_urdf() {
+    let dir = project(&[("p.toml", &plant_scenario("robots/deep.urdf"))]);
+    std::fs::write(dir.path().join("robots/deep.urdf"), deep_urdf(20_000)).unwrap();
+    check_and_run_refused(
+        dir.path(),
+        "p.toml",
+        &[],
+        &[
+            "p.toml:7:1",
+            "`plant.urdf`",
+            "deep.urdf",
+            "nesting depth",
+            "256",
+        ],
+    );
+}
+
+#[test]
+fn scenario_path_dev_zero_is_refused_as_not_a_regular_file() {
+    let dir = tempfile::tempdir().unwrap();
+    expect_input_error(
+        dir.path(),
+        &["check", "/dev/zero"],
+        &["/dev/zero", "not a regular file"],
+    );
+    expect_input_error(
+        dir.path(),
+        &["run", "/dev/zero", "--out", "out", "--no-plots", "-q"],
+        &["/dev/zero", "not a regular file"],
+    );
+    assert!(!dir.path().join("out").exists());
+}
+
+#[test]
+fn scenario_fifo_is_refused_without_blocking() {
+    let dir = tempfile::tempdir().unwrap();
+    let st = std::process::Command::new("mkfifo")
+        .arg(dir.path().join("s.toml"))
+        .status()
+        .unwrap();
+    assert!(st.success());
+    expect_input_error(
+        dir.path(),
+        &["check", "s.toml"],
+        &["s.toml", "not a regular file"],
+    );
+}
+
+#[test]
+fn scenario_larger_than_16_mib_is_refused_with_size_and_limit() {
+    let dir = tempfile::tempdir().unwrap();
+    // A sparse file: the size comes from the metadata, nothing is read.
+    let f = std::fs::File::create(dir.path().join("big.toml")).unwrap();
+    f.set_len(17 * 1024 * 1024).unwrap();
+    expect_input_error(
+        dir.path(),
+        &["check", "big.toml"],
+        &["big.toml", "17825792 bytes", "16777216 bytes"],
+    );
+}
+
+#[test]
+fn urdf_dev_zero_is_refused_at_plant_urdf() {
+    let dir = project(&[("p.toml", &plant_scenario("/dev/zero"))]);
+    check_and_run_refused(
+        dir.path(),
+        "p.toml",
+        &[],
+        &[
+            "p.toml:7:1",
+            "`plant.urdf`",
+            "/dev/zero",
+            "not a regular file",
+        ],
+    );
+}
+
+#[test]
+fn urdf_larger_than_64_mib_is_refused_with_size_and_limit() {
+    let dir = project(&[("p.toml", &plant_scenario("robots/big.urdf"))]);
+    let f = std::fs::File::create(dir.path().join("robots/big.urdf")).unwrap();
+    f.set_len(65 * 1024 * 1024).unwrap();
+    expect_input_error(
+        dir.path(),
+        &["check", "p.toml"],
+        &[
+            "`plant.urdf`",
+            "big.urdf",
+            "68157440 bytes",
+            "67108864 bytes",
+        ],
+    );
+}
+
+// ---- URDF physics -------------------------------------------------------------------------
+
+#[test]
+fn urdf_inertia_violating_the_triangle_inequality_is_refused_naming_the_link() {
+    let dir = project(&[("p.toml", &plant_scenario("robots/bad.urdf"))]);
+    std::fs::write(
+        dir.path().join("robots/bad.urdf"),
+        one_link_urdf("1", "0.01", "0.01", "0.05"),
+    )
+    .unwrap();
+    expect_input_error(
+        dir.path(),
+        &["check", "p.toml"],
+        &[
+            "`plant.urdf`",
+            "bad.urdf",
+            "link `arm`",
+            "triangle inequality",
+        ],
+    );
+}
+
+// ---- NaN and infinities -------------------------------------------------------------------
+
+#[test]
+fn oscillator_nan_and_inf_are_refused_at_their_keys() {
+    let base = bundled("oscillator.toml", "");
+    for (from, to, key, line) in [
+        ("x0_m = 1.0", "x0_m = nan", "plant.x0_m", 18),
+        (
+            "reference_m = 0.25",
+            "reference_m = inf",
+            "controller.reference_m",
+            23,
+        ),
+        (
+            "stiffness_n_per_m = 4.0",
+            "stiffness_n_per_m = inf",
+            "plant.stiffness_n_per_m",
+            17,
+        ),
+    ] {
+        assert!(base.contains(from));
+        let dir = project(&[("o.toml", &base.replace(from, to))]);
+        check_and_run_refused(
+            dir.path(),
+            "o.toml",
+            &[],
+            &[&format!("o.toml:{line}:1"), &format!("`{key}`"), "finite"],
+        );
+    }
+}
+
+#[test]
+fn nan_inside_an_array_and_from_set_is_refused_with_the_index() {
+    let dir = project(&[(
+        "p.toml",
+        &format!(
+            "{}q0 = [0.0, -inf, 0.0, 0.0]\n",
+            plant_scenario("robots/pbasc_arm.urdf")
+        ),
+    )]);
+    expect_input_error(
+        dir.path(),
+        &["check", "p.toml"],
+        &["p.toml:8:", "`plant.q0.1`", "finite"],
+    );
+    let dir = project(&[("o.toml", &bundled("oscillator.toml", ""))]);
+    expect_input_error(
+        dir.path(),
+        &["check", "o.toml", "--set", "plant.mass_kg=nan"],
+        &["`plant.mass_kg`", "finite"],
+    );
+}
+
+// ---- integrator steps ----------------------------------------------------------------------
+
+#[test]
+fn zero_h_max_and_h_init_and_h_init_above_h_max_are_refused() {
+    let base = bundled("oscillator.toml", "");
+    let old = "integrator = { method = \"dopri5\", rtol = 1e-10, atol = 1e-12 }";
+    assert!(base.contains(old));
+    for (new, key, says) in [
+        (
+            "integrator = { method = \"dopri5\", h_max = \"0 s\" }",
+            "simulation.integrator.h_max",
+            "positive",
+        ),
+        (
+            "integrator = { method = \"rosenbrock\", h_init = \"0 s\" }",
+            "simulation.integrator.h_init",
+            "positive",
+        ),
+        (
+            "integrator = { method = \"dopri5\", h_init = \"2 ms\", h_max = \"1 ms\" }",
+            "simulation.integrator.h_init",
+            "h_max",
+        ),
+    ] {
+        let dir = project(&[("o.toml", &base.replace(old, new))]);
+        check_and_run_refused(
+            dir.path(),
+            "o.toml",
+            &[],
+            &["o.toml:12:", &format!("`{key}`"), says],
+        );
+    }
+}
+
+// ---- clocks -------------------------------------------------------------------------------
+
+#[test]
+fn clock_drift_beyond_a_million_ppb_is_refused() {
+    let text = bundled(
+        "pbasc_ideal.toml",
+        "[nodes.plant]\nclock = { drift_ppb = 9000000000000000000 }\n",
+    );
+    let dir = project(&[("n.toml", &text)]);
+    check_and_run_refused(
+        dir.path(),
+        "n.toml",
+        &[],
+        &["`nodes.plant.clock.drift_ppb`", "1000000"],
+    );
+}
+
+#[test]
+fn clock_offset_beyond_100_days_is_refused() {
+    let text = bundled(
+        "pbasc_ideal.toml",
+        "[nodes.controller]\nclock = { offset_ns = -9000000000000000000 }\n",
+    );
+    let dir = project(&[("n.toml", &text)]);
+    expect_input_error(
+        dir.path(),
+        &["check", "n.toml"],
+        &["`nodes.controller.clock.offset_ns`", "8640000000000000"],
+    );
+}
+
+// ---- soft limits: rows and timer events ---------------------------------------------------
+
+#[test]
+fn log_period_of_one_ns_is_refused_with_the_row_estimate_and_the_limit() {
+    let set = "simulation.log_period=\"1 ns\"";
+    // oscillator: 10 s / 1 ns + 1 rows.
+    let dir = project(&[("o.toml", &bundled("oscillator.toml", ""))]);
+    check_and_run_refused(
+        dir.path(),
+        "o.toml",
+        &["--set", set],
+        &[
+            "`simulation.log_period`",
+            "10000000001 rows",
+            "10000000 rows",
+            "--allow-large",
+        ],
+    );
+    // plant: 1 s / 1 ns + 1.
+    let dir = project(&[("p.toml", &plant_scenario("robots/pbasc_arm.urdf"))]);
+    check_and_run_refused(
+        dir.path(),
+        "p.toml",
+        &["--set", set],
+        &[
+            "`simulation.log_period`",
+            "1000000001 rows",
+            "10000000 rows",
+        ],
+    );
+    // pbasc: 20 s / 1 ns + 1.
+    let dir = project(&[("b.toml", &bundled("pbasc_ideal.toml", ""))]);
+    check_and_run_refused(
+        dir.path(),
+        "b.toml",
+        &["--set", set],
+        &[
+            "`simulation.log_period`",
+            "20000000001 rows",
+            "10000000 rows",
+        ],
+    );
+}
+
+#[test]
+fn sampling_periods_of_one_ns_are_refused_with_the_event_estimate() {
+    let dir = project(&[
+        ("o.toml", &bundled("oscillator.toml", "")),
+        ("f.toml", &bundled("fsp_ideal.toml", "")),
+        ("g.toml", &bundled("pbasc_ideal.toml", "")),
+        ("n.toml", &bundled("pbasc_nodes.toml", "")),
+    ]);
+    let d = dir.path();
+    // oscillator: 10 s / 1 ns + 1 sampler events.
+    check_and_run_refused(
+        d,
+        "o.toml",
+        &["--set", "sampling.period=\"1 ns\""],
+        &[
+            "`sampling.period`",
+            "10000000001",
+            "100000000",
+            "--allow-large",
+        ],
+    );
+    // FSP: 20 s / 1 ns + 1 samples (also the rows of samples.csv).
+    expect_input_error(
+        d,
+        &["check", "f.toml", "--set", "sampling.period=\"1 ns\""],
+        &["`sampling.period`", "20000000001"],
+    );
+    // Γ_d: at most one sample per T_min (T_max = 1 us keeps N_max = 1000 below its limit).
+    expect_input_error(
+        d,
+        &[
+            "check",
+            "g.toml",
+            "--set",
+            "sampling.t_min=\"1 ns\"",
+            "--set",
+            "sampling.delta=\"1 ns\"",
+            "--set",
+            "sampling.t_max=\"1 us\"",
+        ],
+        &["`sampling.t_min`", "20000000001"],
+    );
+    // A background task every ns (the clock is 100 ppm fast: 20 s x 1.0001 / 1 ns + 1
+    // releases, plus 2001 samples of T_min = 10 ms), each job at least 3 schedule rows.
+    expect_input_error(
+        d,
+        &[
+            "check",
+            "n.toml",
+            "--set",
+            "nodes.plant.background.0.period=\"1 ns\"",
+        ],
+        &[
+            "`nodes.plant.background.0.period`",
+            "schedule_plant.csv",
+            "60006006006 rows",
+            "20002002002 jobs",
+        ],
+    );
+}
+
+#[test]
+fn gamma_d_decision_work_is_bounded() {
+    // N_max = T_max / Δ evaluations of h_d per sample at most.
+    let dir = project(&[("g.toml", &bundled("pbasc_ideal.toml", ""))]);
+    expect_input_error(
+        dir.path(),
+        &[
+            "check",
+            "g.toml",
+            "--set",
+            "sampling.t_max=\"100000 s\"",
+            "--set",
+            "sampling.delta=\"1 ms\"",
+        ],
+        &["`sampling.t_max`", "100000000", "1000000", "--allow-large"],
+    );
+}
+
+#[test]
+fn sampling_durations_beyond_100_days_are_refused() {
+    let dir = project(&[
+        ("f.toml", &bundled("fsp_ideal.toml", "")),
+        ("o.toml", &bundled("oscillator.toml", "")),
+    ]);
+    expect_input_error(
+        dir.path(),
+        &["check", "f.toml", "--set", "sampling.period=\"5124095 h\""],
+        &["`sampling.period`", "100 days"],
+    );
+    expect_input_error(
+        dir.path(),
+        &["check", "o.toml", "--set", "sampling.period=\"5124095 h\""],
+        &["`sampling.period`", "100 days"],
+    );
+}
+
+/// `--allow-large` lifts the soft limits (rows, timer events, Γ_d work) for `check`, never a
+/// hard one (clock drift).
+#[test]
+fn allow_large_lifts_soft_limits_only() {
+    use kairos::scenario::load_str;
+    let osc = root().join("scenarios/oscillator.toml");
+    let text = std::fs::read_to_string(&osc).unwrap();
+    for set in ["simulation.log_period=\"1 ns\"", "sampling.period=\"1 ns\""] {
+        let mut l = load_str(&osc, text.clone(), &[set.to_string()]).unwrap();
+        assert!(
+            kairos::experiment::check(&l).is_err(),
+            "{set}: refused by default"
+        );
+        l.allow_large = true;
+        kairos::experiment::check(&l).unwrap_or_else(|e| panic!("{set} with allow_large: {e}"));
+    }
+    let g = root().join("scenarios/pbasc_ideal.toml");
+    let text = std::fs::read_to_string(&g).unwrap();
+    let set = ["sampling.t_max=\"100000 s\"".to_string()];
+    let mut l = load_str(&g, text.clone(), &set).unwrap();
+    assert!(kairos::experiment::check(&l).is_err());
+    l.allow_large = true;
+    kairos::experiment::check(&l).unwrap_or_else(|e| panic!("{e}"));
+    // Hard limits stay.
+    let drift = format!("{text}\n[nodes.plant]\nclock = {{ drift_ppb = 2000000 }}\n");
+    let mut l = load_str(&g, drift, &[]).unwrap();
+    l.allow_large = true;
+    let e = kairos::experiment::check(&l).unwrap_err();
+    assert_eq!(e.key.as_deref(), Some("nodes.plant.clock.drift_ppb"), "{e}");
+}
+
+/// The bundled robots pass the inertia checks (physical, positive definite, triangle).
+#[test]
+fn bundled_robots_pass_the_inertia_checks() {
+    for r in ["pbasc_arm.urdf", "ur5_like.urdf"] {
+        kairos::dynamics::Chain::from_urdf_file(&root().join("scenarios/robots").join(r))
+            .unwrap_or_else(|e| panic!("{r}: {e}"));
+    }
+}
+
+/// The guarded binary itself works on a good scenario (the guard is not what refuses).
+#[test]
+fn guarded_check_of_a_good_scenario_succeeds() {
+    let dir = project(&[("o.toml", &bundled("oscillator.toml", ""))]);
+    kairos_bounded(dir.path())
+        .args(["check", "o.toml"])
+        .assert()
+        .success();
+}
