@@ -506,3 +506,30 @@ fn guarded_check_of_a_good_scenario_succeeds() {
         .assert()
         .success();
 }
+
+/// Node-kernel timers at the edges of the accepted ranges (periods, offsets, execution times,
+/// deadlines and context switches near `u64::MAX` ns; drift and offset at their limits) use
+/// checked arithmetic: the run ends normally instead of panicking on an instant overflow.
+#[test]
+fn node_timers_at_the_range_edges_run_without_overflow() {
+    let dir = project(&[("n.toml", &bundled("pbasc_nodes.toml", ""))]);
+    let huge = "\"5124095 h\"";
+    let sets = [
+        "simulation.duration=\"200 ms\"".to_string(),
+        format!("nodes.plant.background.0.period={huge}"),
+        format!("nodes.plant.background.0.offset={huge}"),
+        format!("nodes.plant.background.0.segments.0.exec.constant={huge}"),
+        format!("nodes.plant.sampler.deadline={huge}"),
+        format!("nodes.controller.context_switch={huge}"),
+        "nodes.plant.clock.drift_ppb=-1000000".to_string(),
+        "nodes.controller.clock.drift_ppb=1000000".to_string(),
+        "nodes.controller.clock.offset_ns=8640000000000000".to_string(),
+    ];
+    let mut cmd = kairos_bounded(dir.path());
+    cmd.args(["run", "n.toml", "--out", "out", "--no-plots", "-q"]);
+    for s in &sets {
+        cmd.args(["--set", s]);
+    }
+    cmd.assert().success();
+    assert!(dir.path().join("out/schedule_plant.csv").is_file());
+}
