@@ -4,6 +4,7 @@ mod control_loops;
 mod control_timing;
 mod dynamics;
 pub mod guard;
+mod hostile_inputs;
 mod kernel;
 mod multi_loop;
 mod mutation;
