@@ -2,6 +2,7 @@
 mod bad_scenarios;
 mod control_timing;
 mod dynamics;
+mod hostile_network;
 pub mod guard;
 mod kernel;
 mod multi_loop;

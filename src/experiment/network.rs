@@ -31,8 +31,13 @@ pub fn check(l: &Loaded) -> Result<NetworkScenario, ScenarioError> {
     check_simulation(&l.source(), &s.simulation)?;
     match &s.network {
         NetworkSection::Wifi80211b(c) => {
-            crate::net::wifi::WifiNetwork::new(c, &StreamFactory::new(0, 0))
-                .map_err(|e| super::network_section::wifi_error(l, c, &e))?;
+            let located = |e| super::network_section::wifi_error(l, c, &e);
+            // Names, ranges and hard limits first, then the traffic estimate (soft limits),
+            // then the channel itself: nothing is built for a refused scenario.
+            c.validate().map_err(located)?;
+            c.check_load(s.simulation.duration, l.allow_large)
+                .map_err(located)?;
+            crate::net::wifi::WifiNetwork::new(c, &StreamFactory::new(0, 0)).map_err(located)?;
         }
         _ => {
             return Err(l.source().error_key(

@@ -5,6 +5,7 @@ use crate::net::link::{LinkConfig, LinkNetwork};
 use crate::net::wifi::{WifiConfig, WifiNetwork};
 use crate::rng::StreamFactory;
 use crate::scenario::{Loaded, ScenarioError};
+use crate::time::SimDuration;
 
 /// `[network]`: `model = "ideal" | "delay" | "loss" | "wifi80211b"` and that model's keys.
 #[derive(Debug, Clone, PartialEq, serde::Deserialize, serde::Serialize, schemars::JsonSchema)]
@@ -29,8 +30,21 @@ impl Default for NetworkSection {
 }
 
 impl NetworkSection {
-    /// Checks the section against the scenario's node names.
-    pub fn check(&self, l: &Loaded, nodes: &[String]) -> Result<(), ScenarioError> {
+    /// Checks the section against the scenario's node names, for a run of `duration`. For the
+    /// 802.11b model this includes the hard limits and the resource guards of the traffic
+    /// sources ([`WifiConfig::check_load`], soft limits lifted by `l.allow_large`), before
+    /// the channel is built.
+    pub fn check(
+        &self,
+        l: &Loaded,
+        nodes: &[String],
+        duration: SimDuration,
+    ) -> Result<(), ScenarioError> {
+        if let NetworkSection::Wifi80211b(c) = self {
+            c.validate().map_err(|e| wifi_error(l, c, &e))?;
+            c.check_load(duration, l.allow_large)
+                .map_err(|e| wifi_error(l, c, &e))?;
+        }
         self.build(l, nodes, &StreamFactory::new(0, 0)).map(|_| ())
     }
 
@@ -177,6 +191,19 @@ fn link_error(l: &Loaded, c: &LinkConfig, e: &crate::net::link::LinkConfigError)
     l.source().error_key(&key, e.to_string())
 }
 
+/// The index in the file's `[[network.nodes]]` of the node `name`, or of its template (`plant`
+/// for `plant.3`).
+fn file_node_index(l: &Loaded, name: &str) -> Option<usize> {
+    let doc: toml::Table = toml::from_str(&l.text).ok()?;
+    let nodes = doc.get("network")?.get("nodes")?.as_array()?;
+    let named = |n: &str| {
+        nodes
+            .iter()
+            .position(|t| t.get("name").and_then(|v| v.as_str()) == Some(n))
+    };
+    named(name).or_else(|| named(name.split('.').next()?))
+}
+
 /// Locates a wifi configuration error at the key it names. The configuration names traffic
 /// sources and nodes by name (`traffic.<name>.dst`); scenario keys index them
 /// (`network.traffic.0.dst`).
@@ -208,8 +235,11 @@ pub(crate) fn wifi_error(
                 .collect::<Vec<_>>()
                 .join(".")
         }
-        ["nodes", name, rest @ ..] if c.node_index(name).is_some() => {
-            let i = c.node_index(name).unwrap_or_default();
+        ["nodes", idx, rest @ ..] if idx.parse::<usize>().is_ok_and(|i| i < c.nodes.len()) => {
+            // An index into `c.nodes`, which for a multi-loop run is the expanded list: the
+            // file's entry is the one with that name, or the template it was copied from.
+            let i = idx.parse::<usize>().unwrap_or_default();
+            let i = file_node_index(l, &c.nodes[i].name).unwrap_or(i);
             std::iter::once(format!("nodes.{i}"))
                 .chain(rest.iter().map(|s| s.to_string()))
                 .collect::<Vec<_>>()

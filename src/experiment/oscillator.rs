@@ -132,7 +132,8 @@ pub fn check(l: &Loaded) -> Result<OscillatorScenario, ScenarioError> {
         "sampling.period",
         "must be a positive duration",
     )?;
-    s.network.check(l, &node_names())?;
+    s.network
+        .check(l, &node_names(), s.simulation.duration)?;
     Ok(s)
 }
 

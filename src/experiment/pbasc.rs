@@ -251,7 +251,7 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
         super::loops::check(l, ls, s.simulation.duration, &s.network)?;
     }
     expand_network(&s.network, &layout)
-        .check(l, &layout.names)
+        .check(l, &layout.names, s.simulation.duration)
         .map_err(|mut e| {
             // A name of the classic layout (or of the other [loops] layout) in a traffic or
             // loss entry: say what the loop nodes are called here.

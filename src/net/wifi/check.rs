@@ -62,11 +62,9 @@ pub fn check_invariants(net: &WifiNetwork) -> Result<CheckReport, String> {
         .map(|f| f.end - f.start)
         .max()
         .unwrap_or_default();
-    let max_delay = (0..geo.len() as NodeId)
-        .flat_map(|a| (0..geo.len() as NodeId).map(move |b| (a, b)))
-        .map(|(a, b)| geo.delay(a, b))
-        .max()
-        .unwrap_or_default();
+    // An upper bound of every pairwise delay (O(n), not O(n^2)): it only widens the windows
+    // searched below.
+    let max_delay = geo.max_delay_bound();
     // Arrival interval of frame g at node n, if n senses it (its own frames included).
     let arrival = |g: usize, n: NodeId| -> Option<(SimTime, SimTime)> {
         let f = &frames[g];
@@ -172,12 +170,16 @@ pub fn check_invariants(net: &WifiNetwork) -> Result<CheckReport, String> {
     if !c.holds() {
         return Err(format!("conservation fails: {c:?}"));
     }
+    let mut unfinished = vec![0usize; net.node_count()];
+    for p in net.packets() {
+        if p.outcome.is_none()
+            && let Some(u) = unfinished.get_mut(p.src as usize)
+        {
+            *u += 1;
+        }
+    }
     for n in 0..net.node_count() as NodeId {
-        let pending = net
-            .packets()
-            .iter()
-            .filter(|p| p.src == n && p.outcome.is_none())
-            .count();
+        let pending = unfinished[n as usize];
         let q = net.queued(n);
         if pending > q || q > pending + 1 {
             return Err(format!(

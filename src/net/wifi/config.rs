@@ -9,6 +9,27 @@ use super::phy::{Preamble, Rate};
 use crate::time::SimDuration;
 use serde::Deserialize;
 
+/// Largest number of stations (hard limit, `docs/limits.md`): the channel's memory is O(n) in
+/// the station count (plus a bounded cache of arrival orders), and per-frame work is O(n).
+pub const MAX_STATIONS: usize = 10_000;
+
+/// Largest absolute value of a position coordinate in metres (hard limit): the farthest pair is
+/// then 2e9 * sqrt(3) m apart, 11.6 s of propagation, far from any overflow of 64-bit ns.
+pub const MAX_POSITION_M: f64 = 1e9;
+
+/// Largest value of every PHY and MAC timing parameter (slot, SIFS, preamble detection, CCA
+/// delay, ACK timeouts): a hard limit, 1 s, some 10^4 times the standard values; every IFS sum
+/// and `slot * cw_max` then stays far below the 64-bit range.
+pub const MAX_TIMING: SimDuration = SimDuration::from_secs(1);
+
+/// Largest packet rate of one traffic source, packets per second (soft limit, lifted by
+/// `--allow-large`): an 802.11b channel carries at most about 10^4 frames per second.
+pub const MAX_SOURCE_RATE_PER_S: f64 = 1e5;
+
+/// Largest number of packets the traffic sources of one run may generate (soft limit, lifted
+/// by `--allow-large`): each packet costs a packet-log entry and a `packets.csv` row.
+pub const MAX_RUN_PACKETS: u64 = 2_000_000;
+
 /// Which model of the channel to run.
 #[derive(
     Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize, serde::Serialize, schemars::JsonSchema,
@@ -442,16 +463,31 @@ impl WifiConfig {
         if self.nodes.is_empty() {
             return Err(WifiConfigError::NoNodes);
         }
+        if self.nodes.len() > MAX_STATIONS {
+            return Err(invalid(
+                "nodes",
+                format!(
+                    "{} nodes exceed the limit of {MAX_STATIONS} stations (a hard limit, \
+                     docs/limits.md)",
+                    self.nodes.len()
+                ),
+            ));
+        }
+        let mut names = std::collections::HashSet::with_capacity(self.nodes.len());
         for (i, n) in self.nodes.iter().enumerate() {
-            if self.nodes[..i].iter().any(|m| m.name == n.name) {
+            if !names.insert(n.name.as_str()) {
                 return Err(WifiConfigError::DuplicateNode(n.name.clone()));
             }
             if let Some(p) = n.position_m
-                && p.iter().any(|x| !x.is_finite())
+                && p.iter().any(|x| !x.is_finite() || x.abs() > MAX_POSITION_M)
             {
                 return Err(invalid(
-                    format!("nodes.{}.position_m", n.name),
-                    "not finite",
+                    format!("nodes.{i}.position_m"),
+                    format!(
+                        "{p:?}: every coordinate must be a finite number within \
+                         ±{MAX_POSITION_M:e} m (a hard limit: propagation delays stay far from \
+                         64-bit overflow)"
+                    ),
                 ));
             }
         }
@@ -460,6 +496,26 @@ impl WifiConfig {
         }
         if self.phy.slot.is_zero() {
             return Err(invalid("phy.slot", "must be positive"));
+        }
+        for (f, v) in [
+            ("phy.slot", Some(self.phy.slot)),
+            ("phy.sifs", Some(self.phy.sifs)),
+            ("phy.preamble_detection", Some(self.phy.preamble_detection)),
+            ("phy.cca_busy_delay", Some(self.phy.cca_busy_delay)),
+            ("mac.ack_timeout", self.mac.ack_timeout),
+            ("truetime.ack_timeout", Some(self.truetime.ack_timeout)),
+        ] {
+            if let Some(v) = v
+                && v > MAX_TIMING
+            {
+                return Err(invalid(
+                    f,
+                    format!(
+                        "{v} is longer than {MAX_TIMING} (a hard limit: the standard values are \
+                         microseconds, and every IFS sum must stay far from 64-bit overflow)"
+                    ),
+                ));
+            }
         }
         let m = &self.mac;
         if !(m.cw_min + 1).is_power_of_two() || !(m.cw_max + 1).is_power_of_two() {
@@ -568,7 +624,220 @@ impl WifiConfig {
             if t.on.is_some_and(|p| p.is_zero()) {
                 return Err(invalid(format!("{ctx}.on"), "must be positive"));
             }
+            if let (Some(on), Some(off)) = (t.on, t.off)
+                && on.checked_add(off).is_none()
+            {
+                return Err(invalid(
+                    format!("{ctx}.off"),
+                    format!("on + off = {on} + {off} overflows 64-bit nanoseconds"),
+                ));
+            }
         }
+        self.longest_step()?;
         Ok(())
+    }
+
+    /// The longest interval the channel ever schedules ahead of the current instant: a
+    /// deferral (EIFS + `slot * cw_max`), a frame with its propagation (airtime + largest
+    /// delay + CCA delay), an ACK/CTS timeout, a NAV. Every sum is checked: an overflow is an
+    /// error at the key that causes it (with the bounds of [`validate`](Self::validate) it
+    /// cannot happen, and the sum stays below a few hours).
+    pub fn longest_step(&self) -> Result<SimDuration, WifiConfigError> {
+        use super::phy::{sizes, truetime_airtime, txtime_with};
+        let over = |f: &str, what: &str| invalid(f, format!("{what} overflows 64-bit nanoseconds"));
+        let p = &self.phy;
+        let difs = p
+            .slot
+            .checked_mul(2)
+            .and_then(|d| d.checked_add(p.sifs))
+            .ok_or_else(|| over("phy.sifs", "DIFS = SIFS + 2 slots"))?;
+        let ack_r1 = txtime_with(p.preamble, sizes::ACK, Rate::R1);
+        let eifs = difs
+            .checked_add(p.sifs)
+            .and_then(|d| d.checked_add(ack_r1))
+            .ok_or_else(|| over("phy.sifs", "EIFS = SIFS + DIFS + ACK time"))?;
+        let backoff = p
+            .slot
+            .checked_mul(u64::from(self.mac.cw_max))
+            .ok_or_else(|| over("phy.slot", "slot * cw_max"))?;
+        let deferral = eifs
+            .checked_add(backoff)
+            .ok_or_else(|| over("phy.slot", "EIFS + slot * cw_max"))?;
+        let llc = if self.mac.llc_snap { sizes::LLC_SNAP } else { 0 };
+        let largest = sizes::MAX_MSDU + sizes::DATA_HEADER + sizes::FCS + llc;
+        let airtime = txtime_with(p.preamble, largest, Rate::R1).max(truetime_airtime(
+            8 * u64::from(sizes::MAX_MSDU),
+            u64::from(self.truetime.min_frame_bits),
+            Rate::R1,
+        ));
+        // Positions are within ±MAX_POSITION_M: no two nodes are farther apart than the
+        // diagonal of that cube.
+        let span = self
+            .nodes
+            .iter()
+            .enumerate()
+            .map(|(i, n)| n.position_m.unwrap_or([i as f64, 0.0, 0.0]))
+            .fold(0.0f64, |m, q| m.max(q.iter().fold(0.0f64, |a, x| a.max(x.abs()))));
+        let delay = SimDuration::checked_from_secs_f64(
+            2.0 * span * 3f64.sqrt() / super::medium::SPEED_OF_LIGHT_M_PER_S,
+        )
+        .ok_or_else(|| over("nodes", "the propagation delay"))?;
+        let frame = airtime
+            .checked_add(delay)
+            .and_then(|d| d.checked_add(p.cca_busy_delay.min(airtime)))
+            .ok_or_else(|| over("nodes", "airtime + propagation delay"))?;
+        let ack_timeout = p
+            .sifs
+            .checked_add(p.slot)
+            .and_then(|d| d.checked_add(p.preamble.duration()))
+            .ok_or_else(|| over("phy.sifs", "SIFS + slot + preamble (ACK timeout)"))?
+            .max(self.mac.ack_timeout.unwrap_or_default())
+            .max(self.truetime.ack_timeout);
+        // The Duration/ID field is at most 32767 us.
+        let nav = SimDuration::from_micros(32_767);
+        Ok(deferral.max(frame).max(ack_timeout).max(nav))
+    }
+
+    /// Checks what the traffic sources of a run of `duration` would generate, before any work:
+    /// each source's packet rate (at most [`MAX_SOURCE_RATE_PER_S`]) and the packets of the
+    /// whole run (at most [`MAX_RUN_PACKETS`]); both are soft limits, skipped when
+    /// `allow_large`. Also checks (always) that the run's last instant plus the longest step
+    /// the channel schedules ahead fits in 64-bit nanoseconds. Returns the estimate: an upper
+    /// bound for periodic, on/off and disturbance sources (every draw enqueues), the expected
+    /// count for Poisson ones; saturated sources are bounded by the channel itself: with path
+    /// loss, one packet per airtime of its DATA frame for each (a station sends one frame at
+    /// a time), and where every station hears every other one packet per DIFS + airtime for
+    /// all of them together (the channel carries one frame at a time).
+    pub fn check_load(
+        &self,
+        duration: SimDuration,
+        allow_large: bool,
+    ) -> Result<u64, WifiConfigError> {
+        use super::phy::{sizes, truetime_airtime, txtime_with};
+        let step = self.longest_step()?;
+        if duration.checked_add(step).is_none() {
+            return Err(invalid(
+                "nodes",
+                format!("the run ({duration}) plus the channel's longest step ({step}) overflows 64-bit nanoseconds"),
+            ));
+        }
+        let ns = |d: SimDuration| u128::from(d.as_nanos());
+        let mut total: u128 = 0;
+        // (packets, field) of the source that contributes most.
+        let mut largest: Option<(u128, String)> = None;
+        // (window, DATA airtime, key) of each saturated source of an all-hear-all channel.
+        let mut saturated: Vec<(SimDuration, SimDuration, String)> = Vec::new();
+        for t in &self.traffic {
+            let ctx = format!("traffic.{}", t.name);
+            // A source fires from `start` to the end of the run, both included.
+            let window = duration.checked_sub(t.start);
+            let (packets, field): (u128, String) = match t.kind {
+                TrafficKind::Saturated => {
+                    let air = match self.fidelity {
+                        Fidelity::Standard => {
+                            let llc = if self.mac.llc_snap { sizes::LLC_SNAP } else { 0 };
+                            let mpdu = t.bytes + sizes::DATA_HEADER + sizes::FCS + llc;
+                            txtime_with(self.phy.preamble, mpdu, self.phy.data_rate)
+                        }
+                        Fidelity::Truetime => truetime_airtime(
+                            8 * u64::from(t.bytes),
+                            u64::from(self.truetime.min_frame_bits),
+                            self.phy.data_rate,
+                        ),
+                    };
+                    let Some(w) = window else { continue };
+                    if self.path_loss.is_none() {
+                        // Counted below, for all saturated sources together.
+                        saturated.push((w, air, format!("{ctx}.kind")));
+                        continue;
+                    }
+                    (ns(w) / ns(air).max(1) + 1, format!("{ctx}.kind"))
+                }
+                TrafficKind::Poisson => {
+                    let r = t.rate_per_s.unwrap_or(0.0);
+                    if r > MAX_SOURCE_RATE_PER_S && !allow_large {
+                        return Err(invalid(
+                            format!("{ctx}.rate_per_s"),
+                            format!(
+                                "{r:.0} packets/s exceeds the limit of {MAX_SOURCE_RATE_PER_S:.0} \
+                                 packets/s per traffic source (pass --allow-large to lift it, \
+                                 docs/limits.md)"
+                            ),
+                        ));
+                    }
+                    let p = window.map_or(0.0, |w| (r * w.as_secs_f64()).ceil());
+                    // Saturates at u128::MAX for an absurd product (only with allow_large).
+                    (p as u128, format!("{ctx}.rate_per_s"))
+                }
+                TrafficKind::Periodic | TrafficKind::OnOff | TrafficKind::Disturbance => {
+                    let period = t.period.unwrap_or(match t.kind {
+                        TrafficKind::Disturbance => SimDuration::from_millis(50),
+                        _ => SimDuration::from_secs(1),
+                    });
+                    let count = t.count.unwrap_or(1);
+                    let firings_per_s = 1e9 / period.as_nanos().max(1) as f64;
+                    let rate = f64::from(count) * firings_per_s;
+                    let field = if firings_per_s > MAX_SOURCE_RATE_PER_S || count == 1 {
+                        format!("{ctx}.period")
+                    } else {
+                        format!("{ctx}.count")
+                    };
+                    if rate > MAX_SOURCE_RATE_PER_S && !allow_large {
+                        return Err(invalid(
+                            field,
+                            format!(
+                                "{rate:.0} packets/s ({count} every {period}) exceeds the limit of \
+                                 {MAX_SOURCE_RATE_PER_S:.0} packets/s per traffic source (pass \
+                                 --allow-large to lift it, docs/limits.md)"
+                            ),
+                        ));
+                    }
+                    let firings = window.map_or(0, |w| ns(w) / ns(period).max(1) + 1);
+                    (u128::from(count) * firings, field)
+                }
+            };
+            total = total.saturating_add(packets);
+            if largest.as_ref().is_none_or(|(p, _)| packets > *p) {
+                largest = Some((packets, field));
+            }
+        }
+        // Where every station hears every other, the channel carries one DATA frame at a time
+        // (DIFS, then the frame): saturated sources together finish about one packet per
+        // DIFS + airtime of their shortest frame over the longest window, plus the one each
+        // holds at the end. The key is that of the source with the longest window.
+        if let Some((w, _, field)) = saturated.iter().max_by_key(|(w, _, _)| *w).cloned() {
+            // `longest_step` has checked DIFS; zero (a larger estimate) cannot happen.
+            let difs = match self.fidelity {
+                Fidelity::Standard => self
+                    .phy
+                    .slot
+                    .checked_mul(2)
+                    .and_then(|d| d.checked_add(self.phy.sifs))
+                    .unwrap_or_default(),
+                Fidelity::Truetime => SimDuration::ZERO,
+            };
+            let air = saturated.iter().map(|(_, a, _)| *a).min().unwrap_or_default();
+            let gap = difs.checked_add(air).unwrap_or(air);
+            let packets = ns(w) / ns(gap).max(1) + saturated.len() as u128;
+            total = total.saturating_add(packets);
+            if largest.as_ref().is_none_or(|(p, _)| packets > *p) {
+                largest = Some((packets, field));
+            }
+        }
+        if total > u128::from(MAX_RUN_PACKETS)
+            && !allow_large
+            && let Some((packets, field)) = largest
+        {
+            let name = field.rsplit_once('.').map_or(field.as_str(), |(a, _)| a);
+            return Err(invalid(
+                field.clone(),
+                format!(
+                    "the traffic sources would generate up to {total} packets in {duration} \
+                     ({name}: {packets} packets), over the limit of {MAX_RUN_PACKETS} packets \
+                     per run (pass --allow-large to lift it, docs/limits.md)"
+                ),
+            ));
+        }
+        Ok(u64::try_from(total).unwrap_or(u64::MAX))
     }
 }

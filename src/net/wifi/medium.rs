@@ -2,7 +2,8 @@
 //! reception rule.
 //!
 //! - Propagation delay from node positions, distance / c with c = 299 792 458 m/s, rounded to
-//!   the nanosecond (`phy.propagation = false` gives zero delay).
+//!   the nanosecond (`phy.propagation = false` gives zero delay). Delays and connectivity are
+//!   computed from the positions when needed, never stored per pair: memory is O(n).
 //! - Connectivity: without path loss every node hears every other. With the log-distance model
 //!   a node hears a transmitter iff the received power is at least the threshold; carrier
 //!   sense follows the same connectivity (a node that does not hear a frame does not sense
@@ -12,23 +13,83 @@
 //!   else overlaps it at the receiver (no capture). What an overlap does to the lock is the
 //!   [`CollisionRx`](super::config::CollisionRx) option.
 
-use super::config::WifiConfig;
+use super::config::{PathLossConfig, WifiConfig};
 use crate::time::{SimDuration, SimTime};
+use std::rc::Rc;
 
 /// Speed of light in vacuum, m/s (exact by definition of the metre).
 pub const SPEED_OF_LIGHT_M_PER_S: f64 = 299_792_458.0;
 
-/// Distances, delays and who hears whom.
+/// Entries of arrival orders kept between transmissions (16 bytes each: 64 MiB). Beyond it an
+/// order is computed for each transmission (O(n log n)) instead of being kept.
+pub const ARRIVAL_CACHE_ENTRIES: usize = 4 << 20;
+
+/// One arrival of a frame: the receiver, its propagation delay, and its position among the
+/// transmitter's hearers in NodeId order (which fixes the arrival's sequence number).
+pub type Arrival = (u32, SimDuration, u32);
+
+/// The order in which a frame from one transmitter reaches the nodes that hear it: sorted by
+/// (delay, position in NodeId order).
+#[derive(Clone, Debug)]
+pub enum ArrivalOrder {
+    /// Every other node, in NodeId order, all at zero delay (no path loss, no propagation
+    /// delay): nothing is stored.
+    AllAtOnce {
+        /// Nodes in the network.
+        n: u32,
+        /// The transmitter (skipped).
+        from: u32,
+    },
+    /// An explicit list.
+    List(Rc<[Arrival]>),
+}
+
+impl ArrivalOrder {
+    /// Number of arrivals.
+    pub fn len(&self) -> u32 {
+        match self {
+            ArrivalOrder::AllAtOnce { n, .. } => n.saturating_sub(1),
+            ArrivalOrder::List(l) => l.len() as u32,
+        }
+    }
+
+    /// `true` if nobody hears the transmitter.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The `k`-th arrival (`k < len()`).
+    pub fn get(&self, k: u32) -> Arrival {
+        match self {
+            ArrivalOrder::AllAtOnce { from, .. } => {
+                let j = if k < *from { k } else { k + 1 };
+                (j, SimDuration::ZERO, k)
+            }
+            ArrivalOrder::List(l) => l[k as usize],
+        }
+    }
+
+    /// The largest propagation delay (that of the last arrival).
+    pub fn max_delay(&self) -> SimDuration {
+        match self {
+            ArrivalOrder::AllAtOnce { .. } => SimDuration::ZERO,
+            ArrivalOrder::List(l) => l.last().map_or(SimDuration::ZERO, |a| a.1),
+        }
+    }
+}
+
+/// Distances, delays and who hears whom, computed from the positions on demand: O(n) memory
+/// whatever the connectivity. Arrival orders are kept per transmitter once computed, up to
+/// [`ARRIVAL_CACHE_ENTRIES`] entries in all.
 #[derive(Clone, Debug)]
 pub struct Geometry {
     n: usize,
-    delay: Vec<SimDuration>,
-    hears: Vec<bool>,
-    /// For each transmitter, the nodes that hear it with their delay, in NodeId order.
-    pub neighbours: Vec<Vec<(u32, SimDuration)>>,
-    /// The same lists sorted by (delay, position in `neighbours`), with that position: the
-    /// order in which a frame's arrivals happen.
-    pub by_delay: Vec<Vec<(u32, SimDuration, u32)>>,
+    propagation: bool,
+    path_loss: Option<PathLossConfig>,
+    /// Every delay is zero and every node hears every other.
+    all_at_once: bool,
+    orders: Vec<Option<Rc<[Arrival]>>>,
+    cached_entries: usize,
     /// Positions used (metres).
     pub positions_m: Vec<[f64; 3]>,
 }
@@ -43,51 +104,14 @@ impl Geometry {
             .enumerate()
             .map(|(i, nd)| nd.position_m.unwrap_or([i as f64, 0.0, 0.0]))
             .collect();
-        let mut delay = vec![SimDuration::ZERO; n * n];
-        let mut hears = vec![true; n * n];
-        for i in 0..n {
-            for j in 0..n {
-                let p = positions_m[i];
-                let q = positions_m[j];
-                let d =
-                    ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
-                if cfg.phy.propagation {
-                    delay[i * n + j] = SimDuration::from_secs_f64(d / SPEED_OF_LIGHT_M_PER_S);
-                }
-                if i == j {
-                    hears[i * n + j] = false;
-                } else if let Some(pl) = &cfg.path_loss {
-                    let loss = pl.reference_loss_db + 10.0 * pl.exponent * d.max(1e-3).log10();
-                    hears[i * n + j] = pl.tx_power_dbm - loss >= pl.rx_threshold_dbm;
-                }
-            }
-        }
-        let neighbours: Vec<Vec<(u32, SimDuration)>> = (0..n)
-            .map(|i| {
-                (0..n)
-                    .filter(|&j| hears[i * n + j])
-                    .map(|j| (j as u32, delay[i * n + j]))
-                    .collect()
-            })
-            .collect();
-        let by_delay = neighbours
-            .iter()
-            .map(|l: &Vec<(u32, SimDuration)>| {
-                let mut v: Vec<(u32, SimDuration, u32)> = l
-                    .iter()
-                    .enumerate()
-                    .map(|(k, &(j, d))| (j, d, k as u32))
-                    .collect();
-                v.sort_by_key(|&(_, d, k)| (d, k));
-                v
-            })
-            .collect();
+        let same_place = positions_m.windows(2).all(|w| w[0] == w[1]);
         Geometry {
             n,
-            delay,
-            hears,
-            neighbours,
-            by_delay,
+            propagation: cfg.phy.propagation,
+            path_loss: cfg.path_loss.clone(),
+            all_at_once: cfg.path_loss.is_none() && (!cfg.phy.propagation || same_place),
+            orders: vec![None; n],
+            cached_entries: 0,
             positions_m,
         }
     }
@@ -102,19 +126,90 @@ impl Geometry {
         self.n == 0
     }
 
-    /// Propagation delay from `a` to `b`.
+    fn distance_m(&self, a: u32, b: u32) -> f64 {
+        let p = self.positions_m[a as usize];
+        let q = self.positions_m[b as usize];
+        ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+    }
+
+    /// Propagation delay from `a` to `b`: distance / c rounded to the nanosecond (zero
+    /// without propagation).
     pub fn delay(&self, a: u32, b: u32) -> SimDuration {
-        self.delay[a as usize * self.n + b as usize]
+        if self.propagation {
+            SimDuration::from_secs_f64(self.distance_m(a, b) / SPEED_OF_LIGHT_M_PER_S)
+        } else {
+            SimDuration::ZERO
+        }
     }
 
     /// `true` if `rx` hears (and carrier-senses) transmissions of `tx`.
     pub fn hears(&self, tx: u32, rx: u32) -> bool {
-        self.hears[tx as usize * self.n + rx as usize]
+        if tx == rx {
+            return false;
+        }
+        match &self.path_loss {
+            None => true,
+            Some(pl) => {
+                let d = self.distance_m(tx, rx);
+                let loss = pl.reference_loss_db + 10.0 * pl.exponent * d.max(1e-3).log10();
+                pl.tx_power_dbm - loss >= pl.rx_threshold_dbm
+            }
+        }
     }
 
     /// `true` if every node hears every other.
     pub fn fully_connected(&self) -> bool {
-        (0..self.n).all(|i| (0..self.n).all(|j| i == j || self.hears[i * self.n + j]))
+        self.path_loss.is_none()
+            || (0..self.n as u32).all(|i| (0..self.n as u32).all(|j| i == j || self.hears(i, j)))
+    }
+
+    /// An upper bound of every propagation delay: the diagonal of the positions' bounding box
+    /// over c, rounded as [`Self::delay`] rounds (rounding is monotone).
+    pub fn max_delay_bound(&self) -> SimDuration {
+        if !self.propagation || self.positions_m.is_empty() {
+            return SimDuration::ZERO;
+        }
+        let mut lo = self.positions_m[0];
+        let mut hi = lo;
+        for p in &self.positions_m {
+            for k in 0..3 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        let d = ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2) + (hi[2] - lo[2]).powi(2))
+            .sqrt();
+        SimDuration::from_secs_f64(d / SPEED_OF_LIGHT_M_PER_S)
+    }
+
+    /// Computes the arrival order of `from` (O(n log n)).
+    fn compute_order(&self, from: u32) -> Rc<[Arrival]> {
+        let mut v: Vec<Arrival> = (0..self.n as u32)
+            .filter(|&j| self.hears(from, j))
+            .enumerate()
+            .map(|(k, j)| (j, self.delay(from, j), k as u32))
+            .collect();
+        v.sort_by_key(|&(_, d, k)| (d, k));
+        v.into()
+    }
+
+    /// The arrival order of a frame sent by `from`.
+    pub fn arrival_order(&mut self, from: u32) -> ArrivalOrder {
+        if self.all_at_once {
+            return ArrivalOrder::AllAtOnce {
+                n: self.n as u32,
+                from,
+            };
+        }
+        if let Some(o) = &self.orders[from as usize] {
+            return ArrivalOrder::List(o.clone());
+        }
+        let o = self.compute_order(from);
+        if self.cached_entries + o.len() <= ARRIVAL_CACHE_ENTRIES {
+            self.cached_entries += o.len();
+            self.orders[from as usize] = Some(o.clone());
+        }
+        ArrivalOrder::List(o)
     }
 }
 

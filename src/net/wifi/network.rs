@@ -11,7 +11,7 @@ use super::config::WifiConfigError;
 use super::config::{CollisionRx, DstName, Fidelity, QueuePolicy, TrafficKind, WifiConfig};
 use super::exchange::{Exchange, Response};
 use super::log::{Outcome, PacketRecord};
-use super::medium::{Geometry, Lock};
+use super::medium::{ArrivalOrder, Geometry, Lock};
 use super::phy::{self, Phy, Rate, sizes};
 use super::traffic::Source;
 use super::txop::{RetryCounter, Txop};
@@ -23,7 +23,7 @@ use crate::rng::{Stream, StreamFactory};
 use crate::time::{SimDuration, SimTime};
 use rand::Rng;
 use std::cmp::Reverse;
-use std::collections::{BinaryHeap, VecDeque};
+use std::collections::{BinaryHeap, HashMap, VecDeque};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
 enum Ev {
@@ -100,10 +100,10 @@ impl Deadlines {
 /// entry walks through them; consecutive arrivals with no other event in between are
 /// processed without touching the agenda. Element k has the sequence number it would have had
 /// as a separate entry, so the order of events is the same as with one entry per arrival.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 struct Arrivals {
     tx: u32,
-    from: u32,
+    order: ArrivalOrder,
     start: SimTime,
     end: SimTime,
     cca: SimDuration,
@@ -180,7 +180,9 @@ struct Station {
     timeout_expired: bool,
     response: Option<Response>,
     lock: Option<Lock>,
-    last_seq_from: Vec<Option<u16>>,
+    /// Sequence number of the last data frame decoded from each transmitter (duplicate
+    /// detection); only transmitters heard so far have an entry.
+    last_seq_from: HashMap<u32, u16>,
     nav_armed: Option<SimTime>,
     hol_seq: Option<u16>,
     hol_sent: bool,
@@ -197,7 +199,9 @@ pub struct WifiNetwork {
     phy: Phy,
     ifs: Ifs,
     geo: Geometry,
-    loss: Vec<f64>,
+    /// Per-link frame error probabilities that differ from `loss.per_attempt`, by
+    /// (transmitter, receiver): only the configured links are stored.
+    link_loss: HashMap<(u32, u32), f64>,
     stations: Vec<Station>,
     rngs: Vec<StationRngs>,
     sources: Vec<Source>,
@@ -241,13 +245,14 @@ impl WifiNetwork {
             },
         };
         let geo = Geometry::new(cfg);
-        let mut loss = vec![cfg.loss.per_attempt; n * n];
+        // Later entries override earlier ones, as the configuration lists them.
+        let mut link_loss = HashMap::new();
         for l in &cfg.loss.links {
-            let a = cfg.node_index(&l.from).unwrap_or(0) as usize;
-            let b = cfg.node_index(&l.to).unwrap_or(0) as usize;
-            loss[a * n + b] = l.per_attempt;
+            let a = cfg.node_index(&l.from).unwrap_or(0);
+            let b = cfg.node_index(&l.to).unwrap_or(0);
+            link_loss.insert((a, b), l.per_attempt);
             if l.symmetric {
-                loss[b * n + a] = l.per_attempt;
+                link_loss.insert((b, a), l.per_attempt);
             }
         }
         let stations = cfg
@@ -266,7 +271,7 @@ impl WifiNetwork {
                 timeout_expired: false,
                 response: None,
                 lock: None,
-                last_seq_from: vec![None; n],
+                last_seq_from: HashMap::new(),
                 nav_armed: None,
                 hol_seq: None,
                 hol_sent: false,
@@ -291,7 +296,7 @@ impl WifiNetwork {
             phy,
             ifs,
             geo,
-            loss,
+            link_loss,
             stations,
             rngs,
             sources: Vec::new(),
@@ -326,7 +331,9 @@ impl WifiNetwork {
             }
             let first = s.first();
             net.sources.push(s);
-            net.push(first, Ev::Traffic(k as u32));
+            if let Some(first) = first {
+                net.push(first, Ev::Traffic(k as u32));
+            }
         }
         Ok(net)
     }
@@ -756,7 +763,8 @@ impl WifiNetwork {
         let end = f.end;
         let unicast_rx = f.rx;
         self.frames.push(f);
-        let in_range = self.geo.neighbours[i].len() as u32;
+        let order = self.geo.arrival_order(i as u32);
+        let in_range = order.len();
         self.meta.push(TxMeta {
             response,
             ok_receivers: 0,
@@ -767,26 +775,22 @@ impl WifiNetwork {
         st.lock = None;
         st.stats.airtime += air;
         self.push(end, Ev::TxEnd { tx });
-        let mut max_d = SimDuration::ZERO;
-        let mut rx_d = None;
+        let max_d = order.max_delay();
+        let rx_d = unicast_rx
+            .filter(|&j| self.geo.hears(i as u32, j))
+            .map(|j| self.geo.delay(i as u32, j));
         let cca = self
             .cfg
             .phy
             .cca_busy_delay
             .min(SimDuration::from_nanos(air.as_nanos().saturating_sub(1)));
-        let m = self.geo.neighbours[i].len();
-        for &(j, d) in &self.geo.neighbours[i] {
-            max_d = max_d.max(d);
-            if unicast_rx == Some(j) {
-                rx_d = Some(d);
-            }
-        }
+        let m = order.len();
         if m > 0 {
             let base_seq = self.seq + 1;
             self.seq += 2 * m as u64;
             let a = Arrivals {
                 tx,
-                from: i as u32,
+                order,
                 start: now,
                 end,
                 cca,
@@ -955,7 +959,14 @@ impl WifiNetwork {
     }
 
     fn lost_on_link(&mut self, from: u32, to: usize) -> bool {
-        let p = self.loss[from as usize * self.stations.len() + to];
+        let p = if self.link_loss.is_empty() {
+            self.cfg.loss.per_attempt
+        } else {
+            self.link_loss
+                .get(&(from, to as u32))
+                .copied()
+                .unwrap_or(self.cfg.loss.per_attempt)
+        };
         if p <= 0.0 {
             return false;
         }
@@ -966,13 +977,12 @@ impl WifiNetwork {
     /// Instant and sequence number of the next arrival of `slot`.
     fn arrival_key(&self, slot: u32) -> (SimTime, u64) {
         let a = &self.arrivals[slot as usize];
-        let list = &self.geo.by_delay[a.from as usize];
-        let m = list.len() as u32;
+        let m = a.order.len();
         if a.pos < m {
-            let (_, d, k) = list[a.pos as usize];
+            let (_, d, k) = a.order.get(a.pos);
             (a.start + d + a.cca, a.base_seq + 2 * k as u64)
         } else {
-            let (_, d, k) = list[(a.pos - m) as usize];
+            let (_, d, k) = a.order.get(a.pos - m);
             (a.end + d, a.base_seq + 2 * k as u64 + 1)
         }
     }
@@ -983,19 +993,19 @@ impl WifiNetwork {
         // bound conservative: the walk then yields to the agenda one arrival early.
         let mut bound = (self.seq, self.next_key());
         loop {
-            let a = self.arrivals[slot as usize];
-            let list = &self.geo.by_delay[a.from as usize];
-            let m = list.len() as u32;
-            if a.pos < m {
-                let j = list[a.pos as usize].0;
-                self.arrivals[slot as usize].pos += 1;
-                self.on_rx_start(j as usize, a.tx, now);
+            let a = &mut self.arrivals[slot as usize];
+            let (tx, pos, m) = (a.tx, a.pos, a.order.len());
+            a.pos += 1;
+            if pos < m {
+                let j = a.order.get(pos).0;
+                self.on_rx_start(j as usize, tx, now);
             } else {
-                let j = list[(a.pos - m) as usize].0;
-                self.arrivals[slot as usize].pos += 1;
-                self.on_rx_end(j as usize, a.tx, now);
+                let j = a.order.get(pos - m).0;
+                self.on_rx_end(j as usize, tx, now);
             }
-            if self.arrivals[slot as usize].pos >= 2 * m {
+            if pos + 1 >= 2 * m {
+                // Drop the order now: a computed one is not kept alive by a free slot.
+                self.arrivals[slot as usize].order = ArrivalOrder::AllAtOnce { n: 0, from: 0 };
                 self.free_arrivals.push(slot);
                 return;
             }
@@ -1094,8 +1104,8 @@ impl WifiNetwork {
             match f.kind {
                 FrameKind::Data => {
                     let st = &mut self.stations[j];
-                    let dup = f.retry && st.last_seq_from[f.tx as usize] == Some(f.seq);
-                    st.last_seq_from[f.tx as usize] = Some(f.seq);
+                    let dup = f.retry && st.last_seq_from.get(&f.tx) == Some(&f.seq);
+                    st.last_seq_from.insert(f.tx, f.seq);
                     if !dup && let Some(p) = f.packet {
                         self.deliver(p, j, now);
                     }

@@ -93,6 +93,19 @@ impl Conservation {
     }
 }
 
+impl Conservation {
+    fn count(&mut self, outcome: Option<Outcome>) {
+        self.enqueued += 1;
+        match outcome {
+            Some(Outcome::Delivered) => self.delivered += 1,
+            Some(Outcome::DroppedRetryLimit) => self.dropped_retry_limit += 1,
+            Some(Outcome::DroppedQueue) => self.dropped_queue += 1,
+            Some(Outcome::LostPostMac) => self.lost_post_mac += 1,
+            None => self.still_queued += 1,
+        }
+    }
+}
+
 /// Outcome counts, for all nodes (`None`) or one source node.
 pub fn conservation(net: &WifiNetwork, node: Option<NodeId>) -> Conservation {
     let mut c = Conservation::default();
@@ -100,14 +113,7 @@ pub fn conservation(net: &WifiNetwork, node: Option<NodeId>) -> Conservation {
         if node.is_some_and(|n| n != p.src) {
             continue;
         }
-        c.enqueued += 1;
-        match p.outcome {
-            Some(Outcome::Delivered) => c.delivered += 1,
-            Some(Outcome::DroppedRetryLimit) => c.dropped_retry_limit += 1,
-            Some(Outcome::DroppedQueue) => c.dropped_queue += 1,
-            Some(Outcome::LostPostMac) => c.lost_post_mac += 1,
-            None => c.still_queued += 1,
-        }
+        c.count(p.outcome);
     }
     c
 }
@@ -131,15 +137,23 @@ pub fn summary(net: &WifiNetwork, end: SimTime) -> Value {
     let mut thr = Vec::new();
     let (mut att, mut fail, mut uni) = (0u64, 0u64, 0u64);
     let mut all_delays = Vec::new();
-    for id in 0..net.node_count() as NodeId {
+    // One pass over the packet log (not one per node): outcome counts and access delays by
+    // source node, each in packet order.
+    let n = net.node_count();
+    let mut per_node = vec![Conservation::default(); n];
+    let mut node_delays: Vec<Vec<SimDuration>> = vec![Vec::new(); n];
+    for p in net.packets() {
+        if let Some(c) = per_node.get_mut(p.src as usize) {
+            c.count(p.outcome);
+            if let Some(d) = p.access_delay() {
+                node_delays[p.src as usize].push(d);
+            }
+        }
+    }
+    for id in 0..n as NodeId {
         let s = net.station_stats(id).unwrap_or_default();
-        let c = conservation(net, Some(id));
-        let mut delays: Vec<SimDuration> = net
-            .packets()
-            .iter()
-            .filter(|p| p.src == id)
-            .filter_map(|p| p.access_delay())
-            .collect();
+        let c = per_node[id as usize];
+        let mut delays = std::mem::take(&mut node_delays[id as usize]);
         all_delays.extend_from_slice(&delays);
         let t = if dur_s > 0.0 {
             8.0 * s.delivered_bytes as f64 / dur_s

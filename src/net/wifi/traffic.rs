@@ -83,11 +83,15 @@ impl Source {
         }
     }
 
-    /// The first firing instant.
-    pub fn first(&mut self) -> SimTime {
+    /// The first firing instant; `None` if it lies beyond the range of 64-bit nanoseconds
+    /// (the source never fires).
+    pub fn first(&mut self) -> Option<SimTime> {
         match self.kind {
-            TrafficKind::Poisson => self.start + self.gap(),
-            _ => self.start,
+            TrafficKind::Poisson => {
+                let g = self.gap();
+                self.start.checked_add(g)
+            }
+            _ => Some(self.start),
         }
     }
 
@@ -106,15 +110,19 @@ impl Source {
                 (1, now.checked_add(g))
             }
             TrafficKind::OnOff => {
-                let cycle = self.on + self.off;
-                let next = now + self.period;
-                let phase = (next - self.start).as_nanos() % cycle.as_nanos().max(1);
-                let next = if phase < self.on.as_nanos() {
-                    next
-                } else {
-                    next + SimDuration::from_nanos(cycle.as_nanos() - phase)
-                };
-                (self.count, Some(next))
+                // Checked: a next firing beyond the range of 64-bit nanoseconds is none (on +
+                // off itself is checked by the configuration).
+                let cycle = self.on.checked_add(self.off).unwrap_or(SimDuration::ZERO);
+                let next = now.checked_add(self.period).and_then(|next| {
+                    let phase = next.saturating_since(self.start).as_nanos()
+                        % cycle.as_nanos().max(1);
+                    if phase < self.on.as_nanos() {
+                        Some(next)
+                    } else {
+                        next.checked_add(SimDuration::from_nanos(cycle.as_nanos() - phase))
+                    }
+                });
+                (self.count, next)
             }
             TrafficKind::Disturbance => {
                 let x: f64 = self.rng.random();
