@@ -208,7 +208,8 @@ fn packets_per_run_are_bounded_with_estimate_and_limit() {
 fn check_in_process(text: &str, allow_large: bool) -> Result<(), String> {
     let dir = tempfile::tempdir().unwrap();
     let path = write(dir.path(), "s.toml", text);
-    let mut l = kairos::scenario::load_str(&path, text.to_string(), &[]).map_err(|e| e.to_string())?;
+    let mut l =
+        kairos::scenario::load_str(&path, text.to_string(), &[]).map_err(|e| e.to_string())?;
     l.allow_large = allow_large;
     kairos::experiment::check(&l)
         .map(|_| ())
@@ -226,11 +227,13 @@ fn allow_large_lifts_the_rate_limits_but_not_the_hard_limits() {
         assert!(e.contains("--allow-large"), "{e}");
         check_in_process(&soft, true).unwrap();
     }
-    let pbasc = pbasc_with_disturbance_at("[1.5, 2.0, 0.0]").replace(
-        "period = \"50 ms\"\nd = 0.1",
-        "period = \"1 ns\"\nd = 0.1",
+    let pbasc = pbasc_with_disturbance_at("[1.5, 2.0, 0.0]")
+        .replace("period = \"50 ms\"\nd = 0.1", "period = \"1 ns\"\nd = 0.1");
+    assert!(
+        check_in_process(&pbasc, false)
+            .unwrap_err()
+            .contains("network.traffic.0.period")
     );
-    assert!(check_in_process(&pbasc, false).unwrap_err().contains("network.traffic.0.period"));
     check_in_process(&pbasc, true).unwrap();
     for (hard, key) in [
         (
@@ -267,7 +270,11 @@ fn bundled_network_scenarios_are_well_inside_the_limits() {
         let long = kairos::scenario::load_str(
             &path,
             std::fs::read_to_string(&path).unwrap(),
-            &[sets.clone(), vec!["simulation.duration=\"200 s\"".to_string()]].concat(),
+            &[
+                sets.clone(),
+                vec!["simulation.duration=\"200 s\"".to_string()],
+            ]
+            .concat(),
         )
         .unwrap();
         kairos::experiment::check(&long).unwrap_or_else(|e| panic!("{name} x10: {e}"));
@@ -324,7 +331,9 @@ fn many_nodes(n: usize, network_extra: &str) -> String {
     for i in 0..n {
         writeln!(s, "[[network.nodes]]\nname = \"n{i}\"").unwrap();
     }
-    s.push_str("[[network.traffic]]\nname = \"load\"\nkind = \"saturated\"\nsrc = \"n1\"\ndst = \"n0\"\n");
+    s.push_str(
+        "[[network.traffic]]\nname = \"load\"\nkind = \"saturated\"\nsrc = \"n1\"\ndst = \"n0\"\n",
+    );
     s
 }
 
@@ -349,10 +358,9 @@ fn five_thousand_all_hear_all_stations_check_and_run_in_bounded_memory() {
             .args(["run", "s.toml", "--out", "out", "--no-plots", "-q"])
             .assert()
             .success();
-        let summary: serde_json::Value = serde_json::from_slice(
-            &std::fs::read(dir.path().join("out/summary.json")).unwrap(),
-        )
-        .unwrap();
+        let summary: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(dir.path().join("out/summary.json")).unwrap())
+                .unwrap();
         let delivered = summary["conservation"]["delivered"].as_u64();
         assert!(delivered.is_some_and(|d| d > 0), "{summary}");
     }
@@ -384,7 +392,11 @@ fn a_broadcast_arrives_in_order_of_distance_at_end_plus_distance_over_c() {
     let xs: [f64; 7] = [0.0, 300.0, 30.0, 3000.0, 600.0, 3.0, -30.0];
     let mut toml = String::from("nodes = [\n");
     for (i, x) in xs.iter().enumerate() {
-        writeln!(toml, "  {{ name = \"n{i}\", position_m = [{x:?}, 0.0, 0.0] }},").unwrap();
+        writeln!(
+            toml,
+            "  {{ name = \"n{i}\", position_m = [{x:?}, 0.0, 0.0] }},"
+        )
+        .unwrap();
     }
     toml.push_str(
         "]\n[[traffic]]\nname = \"b\"\nkind = \"periodic\"\nsrc = \"n0\"\ndst = \"broadcast\"\nperiod = \"1 s\"\nbytes = 100\n",

@@ -2,8 +2,8 @@
 mod bad_scenarios;
 mod control_timing;
 mod dynamics;
-mod hostile_network;
 pub mod guard;
+mod hostile_network;
 mod kernel;
 mod multi_loop;
 mod mutation;

@@ -132,8 +132,7 @@ pub fn check(l: &Loaded) -> Result<OscillatorScenario, ScenarioError> {
         "sampling.period",
         "must be a positive duration",
     )?;
-    s.network
-        .check(l, &node_names(), s.simulation.duration)?;
+    s.network.check(l, &node_names(), s.simulation.duration)?;
     Ok(s)
 }
 

@@ -663,7 +663,11 @@ impl WifiConfig {
         let deferral = eifs
             .checked_add(backoff)
             .ok_or_else(|| over("phy.slot", "EIFS + slot * cw_max"))?;
-        let llc = if self.mac.llc_snap { sizes::LLC_SNAP } else { 0 };
+        let llc = if self.mac.llc_snap {
+            sizes::LLC_SNAP
+        } else {
+            0
+        };
         let largest = sizes::MAX_MSDU + sizes::DATA_HEADER + sizes::FCS + llc;
         let airtime = txtime_with(p.preamble, largest, Rate::R1).max(truetime_airtime(
             8 * u64::from(sizes::MAX_MSDU),
@@ -677,7 +681,9 @@ impl WifiConfig {
             .iter()
             .enumerate()
             .map(|(i, n)| n.position_m.unwrap_or([i as f64, 0.0, 0.0]))
-            .fold(0.0f64, |m, q| m.max(q.iter().fold(0.0f64, |a, x| a.max(x.abs()))));
+            .fold(0.0f64, |m, q| {
+                m.max(q.iter().fold(0.0f64, |a, x| a.max(x.abs())))
+            });
         let delay = SimDuration::checked_from_secs_f64(
             2.0 * span * 3f64.sqrt() / super::medium::SPEED_OF_LIGHT_M_PER_S,
         )
@@ -718,7 +724,9 @@ impl WifiConfig {
         if duration.checked_add(step).is_none() {
             return Err(invalid(
                 "nodes",
-                format!("the run ({duration}) plus the channel's longest step ({step}) overflows 64-bit nanoseconds"),
+                format!(
+                    "the run ({duration}) plus the channel's longest step ({step}) overflows 64-bit nanoseconds"
+                ),
             ));
         }
         let ns = |d: SimDuration| u128::from(d.as_nanos());
@@ -735,7 +743,11 @@ impl WifiConfig {
                 TrafficKind::Saturated => {
                     let air = match self.fidelity {
                         Fidelity::Standard => {
-                            let llc = if self.mac.llc_snap { sizes::LLC_SNAP } else { 0 };
+                            let llc = if self.mac.llc_snap {
+                                sizes::LLC_SNAP
+                            } else {
+                                0
+                            };
                             let mpdu = t.bytes + sizes::DATA_HEADER + sizes::FCS + llc;
                             txtime_with(self.phy.preamble, mpdu, self.phy.data_rate)
                         }
@@ -816,7 +828,11 @@ impl WifiConfig {
                     .unwrap_or_default(),
                 Fidelity::Truetime => SimDuration::ZERO,
             };
-            let air = saturated.iter().map(|(_, a, _)| *a).min().unwrap_or_default();
+            let air = saturated
+                .iter()
+                .map(|(_, a, _)| *a)
+                .min()
+                .unwrap_or_default();
             let gap = difs.checked_add(air).unwrap_or(air);
             let packets = ns(w) / ns(gap).max(1) + saturated.len() as u128;
             total = total.saturating_add(packets);

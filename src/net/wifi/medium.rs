@@ -177,8 +177,8 @@ impl Geometry {
                 hi[k] = hi[k].max(p[k]);
             }
         }
-        let d = ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2) + (hi[2] - lo[2]).powi(2))
-            .sqrt();
+        let d =
+            ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2) + (hi[2] - lo[2]).powi(2)).sqrt();
         SimDuration::from_secs_f64(d / SPEED_OF_LIGHT_M_PER_S)
     }
 

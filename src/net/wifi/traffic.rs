@@ -114,8 +114,8 @@ impl Source {
                 // off itself is checked by the configuration).
                 let cycle = self.on.checked_add(self.off).unwrap_or(SimDuration::ZERO);
                 let next = now.checked_add(self.period).and_then(|next| {
-                    let phase = next.saturating_since(self.start).as_nanos()
-                        % cycle.as_nanos().max(1);
+                    let phase =
+                        next.saturating_since(self.start).as_nanos() % cycle.as_nanos().max(1);
                     if phase < self.on.as_nanos() {
                         Some(next)
                     } else {
