@@ -5,6 +5,7 @@ mod control_timing;
 mod dynamics;
 pub mod guard;
 mod hostile_inputs;
+mod hostile_network;
 mod kernel;
 mod multi_loop;
 mod mutation;

@@ -21,16 +21,13 @@ use crate::kernel::{ComponentId, Kernel, TieOrder};
 use crate::lti::{Lti, LtiError, LtiPlant, QuadraticCost};
 use crate::output::{Trace, fmt_f64, fmt_time_s};
 use crate::rng::StreamFactory;
+use crate::scenario::limits;
 use crate::scenario::{Loaded, ScenarioError, Simulation, check_simulation, require};
 use crate::time::{SimDuration, SimTime};
 
 /// The largest number of loops (flows 0 .. 2K stay below the traffic sources' default flows,
 /// 1000 + i).
 pub const MAX_LOOPS: usize = 500;
-
-/// Most sampler checks a run may ask for, summed over the loops (a soft limit, lifted by
-/// `--allow-large`; `docs/limits.md`).
-pub const MAX_CHECKS: u64 = 100_000_000;
 
 /// A matrix written row by row: `[[1.0, 0.0], [0.0, 1.0]]`.
 pub type Rows = Vec<Vec<f64>>;
@@ -406,7 +403,9 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
     let mut nodes: Vec<String> = Vec::new();
     // Where each node was named: `Some(key)` when a loop gave it explicitly.
     let mut origin: Vec<Option<String>> = Vec::new();
-    let mut checks: u64 = 0;
+    // Sampler checks (timer events) and the rows of samples.csv (at most one per check).
+    let mut checks = limits::TimerBudget::default();
+    let mut samples_rows: u128 = 0;
     for (i, e) in s.loops.iter().enumerate() {
         let base = format!("loops.{i}");
         require(
@@ -495,7 +494,10 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
             };
             src.error_key(&format!("{sk}.{key}"), e.to_string())
         })?;
-        checks = checks.saturating_add(s.simulation.duration.as_nanos() / period.as_nanos() + 1);
+        limits::check_timer_duration(&src, &format!("{sk}.period"), period)?;
+        let n_checks = limits::ticks(s.simulation.duration, period, 0);
+        checks.add(format!("{sk}.period"), n_checks, "sampler checks");
+        samples_rows += n_checks;
         // The controller.
         let ck = format!("{base}.controller");
         build_law(l, &ck, &controller, n, mi, q)?;
@@ -573,15 +575,16 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
             hold,
         });
     }
-    require(
+    checks.check(&src, l.allow_large)?;
+    limits::check_rows(
         &src,
-        l.allow_large || checks <= MAX_CHECKS,
+        l.allow_large,
         "loops",
-        format!(
-            "the samplers would check {checks} times over the run (duration / period summed over the loops), \
-             more than the limit of {MAX_CHECKS}; lengthen a period or shorten the run, or pass --allow-large (docs/limits.md)"
-        ),
+        "samples.csv",
+        samples_rows,
+        "one row per sampler check, summed over the loops",
     )?;
+    super::limits_log_grid(l, &s.simulation, s.loops.len() as u64)?;
     let network = order_network(&s.network, &nodes);
     if let NetworkSection::Wifi80211b(c) = &network {
         for (i, nm) in nodes.iter().enumerate() {
@@ -599,7 +602,7 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
             }
         }
     }
-    network.check(l, &nodes)?;
+    network.check(l, &nodes, s.simulation.duration)?;
     Ok(Prepared {
         s: Resolved {
             simulation: s.simulation,

@@ -141,7 +141,7 @@ pub fn check(l: &Loaded) -> Result<OscillatorScenario, ScenarioError> {
         "sampling instants",
     );
     budget.check(&src, l.allow_large)?;
-    s.network.check(l, &node_names())?;
+    s.network.check(l, &node_names(), s.simulation.duration)?;
     Ok(s)
 }
 
