@@ -1,7 +1,10 @@
 //! The `kairos` command line.
 //!
-//! Exit codes: 0 success; 2 bad input (scenario parse or validation, bad flags, output directory
-//! exists without `--force`); 1 simulation failure (divergence, I/O while writing).
+//! Exit codes, the same for `run`, `sweep` and `merge`: 0 success; 2 bad input (scenario parse
+//! or validation, a resource limit (`docs/limits.md`), bad flags, an output directory that exists
+//! without `--force`, that `--force` may not replace (`docs/outputs.md`) or that cannot be
+//! created, e.g. under a regular file or without permission; `kairos plot` of a directory with
+//! nothing to plot); 1 simulation failure or an I/O error while writing (divergence, disk full).
 
 pub mod sweep;
 
@@ -12,6 +15,7 @@ use clap::{Parser, Subcommand};
 
 use crate::experiment::{self, RunError, RunOptions};
 use crate::output::OutputDir;
+use crate::output::safety::Guard;
 use crate::scenario;
 
 /// kairos: a deterministic discrete-event co-simulator for networked control systems.
@@ -37,9 +41,13 @@ enum Command {
         /// Override a scenario key: `--set network.loss=0.3` (repeatable).
         #[arg(long = "set", value_name = "dotted.key=value")]
         set: Vec<String>,
-        /// Replace an existing output directory.
+        /// Replace an existing output directory, if kairos wrote it (docs/outputs.md).
         #[arg(long)]
         force: bool,
+        /// Lift the soft resource limits (event rates, output rows, sweep size; see
+        /// docs/limits.md). Limits that protect correctness stay.
+        #[arg(long)]
+        allow_large: bool,
         /// Audit: break ties between simultaneous events in a seeded random order.
         #[arg(long, value_name = "SEED")]
         shuffle_ties: Option<u64>,
@@ -60,6 +68,10 @@ enum Command {
         /// Override a scenario key (as for `run`).
         #[arg(long = "set", value_name = "dotted.key=value")]
         set: Vec<String>,
+        /// Lift the soft resource limits (event rates, output rows, sweep size; see
+        /// docs/limits.md). Limits that protect correctness stay.
+        #[arg(long)]
+        allow_large: bool,
     },
     /// Print the resolved scenario with every default filled in.
     Explain {
@@ -68,6 +80,10 @@ enum Command {
         /// Override a scenario key (as for `run`).
         #[arg(long = "set", value_name = "dotted.key=value")]
         set: Vec<String>,
+        /// Lift the soft resource limits (event rates, output rows, sweep size; see
+        /// docs/limits.md). Limits that protect correctness stay.
+        #[arg(long)]
+        allow_large: bool,
     },
     /// Print the JSON Schema of the scenario format.
     Schema,
@@ -102,12 +118,13 @@ pub fn main() -> i32 {
             seed,
             set,
             force,
+            allow_large,
             shuffle_ties,
             quiet,
             no_plots,
             plot_format,
         } => {
-            let loaded = match scenario::load(&scenario, &set) {
+            let loaded = match load(&scenario, &set, allow_large) {
                 Ok(l) => l,
                 Err(e) => return fail(2, &e),
             };
@@ -123,9 +140,10 @@ pub fn main() -> i32 {
             if let Err(e) = experiment::check(&loaded) {
                 return fail(2, &e);
             }
-            let mut dir = match OutputDir::create(&out, force) {
+            let guard = Guard::for_scenario(&loaded.path, &loaded.dir, &loaded.text);
+            let mut dir = match OutputDir::create(&out, force, &guard) {
                 Ok(d) => d,
-                Err(e) => return fail(2, &e),
+                Err(e) => return fail(e.exit_code(), &e),
             };
             let opts = RunOptions {
                 seed,
@@ -145,7 +163,7 @@ pub fn main() -> i32 {
             }
             for (name, bytes) in &result.files {
                 if let Err(e) = dir.write(name, bytes) {
-                    return fail(1, &e);
+                    return fail(e.exit_code(), &e);
                 }
             }
             if !no_plots {
@@ -162,11 +180,15 @@ pub fn main() -> i32 {
                     }
                     0
                 }
-                Err(e) => fail(1, &e),
+                Err(e) => fail(e.exit_code(), &e),
             }
         }
-        Command::Check { scenario, set } => {
-            match scenario::load(&scenario, &set).and_then(|l| experiment::check(&l)) {
+        Command::Check {
+            scenario,
+            set,
+            allow_large,
+        } => {
+            match load(&scenario, &set, allow_large).and_then(|l| experiment::check(&l)) {
                 Ok(_) => {
                     println!("{}: ok", scenario.display());
                     0
@@ -174,8 +196,12 @@ pub fn main() -> i32 {
                 Err(e) => fail(2, &e),
             }
         }
-        Command::Explain { scenario, set } => {
-            match scenario::load(&scenario, &set).and_then(|l| experiment::check(&l)) {
+        Command::Explain {
+            scenario,
+            set,
+            allow_large,
+        } => {
+            match load(&scenario, &set, allow_large).and_then(|l| experiment::check(&l)) {
                 Ok(r) => {
                     print!("{}", r.resolved_toml);
                     0
@@ -191,7 +217,20 @@ pub fn main() -> i32 {
         Command::Merge(a) => sweep::merge(a),
         Command::Plot { dir, format } => {
             let fmt = crate::output::plot::Format::parse(&format);
+            if !dir.is_dir() {
+                return fail(
+                    2,
+                    &format!("{}: not a run or sweep directory", dir.display()),
+                );
+            }
             match crate::output::plot::draw_run(&dir, fmt) {
+                Ok(files) if files.is_empty() => fail(
+                    2,
+                    &format!(
+                        "{}: nothing to plot (no trace.csv, loops.csv, packets.csv, summary.json network figures, schedules or runs.jsonl)",
+                        dir.display()
+                    ),
+                ),
                 Ok(files) => {
                     for f in files {
                         println!("{}", dir.join(f).display());
@@ -202,6 +241,18 @@ pub fn main() -> i32 {
             }
         }
     }
+}
+
+/// [`scenario::load`] with `--allow-large` applied.
+fn load(
+    path: &std::path::Path,
+    set: &[String],
+    allow_large: bool,
+) -> Result<scenario::Loaded, scenario::ScenarioError> {
+    scenario::load(path, set).map(|mut l| {
+        l.allow_large = allow_large;
+        l
+    })
 }
 
 fn fail(code: i32, e: &dyn std::fmt::Display) -> i32 {

@@ -1,8 +1,9 @@
 //! `kairos sweep` and `kairos merge` (see `docs/sweeps.md` and `docs/cluster.md`).
 //!
 //! Exit codes as for `run`: 0 success (failed runs inside a sweep are recorded, not fatal);
-//! 2 bad input (scenario, grid, flags, an output directory holding something else);
-//! 1 I/O error.
+//! 2 bad input (scenario, grid, flags, the sweep size, an output directory holding something
+//! else, that `--force` may not replace or that cannot be created, a `runs.jsonl` line whose
+//! checksum does not match); 1 I/O error while writing.
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -38,9 +39,14 @@ pub struct SweepArgs {
     /// or JOB_COMPLETION_INDEX/KAIROS_SHARD_COUNT when set; `--shard 0/1` runs everything.
     #[arg(long, value_name = "I/N")]
     pub shard: Option<String>,
-    /// Discard an existing output directory that holds another sweep or other files.
+    /// Discard an existing output directory that holds another sweep, if kairos wrote it
+    /// (docs/outputs.md); the new sweep replaces it when complete.
     #[arg(long)]
     pub force: bool,
+    /// Lift the soft resource limits (sweep size, event rates, output rows; see
+    /// docs/limits.md). Limits that protect correctness stay.
+    #[arg(long)]
+    pub allow_large: bool,
     /// No progress bar and no summary line.
     #[arg(long, short)]
     pub quiet: bool,
@@ -61,7 +67,7 @@ pub struct MergeArgs {
     /// The merged directory (the files a single-machine sweep writes).
     #[arg(long)]
     pub out: PathBuf,
-    /// Replace an existing output directory.
+    /// Replace an existing output directory, if kairos wrote it (docs/outputs.md).
     #[arg(long)]
     pub force: bool,
     /// No summary line.
@@ -113,13 +119,20 @@ pub fn sweep(a: SweepArgs) -> i32 {
         out: a.out,
         force: a.force,
         progress: !a.quiet && std::io::stderr().is_terminal(),
+        allow_large: a.allow_large,
     };
-    let report = match sw::sweep(&opts) {
+    let (mut report, staged) = match sw::sweep_staged(&opts) {
         Ok(r) => r,
         Err(e) => return fail(e.exit_code(), &e),
     };
     if let Err(e) = plots(&report, a.no_plots, &a.plot_format) {
         return fail(1, &e);
+    }
+    if let Some(dir) = staged {
+        match dir.commit() {
+            Ok(p) => report.dir = p,
+            Err(e) => return fail(e.exit_code(), &e),
+        }
     }
     if !a.quiet {
         let what = match opts.shard.filter(|s| s.count > 1) {
@@ -140,12 +153,16 @@ pub fn sweep(a: SweepArgs) -> i32 {
 
 /// `kairos merge`; returns the exit code.
 pub fn merge(a: MergeArgs) -> i32 {
-    let report = match sw::merge(&a.dirs, &a.out, a.force) {
+    let (mut report, dir) = match sw::merge_staged(&a.dirs, &a.out, a.force) {
         Ok(r) => r,
         Err(e) => return fail(e.exit_code(), &e),
     };
     if let Err(e) = plots(&report, a.no_plots, &a.plot_format) {
         return fail(1, &e);
+    }
+    match dir.commit() {
+        Ok(p) => report.dir = p,
+        Err(e) => return fail(e.exit_code(), &e),
     }
     if !a.quiet {
         eprintln!(

@@ -208,6 +208,7 @@ pub fn finish_files(
         hashes.insert(name.clone(), sha.clone().into());
     }
     let manifest = serde_json::json!({
+        "generator": crate::output::safety::GENERATOR,
         "kairos_version": env!("CARGO_PKG_VERSION"),
         "git_revision": option_env!("KAIROS_GIT_REV").unwrap_or("unknown"),
         "scenario_file": l.path.file_name().map(|f| f.to_string_lossy().into_owned()),

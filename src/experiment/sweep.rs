@@ -43,7 +43,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use serde_json::{Map, Value, json};
 
 use super::{RunOptions, check, run};
-use crate::output::{fmt_f64, json_bytes, sha256_hex};
+use crate::output::safety::{self, Guard};
+use crate::output::{OutputDir, OutputError, fmt_f64, json_bytes, sha256_hex};
 use crate::scenario::{self, Loaded, ScenarioError};
 use stats::Stats;
 
@@ -179,6 +180,8 @@ pub struct SweepOptions {
     pub force: bool,
     /// Show a progress bar on stderr.
     pub progress: bool,
+    /// `--allow-large`: lift the soft limits (sweep size, and those of every point's scenario).
+    pub allow_large: bool,
 }
 
 /// Why a sweep or a merge stopped.
@@ -535,6 +538,8 @@ pub struct Plan {
     pub points: Vec<(Loaded, u64)>,
     /// Worker threads.
     pub jobs: usize,
+    /// Directories `--force` never replaces (from the base scenario).
+    pub guard: Guard,
 }
 
 fn toml_to_json(v: &toml::Value) -> Value {
@@ -543,7 +548,8 @@ fn toml_to_json(v: &toml::Value) -> Value {
 
 /// Loads the scenario and every grid point and checks them all (nothing runs).
 pub fn plan(opts: &SweepOptions) -> Result<Plan, SweepError> {
-    let base = scenario::load(&opts.scenario, &opts.set)?;
+    let mut base = scenario::load(&opts.scenario, &opts.set)?;
+    base.allow_large = opts.allow_large;
     let resolved_toml = check(&base)?.resolved_toml;
     let table = parse_sweep_table(&base)?;
     let mut axes: BTreeMap<String, Vec<toml::Value>> =
@@ -582,11 +588,7 @@ pub fn plan(opts: &SweepOptions) -> Result<Plan, SweepError> {
             values: vs.iter().map(toml_to_json).collect(),
         })
         .collect();
-    let n_points = axes
-        .values()
-        .try_fold(1u64, |acc, v| acc.checked_mul(v.len() as u64))
-        .filter(|&p| p.checked_mul(runs).is_some())
-        .ok_or_else(|| SweepError::Input("the grid is too large".into()))?;
+    let n_points = check_size(&axes, runs, opts.allow_large)?;
     let scenario_sha256 = sha256_hex(resolved_toml.as_bytes());
     let meta = Meta {
         format: FORMAT.into(),
@@ -610,7 +612,12 @@ pub fn plan(opts: &SweepOptions) -> Result<Plan, SweepError> {
         },
     };
     let axes_vec: Vec<(&String, &Vec<toml::Value>)> = axes.iter().collect();
-    let mut points = Vec::with_capacity(n_points as usize);
+    let mut points = Vec::new();
+    points.try_reserve_exact(n_points as usize).map_err(|_| {
+        SweepError::Input(format!(
+            "sweep size: cannot allocate the plan of {n_points} grid points (--grid / [sweep.grid]); nothing was written"
+        ))
+    })?;
     for g in 0..n_points {
         let idx = meta.indices(g);
         let mut set = opts.set.clone();
@@ -622,7 +629,8 @@ pub fn plan(opts: &SweepOptions) -> Result<Plan, SweepError> {
         }
         let wrap =
             |e: String| SweepError::Input(format!("grid point {g} ({}): {e}", desc.join(", ")));
-        let l = scenario::load(&opts.scenario, &set).map_err(|e| wrap(e.to_string()))?;
+        let mut l = scenario::load(&opts.scenario, &set).map_err(|e| wrap(e.to_string()))?;
+        l.allow_large = opts.allow_large;
         let resolved = check(&l).map_err(|e| wrap(e.to_string()))?.resolved_toml;
         let seed = opts.seed.unwrap_or_else(|| {
             toml::from_str::<toml::Table>(&resolved)
@@ -632,12 +640,69 @@ pub fn plan(opts: &SweepOptions) -> Result<Plan, SweepError> {
         });
         points.push((l, seed));
     }
+    let guard = Guard::for_scenario(&base.path, &base.dir, &base.text);
     Ok(Plan {
         meta,
         resolved_toml,
         points,
         jobs,
+        guard,
     })
+}
+
+/// Soft limit on the runs of one sweep (grid points x `--runs`); `--allow-large` lifts it.
+pub const MAX_RUNS: u64 = 1_000_000;
+/// Soft limit on the grid points of one sweep; `--allow-large` lifts it.
+pub const MAX_POINTS: u64 = 10_000;
+/// Limit on the runs of one sweep even with `--allow-large` (the run list and the rows are
+/// held in memory).
+pub const HARD_MAX_RUNS: u64 = 10_000_000;
+/// Limit on the grid points even with `--allow-large` (every point's scenario is loaded and
+/// checked before anything runs).
+pub const HARD_MAX_POINTS: u64 = 100_000;
+
+/// The number of grid points, after checking the sweep's size against the limits (before
+/// anything is allocated or written).
+fn check_size(
+    axes: &BTreeMap<String, Vec<toml::Value>>,
+    runs: u64,
+    allow_large: bool,
+) -> Result<u64, SweepError> {
+    // In u128 with saturation, so that the estimate itself cannot overflow.
+    let points = axes
+        .values()
+        .fold(1u128, |acc, v| acc.saturating_mul(v.len() as u128));
+    let total = points.saturating_mul(runs as u128);
+    let (max_points, max_runs) = if allow_large {
+        (HARD_MAX_POINTS, HARD_MAX_RUNS)
+    } else {
+        (MAX_POINTS, MAX_RUNS)
+    };
+    if points > max_points as u128 || total > max_runs as u128 {
+        let shape = if axes.is_empty() {
+            "1 grid point".to_string()
+        } else {
+            format!(
+                "{} = {points} grid points (--grid / [sweep.grid])",
+                axes.values()
+                    .map(|v| v.len().to_string())
+                    .collect::<Vec<_>>()
+                    .join(" x ")
+            )
+        };
+        let lift = if allow_large {
+            "even with --allow-large (the plan and the rows are held in memory); split the sweep"
+                .to_string()
+        } else {
+            format!(
+                "pass --allow-large to raise the limits to {HARD_MAX_POINTS} points and {HARD_MAX_RUNS} runs"
+            )
+        };
+        return Err(SweepError::Input(format!(
+            "sweep size: {shape} x --runs {runs} = {total} runs; the limit is {max_points} grid points and {max_runs} runs (docs/limits.md), {lift}; nothing was written"
+        )));
+    }
+    Ok(points as u64)
 }
 
 /// Flattens the numeric leaves of a summary into dotted names (array elements by index:
@@ -733,7 +798,21 @@ fn run_one(plan: &Plan, g: u64, k: u64) -> String {
             m.insert("metrics".into(), Value::Object(Map::new()));
         }
     }
+    let sum = row_checksum(&m);
+    m.insert("sha256".into(), sum.into());
     Value::Object(m).to_string()
+}
+
+/// The checksum of a `runs.jsonl` row: the lower-case hex SHA-256 of the compact JSON (keys
+/// sorted, as `serde_json` writes an object) of the row without its `sha256` key.
+pub fn row_checksum(row: &Map<String, Value>) -> String {
+    if row.contains_key("sha256") {
+        let mut r = row.clone();
+        r.remove("sha256");
+        sha256_hex(Value::Object(r).to_string().as_bytes())
+    } else {
+        sha256_hex(Value::Object(row.clone()).to_string().as_bytes())
+    }
 }
 
 /// `runs.jsonl` lines by (point, replication).
@@ -754,30 +833,66 @@ fn write_atomic(dir: &Path, name: &str, bytes: &[u8]) -> Result<(), SweepError> 
     std::fs::rename(&tmp, &path).map_err(|e| io_err(&path, e))
 }
 
+/// Why a `runs.jsonl` row is not accepted.
+enum RowError {
+    /// Not a row (a torn write, when it is the last line).
+    Bad(String),
+    /// A whole row whose checksum does not match: refused wherever it is.
+    Checksum(String),
+}
+
+impl From<String> for RowError {
+    fn from(s: String) -> Self {
+        RowError::Bad(s)
+    }
+}
+
+impl From<&str> for RowError {
+    fn from(s: &str) -> Self {
+        RowError::Bad(s.to_string())
+    }
+}
+
 /// Checks one `runs.jsonl` row against the sweep and returns its (point, replication).
-fn validate_row(meta: &Meta, line: &str) -> Result<(u64, u64), String> {
+fn validate_row(meta: &Meta, line: &str) -> Result<(u64, u64), RowError> {
     let v: Value = serde_json::from_str(line).map_err(|e| format!("not JSON: {e}"))?;
+    if let Value::Object(m) = &v {
+        let want = row_checksum(m);
+        match m.get("sha256").and_then(Value::as_str) {
+            Some(got) if got == want => {}
+            Some(got) => {
+                return Err(RowError::Checksum(format!(
+                    "its sha256 {got} does not match its content (SHA-256 {want}): the line was altered"
+                )));
+            }
+            None => {
+                return Err(RowError::Checksum(
+                    "it has no `sha256` checksum (docs/sweeps.md)".into(),
+                ));
+            }
+        }
+    }
     let g = v["point"].as_u64().ok_or("no `point`")?;
     let k = v["replication"].as_u64().ok_or("no `replication`")?;
     if g >= meta.points || k >= meta.runs_per_point {
         return Err(format!(
             "point {g} replication {k} is outside this sweep ({} points x {} runs)",
             meta.points, meta.runs_per_point
-        ));
+        ).into());
     }
     if v["run_index"].as_u64() != Some(meta.run_index(g, k)) {
         return Err(format!(
             "point {g} replication {k}: run_index differs from the derivation"
-        ));
+        ).into());
     }
     if v["grid"] != Value::Object(meta.point_grid(g)) {
         return Err(format!(
             "point {g} replication {k}: grid values differ from sweep.json"
-        ));
+        ).into());
     }
     match v["status"].as_str() {
         Some("ok") | Some("failed") => {}
-        _ => return Err(format!("point {g} replication {k}: bad `status`")),
+        _ => return Err(format!("point {g} replication {k}: bad `status`").into()),
     }
     Ok((g, k))
 }
@@ -807,7 +922,7 @@ fn read_rows(meta: &Meta, path: &Path) -> Result<(Rows, u64, bool), SweepError> 
         };
         let is_last = next >= text.len();
         let parsed = std::str::from_utf8(line)
-            .map_err(|e| e.to_string())
+            .map_err(|e| RowError::Bad(e.to_string()))
             .and_then(|s| validate_row(meta, s).map(|gk| (gk, s.to_string())));
         match parsed {
             Ok((gk, s)) if end.is_some() => {
@@ -816,8 +931,14 @@ fn read_rows(meta: &Meta, path: &Path) -> Result<(Rows, u64, bool), SweepError> 
             }
             // No newline: the process died while writing this line.
             Ok(_) => torn = true,
-            Err(_) if is_last => torn = true,
-            Err(e) => {
+            Err(RowError::Checksum(e)) => {
+                return Err(SweepError::Input(format!(
+                    "{} line {line_no}: {e}; remove the line to have that run redone",
+                    path.display()
+                )));
+            }
+            Err(RowError::Bad(_)) if is_last => torn = true,
+            Err(RowError::Bad(e)) => {
                 return Err(SweepError::Input(format!(
                     "{} line {line_no} is corrupt or belongs to another sweep: {e}",
                     path.display()
@@ -829,15 +950,49 @@ fn read_rows(meta: &Meta, path: &Path) -> Result<(Rows, u64, bool), SweepError> 
     Ok((rows, good as u64, torn))
 }
 
-/// Runs (or resumes) a sweep into `opts.out`.
+/// Runs (or resumes) a sweep into `opts.out`; with `--force`, into a partial that then replaces
+/// the old directory ([`crate::output::safety::replace`]).
 pub fn sweep(opts: &SweepOptions) -> Result<SweepReport, SweepError> {
+    let (mut report, staged) = sweep_staged(opts)?;
+    if let Some(dir) = staged {
+        report.dir = dir.commit().map_err(output_err)?;
+    }
+    Ok(report)
+}
+
+fn output_err(e: OutputError) -> SweepError {
+    match e.exit_code() {
+        2 => SweepError::Input(e.to_string()),
+        _ => SweepError::Io(e.to_string()),
+    }
+}
+
+/// [`sweep`] but the last step: with `--force` and an existing directory, the new sweep is
+/// complete in the partial of the returned [`OutputDir`] (`report.dir`), which the caller
+/// commits after drawing the plots into it. Without `--force` the sweep is written (resumed) in
+/// place and `None` is returned.
+pub fn sweep_staged(opts: &SweepOptions) -> Result<(SweepReport, Option<OutputDir>), SweepError> {
     let mut plan = plan(opts)?;
-    let out = opts.out.clone();
+    let target = crate::output::resolve(&opts.out).map_err(output_err)?;
+    safety::clean_stale_and_say(&target);
+    let exists = std::fs::symlink_metadata(&target).is_ok();
+    if exists {
+        // Written into in place (resume) or replaced (--force): never one of these.
+        plan.guard
+            .check(&target)
+            .map_err(|r| SweepError::Input(r.0))?;
+    }
+    let mut staged = None;
+    let out = if opts.force && exists {
+        let d = OutputDir::create(&target, true, &plan.guard).map_err(output_err)?;
+        let p = d.tmp_path().to_path_buf();
+        staged = Some(d);
+        p
+    } else {
+        target
+    };
     // The directory: new, resumed, or refused.
     let meta_path = out.join("sweep.json");
-    if out.exists() && opts.force {
-        std::fs::remove_dir_all(&out).map_err(|e| io_err(&out, e))?;
-    }
     if out.exists() {
         if !out.is_dir() {
             return Err(SweepError::Input(format!(
@@ -882,20 +1037,35 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepReport, SweepError> {
                 }
             }
             Err(_) => {
-                let empty = std::fs::read_dir(&out)
-                    .map_err(|e| io_err(&out, e))?
-                    .next()
-                    .is_none();
-                if !empty {
+                // No sweep.json: an empty directory, or a sweep that died before its first
+                // sweep.json was in place (its temporary files only).
+                let mut names: Vec<(String, bool)> = Vec::new();
+                for e in std::fs::read_dir(&out).map_err(|e| io_err(&out, e))? {
+                    let e = e.map_err(|e| io_err(&out, e))?;
+                    let is_file = e.file_type().is_ok_and(|t| t.is_file());
+                    names.push((e.file_name().to_string_lossy().into_owned(), is_file));
+                }
+                names.sort();
+                if let Some((n, _)) = names
+                    .iter()
+                    .find(|(n, f)| !*f || safety::sweep_temp_pid(n).is_none())
+                {
                     return Err(SweepError::Input(format!(
-                        "output directory {} exists and is not a sweep directory; pass --force to replace it (nothing was run)",
-                        out.display()
+                        "output directory {} exists and is not a sweep directory (it holds {n}); nothing was run. Use another --out{}",
+                        out.display(),
+                        if opts.force { "" } else { ", or --force to replace it if kairos wrote it" }
                     )));
                 }
             }
         }
+        clean_sweep_temps(&out);
     }
-    std::fs::create_dir_all(&out).map_err(|e| io_err(&out, e))?;
+    std::fs::create_dir_all(&out).map_err(|e| {
+        SweepError::Input(format!(
+            "cannot create the output directory {}: {e} (nothing was written)",
+            out.display()
+        ))
+    })?;
     let runs_path = out.join("runs.jsonl");
     let (mut rows, good_len, torn) = read_rows(&plan.meta, &runs_path)?;
     if torn {
@@ -982,7 +1152,7 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepReport, SweepError> {
     plan.points.clear();
     let failed = count_failed(&rows);
     let aggregated = write_results(&out, &plan.meta, &plan.resolved_toml, &rows)?;
-    Ok(SweepReport {
+    let report = SweepReport {
         dir: out,
         total_runs: plan.meta.total_runs,
         shard_runs: total_mine,
@@ -990,7 +1160,34 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepReport, SweepError> {
         skipped,
         failed,
         aggregated,
-    })
+    };
+    Ok((report, staged))
+}
+
+/// Removes the sweep's temporary files (`.runs.jsonl.tmp-PID`, ...) in `dir` left by processes
+/// that no longer exist (one line on stderr each).
+fn clean_sweep_temps(dir: &Path) {
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return;
+    };
+    let mut dead: Vec<PathBuf> = rd
+        .flatten()
+        .filter(|e| e.file_type().is_ok_and(|t| t.is_file()))
+        .filter(|e| {
+            safety::sweep_temp_pid(&e.file_name().to_string_lossy())
+                .is_some_and(|pid| !safety::pid_alive(pid))
+        })
+        .map(|e| e.path())
+        .collect();
+    dead.sort();
+    for p in dead {
+        if std::fs::remove_file(&p).is_ok() {
+            eprintln!(
+                "removed {}, left by a process that no longer exists",
+                p.display()
+            );
+        }
+    }
 }
 
 fn meta_value(meta: &Meta) -> Value {
@@ -1058,6 +1255,7 @@ fn write_results(
         "kairos_version": env!("CARGO_PKG_VERSION"),
         "sweep_id": meta.sweep_id,
         "shard": meta.shard,
+        "generator": safety::GENERATOR,
         "runs": { "total": rows.len(), "ok": rows.len() as u64 - failed, "failed": failed },
         "files_sha256": hashes,
         "note": "written last: a sweep directory is complete when this file exists; no wall-clock time, host or thread count is recorded",
@@ -1185,6 +1383,18 @@ pub fn aggregate(meta: &Meta, rows: &Rows) -> Result<(Vec<u8>, Vec<u8>), SweepEr
 /// Merges the directories of the shards of one sweep into `out`: exactly the files a
 /// single-machine sweep writes (plots aside, which the caller draws).
 pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<SweepReport, SweepError> {
+    let (mut report, dir) = merge_staged(dirs, out, force)?;
+    report.dir = dir.commit().map_err(output_err)?;
+    Ok(report)
+}
+
+/// [`merge`] but the last step: the merged files are complete in the partial of the returned
+/// [`OutputDir`] (`report.dir`), which the caller commits after drawing the plots into it.
+pub fn merge_staged(
+    dirs: &[PathBuf],
+    out: &Path,
+    force: bool,
+) -> Result<(SweepReport, OutputDir), SweepError> {
     if dirs.is_empty() {
         return Err(SweepError::Input("merge: no directories given".into()));
     }
@@ -1254,47 +1464,26 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<SweepReport, S
             meta.total_runs
         )));
     }
-    if out.exists() {
-        if !force {
-            return Err(SweepError::Input(format!(
-                "output directory {} already exists; pass --force to replace it (nothing was written)",
-                out.display()
-            )));
-        }
-        std::fs::remove_dir_all(out).map_err(|e| io_err(out, e))?;
+    // Written to a partial that then replaces `out`: a merge is all or nothing, and `--force`
+    // replaces only what kairos wrote, never an input directory.
+    let mut guard = Guard::base();
+    for d in dirs {
+        guard.add(d, "an input directory of this merge");
     }
-    // Written to a temporary sibling and renamed: a merge is all or nothing.
-    let name = out
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "merged".into());
-    let parent = out
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(parent).map_err(|e| io_err(parent, e))?;
-    let tmp = parent.join(format!(".{name}.partial-{}", std::process::id()));
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(|e| io_err(&tmp, e))?;
-    }
-    std::fs::create_dir(&tmp).map_err(|e| io_err(&tmp, e))?;
+    let dir = OutputDir::create(out, force, &guard).map_err(output_err)?;
     let resolved = String::from_utf8_lossy(resolved.as_deref().unwrap_or_default()).into_owned();
-    let res = write_results(&tmp, &meta, &resolved, &rows)
-        .and_then(|_| std::fs::rename(&tmp, out).map_err(|e| io_err(out, e)));
-    if res.is_err() {
-        let _ = std::fs::remove_dir_all(&tmp);
-    }
-    res?;
+    write_results(dir.tmp_path(), &meta, &resolved, &rows)?;
     let failed = count_failed(&rows);
-    Ok(SweepReport {
-        dir: out.to_path_buf(),
+    let report = SweepReport {
+        dir: dir.tmp_path().to_path_buf(),
         total_runs: meta.total_runs,
         shard_runs: meta.total_runs,
         ran: 0,
         skipped: rows.len() as u64,
         failed,
         aggregated: true,
-    })
+    };
+    Ok((report, dir))
 }
 
 #[cfg(test)]

@@ -2,7 +2,9 @@
 //!
 //! A run writes into a temporary sibling directory (`.NAME.partial-PID`) and renames it to its
 //! final name only after every file is complete, so a failed or interrupted run leaves no half
-//! output. An existing output directory is replaced only with `--force`.
+//! output. An existing output directory is replaced only with `--force`, only if kairos wrote
+//! it, never if it is the current, home or root directory or holds the scenario's files, and
+//! atomically ([`safety`]).
 //! Every file's bytes depend only on the scenario and the seed: no wall-clock time, host name or
 //! thread count is written anywhere (`docs/determinism.md`).
 
@@ -10,12 +12,14 @@ pub mod plot;
 pub mod plot_kinds;
 pub mod plot_schedule;
 pub mod plot_sweep;
+pub mod safety;
 
 use std::fmt::Write as _;
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 
 use crate::time::SimTime;
+use safety::Guard;
 
 /// An output directory being written.
 pub struct OutputDir {
@@ -24,6 +28,7 @@ pub struct OutputDir {
     force: bool,
     committed: bool,
     files: Vec<String>,
+    guard: Guard,
 }
 
 /// Why an output directory could not be created or committed.
@@ -34,6 +39,18 @@ pub enum OutputError {
         "output directory {0} already exists; pass --force to replace it (nothing was written)"
     )]
     Exists(PathBuf),
+    /// `--force` may not replace it ([`safety`]); nothing was touched.
+    #[error("{0}")]
+    Refused(String),
+    /// The output directory cannot be created (its parent is not a directory, no permission,
+    /// ...); nothing was run.
+    #[error("cannot create the output directory {path}: {source} (nothing was written)")]
+    Create {
+        /// The path.
+        path: PathBuf,
+        /// The error.
+        source: io::Error,
+    },
     /// An I/O error; the partial output was removed.
     #[error("cannot write {path}: {source} (the partial output was removed)")]
     Io {
@@ -44,36 +61,58 @@ pub enum OutputError {
     },
 }
 
-impl OutputDir {
-    /// Prepares to write `path`. Fails at once if it exists and `force` is false.
-    pub fn create(path: &Path, force: bool) -> Result<OutputDir, OutputError> {
-        if path.exists() && !force {
-            return Err(OutputError::Exists(path.to_path_buf()));
+impl OutputError {
+    /// The process exit code: 2 for a directory that exists, may not be replaced or cannot be
+    /// created (found before anything runs), 1 for an I/O error while writing.
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            OutputError::Exists(_) | OutputError::Refused(_) | OutputError::Create { .. } => 2,
+            OutputError::Io { .. } => 1,
         }
-        let parent = path
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        let name = path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "out".into());
-        let io = |source| OutputError::Io {
+    }
+}
+
+impl From<safety::Refused> for OutputError {
+    fn from(r: safety::Refused) -> Self {
+        OutputError::Refused(r.0)
+    }
+}
+
+impl OutputDir {
+    /// Prepares to write `path`: removes stale partials of it ([`safety::clean_stale`]), then
+    /// fails at once if it exists and `force` is false, if `guard` protects it, or if it is not
+    /// a directory kairos wrote ([`safety::check_replaceable`]). An existing `path` that is a
+    /// symbolic link stays a link: the directory it points to is what gets replaced.
+    pub fn create(path: &Path, force: bool, guard: &Guard) -> Result<OutputDir, OutputError> {
+        let final_path = resolve(path)?;
+        safety::clean_stale_and_say(&final_path);
+        let exists = std::fs::symlink_metadata(&final_path).is_ok();
+        if exists {
+            if !force {
+                return Err(OutputError::Exists(path.to_path_buf()));
+            }
+            guard.check(&final_path)?;
+            safety::check_replaceable(&final_path)?;
+        }
+        let (parent, _) = safety::split(&final_path);
+        let create = |source| OutputError::Create {
             path: path.to_path_buf(),
             source,
         };
-        std::fs::create_dir_all(parent).map_err(io)?;
-        let tmp_path = parent.join(format!(".{name}.partial-{}", std::process::id()));
-        if tmp_path.exists() {
-            std::fs::remove_dir_all(&tmp_path).map_err(io)?;
+        std::fs::create_dir_all(&parent).map_err(create)?;
+        let tmp_path = safety::partial_path(&final_path, std::process::id());
+        // A partial under this process's own PID is a dead process's (PIDs are reused).
+        if std::fs::symlink_metadata(&tmp_path).is_ok() {
+            std::fs::remove_dir_all(&tmp_path).map_err(create)?;
         }
-        std::fs::create_dir(&tmp_path).map_err(io)?;
+        std::fs::create_dir(&tmp_path).map_err(create)?;
         Ok(OutputDir {
-            final_path: path.to_path_buf(),
+            final_path,
             tmp_path,
             force,
             committed: false,
             files: Vec::new(),
+            guard: guard.clone(),
         })
     }
 
@@ -107,21 +146,47 @@ impl OutputDir {
         &self.tmp_path
     }
 
-    /// Renames the directory to its final name (replacing an old one under `--force`).
+    /// The name the directory gets at commit (an existing `--out` symlink resolved).
+    pub fn final_path(&self) -> &Path {
+        &self.final_path
+    }
+
+    /// Puts the directory under its final name ([`safety::replace`]: the old one, if any, is
+    /// checked again, renamed aside, the new one renamed in, the old one deleted).
     pub fn commit(mut self) -> Result<PathBuf, OutputError> {
-        let io = |path: &Path, source| OutputError::Io {
-            path: path.to_path_buf(),
-            source,
-        };
-        if self.final_path.exists() {
+        if std::fs::symlink_metadata(&self.final_path).is_ok() {
             if !self.force {
                 return Err(OutputError::Exists(self.final_path.clone()));
             }
-            std::fs::remove_dir_all(&self.final_path).map_err(|e| io(&self.final_path, e))?;
+            // It may have changed while the run went on.
+            self.guard.check(&self.final_path)?;
+            safety::check_replaceable(&self.final_path)?;
         }
-        std::fs::rename(&self.tmp_path, &self.final_path).map_err(|e| io(&self.final_path, e))?;
+        let old = safety::old_path(&self.final_path, std::process::id());
+        let warnings = safety::replace(&mut safety::RealFs, &self.tmp_path, &self.final_path, &old)
+            .map_err(|source| OutputError::Io {
+                path: self.final_path.clone(),
+                source,
+            })?;
+        for w in warnings {
+            eprintln!("{w}");
+        }
         self.committed = true;
         Ok(self.final_path.clone())
+    }
+}
+
+/// The path an output goes to: `path` itself, or, if it exists, its canonical form (a symbolic
+/// link resolved to the directory it points to). A dangling link is refused.
+pub fn resolve(path: &Path) -> Result<PathBuf, OutputError> {
+    match std::fs::symlink_metadata(path) {
+        Err(_) => Ok(path.to_path_buf()),
+        Ok(_) => std::fs::canonicalize(path).map_err(|e| {
+            OutputError::Refused(format!(
+                "{} is a symbolic link that cannot be followed ({e}); nothing was written",
+                path.display()
+            ))
+        }),
     }
 }
 
