@@ -1,6 +1,7 @@
 //! One integration-test binary (links once). Each module tests one area.
 mod bad_scenarios;
 mod control_timing;
+mod data_safety;
 mod dynamics;
 pub mod guard;
 mod kernel;

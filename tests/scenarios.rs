@@ -166,18 +166,32 @@ fn an_existing_output_directory_is_kept_without_force() {
         .assert()
         .code(2);
     assert!(out.join("keep").exists());
-    kairos()
-        .args([
-            "run",
-            "scenarios/oscillator.toml",
-            "--quiet",
-            "--force",
-            "--out",
-        ])
-        .arg(&out)
-        .assert()
-        .success();
-    assert!(!out.join("keep").exists() && out.join("trace.csv").exists());
+    // --force replaces only a directory kairos wrote: this one is refused, untouched.
+    let force = |out: &Path| {
+        kairos()
+            .args([
+                "run",
+                "scenarios/oscillator.toml",
+                "--quiet",
+                "--no-plots",
+                "--force",
+                "--out",
+            ])
+            .arg(out)
+            .assert()
+    };
+    force(&out).code(2);
+    assert_eq!(std::fs::read_to_string(out.join("keep")).unwrap(), "x");
+    // A kairos output is replaced.
+    let run = dir.path().join("run");
+    force(&run).success();
+    std::fs::write(run.join("trace.csv"), "old").unwrap();
+    force(&run).success();
+    assert!(
+        std::fs::read_to_string(run.join("trace.csv"))
+            .unwrap()
+            .starts_with("t,")
+    );
 }
 
 #[test]

@@ -187,28 +187,24 @@ pub fn main() -> i32 {
             scenario,
             set,
             allow_large,
-        } => {
-            match load(&scenario, &set, allow_large).and_then(|l| experiment::check(&l)) {
-                Ok(_) => {
-                    println!("{}: ok", scenario.display());
-                    0
-                }
-                Err(e) => fail(2, &e),
+        } => match load(&scenario, &set, allow_large).and_then(|l| experiment::check(&l)) {
+            Ok(_) => {
+                println!("{}: ok", scenario.display());
+                0
             }
-        }
+            Err(e) => fail(2, &e),
+        },
         Command::Explain {
             scenario,
             set,
             allow_large,
-        } => {
-            match load(&scenario, &set, allow_large).and_then(|l| experiment::check(&l)) {
-                Ok(r) => {
-                    print!("{}", r.resolved_toml);
-                    0
-                }
-                Err(e) => fail(2, &e),
+        } => match load(&scenario, &set, allow_large).and_then(|l| experiment::check(&l)) {
+            Ok(r) => {
+                print!("{}", r.resolved_toml);
+                0
             }
-        }
+            Err(e) => fail(2, &e),
+        },
         Command::Schema => {
             print!("{}", experiment::json_schema());
             0

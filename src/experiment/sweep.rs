@@ -798,21 +798,37 @@ fn run_one(plan: &Plan, g: u64, k: u64) -> String {
             m.insert("metrics".into(), Value::Object(Map::new()));
         }
     }
-    let sum = row_checksum(&m);
-    m.insert("sha256".into(), sum.into());
-    Value::Object(m).to_string()
+    with_checksum(&Value::Object(m).to_string())
 }
 
-/// The checksum of a `runs.jsonl` row: the lower-case hex SHA-256 of the compact JSON (keys
-/// sorted, as `serde_json` writes an object) of the row without its `sha256` key.
-pub fn row_checksum(row: &Map<String, Value>) -> String {
-    if row.contains_key("sha256") {
-        let mut r = row.clone();
-        r.remove("sha256");
-        sha256_hex(Value::Object(r).to_string().as_bytes())
-    } else {
-        sha256_hex(Value::Object(row.clone()).to_string().as_bytes())
+/// The member a `runs.jsonl` line ends with: `,"sha256":"<64 hex digits>"}`.
+const CHECKSUM_PREFIX: &str = ",\"sha256\":\"";
+
+/// Appends the checksum member to the compact JSON object `body` (`{...}`): the line becomes
+/// `body` without its closing `}`, then `,"sha256":"<hex>"}`, where `<hex>` is the lower-case
+/// SHA-256 of the bytes of `body`. The hash covers the exact bytes written (no float is
+/// parsed back and printed again), so the check is exact.
+pub fn with_checksum(body: &str) -> String {
+    let sum = sha256_hex(body.as_bytes());
+    let open = body.strip_suffix('}').unwrap_or(body);
+    format!("{open}{CHECKSUM_PREFIX}{sum}\"}}")
+}
+
+/// Checks the checksum of a `runs.jsonl` line ([`with_checksum`]).
+fn verify_checksum(line: &str) -> Result<(), String> {
+    let Some(i) = line.rfind(CHECKSUM_PREFIX) else {
+        return Err("it has no `sha256` checksum at its end (docs/sweeps.md)".into());
+    };
+    let got = &line[i + CHECKSUM_PREFIX.len()..];
+    let got = got.strip_suffix("\"}").unwrap_or(got);
+    let body = format!("{}}}", &line[..i]);
+    let want = sha256_hex(body.as_bytes());
+    if got != want {
+        return Err(format!(
+            "its sha256 {got} does not match the SHA-256 of the rest of the line ({want}): the line was altered"
+        ));
     }
+    Ok(())
 }
 
 /// `runs.jsonl` lines by (point, replication).
@@ -856,39 +872,25 @@ impl From<&str> for RowError {
 /// Checks one `runs.jsonl` row against the sweep and returns its (point, replication).
 fn validate_row(meta: &Meta, line: &str) -> Result<(u64, u64), RowError> {
     let v: Value = serde_json::from_str(line).map_err(|e| format!("not JSON: {e}"))?;
-    if let Value::Object(m) = &v {
-        let want = row_checksum(m);
-        match m.get("sha256").and_then(Value::as_str) {
-            Some(got) if got == want => {}
-            Some(got) => {
-                return Err(RowError::Checksum(format!(
-                    "its sha256 {got} does not match its content (SHA-256 {want}): the line was altered"
-                )));
-            }
-            None => {
-                return Err(RowError::Checksum(
-                    "it has no `sha256` checksum (docs/sweeps.md)".into(),
-                ));
-            }
-        }
-    }
+    verify_checksum(line).map_err(RowError::Checksum)?;
     let g = v["point"].as_u64().ok_or("no `point`")?;
     let k = v["replication"].as_u64().ok_or("no `replication`")?;
     if g >= meta.points || k >= meta.runs_per_point {
         return Err(format!(
             "point {g} replication {k} is outside this sweep ({} points x {} runs)",
             meta.points, meta.runs_per_point
-        ).into());
+        )
+        .into());
     }
     if v["run_index"].as_u64() != Some(meta.run_index(g, k)) {
-        return Err(format!(
-            "point {g} replication {k}: run_index differs from the derivation"
-        ).into());
+        return Err(
+            format!("point {g} replication {k}: run_index differs from the derivation").into(),
+        );
     }
     if v["grid"] != Value::Object(meta.point_grid(g)) {
-        return Err(format!(
-            "point {g} replication {k}: grid values differ from sweep.json"
-        ).into());
+        return Err(
+            format!("point {g} replication {k}: grid values differ from sweep.json").into(),
+        );
     }
     match v["status"].as_str() {
         Some("ok") | Some("failed") => {}
@@ -1053,7 +1055,11 @@ pub fn sweep_staged(opts: &SweepOptions) -> Result<(SweepReport, Option<OutputDi
                     return Err(SweepError::Input(format!(
                         "output directory {} exists and is not a sweep directory (it holds {n}); nothing was run. Use another --out{}",
                         out.display(),
-                        if opts.force { "" } else { ", or --force to replace it if kairos wrote it" }
+                        if opts.force {
+                            ""
+                        } else {
+                            ", or --force to replace it if kairos wrote it"
+                        }
                     )));
                 }
             }

@@ -180,7 +180,11 @@ pub fn check_replaceable(dir: &Path) -> Result<(), Refused> {
             }
             sweep = v.get("sweep_id").is_some();
         }
-        Ok(_) => return Err(refuse("first foreign file: manifest.json (not a file)".into())),
+        Ok(_) => {
+            return Err(refuse(
+                "first foreign file: manifest.json (not a file)".into(),
+            ));
+        }
         Err(_) => {
             let sj = dir.join("sweep.json");
             sweep = true;
@@ -205,9 +209,40 @@ pub fn check_replaceable(dir: &Path) -> Result<(), Refused> {
     if let Some(foreign) = first_foreign(dir, "", &allowed, sweep)
         .map_err(|e| refuse(format!("cannot list it ({e})")))?
     {
-        return Err(refuse(format!("it holds {foreign}, which kairos did not write (first foreign file)")));
+        return Err(refuse(format!(
+            "it holds {foreign}, which kairos did not write (first foreign file)"
+        )));
     }
     Ok(())
+}
+
+/// The names of the plots `kairos run` / `kairos plot` draw into a run directory (`.svg` or
+/// `.png`): these, `joint<J>_trajectory`, and `schedule_<node>` beside a listed
+/// `schedule_<node>.csv`.
+pub const RUN_PLOTS: [&str; 7] = [
+    "energy",
+    "joint_positions",
+    "loops",
+    "mac_delay_cdf",
+    "position",
+    "sampling_intervals",
+    "throughput_per_node",
+];
+
+/// Whether `name` is a plot kairos draws into a run directory whose listed files are `allowed`.
+fn is_run_plot(name: &str, allowed: &BTreeSet<String>) -> bool {
+    let Some(stem) = name
+        .strip_suffix(".svg")
+        .or_else(|| name.strip_suffix(".png"))
+    else {
+        return false;
+    };
+    RUN_PLOTS.contains(&stem)
+        || stem
+            .strip_prefix("joint")
+            .and_then(|r| r.strip_suffix("_trajectory"))
+            .is_some_and(|j| !j.is_empty() && j.bytes().all(|b| b.is_ascii_digit()))
+        || (stem.starts_with("schedule_") && allowed.contains(&format!("{stem}.csv")))
 }
 
 /// The first entry under `dir` (relative name `prefix` + entry) that is not allowed.
@@ -229,6 +264,7 @@ fn first_foreign(
         if ty.is_file() {
             let ok = allowed.contains(&rel)
                 || prefix == "plots/"
+                || (prefix.is_empty() && is_run_plot(&name, allowed))
                 || (sweep && prefix.is_empty() && sweep_temp_pid(&name).is_some());
             if !ok {
                 return Ok(Some(rel));
@@ -313,7 +349,9 @@ pub fn clean_stale(target: &Path, alive: &dyn Fn(u32) -> bool) -> Vec<String> {
         } else {
             continue;
         };
-        let Ok(pid) = pid.parse::<u32>() else { continue };
+        let Ok(pid) = pid.parse::<u32>() else {
+            continue;
+        };
         if !e.file_type().is_ok_and(|t| t.is_dir()) || alive(pid) {
             continue;
         }
@@ -509,7 +547,10 @@ mod tests {
                 // output and nothing is left beside it.
                 let said = clean_stale(&target, &|_| false);
                 let w = which(&target);
-                assert!(w == "old" || w == "new", "{ctx}: after recovery {w} ({said:?})");
+                assert!(
+                    w == "old" || w == "new",
+                    "{ctx}: after recovery {w} ({said:?})"
+                );
                 let left: Vec<String> = std::fs::read_dir(t.path())
                     .unwrap()
                     .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
@@ -561,6 +602,8 @@ mod tests {
         std::fs::create_dir_all(d.join("plots")).unwrap();
         std::fs::write(d.join("trace.csv"), "t\n").unwrap();
         std::fs::write(d.join("plots/x.svg"), "").unwrap();
+        std::fs::write(d.join("position.svg"), "").unwrap();
+        std::fs::write(d.join("joint2_trajectory.png"), "").unwrap();
         let manifest = |generator: &str| {
             format!(r#"{{"generator": "{generator}", "files_sha256": {{"trace.csv": "00"}}}}"#)
         };
@@ -571,8 +614,15 @@ mod tests {
         std::fs::write(d.join("manifest.json"), manifest("kairos")).unwrap();
         std::fs::write(d.join("notes.txt"), "mine").unwrap();
         let e = check_replaceable(&d).unwrap_err().0;
-        assert!(e.contains("notes.txt") && e.contains(&d.display().to_string()), "{e}");
+        assert!(
+            e.contains("notes.txt") && e.contains(&d.display().to_string()),
+            "{e}"
+        );
         std::fs::remove_file(d.join("notes.txt")).unwrap();
+        // A picture of the user's next to a kairos plot.
+        std::fs::write(d.join("diagram.svg"), "").unwrap();
+        assert!(check_replaceable(&d).unwrap_err().0.contains("diagram.svg"));
+        std::fs::remove_file(d.join("diagram.svg")).unwrap();
         std::fs::create_dir(d.join("plots/sub")).unwrap();
         assert!(check_replaceable(&d).unwrap_err().0.contains("plots/sub/"));
         // A sweep in progress: sweep.json and its own files, temporary ones included.
@@ -584,7 +634,12 @@ mod tests {
         std::fs::write(s.join("runs.jsonl"), "").unwrap();
         check_replaceable(&s).unwrap();
         std::fs::write(s.join(".runs.jsonl.tmp-x"), "").unwrap();
-        assert!(check_replaceable(&s).unwrap_err().0.contains(".runs.jsonl.tmp-x"));
+        assert!(
+            check_replaceable(&s)
+                .unwrap_err()
+                .0
+                .contains(".runs.jsonl.tmp-x")
+        );
         // Not a directory.
         assert!(check_replaceable(&d.join("trace.csv")).is_err());
     }
