@@ -14,6 +14,7 @@ mod paper;
 mod pbasc;
 mod pbasc_loop;
 mod pbasc_nodes;
+mod pinned_outputs;
 pub mod scenarios;
 mod schema;
 mod sweeps;
