@@ -597,3 +597,39 @@ fn allow_large_is_accepted_by_run_check_explain_and_sweep() {
         &with(sweep_args("osc.toml", "s", 1), &["--allow-large"]),
     );
 }
+
+/// Every file a bundled scenario's run writes (the pinned list, plots included) belongs to a
+/// kairos output: a directory of exactly those files, with a manifest listing the non-plot
+/// ones, is replaceable, and one more file is not.
+#[test]
+fn every_file_a_bundled_scenario_writes_counts_as_a_kairos_output() {
+    use kairos::output::safety::check_replaceable;
+    let pins = std::fs::read_to_string(repo("tests/data/pinned_outputs.tsv")).unwrap();
+    let mut by_scenario: std::collections::BTreeMap<&str, Vec<&str>> = Default::default();
+    for line in pins.lines().filter(|l| !l.starts_with('#')) {
+        let f: Vec<&str> = line.split('\t').collect();
+        by_scenario.entry(f[0]).or_default().push(f[1]);
+    }
+    assert!(by_scenario.len() >= 10, "{by_scenario:?}");
+    let t = tempfile::tempdir().unwrap();
+    for (name, files) in by_scenario {
+        let d = t.path().join(name);
+        std::fs::create_dir(&d).unwrap();
+        let mut listed = serde_json::Map::new();
+        for f in &files {
+            std::fs::write(d.join(f), "x").unwrap();
+            let plot = f.ends_with(".svg") || f.ends_with(".png");
+            if !plot && *f != "manifest.json" {
+                listed.insert(f.to_string(), "00".into());
+            }
+        }
+        let manifest = serde_json::json!({"generator": "kairos", "files_sha256": listed});
+        std::fs::write(d.join("manifest.json"), manifest.to_string()).unwrap();
+        if let Err(e) = check_replaceable(&d) {
+            panic!("{name}: {e}");
+        }
+        std::fs::write(d.join("figure.svg"), "mine").unwrap();
+        let e = check_replaceable(&d).unwrap_err().0;
+        assert!(e.contains("figure.svg"), "{name}: {e}");
+    }
+}
