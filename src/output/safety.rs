@@ -164,11 +164,7 @@ pub fn check_replaceable(dir: &Path) -> Result<(), Refused> {
     let sweep;
     match std::fs::symlink_metadata(&manifest) {
         Ok(m) if m.is_file() => {
-            let v: serde_json::Value = std::fs::read(&manifest)
-                .ok()
-                .filter(|b| b.len() <= 64 << 20)
-                .and_then(|b| serde_json::from_slice(&b).ok())
-                .unwrap_or(serde_json::Value::Null);
+            let v = read_small_json(&manifest);
             if v.get("generator").and_then(|g| g.as_str()) != Some(GENERATOR) {
                 return Err(refuse(
                     "its manifest.json does not say \"generator\": \"kairos\" (first foreign file: manifest.json)".into(),
@@ -189,11 +185,7 @@ pub fn check_replaceable(dir: &Path) -> Result<(), Refused> {
             let sj = dir.join("sweep.json");
             sweep = true;
             if std::fs::symlink_metadata(&sj).is_ok_and(|m| m.is_file()) {
-                let v: serde_json::Value = std::fs::read(&sj)
-                    .ok()
-                    .filter(|b| b.len() <= 64 << 20)
-                    .and_then(|b| serde_json::from_slice(&b).ok())
-                    .unwrap_or(serde_json::Value::Null);
+                let v = read_small_json(&sj);
                 if v.get("format").and_then(|f| f.as_str()) != Some(SWEEP_FORMAT) {
                     return Err(refuse(
                         "its sweep.json is not a kairos sweep description (first foreign file: sweep.json)".into(),
@@ -214,6 +206,21 @@ pub fn check_replaceable(dir: &Path) -> Result<(), Refused> {
         )));
     }
     Ok(())
+}
+
+/// The largest `manifest.json` or `sweep.json` [`check_replaceable`] reads.
+pub const MAX_DESCRIPTION_BYTES: u64 = 64 << 20;
+
+/// The JSON in the regular file `path`, or `Null` if it is larger than
+/// [`MAX_DESCRIPTION_BYTES`] (checked before reading), unreadable or not JSON.
+fn read_small_json(path: &Path) -> serde_json::Value {
+    std::fs::symlink_metadata(path)
+        .ok()
+        .filter(|m| m.is_file() && m.len() <= MAX_DESCRIPTION_BYTES)
+        .and_then(|_| std::fs::read(path).ok())
+        .filter(|b| b.len() as u64 <= MAX_DESCRIPTION_BYTES)
+        .and_then(|b| serde_json::from_slice(&b).ok())
+        .unwrap_or(serde_json::Value::Null)
 }
 
 /// The names of the plots `kairos run` / `kairos plot` draw into a run directory (`.svg` or
