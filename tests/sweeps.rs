@@ -365,9 +365,12 @@ fn existing_runs_keep_their_numbers_when_the_grid_grows_or_runs_are_added() {
         .args(args(&big, "network.delay.max=5 ms,10 ms,20 ms,40 ms", "5"))
         .assert()
         .success();
+    // The point number moves when a value is inserted in front; the line's checksum covers it
+    // (docs/sweeps.md), so it moves too. Everything else must stay.
     let key = |r: &serde_json::Value| {
         let mut r = r.clone();
         r.as_object_mut().unwrap().remove("point");
+        r.as_object_mut().unwrap().remove("sha256");
         r
     };
     let big_rows: Vec<serde_json::Value> = rows(&big).iter().map(key).collect();
