@@ -46,10 +46,7 @@ fn hash_tree(dir: &Path) -> BTreeMap<String, String> {
 fn read_pins() -> BTreeMap<String, BTreeMap<String, String>> {
     let text = std::fs::read_to_string(root().join(PINS)).unwrap_or_default();
     let mut pins: BTreeMap<String, BTreeMap<String, String>> = BTreeMap::new();
-    for line in text
-        .lines()
-        .filter(|l| !l.starts_with('#') && !l.is_empty())
-    {
+    for line in text.lines().filter(|l| !l.starts_with('#') && !l.is_empty()) {
         let f: Vec<&str> = line.split('\t').collect();
         assert_eq!(f.len(), 3, "{PINS}: bad line {line:?}");
         pins.entry(f[0].into())
