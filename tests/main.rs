@@ -2,6 +2,7 @@
 mod bad_scenarios;
 mod control_loops;
 mod control_timing;
+mod data_safety;
 mod dynamics;
 pub mod guard;
 mod hostile_inputs;
