@@ -1,5 +1,6 @@
 //! Plots specific to each kind of run: the paper's Fig. 3/4 panels for PBASC runs (joint
 //! trajectory with y_d and y_da; sampling intervals T_i over time), joint angles for plant runs,
+//! outputs, controls and sampling intervals per loop for control runs,
 //! and MAC delay CDF and per-node throughput for runs over 802.11b.
 
 use std::path::Path;
@@ -24,13 +25,13 @@ fn moving_joints(trace: &Columns, n: usize) -> Vec<usize> {
     v
 }
 
-/// Trace plots for `plant` and `pbasc` runs.
+/// Trace plots for `plant`, `pbasc` and `control` runs.
 pub fn draw_trace(
     dir: &Path,
     fmt: Format,
     kind: &str,
     trace: &Columns,
-    _summary: &serde_json::Value,
+    summary: &serde_json::Value,
 ) -> Result<Vec<String>, String> {
     let mut out = Vec::new();
     match kind {
@@ -109,7 +110,105 @@ pub fn draw_trace(
                 out.push(write_chart(dir, "energy", fmt, &chart)?);
             }
         }
+        "control" => out.extend(draw_control(dir, fmt, trace, summary)?),
         _ => {}
+    }
+    Ok(out)
+}
+
+/// Per loop of a `kind = "control"` run (`docs/control-loops.md`): `loop_<name>_outputs` (each
+/// y_j with its reference r_j), `loop_<name>_control` (u_k as applied, a step profile) and
+/// `loop_<name>_samples` (the interval since the previous sample sent, at each sampling
+/// instant: the sampler's decisions at a glance).
+fn draw_control(
+    dir: &Path,
+    fmt: Format,
+    trace: &Columns,
+    summary: &serde_json::Value,
+) -> Result<Vec<String>, String> {
+    let mut out = Vec::new();
+    let names: Vec<String> = summary["loops"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|l| l["name"].as_str().map(str::to_string))
+                .collect()
+        })
+        .unwrap_or_default();
+    let samples = Columns::read(&dir.join("samples.csv"))?;
+    for name in &names {
+        let count = |prefix: &str| {
+            (1..)
+                .take_while(|j| trace.get(&format!("{name}.{prefix}{j}")).is_some())
+                .count()
+        };
+        let line = |col: String, label: String, step: bool| Series {
+            label,
+            points: trace.xy("t", &col).unwrap_or_default(),
+            step,
+        };
+        let mut ys = Vec::new();
+        for j in 1..=count("y") {
+            ys.push(line(format!("{name}.y{j}"), format!("y{j}"), false));
+            ys.push(line(format!("{name}.r{j}"), format!("r{j}"), true));
+        }
+        let chart = Chart {
+            title: format!("Loop {name}: outputs and references"),
+            x_label: "t (s)".into(),
+            y_label: "y, r (plant units)".into(),
+            series: ys,
+        };
+        out.push(write_chart(
+            dir,
+            &format!("loop_{name}_outputs"),
+            fmt,
+            &chart,
+        )?);
+        let us = (1..=count("u"))
+            .map(|k| line(format!("{name}.u{k}"), format!("u{k}"), true))
+            .collect();
+        let chart = Chart {
+            title: format!("Loop {name}: control applied at the plant (zero-order hold)"),
+            x_label: "t (s)".into(),
+            y_label: "u (plant units)".into(),
+            series: us,
+        };
+        out.push(write_chart(
+            dir,
+            &format!("loop_{name}_control"),
+            fmt,
+            &chart,
+        )?);
+        if let Some(s) = &samples {
+            let (Some(loops), Some(t)) = (s.text.get("loop"), s.get("t_sampled_s")) else {
+                continue;
+            };
+            let mine: Vec<f64> = loops
+                .iter()
+                .zip(t)
+                .filter(|(l, _)| *l == name)
+                .map(|(_, t)| *t)
+                .collect();
+            let points: Vec<(f64, f64)> = mine.windows(2).map(|w| (w[1], w[1] - w[0])).collect();
+            let chart = Chart {
+                title: format!(
+                    "Loop {name}: interval since the previous sample, at each sample sent"
+                ),
+                x_label: "t (s)".into(),
+                y_label: "interval (s)".into(),
+                series: vec![Series {
+                    label: "interval".into(),
+                    points,
+                    step: true,
+                }],
+            };
+            out.push(write_chart(
+                dir,
+                &format!("loop_{name}_samples"),
+                fmt,
+                &chart,
+            )?);
+        }
     }
     Ok(out)
 }

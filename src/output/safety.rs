@@ -224,8 +224,9 @@ fn read_small_json(path: &Path) -> serde_json::Value {
 }
 
 /// The names of the plots `kairos run` / `kairos plot` draw into a run directory (`.svg` or
-/// `.png`): these, `joint<J>_trajectory`, and `schedule_<node>` beside a listed
-/// `schedule_<node>.csv`.
+/// `.png`): these, `joint<J>_trajectory`, `schedule_<node>` beside a listed
+/// `schedule_<node>.csv`, and `loop_<name>_{outputs,control,samples}` of a `kind = "control"`
+/// loop.
 pub const RUN_PLOTS: [&str; 7] = [
     "energy",
     "joint_positions",
@@ -250,6 +251,23 @@ fn is_run_plot(name: &str, allowed: &BTreeSet<String>) -> bool {
             .and_then(|r| r.strip_suffix("_trajectory"))
             .is_some_and(|j| !j.is_empty() && j.bytes().all(|b| b.is_ascii_digit()))
         || (stem.starts_with("schedule_") && allowed.contains(&format!("{stem}.csv")))
+        || (allowed.contains("samples.csv") && is_control_loop_plot(stem))
+}
+
+/// `loop_<name>_outputs`, `loop_<name>_control` or `loop_<name>_samples`, `<name>` a loop name
+/// (letters, digits, `_`, `-`).
+fn is_control_loop_plot(stem: &str) -> bool {
+    let Some(rest) = stem.strip_prefix("loop_") else {
+        return false;
+    };
+    ["_outputs", "_control", "_samples"].iter().any(|suffix| {
+        rest.strip_suffix(suffix).is_some_and(|name| {
+            !name.is_empty()
+                && name
+                    .bytes()
+                    .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+        })
+    })
 }
 
 /// The first entry under `dir` (relative name `prefix` + entry) that is not allowed.
