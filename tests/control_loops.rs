@@ -94,30 +94,51 @@ fn di_delayed(
     q: [f64; 2],
     r: f64,
 ) -> (Vec<[f64; 2]>, f64) {
+    di_timeline(k, x0, h_ns, 0, delay_ns, t_ns, q, r)
+}
+
+/// As [`di_delayed`], with the measurement read `read_ns` after each grid instant k h (a
+/// sampler task's read segment) and the control applied `delay_ns` after the read; the states
+/// are returned at the grid instants k h ≤ T (the trace's rows when log_period = h).
+#[allow(clippy::too_many_arguments)]
+fn di_timeline(
+    k: [f64; 2],
+    x0: [f64; 2],
+    h_ns: u64,
+    read_ns: u64,
+    delay_ns: u64,
+    t_ns: u64,
+    q: [f64; 2],
+    r: f64,
+) -> (Vec<[f64; 2]>, f64) {
     let mut x = x0;
     let mut u = 0.0;
     let mut t = 0u64;
     let mut cost = 0.0;
     let mut pending: std::collections::VecDeque<(u64, f64)> = Default::default();
     let mut states = Vec::new();
-    let mut next_sample = 0u64;
+    let mut next_grid = 0u64;
+    let mut next_read = read_ns;
     loop {
         let next_apply = pending.front().map_or(u64::MAX, |p| p.0);
-        let next = next_sample.min(next_apply).min(t_ns);
+        let next = next_grid.min(next_read).min(next_apply).min(t_ns);
         let s = (next - t) as f64 * 1e-9;
         cost += di_cost(x, u, s, q, r);
         x = di_step(x, u, s);
         t = next;
-        if t == t_ns && next_sample > t_ns {
-            break;
+        if next_grid == t && t <= t_ns {
+            states.push(x);
+            next_grid += h_ns;
         }
         if next_apply == t {
             u = pending.pop_front().unwrap().1;
-        } else if next_sample == t {
-            states.push(x);
+        }
+        // Reads happen at instants before T only.
+        if next_read == t && t < t_ns {
             pending.push_back((t + delay_ns, -(k[0] * x[0] + k[1] * x[1])));
-            next_sample += h_ns;
-        } else {
+            next_read += h_ns;
+        }
+        if t == t_ns && next_grid > t_ns {
             break;
         }
     }
@@ -546,5 +567,273 @@ fn bad_loops_exit_2_at_the_key() {
         d,
         &GOOD_LOOP.replace("kind = \"periodic\"", "kind = \"gamma_e\""),
         &["loops.0.sampler.kind", "gamma_e"],
+    );
+}
+
+/// exp(M) by scaling and squaring with a 30-term Taylor series.
+fn expm(m: &nalgebra::DMatrix<f64>) -> nalgebra::DMatrix<f64> {
+    let n = m.nrows();
+    let s = (m.amax() * n as f64 / 0.25).log2().ceil().max(0.0) as i32;
+    let a = m / 2f64.powi(s);
+    let mut term = nalgebra::DMatrix::identity(n, n);
+    let mut sum = term.clone();
+    for k in 1..=30 {
+        term = &term * &a / k as f64;
+        sum += &term;
+    }
+    for _ in 0..s {
+        sum = &sum * &sum;
+    }
+    sum
+}
+
+fn rows(v: &toml::Value) -> nalgebra::DMatrix<f64> {
+    let r: Vec<Vec<f64>> = v
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|row| {
+            row.as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_float().unwrap())
+                .collect()
+        })
+        .collect();
+    nalgebra::DMatrix::from_fn(r.len(), r[0].len(), |i, j| r[i][j])
+}
+
+#[test]
+fn pendulum_etc_gain_is_the_discrete_lqr_gain_its_comment_states() {
+    // Q = diag(10, 1, 100, 1), R = 0.1, h = 10 ms, ZOH: Φ, Γ from exp([[A, B], [0, 0]] h), then
+    // the Riccati iteration P = Q + KᵀRK + (Φ − ΓK)ᵀ P (Φ − ΓK), K = (R + ΓᵀPΓ)⁻¹ ΓᵀPΦ.
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/pendulum_etc.toml");
+    let doc: toml::Table = std::fs::read_to_string(path).unwrap().parse().unwrap();
+    let lp = &doc["loops"].as_array().unwrap()[0];
+    let a = rows(&lp["plant"]["a"]);
+    let b = rows(&lp["plant"]["b"]);
+    let k_file = rows(&lp["controller"]["k"]);
+    let h = 0.01;
+    let mut f = nalgebra::DMatrix::zeros(5, 5);
+    f.view_mut((0, 0), (4, 4)).copy_from(&(&a * h));
+    f.view_mut((0, 4), (4, 1)).copy_from(&(&b * h));
+    let e = expm(&f);
+    let phi = e.view((0, 0), (4, 4)).into_owned();
+    let gam = e.view((0, 4), (4, 1)).into_owned();
+    let q =
+        nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![10.0, 1.0, 100.0, 1.0]));
+    let r = 0.1;
+    let mut p = q.clone();
+    let mut k = nalgebra::DMatrix::zeros(1, 4);
+    for _ in 0..5000 {
+        let s = r + (gam.transpose() * &p * &gam)[(0, 0)];
+        k = gam.transpose() * &p * &phi / s;
+        let acl = &phi - &gam * &k;
+        let pn = &q + k.transpose() * &k * r + acl.transpose() * &p * &acl;
+        p = (&pn + pn.transpose()) / 2.0;
+    }
+    for j in 0..4 {
+        assert!(
+            close(k_file[(0, j)], k[(0, j)], 1e-9, 0.0),
+            "K[{j}]: scenario {} vs DLQR {}",
+            k_file[(0, j)],
+            k[(0, j)]
+        );
+    }
+    // Both loops of the file carry the same plant and gain.
+    let lp2 = &doc["loops"].as_array().unwrap()[1];
+    assert_eq!(lp["plant"], lp2["plant"]);
+    assert_eq!(lp["controller"], lp2["controller"]);
+}
+
+#[test]
+fn pendulum_etc_event_triggered_loop_sends_far_fewer_samples_for_a_small_cost_increase() {
+    let (s, files) = crate::scenarios::run_bundled_with("pendulum_etc", "", &[]);
+    let (per, etc) = (&s["loops"][0], &s["loops"][1]);
+    assert_eq!(per["name"], "periodic");
+    assert_eq!(etc["name"], "etc");
+    let sent = |l: &serde_json::Value| l["samples_sent"].as_u64().unwrap();
+    let cost = |l: &serde_json::Value| l["cost"]["integral"].as_f64().unwrap();
+    assert_eq!(per["checks"], 500);
+    assert_eq!(etc["checks"], 500);
+    assert!(sent(per) >= 499, "the periodic loop sends every check");
+    assert!(
+        sent(etc) * 3 < sent(per),
+        "event-triggered {} vs periodic {}",
+        sent(etc),
+        sent(per)
+    );
+    assert!(cost(etc) > cost(per) && cost(etc) < 1.2 * cost(per));
+    // Both pendulums are upright and the carts back home at the end.
+    for name in ["periodic", "etc"] {
+        for i in 1..=4 {
+            let x = column(&files, "trace.csv", &format!("{name}.x{i}"));
+            assert!(
+                x.last().unwrap().abs() < 5e-3,
+                "{name}.x{i} ends at {:?}",
+                x.last()
+            );
+        }
+    }
+}
+
+#[test]
+fn node_cpus_delay_the_loop_by_their_segments_exactly() {
+    // Ideal link; the plant's sampler reads 1 ms after each grid instant and sends 0.5 ms
+    // later; the controller computes for 2 ms and sends 0.3 ms later: each control is applied
+    // 1 ms + 0.5 ms + 2 ms + 0.3 ms after its grid instant, 2.8 ms after its read.
+    let k = [10.0, 5.0];
+    let text = di_scenario("0 ms", k).replace(
+        "[network]\nmodel = \"delay\"\ndelay = { kind = \"constant\", value = \"0 ms\" }\n",
+        "",
+    ) + r#"
+[nodes."di.plant"]
+sampler = { read = { constant = "1 ms" }, send = { constant = "0.5 ms" } }
+[nodes."di.controller"]
+controller = { compute = { constant = "2 ms" }, send = { constant = "0.3 ms" } }
+"#;
+    assert!(!text.contains("model = \"delay\""));
+    let (summary, files) = run(&text);
+    let (states, cost) = di_timeline(
+        k,
+        [1.0, 0.5],
+        10_000_000,
+        1_000_000,
+        2_800_000,
+        1_000_000_000,
+        [1.0, 0.5],
+        0.01,
+    );
+    let x1 = column(&files, "trace.csv", "di.x1");
+    let x2 = column(&files, "trace.csv", "di.x2");
+    assert_eq!(x1.len(), states.len());
+    for (i, s) in states.iter().enumerate() {
+        let scale = s[0].abs().max(s[1].abs()).max(1e-12);
+        assert!(
+            close(x1[i], s[0], 1e-9, scale) && close(x2[i], s[1], 1e-9, scale),
+            "row {i}: kairos ({}, {}), timeline ({}, {})",
+            x1[i],
+            x2[i],
+            s[0],
+            s[1]
+        );
+    }
+    let j = summary["loops"][0]["cost"]["integral"].as_f64().unwrap();
+    assert!(close(j, cost, 1e-9, 0.0), "cost {j} vs {cost}");
+    // The schedules and the summary say the same: every controller job takes 2.3 ms.
+    let ctl = &summary["nodes"]["di.controller"]["tasks"]["di.controller"];
+    assert_eq!(ctl["jobs"], 100);
+    assert!((ctl["response_time_max_s"].as_f64().unwrap() - 0.0023).abs() < 1e-12);
+    let smp = &summary["nodes"]["di.plant"]["tasks"]["di.sampler"];
+    assert_eq!(smp["jobs"], 100);
+    let (h, rows) = csv(&files, "schedule_di.controller.csv");
+    assert_eq!(h, ["t_ns", "t_s", "node", "task", "job", "event"]);
+    let at = |ev: &str| -> Vec<u64> {
+        rows.iter()
+            .filter(|r| r[5] == ev)
+            .map(|r| r[0].parse().unwrap())
+            .collect()
+    };
+    let (rel, fin) = (at("release"), at("finish"));
+    assert_eq!(rel.len(), 100);
+    for (i, (a, b)) in rel.iter().zip(&fin).enumerate() {
+        assert_eq!(*a, i as u64 * 10_000_000 + 1_500_000, "release of job {i}");
+        assert_eq!(b - a, 2_300_000);
+    }
+}
+
+#[test]
+fn bad_node_tables_and_node_names_exit_2_at_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    bad(
+        d,
+        &format!(
+            "{GOOD_LOOP}[nodes.nowhere]\ncontroller = {{ compute = {{ constant = \"1 ms\" }} }}\n"
+        ),
+        &[
+            "nodes.nowhere",
+            "not a loop endpoint",
+            "l.plant, l.controller",
+        ],
+    );
+    bad(
+        d,
+        &GOOD_LOOP.replace("name = \"l\"", "name = \"l\"\ncontroller_node = \"../x\""),
+        &["loops.0.controller_node", "a node name is"],
+    );
+    bad(
+        d,
+        &format!(
+            "{GOOD_LOOP}[nodes.\"l.controller\"]\ncontroller = {{ compute = {{ constant = \"1 ms\" }}, speed = 2 }}\n"
+        ),
+        &["speed"],
+    );
+}
+
+#[test]
+fn dc_servo_pid_follows_listing_8_1_with_the_2_ms_computation() {
+    // G(s) = 1000/(s(s+1)): over s seconds with u held, x1 += x2 (1 − e^{−s}) + 1000 u (s − 1 +
+    // e^{−s}), x2 = e^{−s} x2 + 1000 u (1 − e^{−s}). Samples every 6 ms at t_k; the PID runs
+    // for 2 ms and uses r at the end of its computation; u applies at t_k + 2 ms.
+    let (s, files) = crate::scenarios::run_bundled_with("dc_servo_pid", "", &[]);
+    let step = |x: [f64; 2], u: f64, s: f64| {
+        let e = (-s).exp();
+        [
+            x[0] + x[1] * (1.0 - e) + 1000.0 * u * (s - 1.0 + e),
+            e * x[1] + 1000.0 * u * (1.0 - e),
+        ]
+    };
+    let r_at = |t_ns: u64| {
+        if t_ns % 1_000_000_000 < 500_000_000 {
+            1.0
+        } else {
+            -1.0
+        }
+    };
+    let (kp, ti, td, n, b, h) = (0.96, 0.12, 0.049, 10.0, 0.5, 0.006);
+    let (ad, bd) = (td / (td + n * h), kp * td * n / (td + n * h));
+    let (mut i_term, mut d_term, mut y_old) = (0.0, 0.0, None::<f64>);
+    // Timeline on the 1 ms trace grid: samples at multiples of 6 ms, controls 2 ms later.
+    let (mut x, mut u) = ([0.0f64, 0.0], 0.0);
+    let mut y_at_sample = 0.0;
+    let mut want = Vec::new();
+    for ms in 0..=2000u64 {
+        let t = ms * 1_000_000;
+        if ms > 0 {
+            x = step(x, u, 1e-3);
+        }
+        if ms % 6 == 2 && t < 2_000_000_000 {
+            // The PID computes on the sample taken 2 ms ago, with r now.
+            let (y, r) = (y_at_sample, r_at(t));
+            let p = kp * (b * r - y);
+            d_term = ad * d_term + bd * (y_old.unwrap_or(y) - y);
+            let v = p + i_term + d_term;
+            i_term += kp * h / ti * (r - y);
+            y_old = Some(y);
+            u = v;
+        }
+        if ms % 6 == 0 && t < 2_000_000_000 {
+            y_at_sample = x[0];
+        }
+        want.push(x[0]);
+    }
+    let y = column(&files, "trace.csv", "servo.y1");
+    assert_eq!(y.len(), want.len());
+    for (k, (a, b)) in y.iter().zip(&want).enumerate() {
+        assert!(
+            close(*a, *b, 1e-9, 1e-9),
+            "t = {k} ms: kairos {a}, recursion {b}"
+        );
+    }
+    // A stable step response with a moderate overshoot: within 15 % above the first set point.
+    let peak = y[..500].iter().cloned().fold(f64::MIN, f64::max);
+    assert!(peak > 1.0 && peak < 1.15, "peak {peak}");
+    assert!((y[499] - 1.0).abs() < 0.02, "settled at {}", y[499]);
+    let lp = &s["loops"][0];
+    assert_eq!(lp["samples_sent"], 334);
+    assert_eq!(
+        s["nodes"]["servo.controller"]["tasks"]["servo.controller"]["response_time_max_s"],
+        0.002
     );
 }

@@ -144,6 +144,7 @@ macro_rules! pinned {
 }
 
 pinned!(
+    dc_servo_pid,
     fsp_ideal,
     fsp_nominal,
     multi_loop,
@@ -154,6 +155,7 @@ pinned!(
     pbasc_loss,
     pbasc_nodes,
     pbasc_nominal,
+    pendulum_etc,
     sweep_disturbance,
     sweep_loss,
     sweep_oscillator_delay,

@@ -100,7 +100,11 @@ fn unknown_keys(root: &Value, s: &Value, v: &Value, path: &str, out: &mut Vec<St
                 let open = schemas
                     .iter()
                     .any(|sc| sc.get("additionalProperties") == Some(&Value::Bool(true)));
-                match sub {
+                // A map (`[nodes.<name>]`): every key is checked against the value schema.
+                let map_value = schemas
+                    .iter()
+                    .find_map(|sc| sc.get("additionalProperties").filter(|a| a.is_object()));
+                match sub.or(map_value) {
                     Some(sub) => unknown_keys(root, sub, child, &here, out),
                     None if open => {}
                     None => out.push(here),

@@ -3,7 +3,11 @@
 //!
 //! Timing without node CPUs: a sample taken at t_k is sent at t_k; the controller computes
 //! when it arrives and sends the control at once; the plant applies the control when it
-//! arrives and holds it (zero-order hold) until the next one. Every network node that is a loop
+//! arrives and holds it (zero-order hold) until the next one. A node with a CPU
+//! ([`CpuNode`]) runs these as jobs of its loop tasks instead: a sampler check releases the
+//! sampler task (read at the end of its first segment, send at the end of its second), an
+//! arriving sample releases the controller task (compute, then send), and the node kernel's
+//! scheduler decides when each segment ends. Every network node that is a loop
 //! endpoint is one [`Node`] component, so one controller node may serve several loops.
 //!
 //! The plants live in the world and are advanced lazily to `now` by whoever reads or changes
@@ -15,10 +19,12 @@
 //!
 //! Flows: loop i (0-based) sends its samples on flow 2i and its controls on flow 2i + 1.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 
 use nalgebra::DVector;
 
+use super::cpu::NodeCpu;
+use super::pbasc::{ACTION_COMPUTE, ACTION_READ, ACTION_SEND};
 use super::{HasNet, Msg, NetHost, arm};
 use crate::control::law::ControlLaw;
 use crate::control::sampling_rule::Trigger;
@@ -26,6 +32,7 @@ use crate::control::trajectory::Trajectory;
 use crate::kernel::{Component, ComponentId, Context, HandlerResult};
 use crate::lti::LtiPlant;
 use crate::net::{Destination, FlowId, NetEvent, NodeId, PacketId, SendRequest};
+use crate::node::{JobId, NodeEvent, TaskId};
 use crate::output::Trace;
 use crate::time::{SimDuration, SimTime};
 
@@ -302,18 +309,26 @@ pub struct ControlWorld {
     pub payloads: BTreeMap<PacketId, Payload>,
     /// `trace.csv`.
     pub trace: Trace,
+    /// The CPU of each node that has one, by node id.
+    pub cpus: Vec<Option<CpuNode>>,
     /// Scratch row.
     row: Vec<f64>,
 }
 
 impl ControlWorld {
     /// A world around `host` with `loops`.
-    pub fn new(host: NetHost, loops: Vec<LoopRt>, trace: Trace) -> ControlWorld {
+    pub fn new(
+        host: NetHost,
+        loops: Vec<LoopRt>,
+        trace: Trace,
+        cpus: Vec<Option<CpuNode>>,
+    ) -> ControlWorld {
         ControlWorld {
             host,
             loops,
             payloads: BTreeMap::new(),
             trace,
+            cpus,
             row: Vec::new(),
         }
     }
@@ -385,6 +400,264 @@ pub fn check_tag(lp: usize) -> u32 {
     lp as u32
 }
 
+/// Timer tag of a node CPU's next instant.
+pub const CPU_TAG: u32 = u32::MAX;
+
+/// The role of a node CPU's loop task.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TaskRole {
+    /// The sampler of loop `i`: segment 1 ends with the read (and the sampling rule's
+    /// decision), segment 2 with the send.
+    Sampler(usize),
+    /// The controller of loop `i`: segment 1 ends with the computation, segment 2 with the
+    /// send.
+    Controller(usize),
+}
+
+/// What a job of a loop task carries between its segments.
+#[derive(Debug, Clone, PartialEq)]
+enum Work {
+    /// A sampler check, not read yet.
+    Check,
+    /// A sampler check read at `at`: `Some(y)` if the rule sends it.
+    Read(SimTime, Option<Vec<f64>>),
+    /// A sample for the controller, not computed yet.
+    Sample { seq: u64, at: SimTime, y: Vec<f64> },
+    /// A control computed, not sent yet.
+    Control { seq: u64, u: Vec<f64> },
+}
+
+/// A node CPU of a control run: the node kernel and what its loop tasks' jobs carry.
+pub struct CpuNode {
+    /// The node kernel with its schedule trace.
+    pub cpu: NodeCpu,
+    /// Role of each task (loop tasks first; background tasks have none).
+    roles: Vec<TaskRole>,
+    /// Per loop task: work released and not yet matched to a job, in release order.
+    queued: Vec<VecDeque<Work>>,
+    /// Work of each live job.
+    jobs: BTreeMap<(TaskId, JobId), Work>,
+}
+
+impl CpuNode {
+    /// A CPU whose first `roles.len()` tasks are the loop tasks of `roles`.
+    pub fn new(cpu: NodeCpu, roles: Vec<TaskRole>) -> CpuNode {
+        CpuNode {
+            cpu,
+            queued: vec![VecDeque::new(); roles.len()],
+            roles,
+            jobs: BTreeMap::new(),
+        }
+    }
+
+    fn task_of(&self, role: TaskRole) -> Option<TaskId> {
+        self.roles
+            .iter()
+            .position(|r| *r == role)
+            .map(|t| t as TaskId)
+    }
+}
+
+/// At a sampler check of loop `i`: the plant is advanced to `now`, the check counted, and
+/// `on_missing = "zero"` applied.
+fn begin_check(w: &mut ControlWorld, i: usize, now: SimTime) {
+    let lp = &mut w.loops[i];
+    lp.advance_to(now);
+    lp.counters.checks += 1;
+    if lp.on_missing == OnMissing::Zero && lp.seq_applied < lp.seq_sent {
+        lp.u.iter_mut().for_each(|u| *u = 0.0);
+        lp.counters.zeroed += 1;
+    }
+}
+
+/// Reads y of loop `i` at `now`; `Some(y)` if its sampling rule sends it.
+fn read(w: &mut ControlWorld, i: usize, now: SimTime) -> Option<Vec<f64>> {
+    let lp = &mut w.loops[i];
+    lp.advance_to(now);
+    let y: Vec<f64> = lp.y().iter().copied().collect();
+    lp.trigger.check(&y).then_some(y)
+}
+
+/// Sends the sample `y` of loop `i`, read at `at`, now.
+fn send_sample(w: &mut ControlWorld, i: usize, at: SimTime, y: Vec<f64>, now: SimTime) {
+    let lp = &mut w.loops[i];
+    lp.seq_sent += 1;
+    lp.counters.samples_sent += 1;
+    let seq = lp.seq_sent;
+    lp.samples.push(SampleRecord {
+        seq,
+        sampled: at,
+        received: None,
+        applied: None,
+    });
+    let a = lp.addr;
+    let id = w.host.send(
+        now,
+        SendRequest {
+            src: a.plant,
+            dst: Destination::Node(a.controller),
+            flow: a.samples,
+            bytes: a.sample_bytes,
+        },
+    );
+    w.payloads.insert(id, Payload::Sample { lp: i, seq, at, y });
+}
+
+/// The control law of loop `i` on the sample `seq` taken at `at`, with the reference at `now`.
+fn compute(w: &mut ControlWorld, i: usize, at: SimTime, y: &[f64], now: SimTime) -> Vec<f64> {
+    let lp = &mut w.loops[i];
+    let r = lp.r_at(now);
+    let h = match (lp.actual_interval, lp.last_computed) {
+        (true, Some(prev)) if at > prev => (at - prev).as_secs_f64(),
+        _ => lp.period.as_secs_f64(),
+    };
+    lp.last_computed = Some(lp.last_computed.map_or(at, |p| p.max(at)));
+    let mut u = vec![0.0; lp.law.controls()];
+    lp.law.compute(y, &r, h, &mut u);
+    u
+}
+
+/// Sends the control `u` of loop `i`, answering sample `seq`, now.
+fn send_control(w: &mut ControlWorld, i: usize, seq: u64, u: Vec<f64>, now: SimTime) {
+    let lp = &mut w.loops[i];
+    lp.counters.controls_sent += 1;
+    let a = lp.addr;
+    let id = w.host.send(
+        now,
+        SendRequest {
+            src: a.controller,
+            dst: Destination::Node(a.plant),
+            flow: a.controls,
+            bytes: a.control_bytes,
+        },
+    );
+    w.payloads.insert(id, Payload::Control { lp: i, seq, u });
+}
+
+impl Node {
+    /// Releases a job of `role`'s task carrying `work` on this node's CPU, if it has that task;
+    /// gives `work` back otherwise.
+    fn release(
+        &self,
+        ctx: &mut Context<'_, Msg, ControlWorld>,
+        role: TaskRole,
+        work: Work,
+    ) -> Result<Option<Work>, Box<dyn std::error::Error + Send + Sync>> {
+        let now = ctx.now();
+        let id = self.id as usize;
+        let Some(cn) = ctx.world().cpus.get_mut(id).and_then(Option::as_mut) else {
+            return Ok(Some(work));
+        };
+        let Some(task) = cn.task_of(role) else {
+            return Ok(Some(work));
+        };
+        cn.queued[task as usize].push_back(work);
+        cn.cpu.kernel.release(now, task)?;
+        self.drive_cpu(ctx)?;
+        Ok(None)
+    }
+
+    /// Collects what the CPU did up to now and performs the loop tasks' segment actions;
+    /// keeps its timer armed.
+    fn drive_cpu(&self, ctx: &mut Context<'_, Msg, ControlWorld>) -> HandlerResult {
+        let now = ctx.now();
+        let id = self.id as usize;
+        let Some(mut cn) = ctx.world().cpus.get_mut(id).and_then(Option::take) else {
+            return Ok(());
+        };
+        let mut sent = false;
+        loop {
+            let evs = cn.cpu.take_events(now);
+            if evs.is_empty() {
+                break;
+            }
+            let w = ctx.world();
+            for ev in &evs {
+                match *ev {
+                    NodeEvent::JobReleased { task, job, .. } => {
+                        if let Some(work) = cn
+                            .queued
+                            .get_mut(task as usize)
+                            .and_then(VecDeque::pop_front)
+                        {
+                            cn.cpu.mark_input(task, job, now);
+                            cn.jobs.insert((task, job), work);
+                        }
+                    }
+                    NodeEvent::ReleaseSkipped { task, .. } => {
+                        // The work of a skipped release is dropped (a sample not computed).
+                        if let Some(q) = cn.queued.get_mut(task as usize) {
+                            q.pop_front();
+                        }
+                    }
+                    NodeEvent::SegmentDone {
+                        task,
+                        job,
+                        action_tag,
+                        ..
+                    } => {
+                        let Some(&role) = cn.roles.get(task as usize) else {
+                            continue;
+                        };
+                        let work = cn.jobs.remove(&(task, job));
+                        let next = match (role, action_tag, work) {
+                            (TaskRole::Sampler(i), ACTION_READ, Some(Work::Check)) => {
+                                Some(Work::Read(now, read(w, i, now)))
+                            }
+                            (TaskRole::Sampler(i), ACTION_SEND, Some(Work::Read(at, y))) => {
+                                if let Some(y) = y {
+                                    send_sample(w, i, at, y, now);
+                                    sent = true;
+                                }
+                                cn.cpu.mark_output(task, job, now);
+                                None
+                            }
+                            (
+                                TaskRole::Controller(i),
+                                ACTION_COMPUTE,
+                                Some(Work::Sample { seq, at, y }),
+                            ) => Some(Work::Control {
+                                seq,
+                                u: compute(w, i, at, &y, now),
+                            }),
+                            (
+                                TaskRole::Controller(i),
+                                ACTION_SEND,
+                                Some(Work::Control { seq, u }),
+                            ) => {
+                                send_control(w, i, seq, u, now);
+                                sent = true;
+                                cn.cpu.mark_output(task, job, now);
+                                None
+                            }
+                            (_, _, other) => other,
+                        };
+                        if let Some(work) = next {
+                            cn.jobs.insert((task, job), work);
+                        }
+                    }
+                    NodeEvent::JobAborted { task, job, .. } => {
+                        cn.jobs.remove(&(task, job));
+                        cn.cpu.forget(task, job);
+                    }
+                    NodeEvent::JobFinished { task, job, .. } => {
+                        cn.jobs.remove(&(task, job));
+                    }
+                    _ => {}
+                }
+            }
+            cn.cpu.recycle(evs);
+        }
+        let r = cn.cpu.rearm(ctx, CPU_TAG);
+        ctx.world().cpus[id] = Some(cn);
+        r?;
+        if sent {
+            arm(ctx)?;
+        }
+        Ok(())
+    }
+}
+
 impl Component<Msg, ControlWorld> for Node {
     fn name(&self) -> &str {
         &self.name
@@ -392,47 +665,23 @@ impl Component<Msg, ControlWorld> for Node {
     fn handle(&mut self, msg: Msg, ctx: &mut Context<'_, Msg, ControlWorld>) -> HandlerResult {
         let now = ctx.now();
         match msg {
+            Msg::Timer(CPU_TAG) => {
+                let id = self.id as usize;
+                if let Some(cn) = ctx.world().cpus.get_mut(id).and_then(Option::as_mut) {
+                    cn.cpu.timer_fired();
+                }
+                self.drive_cpu(ctx)?;
+            }
             Msg::Timer(tag) => {
                 let i = tag as usize;
-                let w = ctx.world();
-                let lp = &mut w.loops[i];
-                lp.advance_to(now);
-                lp.counters.checks += 1;
-                if lp.on_missing == OnMissing::Zero && lp.seq_applied < lp.seq_sent {
-                    lp.u.iter_mut().for_each(|u| *u = 0.0);
-                    lp.counters.zeroed += 1;
-                }
-                let y: Vec<f64> = lp.y().iter().copied().collect();
-                if lp.trigger.check(&y) {
-                    lp.seq_sent += 1;
-                    lp.counters.samples_sent += 1;
-                    let seq = lp.seq_sent;
-                    lp.samples.push(SampleRecord {
-                        seq,
-                        sampled: now,
-                        received: None,
-                        applied: None,
-                    });
-                    let a = lp.addr;
-                    let id = w.host.send(
-                        now,
-                        SendRequest {
-                            src: a.plant,
-                            dst: Destination::Node(a.controller),
-                            flow: a.samples,
-                            bytes: a.sample_bytes,
-                        },
-                    );
-                    w.payloads.insert(
-                        id,
-                        Payload::Sample {
-                            lp: i,
-                            seq,
-                            at: now,
-                            y,
-                        },
-                    );
-                    arm(ctx)?;
+                begin_check(ctx.world(), i, now);
+                if let Some(Work::Check) = self.release(ctx, TaskRole::Sampler(i), Work::Check)? {
+                    // No CPU: read, decide and send at the check instant.
+                    let w = ctx.world();
+                    if let Some(y) = read(w, i, now) {
+                        send_sample(w, i, now, y, now);
+                        arm(ctx)?;
+                    }
                 }
                 let lp = &mut ctx.world().loops[i];
                 lp.k += 1;
@@ -457,27 +706,16 @@ impl Component<Msg, ControlWorld> for Node {
                         if let Some(rec) = lp.samples.get_mut(seq as usize - 1) {
                             rec.received = Some(now);
                         }
-                        let r = lp.r_at(now);
-                        let h = match (lp.actual_interval, lp.last_computed) {
-                            (true, Some(prev)) if at > prev => (at - prev).as_secs_f64(),
-                            _ => lp.period.as_secs_f64(),
-                        };
-                        lp.last_computed = Some(lp.last_computed.map_or(at, |p| p.max(at)));
-                        let mut u = vec![0.0; lp.law.controls()];
-                        lp.law.compute(&y, &r, h, &mut u);
-                        lp.counters.controls_sent += 1;
-                        let a = lp.addr;
-                        let id = w.host.send(
-                            now,
-                            SendRequest {
-                                src: a.controller,
-                                dst: Destination::Node(a.plant),
-                                flow: a.controls,
-                                bytes: a.control_bytes,
-                            },
-                        );
-                        w.payloads.insert(id, Payload::Control { lp: i, seq, u });
-                        arm(ctx)?;
+                        let work = Work::Sample { seq, at, y };
+                        if let Some(Work::Sample { seq, at, y }) =
+                            self.release(ctx, TaskRole::Controller(i), work)?
+                        {
+                            // No CPU: compute and send at once.
+                            let w = ctx.world();
+                            let u = compute(w, i, at, &y, now);
+                            send_control(w, i, seq, u, now);
+                            arm(ctx)?;
+                        }
                     }
                     Some(Payload::Control { lp: i, seq, u }) => {
                         let lp = &mut w.loops[i];

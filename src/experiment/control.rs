@@ -5,13 +5,19 @@
 //! every error is located at its key: the tables are first taken as TOML, then each is read as
 //! the part its `kind` names, and an error in a part is placed at `loops.<i>.<part>.<field>`.
 
+use std::collections::BTreeMap;
+
 use nalgebra::{DMatrix, DVector};
 
 use super::network_section::NetworkSection;
+use super::nodes::{ControllerTask, SamplerTask};
 use super::{RunError, RunFiles, RunOptions, RunResult, finish_files, to_toml};
 use crate::component::control_loop::{
-    ControlWorld, Logger, LoopAddr, LoopRt, Node, OnMissing, check_tag, node_component,
+    CPU_TAG, ControlWorld, CpuNode, Logger, LoopAddr, LoopRt, Node, OnMissing, TaskRole, check_tag,
+    node_component,
 };
+use crate::component::cpu::NodeCpu;
+use crate::component::pbasc::{ACTION_COMPUTE, ACTION_READ, ACTION_SEND};
 use crate::component::{Msg, NetDriver, NetHost};
 use crate::control::law::{ControlLaw, DiscreteLti, StateFeedback};
 use crate::control::pid::{Pid, PidParams};
@@ -19,6 +25,9 @@ use crate::control::sampling_rule::{SamplingRule, Trigger};
 use crate::control::trajectory::Trajectory;
 use crate::kernel::{ComponentId, Kernel, TieOrder};
 use crate::lti::{Lti, LtiError, LtiPlant, QuadraticCost};
+use crate::node::{
+    ClockConfig, NodeKernel, NodeKernelConfig, SchedulerConfig, SegmentConfig, TaskConfig,
+};
 use crate::output::{Trace, fmt_f64, fmt_time_s};
 use crate::rng::StreamFactory;
 use crate::scenario::limits;
@@ -43,10 +52,100 @@ pub struct ControlScenario {
     pub network: NetworkSection,
     /// `[[loops]]`: one entry per loop.
     pub loops: Vec<LoopEntry>,
+    /// `[nodes.<node>]`: CPUs of loop endpoint nodes (default: none, execution takes no time).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub nodes: BTreeMap<String, ControlNodeSection>,
     /// `[sweep]`: read by `kairos sweep`, ignored by a single run.
     #[serde(default, skip_serializing)]
     #[schemars(with = "Option<serde_json::Map<String, serde_json::Value>>")]
     pub sweep: Option<toml::Table>,
+}
+
+/// `[nodes.<node>]` of a control scenario: the CPU of a loop endpoint node. Every loop whose
+/// plant is on the node gets a task `<loop>.sampler` (segments `read`, `send`); every loop
+/// whose controller is on it a task `<loop>.controller` (segments `compute`, `send`); then the
+/// background tasks (`docs/control-loops.md`, "Node CPUs").
+#[derive(Debug, Clone, PartialEq, serde::Deserialize, serde::Serialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ControlNodeSection {
+    /// Scheduling policy (default `fixed_priority`, preemptive).
+    #[serde(default)]
+    pub scheduler: SchedulerConfig,
+    /// Context-switch overhead per dispatch (default 0).
+    #[serde(default)]
+    pub context_switch: SimDuration,
+    /// The sampler task of each loop whose plant is on this node.
+    #[serde(default)]
+    pub sampler: SamplerTask,
+    /// The controller task of each loop whose controller is on this node.
+    #[serde(default)]
+    pub controller: ControllerTask,
+    /// Background tasks (their segments' `action` is ignored).
+    #[serde(default)]
+    pub background: Vec<TaskConfig>,
+}
+
+impl ControlNodeSection {
+    /// The node-kernel configuration of node `node` for `loops` (their names, plant and
+    /// controller nodes): the loop tasks in loop order (the sampler before the controller of
+    /// a loop), then the background tasks; with the role of each loop task.
+    pub fn kernel_config(
+        &self,
+        node: &str,
+        loops: &[ResolvedLoop],
+    ) -> (NodeKernelConfig, Vec<TaskRole>) {
+        let mut tasks = Vec::new();
+        let mut roles = Vec::new();
+        let seg = |exec: &crate::node::ExecTime, action| SegmentConfig {
+            exec: exec.clone(),
+            action,
+        };
+        for (i, lp) in loops.iter().enumerate() {
+            if lp.plant_node == node {
+                let t = &self.sampler;
+                tasks.push(TaskConfig {
+                    name: format!("{}.sampler", lp.name),
+                    period: None,
+                    offset: SimDuration::ZERO,
+                    deadline: t.deadline,
+                    priority: Some(t.priority),
+                    segments: vec![seg(&t.read, ACTION_READ), seg(&t.send, ACTION_SEND)],
+                    overrun: t.overrun,
+                });
+                roles.push(TaskRole::Sampler(i));
+            }
+            if lp.controller_node == node {
+                let t = &self.controller;
+                tasks.push(TaskConfig {
+                    name: format!("{}.controller", lp.name),
+                    period: None,
+                    offset: SimDuration::ZERO,
+                    deadline: t.deadline,
+                    priority: Some(t.priority),
+                    segments: vec![seg(&t.compute, ACTION_COMPUTE), seg(&t.send, ACTION_SEND)],
+                    overrun: t.overrun,
+                });
+                roles.push(TaskRole::Controller(i));
+            }
+        }
+        tasks.extend(self.background.iter().cloned().map(|mut t| {
+            for s in &mut t.segments {
+                s.action = 0;
+            }
+            t
+        }));
+        (
+            NodeKernelConfig {
+                name: node.to_string(),
+                scheduler: self.scheduler,
+                context_switch: self.context_switch,
+                clock: ClockConfig::default(),
+                tasks,
+                interrupts: Vec::new(),
+            },
+            roles,
+        )
+    }
 }
 
 /// One `[[loops]]` entry as read: its parts are TOML tables until their `kind` is known.
@@ -311,6 +410,9 @@ pub struct Resolved {
     pub network: NetworkSection,
     /// `[[loops]]`.
     pub loops: Vec<ResolvedLoop>,
+    /// `[nodes.<node>]`.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub nodes: BTreeMap<String, ControlNodeSection>,
 }
 
 /// A checked scenario with its built parts' matrices.
@@ -374,6 +476,15 @@ fn valid_name(n: &str) -> bool {
         && n.len() <= 64
         && n.chars()
             .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+}
+
+/// A node name: a loop name's characters and `.` (`servo.plant`), at most 64; it becomes part
+/// of file names (`schedule_<node>.csv`), so no `/` and no other character can reach a path.
+fn valid_node_name(n: &str) -> bool {
+    !n.is_empty()
+        && n.len() <= 64
+        && n.chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-' || c == '.')
 }
 
 /// Parses and validates; builds nothing that runs.
@@ -549,6 +660,19 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
                 "`{controller_node}` is also the loop's plant node: a loop's two ends are two nodes"
             ),
         )?;
+        for (nm, field) in [
+            (&e.plant_node, "plant_node"),
+            (&e.controller_node, "controller_node"),
+        ] {
+            if let Some(nm) = nm {
+                require(
+                    &src,
+                    valid_node_name(nm),
+                    &format!("{base}.{field}"),
+                    format!("`{nm}`: a node name is 1 to 64 letters, digits, `_`, `-` or `.`"),
+                )?;
+            }
+        }
         for (nm, field, given) in [
             (&plant_node, "plant_node", e.plant_node.is_some()),
             (
@@ -603,15 +727,84 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
         }
     }
     network.check(l, &nodes, s.simulation.duration)?;
+    check_nodes(l, &s, &loops, &nodes)?;
     Ok(Prepared {
         s: Resolved {
             simulation: s.simulation,
             network,
             loops,
+            nodes: s.nodes.clone(),
         },
         plants,
         nodes,
     })
+}
+
+/// `[nodes.<node>]`: each names a loop endpoint and builds a valid node kernel; its schedule
+/// trace and its background releases are within the limits. Errors at `nodes.<node>.<key>`.
+fn check_nodes(
+    l: &Loaded,
+    s: &ControlScenario,
+    loops: &[ResolvedLoop],
+    endpoints: &[String],
+) -> Result<(), ScenarioError> {
+    let src = l.source();
+    let duration = s.simulation.duration;
+    let mut budget = limits::TimerBudget::default();
+    for (name, sec) in &s.nodes {
+        let key = format!("nodes.{name}");
+        require(
+            &src,
+            endpoints.contains(name),
+            &key,
+            format!(
+                "`{name}` is not a loop endpoint node; the nodes of this scenario are {}",
+                endpoints.join(", ")
+            ),
+        )?;
+        let (cfg, roles) = sec.kernel_config(name, loops);
+        if let Err(e) = NodeKernel::new(&cfg, &StreamFactory::new(0, 0)) {
+            let at = match &e {
+                crate::node::NodeConfigError::DuplicateName(n)
+                | crate::node::NodeConfigError::Task { task: n, .. } => {
+                    match cfg.tasks.iter().position(|t| &t.name == n) {
+                        Some(i) if i < roles.len() => match roles[i] {
+                            TaskRole::Sampler(_) => format!("{key}.sampler"),
+                            TaskRole::Controller(_) => format!("{key}.controller"),
+                        },
+                        Some(i) => format!("{key}.background.{}", i - roles.len()),
+                        None => key.clone(),
+                    }
+                }
+                _ => key.clone(),
+            };
+            return Err(src.error_key(&at, e.to_string()));
+        }
+        // Jobs: one per sampler check (sampler tasks) or per sample (controller tasks, at
+        // most one per check of the loop), and the periodic releases of the background tasks.
+        let mut jobs: u128 = 0;
+        for r in &roles {
+            let (TaskRole::Sampler(i) | TaskRole::Controller(i)) = *r;
+            jobs += limits::ticks(duration, loops[i].sampler.period(), 0);
+        }
+        for (b, t) in sec.background.iter().enumerate() {
+            if let Some(p) = t.period.filter(|p| !p.is_zero()) {
+                limits::check_timer_duration(&src, &format!("{key}.background.{b}.period"), p)?;
+                let n = limits::ticks(duration, p, 0);
+                budget.add(format!("{key}.background.{b}.period"), n, "releases");
+                jobs += n;
+            }
+        }
+        limits::check_rows(
+            &src,
+            l.allow_large,
+            &key,
+            &format!("schedule_{name}.csv"),
+            3 * jobs,
+            "3 rows (release, start, finish) per job of its tasks",
+        )?;
+    }
+    budget.check(&src, l.allow_large)
 }
 
 /// The 802.11b node list with the loop endpoints first, in node-id order, then the other
@@ -811,7 +1004,19 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         .map(|i| Some(node_component(i)))
         .collect();
     let host = NetHost::new(net, ComponentId(0), endpoints);
-    let world = ControlWorld::new(host, loops, trace);
+    let mut cpus: Vec<Option<CpuNode>> = Vec::with_capacity(p.nodes.len());
+    for nm in &p.nodes {
+        cpus.push(match s.nodes.get(nm) {
+            Some(sec) => {
+                let (cfg, roles) = sec.kernel_config(nm, &s.loops);
+                let kernel = NodeKernel::new(&cfg, &streams)
+                    .map_err(|e| RunError::Simulation(format!("nodes.{nm}: {e}")))?;
+                Some(CpuNode::new(NodeCpu::new(kernel), roles))
+            }
+            None => None,
+        });
+    }
+    let world = ControlWorld::new(host, loops, trace, cpus);
     let order = opts.shuffle_ties.map_or(TieOrder::Fifo, TieOrder::Shuffled);
     let mut k: Kernel<Msg, ControlWorld> = Kernel::new(world, order);
     let end = SimTime::ZERO + s.simulation.duration;
@@ -839,6 +1044,13 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
             Msg::Timer(check_tag(i)),
         )
         .map_err(sim)?;
+    }
+    // Each CPU polls once at t = 0 (its periodic background releases arm its timer).
+    for (i, nm) in p.nodes.iter().enumerate() {
+        if s.nodes.contains_key(nm) {
+            k.schedule_at(SimTime::ZERO, node_component(i as u32), Msg::Timer(CPU_TAG))
+                .map_err(sim)?;
+        }
     }
     super::drive(&mut k, end, opts.progress)?;
     let stats = k.stats();
@@ -877,7 +1089,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
             })
         })
         .collect();
-    let summary = serde_json::json!({
+    let mut summary = serde_json::json!({
         "kind": "control",
         "seed": seed,
         "duration_s": t_s,
@@ -885,6 +1097,15 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         "kernel": { "events": stats.events, "same_time_ties": stats.same_time_ties },
         "network": w.host.net.summary(end),
     });
+    let cpu_nodes: serde_json::Map<String, serde_json::Value> = w
+        .cpus
+        .iter()
+        .flatten()
+        .map(|c| (c.cpu.name().to_string(), c.cpu.summary_json()))
+        .collect();
+    if !cpu_nodes.is_empty() {
+        summary["nodes"] = serde_json::Value::Object(cpu_nodes);
+    }
     let headline = {
         let parts: Vec<String> = w
             .loops
@@ -912,6 +1133,12 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
     if opts.outputs {
         out.push_trace("trace.csv".to_string(), &mut w.trace)?;
         out.push("samples.csv", samples_csv(&w));
+        for c in w.cpus.iter().flatten() {
+            out.push(
+                format!("schedule_{}.csv", c.cpu.name()),
+                c.cpu.schedule_csv().into_bytes(),
+            );
+        }
         super::network_files(w.host.net.as_ref(), opts.stream_dir.as_deref(), &mut out)?;
     }
     let out = finish_files(l, &resolved, seed, &summary, out);
