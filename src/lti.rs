@@ -169,6 +169,19 @@ impl Lti {
     pub fn output(&self, x: &DVector<f64>, u: &DVector<f64>) -> DVector<f64> {
         &self.c * x + &self.d * u
     }
+    /// y = C x + D u into `y` (q entries), with `du` (q entries) as scratch: no allocation,
+    /// the same floating-point operations as [`Lti::output`].
+    pub fn output_into(
+        &self,
+        x: &DVector<f64>,
+        u: &DVector<f64>,
+        y: &mut DVector<f64>,
+        du: &mut DVector<f64>,
+    ) {
+        y.gemv(1.0, &self.c, x, 0.0);
+        du.gemv(1.0, &self.d, u, 0.0);
+        *y += &*du;
+    }
 }
 
 /// The weights of J = ∫ (xᵀ Q_x x + eᵀ Q_y e + uᵀ R u) dt; each symmetric positive semidefinite.
@@ -299,6 +312,12 @@ pub struct LtiPlant {
     cache: HashMap<u64, Step>,
     /// Matrix exponentials computed (cache misses), for the summary and the tests.
     exponentials: u64,
+    /// Scratch: v = [u; w], z = [x; v; r], W z, Γ v and the next x (no allocation per step).
+    v: DVector<f64>,
+    z: DVector<f64>,
+    wz: DVector<f64>,
+    gv: DVector<f64>,
+    xn: DVector<f64>,
 }
 
 impl LtiPlant {
@@ -318,12 +337,19 @@ impl LtiPlant {
             });
         }
         let forms = forms.iter().map(|c| c.augmented(&sys)).collect();
+        let k = sys.inputs() + sys.disturbances();
+        let kz = n + k + sys.outputs();
         Ok(LtiPlant {
             sys,
             forms,
             x: x0,
             cache: HashMap::new(),
             exponentials: 0,
+            v: DVector::zeros(k),
+            z: DVector::zeros(kz),
+            wz: DVector::zeros(kz),
+            gv: DVector::zeros(n),
+            xn: DVector::zeros(n),
         })
     }
 
@@ -426,32 +452,53 @@ impl LtiPlant {
         }
         self.ensure(h, !self.forms.is_empty());
         let step = &self.cache[&h.as_nanos()];
-        let v = Self::held(u, w);
+        Self::held(&mut self.v, u, w);
         if let Some(ws) = &step.w {
             assert_eq!(r.len(), self.sys.outputs(), "r has one entry per output");
-            let z = DVector::from_iterator(
-                self.x.len() + v.len() + r.len(),
-                self.x.iter().chain(v.iter()).chain(r.iter()).copied(),
-            );
+            for (zi, x) in self
+                .z
+                .iter_mut()
+                .zip(self.x.iter().chain(self.v.iter()).chain(r.iter()))
+            {
+                *zi = *x;
+            }
             for (a, wk) in acc.iter_mut().zip(ws) {
-                *a += z.dot(&(wk * &z));
+                self.wz.gemv(1.0, wk, &self.z, 0.0);
+                *a += self.z.dot(&self.wz);
             }
         }
-        self.x = &step.phi * &self.x + &step.gamma * &v;
+        // x ← Φ x + Γ v, as `&phi * &x + &gamma * &v` computes it, without allocating.
+        self.xn.gemv(1.0, &step.phi, &self.x, 0.0);
+        self.gv.gemv(1.0, &step.gamma, &self.v, 0.0);
+        self.xn += &self.gv;
+        std::mem::swap(&mut self.x, &mut self.xn);
     }
 
     /// The state `h` from now with u and w held, without moving the plant.
     pub fn peek(&mut self, h: SimDuration, u: &[f64], w: &[f64]) -> DVector<f64> {
+        let mut out = DVector::zeros(self.x.len());
+        self.peek_into(h, u, w, &mut out);
+        out
+    }
+
+    /// [`LtiPlant::peek`] into `out` (n entries), without allocating.
+    pub fn peek_into(&mut self, h: SimDuration, u: &[f64], w: &[f64], out: &mut DVector<f64>) {
         if h.is_zero() {
-            return self.x.clone();
+            out.copy_from(&self.x);
+            return;
         }
         self.ensure(h, false);
         let step = &self.cache[&h.as_nanos()];
-        &step.phi * &self.x + &step.gamma * Self::held(u, w)
+        Self::held(&mut self.v, u, w);
+        out.gemv(1.0, &step.phi, &self.x, 0.0);
+        self.gv.gemv(1.0, &step.gamma, &self.v, 0.0);
+        *out += &self.gv;
     }
 
-    fn held(u: &[f64], w: &[f64]) -> DVector<f64> {
-        DVector::from_iterator(u.len() + w.len(), u.iter().chain(w).copied())
+    fn held(v: &mut DVector<f64>, u: &[f64], w: &[f64]) {
+        for (vi, x) in v.iter_mut().zip(u.iter().chain(w)) {
+            *vi = *x;
+        }
     }
 }
 

@@ -146,6 +146,41 @@ pub struct LoopRt {
     pub counters: LoopCounters,
     /// Every sample sent (recorded when the files are written or for the summary's delays).
     pub samples: Vec<SampleRecord>,
+    /// Scratch for [`LoopRt::segment`] (no allocation per interval).
+    scratch: Scratch,
+}
+
+/// Buffers reused by every interval of a loop.
+#[derive(Debug)]
+struct Scratch {
+    /// u as a vector (m).
+    u: DVector<f64>,
+    /// y and D u (q each).
+    y: DVector<f64>,
+    du: DVector<f64>,
+    /// The state at the interval's midpoint (n).
+    xm: DVector<f64>,
+    /// r at the interval's start.
+    r: Vec<f64>,
+    /// |r − y| at the start, midpoint and end.
+    e0: Vec<f64>,
+    em: Vec<f64>,
+    e1: Vec<f64>,
+}
+
+/// |r_j − y_j| into `e`, y = C x + D u.
+fn abs_errors(sys: &crate::lti::Lti, x: Option<&DVector<f64>>, sc: &mut Scratch, which: u8) {
+    // `None`: the midpoint state in the scratch itself.
+    let x = x.unwrap_or(&sc.xm);
+    sys.output_into(x, &sc.u, &mut sc.y, &mut sc.du);
+    let e = match which {
+        0 => &mut sc.e0,
+        1 => &mut sc.em,
+        _ => &mut sc.e1,
+    };
+    for ((e, r), y) in e.iter_mut().zip(&sc.r).zip(sc.y.iter()) {
+        *e = (r - y).abs();
+    }
 }
 
 impl LoopRt {
@@ -164,7 +199,7 @@ impl LoopRt {
         forms: usize,
     ) -> LoopRt {
         let sys = plant.system();
-        let (m, p, q) = (sys.inputs(), sys.disturbances(), sys.outputs());
+        let (m, p, q, n) = (sys.inputs(), sys.disturbances(), sys.outputs(), sys.states());
         let mut lp = LoopRt {
             name,
             addr,
@@ -187,6 +222,16 @@ impl LoopRt {
             seq_applied: 0,
             counters: LoopCounters::default(),
             samples: Vec::new(),
+            scratch: Scratch {
+                u: DVector::zeros(m),
+                y: DVector::zeros(q),
+                du: DVector::zeros(q),
+                xm: DVector::zeros(n),
+                r: Vec::new(),
+                e0: vec![0.0; q],
+                em: vec![0.0; q],
+                e1: vec![0.0; q],
+            },
         };
         lp.next_switch = lp.switch_after(SimTime::ZERO);
         lp
@@ -228,28 +273,30 @@ impl LoopRt {
 
     fn segment(&mut self, end: SimTime) {
         let h = end - self.t;
-        let r = self.r_at(self.t);
+        let sc = &mut self.scratch;
+        let t_ns = self.t.as_nanos();
+        sc.r.clear();
+        sc.r.extend(self.refs.iter().map(|r| r.value_at_ns(t_ns)));
+        for (v, u) in sc.u.iter_mut().zip(&self.u) {
+            *v = *u;
+        }
         // IAE by Simpson's rule on the segment (the trapezoid when h is an odd number of ns).
-        let sys = self.plant.system().clone();
-        let uv = DVector::from_column_slice(&self.u);
-        let err = |x: &DVector<f64>| -> Vec<f64> {
-            let y = sys.output(x, &uv);
-            r.iter().zip(y.iter()).map(|(r, y)| (r - y).abs()).collect()
-        };
-        let e0 = err(self.plant.state());
-        let mid = (h.as_nanos() % 2 == 0).then(|| {
-            err(&self
-                .plant
-                .peek(SimDuration::from_nanos(h.as_nanos() / 2), &self.u, &self.w))
-        });
+        abs_errors(self.plant.system(), Some(self.plant.state()), sc, 0);
+        let mid = h.as_nanos() % 2 == 0;
+        if mid {
+            let half = SimDuration::from_nanos(h.as_nanos() / 2);
+            self.plant.peek_into(half, &self.u, &self.w, &mut sc.xm);
+            abs_errors(self.plant.system(), None, sc, 1);
+        }
         self.plant
-            .advance(h, &self.u, &self.w, &r, &mut self.integrals);
-        let e1 = err(self.plant.state());
+            .advance(h, &self.u, &self.w, &sc.r, &mut self.integrals);
+        abs_errors(self.plant.system(), Some(self.plant.state()), sc, 2);
         let hs = h.as_secs_f64();
         for j in 0..self.iae.len() {
-            self.iae[j] += match &mid {
-                Some(em) => hs / 6.0 * (e0[j] + 4.0 * em[j] + e1[j]),
-                None => hs / 2.0 * (e0[j] + e1[j]),
+            self.iae[j] += if mid {
+                hs / 6.0 * (sc.e0[j] + 4.0 * sc.em[j] + sc.e1[j])
+            } else {
+                hs / 2.0 * (sc.e0[j] + sc.e1[j])
             };
         }
         self.t = end;
