@@ -837,3 +837,30 @@ fn dc_servo_pid_follows_listing_8_1_with_the_2_ms_computation() {
         0.002
     );
 }
+
+#[test]
+fn dc_servo_wifi_loops_lose_stability_on_the_saturated_channel_and_keep_it_at_half_the_load() {
+    let (ideal, _) = crate::scenarios::run_bundled_with("dc_servo_pid", "", &[]);
+    let j_ideal = ideal["loops"][0]["cost"]["integral"].as_f64().unwrap();
+    let cost =
+        |s: &serde_json::Value, i: usize| s["loops"][i]["cost"]["integral"].as_f64().unwrap();
+    let (busy, _) = crate::scenarios::run_bundled_with("dc_servo_wifi", "", &[]);
+    for i in 0..3 {
+        assert!(
+            cost(&busy, i) > 1e3 * j_ideal,
+            "loop {i}: {}",
+            cost(&busy, i)
+        );
+        // The loops are the single loop's: same sampling, same controller CPU.
+        assert_eq!(busy["loops"][i]["samples_sent"], 334);
+    }
+    let (half, _) = crate::scenarios::run_bundled_with(
+        "dc_servo_wifi",
+        "",
+        &["network.traffic.0.period=\"10 ms\""],
+    );
+    for i in 0..3 {
+        let r = cost(&half, i) / j_ideal;
+        assert!((0.9..1.1).contains(&r), "loop {i}: J / J_ideal = {r}");
+    }
+}

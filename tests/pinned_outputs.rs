@@ -145,6 +145,7 @@ macro_rules! pinned {
 
 pinned!(
     dc_servo_pid,
+    dc_servo_wifi,
     fsp_ideal,
     fsp_nominal,
     multi_loop,
