@@ -3,7 +3,10 @@
 //!   under A&W's PID (K = 0.96, Ti = 0.12 s, Td = 0.049 s, N = 10, b = 0.5) sampled at 100 Hz,
 //!   square-wave references, an ideal link, 20 s (the target: at most 100 ms);
 //! - `pendulum_etc_20s`: the bundled `scenarios/pendulum_etc.toml` (two LQR loops, one
-//!   event-triggered, on 802.11b) run for 20 s.
+//!   event-triggered, on 802.11b) run for 20 s;
+//! - `dc_servo_wifi_20s`: the bundled `scenarios/dc_servo_wifi.toml` (three servo loops with
+//!   controller CPUs and a disturbance node on 802.11b) run for 20 s (the target: at
+//!   most 50 ms).
 //!
 //! Run: `cargo bench --bench control`. Figures go to docs/performance.md.
 
@@ -75,6 +78,10 @@ fn bench(c: &mut Criterion) {
     let pend = scenario::load(&pend, &["simulation.duration=\"20 s\"".to_string()])
         .expect("pendulum_etc loads");
     g.bench_function("pendulum_etc_20s", |b| b.iter(|| run(&pend)));
+    let wifi = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/dc_servo_wifi.toml");
+    let wifi = scenario::load(&wifi, &["simulation.duration=\"20 s\"".to_string()])
+        .expect("dc_servo_wifi loads");
+    g.bench_function("dc_servo_wifi_20s", |b| b.iter(|| run(&wifi)));
     g.finish();
 }
 
