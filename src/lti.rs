@@ -196,7 +196,7 @@ pub struct QuadraticCost {
 }
 
 /// Symmetric (to 1e-12 relative) with no eigenvalue below −1e-12 of the largest magnitude.
-fn check_psd(name: &'static str, m: &DMatrix<f64>) -> Result<(), LtiError> {
+pub fn check_psd(name: &'static str, m: &DMatrix<f64>) -> Result<(), LtiError> {
     let scale = m.iter().fold(0.0f64, |s, v| s.max(v.abs()));
     for i in 0..m.nrows() {
         for j in 0..i {

@@ -864,3 +864,99 @@ fn dc_servo_wifi_loops_lose_stability_on_the_saturated_channel_and_keep_it_at_ha
         assert!((0.9..1.1).contains(&r), "loop {i}: J / J_ideal = {r}");
     }
 }
+
+const NOISY: &str = r#"
+[simulation]
+kind = "control"
+duration = "1 s"
+seed = 7
+log_period = "10 ms"
+[[loops]]
+name = "n"
+[loops.plant]
+kind = "lti"
+a = [[0.5]]
+b = [[1.0]]
+c = [[1.0]]
+g = [[1.0]]
+x0 = [1.0]
+disturbance = { kind = "piecewise_constant_gaussian", period = "10 ms", covariance = [[0.04]] }
+[loops.sampler]
+kind = "periodic"
+period = "10 ms"
+noise = { std = [0.01] }
+[loops.controller]
+kind = "state_feedback"
+k = [[2.0]]
+"#;
+
+#[test]
+fn disturbance_and_measurement_noise_follow_their_named_streams() {
+    // x' = a x + u + w, w = 0.2 ξ_k on [k h, (k+1) h) (Cholesky of 0.04), u_k = −2 (x_k +
+    // 0.01 η_k), ξ and η standard normals from the streams `loop.n.disturbance` and
+    // `loop.n.measurement` of (seed 7, run 0), drawn in order.
+    use rand_distr::{Distribution, StandardNormal};
+    let (_, files) = run(NOISY);
+    let f = kairos::rng::StreamFactory::new(7, 0);
+    let (mut ds, mut ms) = (
+        f.stream("loop.n.disturbance"),
+        f.stream("loop.n.measurement"),
+    );
+    let (a, h): (f64, f64) = (0.5, 0.01);
+    let e = (a * h).exp();
+    let mut x = 1.0;
+    let mut want = Vec::new();
+    for k in 0..=100 {
+        want.push(x);
+        if k < 100 {
+            let xi: f64 = StandardNormal.sample(&mut ds);
+            let eta: f64 = StandardNormal.sample(&mut ms);
+            let u = -2.0 * (x + 0.01 * eta);
+            x = e * x + (e - 1.0) / a * (u + 0.2 * xi);
+        }
+    }
+    let got = column(&files, "trace.csv", "n.x1");
+    assert_eq!(got.len(), want.len());
+    for (k, (g, w)) in got.iter().zip(&want).enumerate() {
+        assert!(
+            close(*g, *w, 1e-9, 1e-9),
+            "t = {} s: kairos {g}, recursion {w}",
+            k as f64 * h
+        );
+    }
+    // Another seed draws other numbers.
+    let (_, other) = run(&NOISY.replace("seed = 7", "seed = 8"));
+    assert_ne!(column(&other, "trace.csv", "n.x1")[50], got[50]);
+}
+
+#[test]
+fn bad_noise_exits_2_at_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    bad(
+        d,
+        &NOISY.replace("g = [[1.0]]\n", ""),
+        &["loops.0.plant.disturbance", "`g`"],
+    );
+    bad(
+        d,
+        &NOISY.replace("covariance = [[0.04]]", "covariance = [[-0.04]]"),
+        &[
+            "loops.0.plant.disturbance.covariance",
+            "positive semidefinite",
+        ],
+    );
+    bad(
+        d,
+        &NOISY.replace("std = [0.01]", "std = [0.01, 0.02]"),
+        &["loops.0.sampler.noise.std", "1 outputs"],
+    );
+    bad(
+        d,
+        &NOISY.replace(
+            "period = \"10 ms\", covariance",
+            "period = \"0 s\", covariance",
+        ),
+        &["loops.0.plant.disturbance.period"],
+    );
+}

@@ -21,7 +21,8 @@
 
 use std::collections::{BTreeMap, VecDeque};
 
-use nalgebra::DVector;
+use nalgebra::{DMatrix, DVector};
+use rand_distr::{Distribution, StandardNormal};
 
 use super::cpu::NodeCpu;
 use super::pbasc::{ACTION_COMPUTE, ACTION_READ, ACTION_SEND};
@@ -34,6 +35,7 @@ use crate::lti::LtiPlant;
 use crate::net::{Destination, FlowId, NetEvent, NodeId, PacketId, SendRequest};
 use crate::node::{JobId, NodeEvent, TaskId};
 use crate::output::Trace;
+use crate::rng::Stream;
 use crate::time::{SimDuration, SimTime};
 
 /// What the plant does at a check while the control of its last sample has not arrived.
@@ -148,6 +150,47 @@ pub struct LoopRt {
     pub samples: Vec<SampleRecord>,
     /// Scratch for [`LoopRt::segment`] (no allocation per interval).
     scratch: Scratch,
+    /// The process disturbance (None: w = 0).
+    disturbance: Option<Disturbance>,
+    /// The next instant w changes (`SimTime::MAX`: never).
+    next_disturbance: SimTime,
+    /// Measurement noise added at every read.
+    noise: Option<MeasurementNoise>,
+}
+
+/// A piecewise-constant Gaussian disturbance: w = S ξ_k over [k T, (k + 1) T), S Sᵀ the
+/// covariance, ξ_k p standard normals drawn in order from the loop's stream.
+#[derive(Debug)]
+pub struct Disturbance {
+    /// T.
+    pub period: SimDuration,
+    /// S (p x p).
+    pub sqrt_cov: DMatrix<f64>,
+    /// `loop.<name>.disturbance`.
+    pub stream: Stream,
+    /// Index of the current interval.
+    k: u64,
+}
+
+impl Disturbance {
+    /// A disturbance of period `period` and covariance square root `sqrt_cov`.
+    pub fn new(period: SimDuration, sqrt_cov: DMatrix<f64>, stream: Stream) -> Disturbance {
+        Disturbance {
+            period,
+            sqrt_cov,
+            stream,
+            k: 0,
+        }
+    }
+}
+
+/// y_j + std_j ξ_j at every read, ξ standard normals drawn in output order.
+#[derive(Debug)]
+pub struct MeasurementNoise {
+    /// Standard deviation per output.
+    pub std: Vec<f64>,
+    /// `loop.<name>.measurement`.
+    pub stream: Stream,
 }
 
 /// Buffers reused by every interval of a loop.
@@ -199,7 +242,12 @@ impl LoopRt {
         forms: usize,
     ) -> LoopRt {
         let sys = plant.system();
-        let (m, p, q, n) = (sys.inputs(), sys.disturbances(), sys.outputs(), sys.states());
+        let (m, p, q, n) = (
+            sys.inputs(),
+            sys.disturbances(),
+            sys.outputs(),
+            sys.states(),
+        );
         let mut lp = LoopRt {
             name,
             addr,
@@ -222,6 +270,9 @@ impl LoopRt {
             seq_applied: 0,
             counters: LoopCounters::default(),
             samples: Vec::new(),
+            disturbance: None,
+            next_disturbance: SimTime::MAX,
+            noise: None,
             scratch: Scratch {
                 u: DVector::zeros(m),
                 y: DVector::zeros(q),
@@ -235,6 +286,35 @@ impl LoopRt {
         };
         lp.next_switch = lp.switch_after(SimTime::ZERO);
         lp
+    }
+
+    /// Adds a process disturbance: w_0 is drawn now (t = 0).
+    pub fn with_disturbance(mut self, d: Disturbance) -> LoopRt {
+        self.disturbance = Some(d);
+        self.draw_disturbance();
+        self
+    }
+
+    /// Adds measurement noise.
+    pub fn with_noise(mut self, n: MeasurementNoise) -> LoopRt {
+        self.noise = Some(n);
+        self
+    }
+
+    /// w = S ξ for the interval starting now; arms the next change.
+    fn draw_disturbance(&mut self) {
+        let Some(d) = self.disturbance.as_mut() else {
+            return;
+        };
+        let p = d.sqrt_cov.nrows();
+        let xi = DVector::from_iterator(p, (0..p).map(|_| StandardNormal.sample(&mut d.stream)));
+        let w = &d.sqrt_cov * xi;
+        self.w.copy_from_slice(w.as_slice());
+        d.k += 1;
+        self.next_disturbance = d
+            .period
+            .checked_mul(d.k)
+            .map_or(SimTime::MAX, |x| SimTime::ZERO + x);
     }
 
     fn switch_after(&self, t: SimTime) -> SimTime {
@@ -263,10 +343,13 @@ impl LoopRt {
     /// Advances the plant to `t` with the held u, w, splitting at reference switches.
     pub fn advance_to(&mut self, t: SimTime) {
         while self.t < t {
-            let end = t.min(self.next_switch);
+            let end = t.min(self.next_switch).min(self.next_disturbance);
             self.segment(end);
             if self.t == self.next_switch {
                 self.next_switch = self.switch_after(self.t);
+            }
+            if self.t == self.next_disturbance {
+                self.draw_disturbance();
             }
         }
     }
@@ -521,7 +604,13 @@ fn begin_check(w: &mut ControlWorld, i: usize, now: SimTime) {
 fn read(w: &mut ControlWorld, i: usize, now: SimTime) -> Option<Vec<f64>> {
     let lp = &mut w.loops[i];
     lp.advance_to(now);
-    let y: Vec<f64> = lp.y().iter().copied().collect();
+    let mut y: Vec<f64> = lp.y().iter().copied().collect();
+    if let Some(n) = lp.noise.as_mut() {
+        for (yj, s) in y.iter_mut().zip(&n.std) {
+            let xi: f64 = StandardNormal.sample(&mut n.stream);
+            *yj += s * xi;
+        }
+    }
     lp.trigger.check(&y).then_some(y)
 }
 

@@ -13,8 +13,8 @@ use super::network_section::NetworkSection;
 use super::nodes::{ControllerTask, SamplerTask};
 use super::{RunError, RunFiles, RunOptions, RunResult, finish_files, to_toml};
 use crate::component::control_loop::{
-    CPU_TAG, ControlWorld, CpuNode, Logger, LoopAddr, LoopRt, Node, OnMissing, TaskRole, check_tag,
-    node_component,
+    CPU_TAG, ControlWorld, CpuNode, Disturbance, Logger, LoopAddr, LoopRt, MeasurementNoise, Node,
+    OnMissing, TaskRole, check_tag, node_component,
 };
 use crate::component::cpu::NodeCpu;
 use crate::component::pbasc::{ACTION_COMPUTE, ACTION_READ, ACTION_SEND};
@@ -207,7 +207,33 @@ pub enum PlantSpec {
         /// x(0) (default 0).
         #[serde(default, skip_serializing_if = "Option::is_none")]
         x0: Option<Vec<f64>>,
+        /// The process disturbance w entering through G (default none: w = 0).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        disturbance: Option<DisturbanceSpec>,
     },
+}
+
+/// `[loops.plant.disturbance]`.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize, serde::Serialize, schemars::JsonSchema)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum DisturbanceSpec {
+    /// w constant over [k T, (k + 1) T), w_k ~ N(0, covariance) independent, drawn from the
+    /// stream `loop.<name>.disturbance`.
+    PiecewiseConstantGaussian {
+        /// T.
+        period: SimDuration,
+        /// p x p, symmetric positive semidefinite.
+        covariance: Rows,
+    },
+}
+
+/// `[loops.sampler.noise]`: measurement noise added to y at every read.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize, serde::Serialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseSpec {
+    /// Standard deviation per output (q entries, ≥ 0): y_j + std_j ξ, ξ ~ N(0, 1) from the
+    /// stream `loop.<name>.measurement`.
+    pub std: Vec<f64>,
 }
 
 /// `[loops.sampler]` (runs on the plant node).
@@ -218,6 +244,9 @@ pub enum SamplerSpec {
     Periodic {
         /// The period.
         period: SimDuration,
+        /// Measurement noise (default none).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        noise: Option<NoiseSpec>,
     },
     /// Periodic event-triggered control (Heemels et al. 2013): checked every `period`, sends
     /// iff ‖y − ŷ‖₂ > σ ‖y‖₂ (ŷ: the last sample sent); the first check always sends.
@@ -226,6 +255,9 @@ pub enum SamplerSpec {
         period: SimDuration,
         /// σ ≥ 0.
         sigma: f64,
+        /// Measurement noise (default none).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        noise: Option<NoiseSpec>,
     },
     /// Send-on-delta checked every `period`: sends iff ‖y − ŷ‖∞ > δ; the first check always
     /// sends.
@@ -234,15 +266,25 @@ pub enum SamplerSpec {
         period: SimDuration,
         /// δ ≥ 0.
         delta: f64,
+        /// Measurement noise (default none).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        noise: Option<NoiseSpec>,
     },
 }
 
 impl SamplerSpec {
     fn period(&self) -> SimDuration {
         match self {
-            SamplerSpec::Periodic { period }
+            SamplerSpec::Periodic { period, .. }
             | SamplerSpec::EventTriggered { period, .. }
             | SamplerSpec::SendOnDelta { period, .. } => *period,
+        }
+    }
+    fn noise(&self) -> Option<&NoiseSpec> {
+        match self {
+            SamplerSpec::Periodic { noise, .. }
+            | SamplerSpec::EventTriggered { noise, .. }
+            | SamplerSpec::SendOnDelta { noise, .. } => noise.as_ref(),
         }
     }
     fn rule(&self) -> SamplingRule {
@@ -553,7 +595,15 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
         )?;
         // The plant.
         let pk = format!("{base}.plant");
-        let PlantSpec::Lti { a, b, c, d, g, x0 } = &plant;
+        let PlantSpec::Lti {
+            a,
+            b,
+            c,
+            d,
+            g,
+            x0,
+            disturbance,
+        } = &plant;
         let m = |key: &str, rows: &Rows| {
             matrix(rows).map_err(|msg| src.error_key(&format!("{pk}.{key}"), msg))
         };
@@ -589,9 +639,60 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
             None => DVector::zeros(n),
         };
         LtiPlant::new(sys.clone(), x0.clone(), &[]).map_err(|e| lti_error(l, &pk, e))?;
+        if let Some(DisturbanceSpec::PiecewiseConstantGaussian { period, covariance }) = disturbance
+        {
+            let dk = format!("{pk}.disturbance");
+            let p = sys.disturbances();
+            require(
+                &src,
+                p > 0,
+                &dk,
+                "a disturbance enters through `g`, which this plant does not have",
+            )?;
+            require(
+                &src,
+                !period.is_zero(),
+                &format!("{dk}.period"),
+                "must be a positive duration",
+            )?;
+            limits::check_timer_duration(&src, &format!("{dk}.period"), *period)?;
+            checks.add(
+                format!("{dk}.period"),
+                limits::ticks(s.simulation.duration, *period, 0),
+                "disturbance changes",
+            );
+            let cov = matrix(covariance)
+                .map_err(|msg| src.error_key(&format!("{dk}.covariance"), msg))?;
+            require(
+                &src,
+                cov.nrows() == p && cov.ncols() == p,
+                &format!("{dk}.covariance"),
+                format!(
+                    "`covariance` is {}x{}; expected {p}x{p}, as `g` has {p} columns",
+                    cov.nrows(),
+                    cov.ncols()
+                ),
+            )?;
+            crate::lti::check_psd("covariance", &cov)
+                .map_err(|e| src.error_key(&format!("{dk}.covariance"), e.to_string()))?;
+        }
         // The sampler.
         let sk = format!("{base}.sampler");
         let period = sampler.period();
+        if let Some(nz) = sampler.noise() {
+            require(
+                &src,
+                nz.std.len() == q,
+                &format!("{sk}.noise.std"),
+                format!("{} entries; the plant has {q} outputs", nz.std.len()),
+            )?;
+            require(
+                &src,
+                nz.std.iter().all(|v| *v >= 0.0),
+                &format!("{sk}.noise.std"),
+                "every standard deviation must be ≥ 0",
+            )?;
+        }
         require(
             &src,
             !period.is_zero(),
@@ -981,7 +1082,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
             OnMissingSpec::Hold => OnMissing::Hold,
             OnMissingSpec::Zero => OnMissing::Zero,
         };
-        loops.push(LoopRt::new(
+        let mut rt = LoopRt::new(
             lp.name.clone(),
             addr,
             plant,
@@ -992,7 +1093,24 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
             !matches!(lp.sampler, SamplerSpec::Periodic { .. }),
             on_missing,
             forms.len(),
-        ));
+        );
+        let PlantSpec::Lti { disturbance, .. } = &lp.plant;
+        if let Some(DisturbanceSpec::PiecewiseConstantGaussian { period, covariance }) = disturbance
+        {
+            let cov = matrix(covariance).map_err(RunError::Simulation)?;
+            rt = rt.with_disturbance(Disturbance::new(
+                *period,
+                psd_sqrt(&cov),
+                streams.stream(&format!("loop.{}.disturbance", lp.name)),
+            ));
+        }
+        if let Some(nz) = lp.sampler.noise() {
+            rt = rt.with_noise(MeasurementNoise {
+                std: nz.std.clone(),
+                stream: streams.stream(&format!("loop.{}.measurement", lp.name)),
+            });
+        }
+        loops.push(rt);
     }
     let mut trace = Trace::new(columns);
     trace.set_recording(opts.outputs);
@@ -1148,6 +1266,23 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         streamed: out.streamed,
         headline,
     })
+}
+
+/// S with S Sᵀ = C for a symmetric positive semidefinite C: the Cholesky factor (lower
+/// triangular, positive diagonal: unique) when C is positive definite, else V diag(√max(λ, 0))
+/// from the symmetric eigendecomposition C = V diag(λ) Vᵀ (a singular C has no Cholesky
+/// factor).
+fn psd_sqrt(c: &DMatrix<f64>) -> DMatrix<f64> {
+    if let Some(ch) = c.clone().cholesky() {
+        return ch.l();
+    }
+    let e = c.clone().symmetric_eigen();
+    let mut v = e.eigenvectors;
+    for (j, l) in e.eigenvalues.iter().enumerate() {
+        let s = l.max(0.0).sqrt();
+        v.column_mut(j).scale_mut(s);
+    }
+    v
 }
 
 /// `samples.csv`: one row per sample sent, every loop.
