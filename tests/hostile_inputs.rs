@@ -533,3 +533,48 @@ fn node_timers_at_the_range_edges_run_without_overflow() {
     cmd.assert().success();
     assert!(dir.path().join("out/schedule_plant.csv").is_file());
 }
+
+// ---- errors under --set ------------------------------------------------------------------
+
+/// Whether stderr carries a `o.toml:LINE:COL` location.
+fn located(err: &str) -> bool {
+    err.match_indices("o.toml:")
+        .any(|(i, m)| err[i + m.len()..].starts_with(|c: char| c.is_ascii_digit()))
+}
+
+#[test]
+fn an_error_at_an_overridden_key_names_the_set_and_no_line_of_the_rewritten_text() {
+    let dir = project(&[("o.toml", &bundled("oscillator.toml", ""))]);
+    let err = expect_input_error(
+        dir.path(),
+        &["check", "o.toml", "--set", "plant.mass_kg=-1"],
+        &["`plant.mass_kg`", "comes from --set plant.mass_kg=-1"],
+    );
+    // The file's first line that is not a comment is far from where the rewritten text put
+    // the key; no `o.toml:L:C` may be printed for a value the file does not hold.
+    assert!(!located(&err), "{err}");
+    // A second override, of a duration.
+    let err = expect_input_error(
+        dir.path(),
+        &["check", "o.toml", "--set", "sampling.period=\"0 s\""],
+        &["`sampling.period`", "comes from --set"],
+    );
+    assert!(!located(&err), "{err}");
+}
+
+#[test]
+fn an_error_elsewhere_under_set_is_located_in_the_file_as_written() {
+    let text = bundled("oscillator.toml", "")
+        .replace("stiffness_n_per_m = 4.0", "stiffness_n_per_m = -4.0");
+    let line = text
+        .lines()
+        .position(|l| l.starts_with("stiffness_n_per_m"))
+        .unwrap()
+        + 1;
+    let dir = project(&[("o.toml", &text)]);
+    expect_input_error(
+        dir.path(),
+        &["check", "o.toml", "--set", "sampling.period=\"200 ms\""],
+        &[&format!("o.toml:{line}:1"), "`plant.stiffness_n_per_m`"],
+    );
+}

@@ -80,6 +80,10 @@ pub struct RunResult {
 
 /// Parses and validates; nothing runs.
 pub fn check(l: &Loaded) -> Result<Checked, ScenarioError> {
+    check_here(l).map_err(|e| l.relocate(e))
+}
+
+fn check_here(l: &Loaded) -> Result<Checked, ScenarioError> {
     let resolved_toml = match l.kind {
         Kind::Oscillator => oscillator::check(l)?.resolved_toml()?,
         Kind::Pbasc => to_toml(l, &pbasc::prepare(l)?.s)?,
@@ -95,13 +99,17 @@ pub fn check(l: &Loaded) -> Result<Checked, ScenarioError> {
 
 /// Runs once.
 pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
-    match l.kind {
+    let r = match l.kind {
         Kind::Oscillator => oscillator::run(l, opts),
         Kind::Pbasc => pbasc::run(l, opts),
         Kind::Plant => plant::run(l, opts),
         Kind::Network => network::run(l, opts),
         Kind::Control => control::run(l, opts),
-    }
+    };
+    r.map_err(|e| match e {
+        RunError::Scenario(e) => RunError::Scenario(l.relocate(e)),
+        other => other,
+    })
 }
 
 /// Serialises a resolved scenario to TOML.

@@ -82,9 +82,68 @@ pub struct Loaded {
     /// `--allow-large`: lift the soft resource limits (event rates, output rows, sweep size;
     /// `docs/limits.md`). Never lifts a limit that protects correctness.
     pub allow_large: bool,
+    /// With `--set` overrides: the file's own text and the overrides, so that an error is
+    /// reported at the user's line, or as coming from `--set` ([`Loaded::relocate`]).
+    pub overridden: Option<Overridden>,
+}
+
+/// The file's text before `--set`, and each override as (dotted key, `key=value` as given).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Overridden {
+    /// The file as read.
+    pub raw: String,
+    /// The overrides in order.
+    pub sets: Vec<(String, String)>,
+}
+
+impl Overridden {
+    /// An error located in the text after the overrides, told in the user's terms: an error
+    /// about an overridden key (or one inside or around it) says it comes from `--set` and has
+    /// no file location; any other key is located in the file as read; an error without a key
+    /// keeps its message and loses the location (the rewritten text is not the user's).
+    pub fn relocate(&self, path: &Path, mut e: ScenarioError) -> ScenarioError {
+        match e.key.clone() {
+            Some(k) => {
+                let hit = self.sets.iter().find(|(sk, _)| {
+                    k == *sk || k.starts_with(&format!("{sk}.")) || sk.starts_with(&format!("{k}."))
+                });
+                match hit {
+                    Some((_, spec)) => {
+                        e.location = None;
+                        e.source_line = None;
+                        e.message = format!("{} (the value comes from --set {spec})", e.message);
+                    }
+                    None => {
+                        let src = Source {
+                            file: path,
+                            text: &self.raw,
+                        };
+                        let at = src.error_key(&k, String::new());
+                        e.location = at.location;
+                        e.source_line = at.source_line;
+                    }
+                }
+            }
+            None => {
+                e.location = None;
+                e.source_line = None;
+                e.message = format!("{} (in the scenario as rewritten by --set)", e.message);
+            }
+        }
+        e
+    }
 }
 
 impl Loaded {
+    /// An error found in [`Loaded::text`], in the user's terms when `--set` rewrote the text
+    /// ([`Overridden::relocate`]); unchanged otherwise.
+    pub fn relocate(&self, e: ScenarioError) -> ScenarioError {
+        match &self.overridden {
+            Some(o) => o.relocate(&self.path, e),
+            None => e,
+        }
+    }
+
     /// Error builder located in this scenario's text.
     pub fn source(&self) -> Source<'_> {
         Source {
@@ -189,15 +248,28 @@ pub fn load_str(path: &Path, raw: String, overrides: &[String]) -> Result<Loaded
         Some(toml::Value::Table(t)) => Some(t),
         Some(_) => return Err(src.error_key("sweep", "expected a table `[sweep]`")),
     };
-    let text = if overrides.is_empty() {
-        raw
+    let (text, overridden) = if overrides.is_empty() {
+        (raw, None)
     } else {
         for o in overrides {
             apply_override(&mut doc, o).map_err(|m| err(format!("--set {o}: {m}")))?;
         }
-        toml::to_string(&doc).map_err(|e| err(format!("cannot re-serialise after --set: {e}")))?
+        let text = toml::to_string(&doc)
+            .map_err(|e| err(format!("cannot re-serialise after --set: {e}")))?;
+        let sets = overrides
+            .iter()
+            .map(|o| {
+                let key = o.split_once('=').map_or(o.as_str(), |(k, _)| k).trim();
+                (key.to_string(), o.clone())
+            })
+            .collect();
+        (text, Some(Overridden { raw, sets }))
     };
-    {
+    let relocate = |e: ScenarioError| match &overridden {
+        Some(o) => o.relocate(path, e),
+        None => e,
+    };
+    (|| -> Result<(), ScenarioError> {
         let src = Source {
             file: path,
             text: &text,
@@ -206,7 +278,9 @@ pub fn load_str(path: &Path, raw: String, overrides: &[String]) -> Result<Loaded
         if let Some(t) = &sweep {
             check_finite(&src, t, "sweep.")?;
         }
-    }
+        Ok(())
+    })()
+    .map_err(relocate)?;
     let kind = match doc.get("simulation").and_then(|s| s.get("kind")) {
         Some(toml::Value::String(k)) => match k.as_str() {
             "oscillator" => Kind::Oscillator,
@@ -225,10 +299,10 @@ pub fn load_str(path: &Path, raw: String, overrides: &[String]) -> Result<Loaded
                 )
                 .map(|s| format!("; did you mean `{s}`?"))
                 .unwrap_or_default();
-                return Err(src.error_key(
+                return Err(relocate(src.error_key(
                     "simulation.kind",
                     format!("unknown kind `{other}`: expected one of `oscillator`, `plant`, `network`, `pbasc`, `control`{hint}"),
-                ));
+                )));
             }
         },
         Some(_) => {
@@ -236,7 +310,9 @@ pub fn load_str(path: &Path, raw: String, overrides: &[String]) -> Result<Loaded
                 file: path,
                 text: &text,
             };
-            return Err(src.error_key("simulation.kind", "expected a string"));
+            return Err(relocate(
+                src.error_key("simulation.kind", "expected a string"),
+            ));
         }
         None => {
             let src = Source {
@@ -244,11 +320,11 @@ pub fn load_str(path: &Path, raw: String, overrides: &[String]) -> Result<Loaded
                 text: &text,
             };
             let msg = "missing `[simulation]` table with `kind = \"...\"` (oscillator, plant, network, pbasc or control)";
-            return Err(if doc.contains_key("simulation") {
+            return Err(relocate(if doc.contains_key("simulation") {
                 src.error_key("simulation.kind", msg)
             } else {
                 src.error_at(Some(0), Some("simulation".into()), msg.into())
-            });
+            }));
         }
     };
     let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
@@ -259,6 +335,7 @@ pub fn load_str(path: &Path, raw: String, overrides: &[String]) -> Result<Loaded
         kind,
         sweep,
         allow_large: false,
+        overridden,
     })
 }
 
