@@ -633,3 +633,27 @@ fn every_file_a_bundled_scenario_writes_counts_as_a_kairos_output() {
         assert!(e.contains("figure.svg"), "{name}: {e}");
     }
 }
+
+#[test]
+fn a_runs_jsonl_that_is_a_device_or_far_too_large_is_refused_before_it_is_read() {
+    let (_t, proj) = project();
+    ok(&proj, &sweep_args("osc.toml", "s", 4));
+    let runs = proj.join("s/runs.jsonl");
+    // A sparse file beyond 64 MiB (the floor of the limit; 4 runs could write at most 4 MiB).
+    let f = std::fs::OpenOptions::new().write(true).open(&runs).unwrap();
+    f.set_len(65 * 1024 * 1024).unwrap();
+    drop(f);
+    std::fs::remove_file(proj.join("s/manifest.json")).unwrap();
+    refused(
+        &proj,
+        &sweep_args("osc.toml", "s", 4),
+        &["runs.jsonl is 68157440 bytes", "nothing was read"],
+    );
+    std::fs::remove_file(&runs).unwrap();
+    std::os::unix::fs::symlink("/dev/zero", &runs).unwrap();
+    refused(
+        &proj,
+        &sweep_args("osc.toml", "s", 4),
+        &["runs.jsonl is not a regular file"],
+    );
+}

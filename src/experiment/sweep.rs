@@ -901,11 +901,48 @@ fn validate_row(meta: &Meta, line: &str) -> Result<(u64, u64), RowError> {
 
 /// Reads `runs.jsonl`. A torn or unparsable *last* line is reported by the returned length of
 /// the good prefix; an invalid line elsewhere is an error.
+/// The longest `runs.jsonl` row a sweep is assumed to write: 1 MiB (a row is one run's key and
+/// flattened metrics; the largest bundled sweep writes a few kB per row).
+pub const MAX_ROW_BYTES: u64 = 1024 * 1024;
+
+/// The size a sweep's `runs.jsonl` may have: [`MAX_ROW_BYTES`] per planned run, at least
+/// 64 MiB.
+fn runs_jsonl_limit(meta: &Meta) -> u64 {
+    meta.total_runs
+        .saturating_mul(MAX_ROW_BYTES)
+        .max(64 * 1024 * 1024)
+}
+
 fn read_rows(meta: &Meta, path: &Path) -> Result<(Rows, u64, bool), SweepError> {
     let mut text = Vec::new();
+    match std::fs::metadata(path) {
+        Ok(md) => {
+            // Checked before reading: a device or FIFO (`runs.jsonl -> /dev/zero`) or a file
+            // far larger than the sweep's own rows could be is refused, not read into memory.
+            let limit = runs_jsonl_limit(meta);
+            if !md.is_file() {
+                return Err(SweepError::Input(format!(
+                    "{} is not a regular file; a sweep's runs.jsonl is one (nothing was read)",
+                    path.display()
+                )));
+            }
+            if md.len() > limit {
+                return Err(SweepError::Input(format!(
+                    "{} is {} bytes, more than this sweep's {} runs can have written ({limit}                      bytes at {MAX_ROW_BYTES} bytes per row, docs/limits.md); nothing was read",
+                    path.display(),
+                    md.len(),
+                    meta.total_runs
+                )));
+            }
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok((Rows::new(), 0, false)),
+        Err(e) => return Err(io_err(path, e)),
+    }
     match std::fs::File::open(path) {
-        Ok(mut f) => {
-            f.read_to_end(&mut text).map_err(|e| io_err(path, e))?;
+        Ok(f) => {
+            f.take(runs_jsonl_limit(meta))
+                .read_to_end(&mut text)
+                .map_err(|e| io_err(path, e))?;
         }
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok((Rows::new(), 0, false)),
         Err(e) => return Err(io_err(path, e)),
