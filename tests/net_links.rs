@@ -841,3 +841,33 @@ mod pcap {
         assert_eq!(run(&["-T", "fields", "-e", "wlan.fcs.status"]).trim(), "0");
     }
 }
+
+#[test]
+fn many_nodes_cost_memory_for_the_directions_used_only() {
+    // 20 000 nodes: an n x n table of directions (two ChaCha streams each) would need 4e8
+    // entries; directions are created when they first carry a packet, so this is instant and
+    // small, and the numbers a direction draws do not depend on when it was created.
+    let names: Vec<String> = (0..20_000).map(|i| format!("n{i}")).collect();
+    let cfg: LinkConfig = toml::from_str(
+        "delay = { kind = \"uniform\", min = \"1 ms\", max = \"3 ms\" }\nloss = 0.5",
+    )
+    .unwrap();
+    let streams = StreamFactory::new(9, 0);
+    let mut big = LinkNetwork::new(&cfg, &names, &streams).unwrap();
+    let mut small = LinkNetwork::new(&cfg, &names[..2], &streams).unwrap();
+    let got = |net: &mut LinkNetwork| {
+        let mut out = Vec::new();
+        for _ in 0..50 {
+            net.send(SimTime::ZERO, req(0, 1));
+        }
+        net.poll(SimTime::MAX, &mut out);
+        out
+    };
+    assert_eq!(
+        got(&mut big),
+        got(&mut small),
+        "the same streams for n0 -> n1"
+    );
+    assert_eq!(big.stats(5, 6).unwrap().sent, 0);
+    assert_eq!(big.stats(0, 1).unwrap().sent, 50);
+}

@@ -32,7 +32,7 @@ use crate::control::sampling_rule::Trigger;
 use crate::control::trajectory::Trajectory;
 use crate::kernel::{Component, ComponentId, Context, HandlerResult};
 use crate::lti::LtiPlant;
-use crate::net::{Destination, FlowId, NetEvent, NodeId, PacketId, SendRequest};
+use crate::net::{Destination, FlowId, NetEvent, NodeId, SendRequest};
 use crate::node::{JobId, NodeEvent, TaskId};
 use crate::output::Trace;
 use crate::rng::Stream;
@@ -436,7 +436,7 @@ pub struct ControlWorld {
     /// The loops, in scenario order.
     pub loops: Vec<LoopRt>,
     /// Packets in flight.
-    pub payloads: BTreeMap<PacketId, Payload>,
+    pub payloads: super::IdMap<Payload>,
     /// `trace.csv`.
     pub trace: Trace,
     /// The CPU of each node that has one, by node id.
@@ -456,7 +456,7 @@ impl ControlWorld {
         ControlWorld {
             host,
             loops,
-            payloads: BTreeMap::new(),
+            payloads: Default::default(),
             trace,
             cpus,
             row: Vec::new(),

@@ -82,7 +82,7 @@
 //! ```
 
 use std::cmp::Reverse;
-use std::collections::{BTreeSet, BinaryHeap};
+use std::collections::{BTreeMap, BTreeSet, BinaryHeap, HashMap};
 
 use rand::Rng;
 use serde::Deserialize;
@@ -381,10 +381,19 @@ struct Pending {
 }
 
 /// Ideal, delayed and lossy links between named nodes; see the module doc.
+///
+/// Memory is O(n + directions used + overrides), not O(n²): a direction (its parameters, its
+/// two random streams, its counters) is created when it first carries a packet. Its streams
+/// depend only on (seed, run, key), so creating them late draws the same numbers.
 pub struct LinkNetwork {
     names: Vec<String>,
-    /// Row-major `n x n`: index `src * n + dst` (the diagonal serves `src == dst` sends).
-    dirs: Vec<Direction>,
+    /// The network-wide (delay law, loss, fifo).
+    default: (DelayLaw, f64, bool),
+    /// Per-direction parameters of the `[[network.direction]]` overrides, by `src * n + dst`.
+    overrides: BTreeMap<usize, (DelayLaw, f64, bool)>,
+    /// The directions that carried a packet, by `src * n + dst`.
+    dirs: HashMap<usize, Direction>,
+    streams: StreamFactory,
     queue: BinaryHeap<Reverse<Pending>>,
     next_id: PacketId,
     next_seq: u64,
@@ -413,28 +422,32 @@ impl LinkNetwork {
         check_loss(cfg.loss, "network")?;
         let law = DelayLaw::from_spec(&cfg.delay, "network")?;
         let n = node_names.len();
+        let by_name: std::collections::HashMap<&str, usize> = node_names
+            .iter()
+            .enumerate()
+            .map(|(i, x)| (x.as_str(), i))
+            .collect();
         let index = |name: &str| {
-            node_names
-                .iter()
-                .position(|x| x == name)
+            by_name
+                .get(name)
+                .copied()
                 .ok_or_else(|| LinkConfigError::UnknownNode(name.to_string()))
         };
-        // (delay law, loss, fifo) per direction, then overrides.
-        let mut params: Vec<(DelayLaw, f64, bool)> = vec![(law, cfg.loss, cfg.fifo); n * n];
-        let mut overridden = BTreeSet::new();
+        let default = (law, cfg.loss, cfg.fifo);
+        let mut overrides = BTreeMap::new();
         for o in &cfg.directions {
             let (s, d) = (index(&o.from)?, index(&o.to)?);
             if s == d {
                 return Err(LinkConfigError::SelfDirection(o.from.clone()));
             }
-            if !overridden.insert((s, d)) {
+            if overrides.contains_key(&(s * n + d)) {
                 return Err(LinkConfigError::DuplicateDirection {
                     from: o.from.clone(),
                     to: o.to.clone(),
                 });
             }
             let place = format!("{} -> {}", o.from, o.to);
-            let p = &mut params[s * n + d];
+            let mut p = default.clone();
             if let Some(spec) = &o.delay {
                 p.0 = DelayLaw::from_spec(spec, &place)?;
             }
@@ -445,29 +458,38 @@ impl LinkNetwork {
             if let Some(fifo) = o.fifo {
                 p.2 = fifo;
             }
+            overrides.insert(s * n + d, p);
         }
-        let dirs = params
-            .into_iter()
-            .enumerate()
-            .map(|(i, (law, loss, fifo))| {
-                let key = format!("net.link.{}->{}", node_names[i / n], node_names[i % n]);
-                Direction {
-                    delay_rng: streams.stream(&format!("{key}.delay")),
-                    loss_rng: streams.stream(&format!("{key}.loss")),
-                    law,
-                    loss,
-                    fifo,
-                    last_delivery: SimTime::ZERO,
-                    stats: DirectionStats::default(),
-                }
-            })
-            .collect();
         Ok(LinkNetwork {
             names: node_names.to_vec(),
-            dirs,
+            default,
+            overrides,
+            dirs: HashMap::new(),
+            streams: *streams,
             queue: BinaryHeap::new(),
             next_id: 0,
             next_seq: 0,
+        })
+    }
+
+    /// The direction `i = src * n + dst`, created with its parameters and streams when it
+    /// first carries a packet.
+    fn direction(&mut self, i: usize) -> &mut Direction {
+        let n = self.names.len();
+        let (names, overrides, default, streams) =
+            (&self.names, &self.overrides, &self.default, &self.streams);
+        self.dirs.entry(i).or_insert_with(|| {
+            let (law, loss, fifo) = overrides.get(&i).unwrap_or(default).clone();
+            let key = format!("net.link.{}->{}", names[i / n], names[i % n]);
+            Direction {
+                delay_rng: streams.stream(&format!("{key}.delay")),
+                loss_rng: streams.stream(&format!("{key}.loss")),
+                law,
+                loss,
+                fifo,
+                last_delivery: SimTime::ZERO,
+                stats: DirectionStats::default(),
+            }
         })
     }
 
@@ -483,17 +505,22 @@ impl LinkNetwork {
         self.names.len()
     }
 
-    /// Statistics of direction `src -> dst`, or `None` if either is not a node.
-    pub fn stats(&self, src: NodeId, dst: NodeId) -> Option<&DirectionStats> {
+    /// Statistics of direction `src -> dst` (zero for a direction that carried nothing), or
+    /// `None` if either is not a node.
+    pub fn stats(&self, src: NodeId, dst: NodeId) -> Option<DirectionStats> {
         let n = self.n_nodes();
         let (s, d) = (src as usize, dst as usize);
-        (s < n && d < n).then(|| &self.dirs[s * n + d].stats)
+        (s < n && d < n).then(|| {
+            self.dirs
+                .get(&(s * n + d))
+                .map_or_else(DirectionStats::default, |x| x.stats)
+        })
     }
 
     fn enqueue(&mut self, now: SimTime, id: PacketId, flow: u32, src: usize, dst: usize) {
         let n = self.n_nodes();
         let dir_index = src * n + dst;
-        let dir = &mut self.dirs[dir_index];
+        let dir = self.direction(dir_index);
         let delay_ns = dir.law.sample(&mut dir.delay_rng);
         // p = 0 and p = 1 consume no randomness; otherwise one Bernoulli trial (rand compares
         // one u64 draw with round(p * 2^64): integer arithmetic).
@@ -587,7 +614,11 @@ impl Network for LinkNetwork {
                     reason: DropReason::LostPostMac,
                 });
             } else {
-                let stats = &mut self.dirs[p.dir].stats;
+                let stats = &mut self
+                    .dirs
+                    .get_mut(&p.dir)
+                    .expect("a pending packet's direction exists")
+                    .stats;
                 let delay_ns = (p.at - p.sent_at).as_nanos();
                 stats.delivered += 1;
                 stats.delay_sum_ns += u128::from(delay_ns);
@@ -622,7 +653,10 @@ impl Network for LinkNetwork {
         };
         let mut total = DirectionStats::default();
         let mut directions = Vec::new();
-        for (i, d) in self.dirs.iter().enumerate() {
+        // In (src, dst) id order: the directions that carried a packet, sorted.
+        let mut used: Vec<(&usize, &Direction)> = self.dirs.iter().collect();
+        used.sort_unstable_by_key(|(i, _)| **i);
+        for (&i, d) in used {
             if d.stats.sent == 0 {
                 continue;
             }
