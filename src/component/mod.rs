@@ -41,6 +41,8 @@ pub struct NetHost {
     /// Outcomes by packet: for drops, who sent it.
     senders: IdMap<NodeId>,
     scratch: Vec<NetEvent>,
+    /// Reused by the driver: the outcomes of one poll with their receivers.
+    targets: Vec<(ComponentId, NetEvent)>,
 }
 
 impl NetHost {
@@ -57,6 +59,7 @@ impl NetHost {
             endpoints,
             senders: Default::default(),
             scratch: Vec::new(),
+            targets: Vec::new(),
         }
     }
 
@@ -135,7 +138,8 @@ impl<W: HasNet> Component<Msg, W> for NetDriver {
         let mut out = std::mem::take(&mut host.scratch);
         out.clear();
         host.net.poll(now, &mut out);
-        let mut targets = Vec::with_capacity(out.len());
+        let mut targets = std::mem::take(&mut host.targets);
+        targets.clear();
         for ev in &out {
             let node = match *ev {
                 NetEvent::Delivered { id, dst, .. } => {
@@ -151,9 +155,10 @@ impl<W: HasNet> Component<Msg, W> for NetDriver {
             }
         }
         host.scratch = out;
-        for (target, ev) in targets {
+        for &(target, ev) in &targets {
             ctx.send(target, Msg::Net(ev))?;
         }
+        ctx.world().net_host().targets = targets;
         arm(ctx)
     }
 }
