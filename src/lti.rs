@@ -41,7 +41,7 @@
 //! adds the integrals of its quadratic forms (the loop cost, each output's squared error) over
 //! the interval to the caller's accumulators.
 
-use std::collections::HashMap;
+use crate::hash::{IntMap, IntSet};
 
 use nalgebra::{DMatrix, DVector};
 
@@ -50,6 +50,10 @@ use crate::time::SimDuration;
 /// How many interval lengths an [`LtiPlant`] keeps the matrices of. Past it the cache is
 /// emptied and refilled (bounded memory whatever the timing; each entry is O((n+m+p+q)²)).
 pub const CACHE_ENTRIES: usize = 4096;
+
+/// How many interval lengths met once an [`LtiPlant`] remembers (so that a length met again
+/// gets its own cached step); past it the set is emptied.
+pub const SEEN_ENTRIES: usize = 65_536;
 
 /// Why a plant description was rejected (the scenario layer locates it at the key).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -309,9 +313,11 @@ pub struct LtiPlant {
     /// Q̄ of each form.
     forms: Vec<DMatrix<f64>>,
     x: DVector<f64>,
-    cache: HashMap<u64, Step>,
+    cache: IntMap<u64, Step>,
     /// Matrix exponentials computed (cache misses), for the summary and the tests.
     exponentials: u64,
+    /// Interval lengths met once (bounded by [`SEEN_ENTRIES`]; see [`LtiPlant::whole`]).
+    seen: IntSet<u64>,
     /// Scratch: v = [u; w], z = [x; v; r], W z, Γ v and the next x (no allocation per step).
     v: DVector<f64>,
     z: DVector<f64>,
@@ -343,8 +349,9 @@ impl LtiPlant {
             sys,
             forms,
             x: x0,
-            cache: HashMap::new(),
+            cache: IntMap::default(),
             exponentials: 0,
+            seen: Default::default(),
             v: DVector::zeros(k),
             z: DVector::zeros(kz),
             wz: DVector::zeros(kz),
@@ -440,9 +447,33 @@ impl LtiPlant {
         w
     }
 
+    /// Whether an interval of `ns` nanoseconds is advanced in one step (its length is cached,
+    /// or was met before: its exponential is computed now and kept) or, met for the first
+    /// time, as the powers of two of its binary expansion, whose steps are cached. Lengths that
+    /// repeat (a period, a constant delay) cost one exponential; lengths that never repeat (a
+    /// random access delay) cost none beyond the at most 64 power-of-two steps.
+    fn whole(&mut self, ns: u64) -> bool {
+        if self.cache.contains_key(&ns) || ns.is_power_of_two() {
+            return true;
+        }
+        if self.seen.contains(&ns) {
+            return true;
+        }
+        if self.seen.len() >= SEEN_ENTRIES {
+            self.seen.clear();
+        }
+        self.seen.insert(ns);
+        false
+    }
+
     /// Advances the state by `h` with u, w and r held (`w` empty without a disturbance input)
     /// and adds the integral of each quadratic form over the interval to `acc` (one entry per
     /// form; `r` has one entry per output).
+    ///
+    /// The interval is one step or, the first time its length is met, its power-of-two pieces
+    /// in decreasing order ([`LtiPlant::whole`]); both are exact in exact arithmetic
+    /// (Φ(a + b) = Φ(b) Φ(a), and the cost of [0, a + b] is the cost of [0, a] plus that of
+    /// [a, a + b] from the state at a).
     pub fn advance(&mut self, h: SimDuration, u: &[f64], w: &[f64], r: &[f64], acc: &mut [f64]) {
         assert_eq!(u.len(), self.sys.inputs(), "u has one entry per input");
         assert_eq!(w.len(), self.sys.disturbances(), "w per disturbance input");
@@ -450,28 +481,80 @@ impl LtiPlant {
         if h.is_zero() {
             return;
         }
-        self.ensure(h, !self.forms.is_empty());
-        let step = &self.cache[&h.as_nanos()];
         Self::held(&mut self.v, u, w);
-        if let Some(ws) = &step.w {
-            assert_eq!(r.len(), self.sys.outputs(), "r has one entry per output");
-            for (zi, x) in self
-                .z
-                .iter_mut()
-                .zip(self.x.iter().chain(self.v.iter()).chain(r.iter()))
-            {
-                *zi = *x;
-            }
-            for (a, wk) in acc.iter_mut().zip(ws) {
-                self.wz.gemv(1.0, wk, &self.z, 0.0);
-                *a += self.z.dot(&self.wz);
+        let ns = h.as_nanos();
+        let need_w = !self.forms.is_empty();
+        if let Some(step) = self.cache.get(&ns).filter(|s| !need_w || s.w.is_some()) {
+            // The common case (a repeating length): one lookup.
+            Self::apply(
+                step,
+                &mut self.x,
+                &mut self.xn,
+                &self.v,
+                &mut self.gv,
+                (&mut self.z, &mut self.wz),
+                r,
+                acc,
+            );
+        } else if self.whole(ns) {
+            self.step(ns, r, acc);
+        } else {
+            let mut rest = ns;
+            while rest != 0 {
+                let bit = 1u64 << (63 - rest.leading_zeros());
+                self.step(bit, r, acc);
+                rest &= !bit;
             }
         }
-        // x ← Φ x + Γ v, as `&phi * &x + &gamma * &v` computes it, without allocating.
-        self.xn.gemv(1.0, &step.phi, &self.x, 0.0);
-        self.gv.gemv(1.0, &step.gamma, &self.v, 0.0);
-        self.xn += &self.gv;
-        std::mem::swap(&mut self.x, &mut self.xn);
+    }
+
+    /// One step of `ns` nanoseconds with the held v already in `self.v`.
+    fn step(&mut self, ns: u64, r: &[f64], acc: &mut [f64]) {
+        self.ensure(SimDuration::from_nanos(ns), !self.forms.is_empty());
+        let step = &self.cache[&ns];
+        Self::apply(
+            step,
+            &mut self.x,
+            &mut self.xn,
+            &self.v,
+            &mut self.gv,
+            (&mut self.z, &mut self.wz),
+            r,
+            acc,
+        );
+    }
+
+    /// Adds the step's form integrals from (x, v, r) to `acc` and moves x by Φ x + Γ v, as
+    /// `&phi * &x + &gamma * &v` computes it, without allocating.
+    #[allow(clippy::too_many_arguments)]
+    fn apply(
+        step: &Step,
+        x: &mut DVector<f64>,
+        xn: &mut DVector<f64>,
+        v: &DVector<f64>,
+        gv: &mut DVector<f64>,
+        (z, wz): (&mut DVector<f64>, &mut DVector<f64>),
+        r: &[f64],
+        acc: &mut [f64],
+    ) {
+        if let Some(ws) = &step.w {
+            assert_eq!(
+                r.len() + x.len() + v.len(),
+                z.len(),
+                "r has one entry per output"
+            );
+            for (zi, val) in z.iter_mut().zip(x.iter().chain(v.iter()).chain(r.iter())) {
+                *zi = *val;
+            }
+            for (a, wk) in acc.iter_mut().zip(ws) {
+                wz.gemv(1.0, wk, z, 0.0);
+                *a += z.dot(wz);
+            }
+        }
+        xn.gemv(1.0, &step.phi, x, 0.0);
+        gv.gemv(1.0, &step.gamma, v, 0.0);
+        *xn += &*gv;
+        std::mem::swap(x, xn);
     }
 
     /// The state `h` from now with u and w held, without moving the plant.
@@ -481,18 +564,35 @@ impl LtiPlant {
         out
     }
 
-    /// [`LtiPlant::peek`] into `out` (n entries), without allocating.
+    /// [`LtiPlant::peek`] into `out` (n entries), without allocating; pieces as in
+    /// [`LtiPlant::advance`].
     pub fn peek_into(&mut self, h: SimDuration, u: &[f64], w: &[f64], out: &mut DVector<f64>) {
         if h.is_zero() {
             out.copy_from(&self.x);
             return;
         }
-        self.ensure(h, false);
-        let step = &self.cache[&h.as_nanos()];
         Self::held(&mut self.v, u, w);
-        out.gemv(1.0, &step.phi, &self.x, 0.0);
-        self.gv.gemv(1.0, &step.gamma, &self.v, 0.0);
-        *out += &self.gv;
+        let ns = h.as_nanos();
+        if self.whole(ns) {
+            self.ensure(h, false);
+            let step = &self.cache[&ns];
+            out.gemv(1.0, &step.phi, &self.x, 0.0);
+            self.gv.gemv(1.0, &step.gamma, &self.v, 0.0);
+            *out += &self.gv;
+            return;
+        }
+        out.copy_from(&self.x);
+        let mut rest = ns;
+        while rest != 0 {
+            let bit = 1u64 << (63 - rest.leading_zeros());
+            self.ensure(SimDuration::from_nanos(bit), false);
+            let step = &self.cache[&bit];
+            self.xn.gemv(1.0, &step.phi, out, 0.0);
+            self.gv.gemv(1.0, &step.gamma, &self.v, 0.0);
+            self.xn += &self.gv;
+            out.copy_from(&self.xn);
+            rest &= !bit;
+        }
     }
 
     fn held(v: &mut DVector<f64>, u: &[f64], w: &[f64]) {
@@ -505,6 +605,37 @@ impl LtiPlant {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_length_met_once_costs_no_exponential_of_its_own() {
+        // 1000 different interval lengths (odd ns counts near 1 ms): only power-of-two steps
+        // are computed (at most 64), never one per length; the state equals the closed form of
+        // the free decay over their sum.
+        let sys = Lti::new(
+            DMatrix::from_element(1, 1, -2.0),
+            DMatrix::from_element(1, 1, 1.0),
+            DMatrix::from_element(1, 1, 1.0),
+            None,
+            None,
+        )
+        .unwrap();
+        let q =
+            QuadraticCost::new(&sys, Some(DMatrix::from_element(1, 1, 1.0)), None, None).unwrap();
+        let mut p = LtiPlant::new(sys, DVector::from_element(1, 1.0), &[q]).unwrap();
+        let mut total_ns = 0u64;
+        let mut acc = [0.0];
+        for i in 0..1000u64 {
+            let ns = 1_000_000 + 2 * i + 1;
+            total_ns += ns;
+            p.advance(SimDuration::from_nanos(ns), &[0.0], &[], &[0.0], &mut acc);
+        }
+        // Each power of two costs Φ and one Van Loan weight: 2 per piece.
+        assert!(p.exponentials() <= 2 * 64, "{}", p.exponentials());
+        let t = total_ns as f64 * 1e-9;
+        assert!(rel(p.state()[0], (-2.0 * t).exp()) < 1e-12);
+        // ∫ e^{-4t} dt = (1 − e^{−4T}) / 4.
+        assert!(rel(acc[0], (1.0 - (-4.0 * t).exp()) / 4.0) < 1e-12);
+    }
 
     fn ms(v: u64) -> SimDuration {
         SimDuration::from_millis(v)
@@ -570,9 +701,17 @@ mod tests {
         let (x0, u) = ([0.3, -2.0], 0.01);
         let mut p = LtiPlant::new(sys, DVector::from_row_slice(&x0), &[]).unwrap();
         let h: f64 = 0.006;
+        // The peek meets 6 ms first (power-of-two pieces), the advance second (its own step):
+        // the same state to rounding.
         let peeked = p.peek(ms(6), &[u], &[]);
         p.advance(ms(6), &[u], &[], &[], &mut []);
-        assert_eq!(&peeked, p.state());
+        for i in 0..2 {
+            assert!(
+                rel(peeked[i], p.state()[i]) < 1e-14,
+                "{peeked} {}",
+                p.state()
+            );
+        }
         let eh = (-h).exp();
         let want = [
             x0[0] + (1.0 - eh) * x0[1] + 1000.0 * (h - 1.0 + eh) * u,
@@ -688,11 +827,19 @@ mod tests {
         )
         .unwrap();
         let mut p = LtiPlant::new(sys, DVector::from_element(1, 1.0), &[]).unwrap();
-        for _ in 0..50 {
+        // Round 1 meets each length first (its power-of-two pieces, at most 24 exponentials
+        // each), round 2 computes each length's own step; then nothing more is computed.
+        for _ in 0..2 {
             p.advance(ms(10), &[0.0], &[], &[], &mut []);
             p.advance(ms(3), &[0.0], &[], &[], &mut []);
         }
-        assert_eq!(p.exponentials(), 2);
+        let after_two = p.exponentials();
+        assert!((2..=2 + 2 * 24).contains(&after_two), "{after_two}");
+        for _ in 2..50 {
+            p.advance(ms(10), &[0.0], &[], &[], &mut []);
+            p.advance(ms(3), &[0.0], &[], &[], &mut []);
+        }
+        assert_eq!(p.exponentials(), after_two);
         // 50 x 13 ms of free decay from 1.
         assert!(rel(p.state()[0], (-0.65f64).exp()) < 1e-12);
     }

@@ -72,27 +72,9 @@ impl NetHost {
 }
 
 /// A map keyed by packet id, looked up and removed by key only (never iterated, so its order
-/// cannot reach an output): a hash map with a multiplicative hash, since ids are sequential
-/// integers and a per-packet `BTreeMap` insert and remove was a measurable part of a run.
-pub type IdMap<V> = std::collections::HashMap<PacketId, V, std::hash::BuildHasherDefault<IdHasher>>;
-
-/// Fibonacci hashing of a `u64` key (Knuth, TAOCP vol. 3, §6.4): `x · 2^64/φ`.
-#[derive(Default, Clone, Copy, Debug)]
-pub struct IdHasher(u64);
-
-impl std::hash::Hasher for IdHasher {
-    fn finish(&self) -> u64 {
-        self.0
-    }
-    fn write(&mut self, bytes: &[u8]) {
-        for b in bytes {
-            self.0 = (self.0.rotate_left(8) ^ u64::from(*b)).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-        }
-    }
-    fn write_u64(&mut self, x: u64) {
-        self.0 = (self.0 ^ x).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    }
-}
+/// cannot reach an output); a per-packet `BTreeMap` insert and remove was a measurable part of
+/// a run.
+pub type IdMap<V> = crate::hash::IntMap<PacketId, V>;
 
 /// Worlds that contain a network.
 pub trait HasNet {
