@@ -13,17 +13,7 @@ use crate::guard::expect_input_error;
 /// Runs a control scenario given as text in process; returns (summary, files).
 fn run(text: &str) -> (serde_json::Value, BTreeMap<String, Vec<u8>>) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/control_test.toml");
-    let l =
-        kairos::scenario::load_str(&path, text.to_string(), &[]).unwrap_or_else(|e| panic!("{e}"));
-    let r = kairos::experiment::run(
-        &l,
-        &kairos::experiment::RunOptions {
-            outputs: true,
-            ..Default::default()
-        },
-    )
-    .unwrap_or_else(|e| panic!("{e}"));
-    (r.summary, r.files.into_iter().collect())
+    crate::scenarios::run_text(&path, text.to_string(), &[])
 }
 
 /// A CSV file as (header, rows of strings).

@@ -23,8 +23,21 @@ pub fn run_bundled_with(
         .join(format!("{name}.toml"));
     let mut text = std::fs::read_to_string(&path).unwrap();
     text.push_str(extra);
+    run_text(&path, text, sets)
+}
+
+/// Runs the scenario `text` (as if read from `path`) in process with `sets` applied and every
+/// output file kept; returns (summary, files by name).
+pub fn run_text(
+    path: &Path,
+    text: String,
+    sets: &[&str],
+) -> (
+    serde_json::Value,
+    std::collections::BTreeMap<String, Vec<u8>>,
+) {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-    let l = kairos::scenario::load_str(&path, text, &sets).unwrap_or_else(|e| panic!("{e}"));
+    let l = kairos::scenario::load_str(path, text, &sets).unwrap_or_else(|e| panic!("{e}"));
     let r = kairos::experiment::run(
         &l,
         &kairos::experiment::RunOptions {

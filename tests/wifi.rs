@@ -917,7 +917,7 @@ fn configuration_errors_are_reported_not_panicked() {
     assert!(WifiNetwork::new(&bad_p, &StreamFactory::new(1, 0)).is_err());
 }
 
-/// The bundled network-only scenarios parse (as the lead's loader will: the `[network]`
+/// The bundled network-only scenarios parse (as the scenario loader does: the `[network]`
 /// table minus `model`) and run with the invariants holding.
 #[test]
 fn bundled_scenarios_parse_and_run() {

@@ -513,20 +513,23 @@ fn lti_error(l: &Loaded, base: &str, e: LtiError) -> ScenarioError {
         .error_key(&format!("{base}.{name}"), e.to_string())
 }
 
+/// A loop name: 1 to 64 letters, digits, `_` or `-`.
 fn valid_name(n: &str) -> bool {
-    !n.is_empty()
-        && n.len() <= 64
-        && n.chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    name_of(n, &['_', '-'])
 }
 
 /// A node name: a loop name's characters and `.` (`servo.plant`), at most 64; it becomes part
 /// of file names (`schedule_<node>.csv`), so no `/` and no other character can reach a path.
 fn valid_node_name(n: &str) -> bool {
+    name_of(n, &['_', '-', '.'])
+}
+
+/// 1 to 64 characters, each an ASCII letter or digit or one of `extra`.
+fn name_of(n: &str, extra: &[char]) -> bool {
     !n.is_empty()
         && n.len() <= 64
         && n.chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-' || c == '.')
+            .all(|c| c.is_ascii_alphanumeric() || extra.contains(&c))
 }
 
 /// Parses and validates; builds nothing that runs.

@@ -678,7 +678,7 @@ impl Network for LinkNetwork {
 mod tests {
     use super::*;
 
-    /// The shape the lead's scenario code is expected to use: `model` is the tag.
+    /// A `[network]` table as the scenario layer reads it: `model` is the tag.
     #[derive(Debug, Deserialize)]
     #[serde(tag = "model", rename_all = "snake_case")]
     enum NetworkTable {

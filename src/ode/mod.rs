@@ -406,7 +406,7 @@ pub(crate) fn same_bits(a: &[f64], b: &[f64]) -> bool {
 ///
 /// Returns the work done. Keeps a step-size hint in `ws` for the next segment. `t0 == t1` is a
 /// no-op (`samples` must then be empty). On error, `x` holds the last finite accepted state.
-#[allow(clippy::too_many_arguments)] // the lead's API: one call, no builder per segment
+#[allow(clippy::too_many_arguments)] // one call per segment, no builder
 pub fn integrate_segment<S: OdeSystem>(
     sys: &S,
     method: &Method,

@@ -204,8 +204,8 @@ impl RosWork {
 
     /// Solves (I/(hγ) − J) u = r in place, `r` in `u`, with the factorisation of the current
     /// step (see [`factorise`]): u₁ = (I/(hγ) − J₁₁)⁻¹ r₁, then u₂ = hγ (r₂ + J₂₁ u₁) (the
-    /// quadrature block is diagonal). u₂ is accumulated as nalgebra's `gemv(hγ, J₂₁, u₁, hγ)`
-    /// did until session 4, term by term: hγ r₂,i + Σ_j (hγ J₂₁,ij) u₁,j.
+    /// quadrature block is diagonal). u₂ is accumulated term by term, in the order of
+    /// nalgebra's `gemv(hγ, J₂₁, u₁, hγ)`: hγ r₂,i + Σ_j (hγ J₂₁,ij) u₁,j.
     fn solve(&self, u: &mut [f64]) -> bool {
         if !self.lu_ok {
             return false;
