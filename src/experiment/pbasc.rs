@@ -584,6 +584,179 @@ fn loops_csv(w: &PbascWorld, layout: &Layout, policies: &[serde_json::Value]) ->
 }
 
 /// Runs once.
+/// One PBASC loop's parts as [`simulate`] runs them (every loop of a run has the same).
+pub(crate) struct ArmSetup<'a> {
+    /// The robot H_p.
+    pub chain: &'a Chain,
+    /// Λ diagonal (H_lc, (32)).
+    pub lambda: &'a DVector<f64>,
+    /// K_c diagonal (27).
+    pub k_c: &'a DVector<f64>,
+    /// The wave impedance b (18), (20).
+    pub b: f64,
+    /// y_d per joint.
+    pub trajectory: &'a [Trajectory],
+    /// q(0) (default y_d(0)) and q̇(0) (default 0).
+    pub q0: Option<&'a [f64]>,
+    /// q̇(0).
+    pub qd0: Option<&'a [f64]>,
+    /// r_c(t) (27).
+    pub bias: &'a BiasSchedule,
+    /// A5/A6 options.
+    pub packets: HoldConfig,
+    /// Tolerance of the energy checks.
+    pub energy: EnergyTolerance,
+    /// Duration, integrator, log grid.
+    pub simulation: &'a Simulation,
+    /// The sampling section of each loop, by loop index.
+    pub sampling: Vec<&'a SamplingSection>,
+    /// Loop k (0-based) takes its first sample at k × `stagger`.
+    pub stagger: SimDuration,
+    /// Node names, addresses and controller nodes.
+    pub layout: &'a Layout,
+    /// Node CPUs.
+    pub nodes: &'a NodesSection,
+}
+
+/// A finished PBASC simulation: the world closed at the end instant.
+pub(crate) struct Simulated {
+    /// Loops, network, CPUs.
+    pub world: PbascWorld,
+    /// The kernel's counters.
+    pub stats: crate::kernel::RunStats,
+    /// The sampling policy of each loop as `summary.json` shows it.
+    pub policies: Vec<serde_json::Value>,
+}
+
+/// Builds the loops of `setup` on `net` and runs them to the end. Loop `i` records its trace
+/// when `traced(i)` and files are written; `columns` renames the trace's columns (same
+/// count, same order) for a kind that names them its own way.
+pub(crate) fn simulate(
+    setup: &ArmSetup<'_>,
+    net: Box<dyn crate::net::Network>,
+    streams: &StreamFactory,
+    opts: &RunOptions,
+    traced: &dyn Fn(usize) -> bool,
+    columns: Option<Vec<String>>,
+) -> Result<Simulated, RunError> {
+    let sim = |e: String| RunError::Simulation(e);
+    let layout = setup.layout;
+    let n = setup.chain.dof();
+    let simulation = setup.simulation;
+    let end = SimTime::ZERO + simulation.duration;
+    let traj = JointTrajectories(setup.trajectory.to_vec());
+    let y0 = traj.sample(0.0);
+    let q0 = setup.q0.map_or(y0.pos.clone(), DVector::from_column_slice);
+    let qd0 = setup
+        .qd0
+        .map_or(DVector::zeros(n), DVector::from_column_slice);
+    let scat = Scattering::new(setup.b).map_err(|e| RunError::Simulation(e.to_string()))?;
+    let mut x0 = DVector::zeros(3 * n + 3);
+    x0.rows_mut(0, n).copy_from(&q0);
+    x0.rows_mut(n, n).copy_from(&qd0);
+    let rows = simulation.duration.as_nanos() / simulation.log_period.as_nanos().max(1) + 1;
+    let mut loops = Vec::with_capacity(layout.loops.len());
+    for (i, plant_name) in layout.plant_names.iter().enumerate() {
+        let sys = ArmLoop::new(
+            setup.chain.clone(),
+            traj.clone(),
+            setup.lambda.clone(),
+            scat,
+        );
+        let plant = Segmented::new(
+            sys,
+            x0.clone(),
+            simulation.integrator.clone(),
+            Some(simulation.log_period),
+        );
+        let reference = Reference {
+            traj: traj.clone(),
+            bias: setup.bias.clone(),
+            lambda: setup.lambda.clone(),
+        };
+        let mut lp = LoopState::new(
+            plant,
+            reference,
+            PlantReceiver::new(n, setup.packets),
+            EnergyMonitor::new(n, setup.energy),
+        );
+        if let Some(c) = &columns {
+            lp.trace = crate::output::Trace::new(c.clone());
+        }
+        // The error statistics come from the log grid either way; its text only if written.
+        let record = opts.outputs && traced(i);
+        lp.trace.set_recording(record);
+        if record {
+            super::stream_trace(&mut lp.trace, opts, &trace_file_name(i))?;
+            lp.trace.reserve_rows(usize::try_from(rows).unwrap_or(0));
+        }
+        lp.plant_cpu = super::nodes::build_plant(setup.nodes, plant_name, streams).map_err(sim)?;
+        loops.push(lp);
+    }
+    // Component ids: 0 network driver, 1..=K the plant nodes, then the controller nodes.
+    let k_loops = layout.loops.len();
+    let mut endpoints = vec![None; layout.names.len()];
+    for (i, a) in layout.loops.iter().enumerate() {
+        endpoints[a.plant as usize] = Some(ComponentId((1 + i) as u32));
+    }
+    for (c, (_, served)) in layout.controllers.iter().enumerate() {
+        let node = layout.loops[served[0]].controller;
+        endpoints[node as usize] = Some(ComponentId((1 + k_loops + c) as u32));
+    }
+    let host = NetHost::new(net, ComponentId(0), endpoints);
+    let mut world = PbascWorld::new(loops, host, layout.controllers.len());
+    for (c, (name, _)) in layout.controllers.iter().enumerate() {
+        world.controller_cpus[c] =
+            super::nodes::build_controller(setup.nodes, name, streams).map_err(sim)?;
+    }
+    let order = opts.shuffle_ties.map_or(TieOrder::Fifo, TieOrder::Shuffled);
+    let mut k: Kernel<Msg, PbascWorld> = Kernel::new(world, order);
+    k.add(Box::new(NetDriver));
+    let mut policies = Vec::with_capacity(k_loops);
+    let mut plant_ids = Vec::with_capacity(k_loops);
+    for (i, a) in layout.loops.iter().enumerate() {
+        let (pol, info) =
+            super::sampling::policy(setup.sampling[i], n, setup.lambda).map_err(sim)?;
+        policies.push(info);
+        plant_ids.push(k.add(Box::new(PlantNode::new(
+            *a,
+            layout.plant_names[i].clone(),
+            pol,
+            end,
+        ))));
+    }
+    for (c, (name, served)) in layout.controllers.iter().enumerate() {
+        let mut ctrls = Vec::with_capacity(served.len());
+        for &i in served {
+            let ctrl = NetworkedController::new(setup.b, setup.k_c.clone(), setup.lambda.clone())
+                .map_err(|e| sim(e.to_string()))?;
+            ctrls.push((layout.loops[i], ctrl));
+        }
+        k.add(Box::new(ControllerNode::new(
+            name.clone(),
+            c,
+            ctrls,
+            setup.bias.clone(),
+        )));
+    }
+    for (i, id) in plant_ids.iter().enumerate() {
+        let first = SimDuration::from_nanos(setup.stagger.as_nanos() * i as u64);
+        k.schedule_at(SimTime::ZERO + first, *id, Msg::Timer(TIMER_SAMPLE))
+            .map_err(|e| sim(e.to_string()))?;
+    }
+    super::drive(&mut k, end, opts.progress)?;
+    let stats = k.stats();
+    let mut world = k.into_world();
+    world
+        .finish(end)
+        .map_err(|e| RunError::Simulation(format!("plant: {e}")))?;
+    Ok(Simulated {
+        world,
+        stats,
+        policies,
+    })
+}
+
 pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
     let p = prepare(l)?;
     let s = &p.s;
@@ -602,111 +775,36 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         .as_ref()
         .map_or(SimDuration::ZERO, |ls| ls.start_stagger);
     let end = SimTime::ZERO + s.simulation.duration;
-    let traj = JointTrajectories(s.trajectory.clone());
-    let y0 = traj.sample(0.0);
-    let q0 = s.plant.q0.clone().map_or(y0.pos.clone(), DVector::from_vec);
-    let qd0 = s
-        .plant
-        .qd0
-        .clone()
-        .map_or(DVector::zeros(n), DVector::from_vec);
-    let scat = Scattering::new(s.wave.b).map_err(|e| RunError::Simulation(e.to_string()))?;
-    let mut x0 = DVector::zeros(3 * n + 3);
-    x0.rows_mut(0, n).copy_from(&q0);
-    x0.rows_mut(n, n).copy_from(&qd0);
-    let rows = s.simulation.duration.as_nanos() / s.simulation.log_period.as_nanos().max(1) + 1;
     let sim = |e: String| RunError::Simulation(e);
-    let mut loops = Vec::with_capacity(layout.loops.len());
-    for (i, plant_name) in layout.plant_names.iter().enumerate() {
-        let sys = ArmLoop::new(p.chain.clone(), traj.clone(), p.lambda.clone(), scat);
-        let plant = Segmented::new(
-            sys,
-            x0.clone(),
-            s.simulation.integrator.clone(),
-            Some(s.simulation.log_period),
-        );
-        let reference = Reference {
-            traj: traj.clone(),
-            bias: s.controller.bias.clone(),
-            lambda: p.lambda.clone(),
-        };
-        let mut lp = LoopState::new(
-            plant,
-            reference,
-            PlantReceiver::new(n, s.packets),
-            EnergyMonitor::new(n, s.energy),
-        );
-        // The error statistics come from the log grid either way; its text only if written.
-        let record = opts.outputs && traced(i);
-        lp.trace.set_recording(record);
-        if record {
-            super::stream_trace(&mut lp.trace, opts, &trace_file_name(i))?;
-            lp.trace.reserve_rows(usize::try_from(rows).unwrap_or(0));
-        }
-        lp.plant_cpu = super::nodes::build_plant(&s.nodes, plant_name, &streams).map_err(sim)?;
-        loops.push(lp);
-    }
-    // Component ids: 0 network driver, 1..=K the plant nodes, then the controller nodes.
-    let k_loops = layout.loops.len();
-    let mut endpoints = vec![None; layout.names.len()];
-    for (i, a) in layout.loops.iter().enumerate() {
-        endpoints[a.plant as usize] = Some(ComponentId((1 + i) as u32));
-    }
-    for (c, (_, served)) in layout.controllers.iter().enumerate() {
-        let node = layout.loops[served[0]].controller;
-        endpoints[node as usize] = Some(ComponentId((1 + k_loops + c) as u32));
-    }
-    let host = NetHost::new(net, ComponentId(0), endpoints);
-    let mut world = PbascWorld::new(loops, host, layout.controllers.len());
-    for (c, (name, _)) in layout.controllers.iter().enumerate() {
-        world.controller_cpus[c] =
-            super::nodes::build_controller(&s.nodes, name, &streams).map_err(sim)?;
-    }
-    let order = opts.shuffle_ties.map_or(TieOrder::Fifo, TieOrder::Shuffled);
-    let mut k: Kernel<Msg, PbascWorld> = Kernel::new(world, order);
-    k.add(Box::new(NetDriver));
+    let setup = ArmSetup {
+        chain: &p.chain,
+        lambda: &p.lambda,
+        k_c: &p.k_c,
+        b: s.wave.b,
+        trajectory: &s.trajectory,
+        q0: s.plant.q0.as_deref(),
+        qd0: s.plant.qd0.as_deref(),
+        bias: &s.controller.bias,
+        packets: s.packets,
+        energy: s.energy,
+        simulation: &s.simulation,
+        sampling: (0..layout.loops.len())
+            .map(|i| {
+                s.loops
+                    .as_ref()
+                    .map_or(&s.sampling, |ls| ls.sampling_of(i, &s.sampling))
+            })
+            .collect(),
+        stagger,
+        layout: &layout,
+        nodes: &s.nodes,
+    };
     let (_, policy_info) = super::sampling::policy(&s.sampling, n, &p.lambda).map_err(sim)?;
-    let mut loop_policy_info = Vec::with_capacity(k_loops);
-    let mut plant_ids = Vec::with_capacity(k_loops);
-    for (i, a) in layout.loops.iter().enumerate() {
-        let section = s
-            .loops
-            .as_ref()
-            .map_or(&s.sampling, |ls| ls.sampling_of(i, &s.sampling));
-        let (pol, info) = super::sampling::policy(section, n, &p.lambda).map_err(sim)?;
-        loop_policy_info.push(info);
-        plant_ids.push(k.add(Box::new(PlantNode::new(
-            *a,
-            layout.plant_names[i].clone(),
-            pol,
-            end,
-        ))));
-    }
-    for (c, (name, served)) in layout.controllers.iter().enumerate() {
-        let mut ctrls = Vec::with_capacity(served.len());
-        for &i in served {
-            let ctrl = NetworkedController::new(s.wave.b, p.k_c.clone(), p.lambda.clone())
-                .map_err(|e| sim(e.to_string()))?;
-            ctrls.push((layout.loops[i], ctrl));
-        }
-        k.add(Box::new(ControllerNode::new(
-            name.clone(),
-            c,
-            ctrls,
-            s.controller.bias.clone(),
-        )));
-    }
-    for (i, id) in plant_ids.iter().enumerate() {
-        let first = SimDuration::from_nanos(stagger.as_nanos() * i as u64);
-        k.schedule_at(SimTime::ZERO + first, *id, Msg::Timer(TIMER_SAMPLE))
-            .map_err(|e| sim(e.to_string()))?;
-    }
-    super::drive(&mut k, end, opts.progress)?;
-    let kstats = k.stats();
-    let mut w = k.into_world();
-    w.finish(end)
-        .map_err(|e| RunError::Simulation(format!("plant: {e}")))?;
-
+    let Simulated {
+        world: mut w,
+        stats: kstats,
+        policies: loop_policy_info,
+    } = simulate(&setup, net, &streams, opts, &traced, None)?;
     let names = p.chain.joint_names();
     let focus = if n >= 2 { 1 } else { 0 };
     let network = w.host.net.summary(end);
