@@ -950,3 +950,197 @@ fn bad_noise_exits_2_at_the_key() {
         &["loops.0.plant.disturbance.period"],
     );
 }
+
+/// Relative closeness to 1e-12 (absolute below 1e-300: both zero).
+fn same(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-12 * a.abs().max(b.abs()).max(1e-300)
+}
+
+#[test]
+fn pbasc_control_gives_pbasc_nominal_tracking_errors_and_updates() {
+    let (nom, nom_files) = crate::scenarios::run_bundled_with("pbasc_nominal", "", &[]);
+    let (ctl, ctl_files) = crate::scenarios::run_bundled_with("pbasc_control", "", &[]);
+    assert_eq!(ctl["kind"], "control");
+    let lp = &ctl["loops"][0];
+    assert_eq!(lp["name"], "arm");
+    let pb = &lp["pbasc"];
+    // Update counts: samples sent and replies applied, the same integers.
+    for k in [
+        "samples_sent",
+        "samples_received",
+        "replies_sent",
+        "replies_applied",
+        "null_packets",
+    ] {
+        assert!(nom[k].as_u64().is_some(), "{k}");
+        assert_eq!(pb[k], nom[k], "{k}");
+    }
+    assert_eq!(lp["samples_sent"], nom["samples_sent"]);
+    assert_eq!(lp["controls_applied"], nom["replies_applied"]);
+    assert!(nom["samples_sent"].as_u64().unwrap() > 100);
+    // Tracking errors per joint, against y_da and y_d, to 1e-12.
+    for j in 0..4 {
+        for which in ["tracking_error_vs_yda_rad", "tracking_error_vs_yd_rad"] {
+            for stat in ["mean", "rms", "max"] {
+                let a = nom["joints"][j][which][stat].as_f64().unwrap();
+                let b = pb["joints"][j][which][stat].as_f64().unwrap();
+                assert!(same(a, b), "joint {} {which}.{stat}: {a} vs {b}", j + 1);
+            }
+        }
+    }
+    assert!(
+        nom["joints"][1]["tracking_error_vs_yda_rad"]["mean"]
+            .as_f64()
+            .unwrap()
+            > 1e-3
+    );
+    assert_eq!(pb["energy"]["all_hold"], true);
+    // The traces hold the same numbers, column by column (the control kind names them
+    // `<loop>.y1`, `<loop>.r1`, ...).
+    let (nh, nrows) = csv(&nom_files, "trace.csv");
+    let (ch, crows) = csv(&ctl_files, "trace.csv");
+    assert_eq!(nh.len(), ch.len());
+    assert_eq!(&ch[..3], &["t", "arm.y1", "arm.r1"]);
+    assert_eq!(nrows, crows);
+    // ISE and IAE of each joint (e = y_d − q): the trapezoid rule over the trace's log grid,
+    // computed here; and ISE = rms² · T of the log-grid statistics up to the end weights.
+    let t = column(&ctl_files, "trace.csv", "t");
+    for j in 1..=4 {
+        let y = column(&ctl_files, "trace.csv", &format!("arm.y{j}"));
+        let r = column(&ctl_files, "trace.csv", &format!("arm.r{j}"));
+        let e: Vec<f64> = y.iter().zip(&r).map(|(y, r)| r - y).collect();
+        let (mut ise, mut iae) = (0.0, 0.0);
+        for k in 1..t.len() {
+            let h = t[k] - t[k - 1];
+            ise += h / 2.0 * (e[k - 1] * e[k - 1] + e[k] * e[k]);
+            iae += h / 2.0 * (e[k - 1].abs() + e[k].abs());
+        }
+        let out = &lp["outputs"][j - 1];
+        // The trace's decimal text rounds the values: 1e-9 relative.
+        assert!(
+            close(out["ise"].as_f64().unwrap(), ise, 1e-9, 1e-12),
+            "ise {j}"
+        );
+        assert!(
+            close(out["iae"].as_f64().unwrap(), iae, 1e-9, 1e-12),
+            "iae {j}"
+        );
+    }
+    // J = ∫ eᵀ I e dt: the sum of the ISEs.
+    let ise_sum: f64 = (0..4)
+        .map(|j| lp["outputs"][j]["ise"].as_f64().unwrap())
+        .sum();
+    assert!(same(lp["cost"]["integral"].as_f64().unwrap(), ise_sum));
+}
+
+const PBASC_LOOP: &str = r#"
+[simulation]
+kind = "control"
+duration = "1 s"
+[[loops]]
+name = "arm"
+[loops.plant]
+kind = "urdf"
+urdf = "ROBOT"
+[loops.sampler]
+kind = "gamma_d"
+t_min = "10 ms"
+t_max = "100 ms"
+delta = "1 ms"
+p = 0.5
+[loops.controller]
+kind = "pbasc"
+k_c = 1.0
+lambda_per_s = 10.0
+"#;
+
+#[test]
+fn bad_pbasc_loops_exit_2_at_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let robot = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/robots/pbasc_arm.urdf");
+    let good = PBASC_LOOP.replace("ROBOT", robot.to_str().unwrap());
+    std::fs::write(d.join("good.toml"), &good).unwrap();
+    crate::guard::kairos_bounded(d)
+        .args(["check", "good.toml"])
+        .assert()
+        .success();
+    // A pbasc controller on an LTI plant: no robot for Γ_d and the wave channel.
+    let lti =
+        "kind = \"lti\"\na = [[0.0, 1.0], [0.0, -1.0]]\nb = [[0.0], [1000.0]]\nc = [[1.0, 0.0]]";
+    let on_lti = good.replace(
+        &format!("kind = \"urdf\"\nurdf = \"{}\"", robot.to_str().unwrap()),
+        lti,
+    );
+    bad(d, &on_lti, &["loops.0.controller", "urdf", "lti"]);
+    // Γ_d with another controller.
+    bad(
+        d,
+        &on_lti.replace(
+            "kind = \"pbasc\"\nk_c = 1.0\nlambda_per_s = 10.0",
+            "kind = \"state_feedback\"\nk = [[1.0]]",
+        ),
+        &["loops.0.controller.kind", "gamma_d", "pbasc"],
+    );
+    // An event-triggered sampler on the PBASC loop.
+    bad(
+        d,
+        &good.replace(
+            "kind = \"gamma_d\"\nt_min = \"10 ms\"\nt_max = \"100 ms\"\ndelta = \"1 ms\"\np = 0.5",
+            "kind = \"event_triggered\"\nperiod = \"10 ms\"\nsigma = 0.1",
+        ),
+        &["loops.0.sampler.kind", "gamma_d", "periodic"],
+    );
+    bad(
+        d,
+        &good.replace("t_min = \"10 ms\"", "t_min = \"200 ms\""),
+        &["loops.0.sampler.t_min", "T_max"],
+    );
+    bad(
+        d,
+        &good.replace("lambda_per_s = 10.0", "lambda_per_s = -1.0"),
+        &["loops.0.controller.lambda_per_s", "positive"],
+    );
+    bad(
+        d,
+        &good.replace("k_c = 1.0", "k_c = [1.0, 1.0]"),
+        &["loops.0.controller.k_c"],
+    );
+    bad(
+        d,
+        &good.replace(robot.to_str().unwrap(), "missing.urdf"),
+        &["loops.0.plant.urdf", "does not exist"],
+    );
+    bad(
+        d,
+        &format!("{good}[[loops.reference]]\nkind = \"constant\"\nvalue = 0.0\n"),
+        &["loops.0.reference", "4 joints"],
+    );
+    bad(
+        d,
+        &format!("{good}[loops.cost]\nq_x = [[1.0]]\n"),
+        &["loops.0.cost.q_x", "urdf"],
+    );
+    bad(
+        d,
+        &format!("{good}[loops.cost]\nq_y = [[1.0]]\n"),
+        &["loops.0.cost.q_y", "4x4"],
+    );
+    bad(
+        d,
+        &format!("{good}[loops.hold]\nkind = \"zoh\"\n"),
+        &["loops.0.hold.kind", "vph"],
+    );
+    bad(
+        d,
+        &format!(
+            "{good}{}",
+            GOOD_LOOP
+                .split("[[loops]]")
+                .nth(1)
+                .map(|l| format!("[[loops]]{l}"))
+                .unwrap()
+        ),
+        &["loops", "only loop"],
+    );
+}

@@ -151,6 +151,7 @@ pinned!(
     multi_loop,
     oscillator,
     pbasc_arm_freeswing,
+    pbasc_control,
     pbasc_delay,
     pbasc_ideal,
     pbasc_loss,

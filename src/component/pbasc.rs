@@ -414,6 +414,13 @@ pub struct LoopState {
     pub last_sample: SimTime,
     /// The plant node's CPU (`None`: the paper's instantaneous node).
     pub plant_cpu: Option<NodeCpu>,
+    /// Integrals over the log grid by the trapezoid rule, e = y − y_d: ∫ e eᵀ dt (n x n,
+    /// row-major; its diagonal is each joint's ISE).
+    pub grid_eet: Vec<f64>,
+    /// ∫ |e_j| dt per joint (IAE), the same rule.
+    pub grid_iae: Vec<f64>,
+    /// The last log point: its time (s) and e.
+    grid_last: Option<(f64, Vec<f64>)>,
 }
 
 /// The shared state of a PBASC run: one or more loops ([`LoopState`]) on one network.
@@ -471,6 +478,9 @@ impl LoopState {
             current_interval: SimDuration::ZERO,
             last_sample: SimTime::ZERO,
             plant_cpu: None,
+            grid_eet: vec![0.0; n * n],
+            grid_iae: vec![0.0; n],
+            grid_last: None,
         }
     }
 
@@ -485,10 +495,14 @@ impl LoopState {
             trace,
             err_yda,
             err_yd,
+            grid_eet,
+            grid_iae,
+            grid_last,
             ..
         } = self;
         let mut row = vec![0.0; 5 * n + 2];
         let mut r_c = DVector::zeros(n);
+        let mut e_now = vec![0.0; n];
         plant.advance_to(t, &mut |ts, x| {
             let at = SimTime::from_secs_f64(ts);
             reference.bias.at_into(at, &mut r_c);
@@ -505,6 +519,20 @@ impl LoopState {
                 row[5 * j + 4] = s;
                 err_yda[j].push(y - yda);
                 err_yd[j].push(e);
+                e_now[j] = e;
+            }
+            if let Some((t0, e0)) = grid_last.as_mut() {
+                let half = 0.5 * (ts - *t0);
+                for j in 0..n {
+                    grid_iae[j] += half * (e0[j].abs() + e_now[j].abs());
+                    for k in 0..n {
+                        grid_eet[j * n + k] += half * (e0[j] * e0[k] + e_now[j] * e_now[k]);
+                    }
+                }
+                *t0 = ts;
+                e0.copy_from_slice(&e_now);
+            } else {
+                *grid_last = Some((ts, e_now.clone()));
             }
             row[5 * n] = t_i;
             row[5 * n + 1] = interval;

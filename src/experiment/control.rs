@@ -6,11 +6,15 @@
 //! the part its `kind` names, and an error in a part is placed at `loops.<i>.<part>.<field>`.
 
 use std::collections::BTreeMap;
+use std::path::PathBuf;
 
 use nalgebra::{DMatrix, DVector};
 
+use super::loops::Layout;
 use super::network_section::NetworkSection;
 use super::nodes::{ControllerTask, SamplerTask};
+use super::pbasc::{ArmSetup, Simulated};
+use super::sampling::SamplingSection;
 use super::{RunError, RunFiles, RunOptions, RunResult, finish_files, to_toml};
 use crate::component::control_loop::{
     CPU_TAG, ControlWorld, CpuNode, Disturbance, Logger, LoopAddr, LoopRt, MeasurementNoise, Node,
@@ -18,11 +22,17 @@ use crate::component::control_loop::{
 };
 use crate::component::cpu::NodeCpu;
 use crate::component::pbasc::{ACTION_COMPUTE, ACTION_READ, ACTION_SEND};
+use crate::component::pbasc::{LoopAddress, LoopState};
 use crate::component::{Msg, NetDriver, NetHost};
+use crate::control::controller::BiasSchedule;
+use crate::control::energy::EnergyTolerance;
 use crate::control::law::{ControlLaw, DiscreteLti, StateFeedback};
+use crate::control::packet::{HoldConfig, MissingReply, ReplyTiming};
 use crate::control::pid::{Pid, PidParams};
 use crate::control::sampling_rule::{SamplingRule, Trigger};
 use crate::control::trajectory::Trajectory;
+use crate::control::trigger::{Comparison, RhoSpec};
+use crate::dynamics::Chain;
 use crate::kernel::{ComponentId, Kernel, TieOrder};
 use crate::lti::{Lti, LtiError, LtiPlant, QuadraticCost};
 use crate::node::{
@@ -31,7 +41,7 @@ use crate::node::{
 use crate::output::{Trace, fmt_f64, fmt_time_s};
 use crate::rng::StreamFactory;
 use crate::scenario::limits;
-use crate::scenario::{Loaded, ScenarioError, Simulation, check_simulation, require};
+use crate::scenario::{Loaded, MatrixSpec, ScenarioError, Simulation, check_simulation, require};
 use crate::time::{SimDuration, SimTime};
 
 /// The largest number of loops (flows 0 .. 2K stay below the traffic sources' default flows,
@@ -211,6 +221,21 @@ pub enum PlantSpec {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         disturbance: Option<DisturbanceSpec>,
     },
+    /// A URDF robot: torque input, y = q (joint positions), advanced by the scenario's
+    /// integrator (`simulation.integrator`). Runs with the `pbasc` controller.
+    Urdf {
+        /// URDF file, relative to the scenario file.
+        urdf: PathBuf,
+        /// q(0) (default: the references at t = 0).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        q0: Option<Vec<f64>>,
+        /// q̇(0) (default 0).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        qd0: Option<Vec<f64>>,
+        /// Gravity in the base frame, m/s² (default (0, 0, −9.81)).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        gravity_m_per_s2: Option<[f64; 3]>,
+    },
 }
 
 /// `[loops.plant.disturbance]`.
@@ -270,14 +295,34 @@ pub enum SamplerSpec {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         noise: Option<NoiseSpec>,
     },
+    /// PBASC's self-triggered Γ_d (11)-(16) (`docs/pbasc.md`): at each sample the next
+    /// interval is chosen in [T_min, T_max] on the Δ grid. Runs with the `pbasc` controller.
+    GammaD {
+        /// T_min (15).
+        t_min: SimDuration,
+        /// T_max (16).
+        t_max: SimDuration,
+        /// Δ (14).
+        delta: SimDuration,
+        /// P of V(e) = eᵀPe (11), positive definite (scalar, diagonal or full).
+        p: MatrixSpec,
+        /// ρ of (12)-(13) (default `{ fraction_of_rho0 = 0.5 }`).
+        #[serde(default)]
+        rho: RhoSpec,
+        /// How h_d <= 0 is decided (default a dead band, `docs/pbasc.md`).
+        #[serde(default)]
+        comparison: Comparison,
+    },
 }
 
 impl SamplerSpec {
+    /// The check period; for Γ_d the shortest interval, T_min (what bounds the samples).
     fn period(&self) -> SimDuration {
         match self {
             SamplerSpec::Periodic { period, .. }
             | SamplerSpec::EventTriggered { period, .. }
             | SamplerSpec::SendOnDelta { period, .. } => *period,
+            SamplerSpec::GammaD { t_min, .. } => *t_min,
         }
     }
     fn noise(&self) -> Option<&NoiseSpec> {
@@ -285,13 +330,38 @@ impl SamplerSpec {
             SamplerSpec::Periodic { noise, .. }
             | SamplerSpec::EventTriggered { noise, .. }
             | SamplerSpec::SendOnDelta { noise, .. } => noise.as_ref(),
+            SamplerSpec::GammaD { .. } => None,
         }
     }
+    /// The rule of a sampler on the period grid (Γ_d is not one: it runs on the PBASC loop).
     fn rule(&self) -> SamplingRule {
         match *self {
-            SamplerSpec::Periodic { .. } => SamplingRule::Periodic,
+            SamplerSpec::Periodic { .. } | SamplerSpec::GammaD { .. } => SamplingRule::Periodic,
             SamplerSpec::EventTriggered { sigma, .. } => SamplingRule::EventTriggered { sigma },
             SamplerSpec::SendOnDelta { delta, .. } => SamplingRule::SendOnDelta { delta },
+        }
+    }
+    /// The PBASC sampling section of a sampler on a PBASC loop: Γ_d, or a periodic sampler
+    /// as the paper's FSP.
+    fn pbasc_section(&self) -> Option<SamplingSection> {
+        match self {
+            SamplerSpec::GammaD {
+                t_min,
+                t_max,
+                delta,
+                p,
+                rho,
+                comparison,
+            } => Some(SamplingSection::GammaD {
+                t_min: *t_min,
+                t_max: *t_max,
+                delta: *delta,
+                p: p.clone(),
+                rho: *rho,
+                comparison: *comparison,
+            }),
+            SamplerSpec::Periodic { period, .. } => Some(SamplingSection::Fsp { period: *period }),
+            _ => None,
         }
     }
 }
@@ -344,6 +414,28 @@ pub enum ControllerSpec {
         c: Rows,
         /// D_c.
         d: Rows,
+    },
+    /// PBASC (`docs/pbasc.md`): the local controller H_lc (31)-(32) at the plant, the wave
+    /// channel (18), (20) with the passive sampler and hold, and the networked controller
+    /// H_c (27). Needs a `urdf` plant and a `gamma_d` or `periodic` sampler.
+    Pbasc {
+        /// K_c of (27): positive diagonal (scalar or list).
+        k_c: MatrixSpec,
+        /// Λ of (5), (32), in 1/s: positive diagonal (scalar or list).
+        lambda_per_s: MatrixSpec,
+        /// Wave impedance b > 0 of (18), (20) (default 1).
+        #[serde(default = "default_b")]
+        b: f64,
+        /// The bias r_c(t) of (27): `[{ joint = 1, value = 0.9, from = "3 s", until = "10 s" }]`
+        /// (0-based joint index; default none).
+        #[serde(default)]
+        bias: BiasSchedule,
+        /// When a reply is applied: `"on_arrival"` (default) or `"next_sample"`.
+        #[serde(default)]
+        reply_timing: ReplyTiming,
+        /// Tolerance of the energy checks (22)-(24) (default rel 1e-6, abs 1e-12).
+        #[serde(default)]
+        energy: EnergyTolerance,
     },
 }
 
@@ -465,6 +557,272 @@ pub struct Prepared {
     pub plants: Vec<(Lti, DVector<f64>, QuadraticCost)>,
     /// Network node names in node-id order (the loop endpoints).
     pub nodes: Vec<String>,
+    /// The PBASC loop of a scenario whose loop is one (then `plants` is empty).
+    pub pbasc: Option<PbascLoop>,
+}
+
+/// A PBASC loop's checked parts: what [`super::pbasc::simulate`] runs.
+pub struct PbascLoop {
+    /// The robot.
+    pub chain: Chain,
+    /// Λ diagonal.
+    pub lambda: DVector<f64>,
+    /// K_c diagonal.
+    pub k_c: DVector<f64>,
+    /// Γ_d or FSP.
+    pub section: SamplingSection,
+    /// A5/A6 at the plant.
+    pub packets: HoldConfig,
+    /// Q_y (n x n) of the cost on the log grid.
+    pub q_y: DMatrix<f64>,
+}
+
+/// Checks a loop of urdf plant, `gamma_d` or `periodic` sampler and `pbasc` controller (any
+/// other combination with one of these parts is an error at the part that does not fit);
+/// returns its parts and the loop's references, cost and hold.
+fn prepare_pbasc(
+    l: &Loaded,
+    base: &str,
+    e: &LoopEntry,
+    plant: &PlantSpec,
+    sampler: &SamplerSpec,
+    controller: &ControllerSpec,
+) -> Result<(PbascLoop, (Vec<Trajectory>, CostSpec, HoldSpec)), ScenarioError> {
+    let src = l.source();
+    let (pk, sk, ck) = (
+        format!("{base}.plant"),
+        format!("{base}.sampler"),
+        format!("{base}.controller"),
+    );
+    let ControllerSpec::Pbasc {
+        k_c,
+        lambda_per_s,
+        b,
+        bias,
+        reply_timing,
+        energy,
+    } = controller
+    else {
+        let what = match (plant, sampler) {
+            (PlantSpec::Urdf { .. }, _) => "a urdf plant",
+            _ => "the gamma_d sampler",
+        };
+        return Err(src.error_key(
+            &format!("{ck}.kind"),
+            format!(
+                "{what} runs with the pbasc controller for now (Γ_d and the wave channel act on a \
+                 robot's joints; other controllers on a URDF robot are not available yet, \
+                 docs/control-loops.md)"
+            ),
+        ));
+    };
+    let PlantSpec::Urdf {
+        urdf,
+        q0,
+        qd0,
+        gravity_m_per_s2,
+    } = plant
+    else {
+        return Err(src.error_key(
+            &ck,
+            "the pbasc controller needs a plant that Γ_d and the wave channel can act on: a \
+             `urdf` plant (torque input, y = q); this plant is `lti`",
+        ));
+    };
+    let Some(section) = sampler.pbasc_section() else {
+        return Err(src.error_key(
+            &format!("{sk}.kind"),
+            "the pbasc controller samples with `gamma_d` (Γ_d, (11)-(16)) or `periodic` (the \
+             paper's FSP)",
+        ));
+    };
+    if sampler.noise().is_some() {
+        return Err(src.error_key(
+            &format!("{sk}.noise"),
+            "measurement noise is not available on a pbasc loop yet",
+        ));
+    }
+    let chain = super::load_robot_at(l, &format!("{pk}.urdf"), urdf, *gravity_m_per_s2)?;
+    let n = chain.dof();
+    require(
+        &src,
+        n > 0,
+        &format!("{pk}.urdf"),
+        "the robot has no movable joint",
+    )?;
+    require(
+        &src,
+        e.reference.is_empty() || e.reference.len() == n,
+        &format!("{base}.reference"),
+        format!(
+            "{} references given; the robot has {n} joints (one [[loops.reference]] per joint, in \
+             order, or none for 0)",
+            e.reference.len()
+        ),
+    )?;
+    let mut reference = Vec::with_capacity(n);
+    for (j, t) in e.reference.iter().enumerate() {
+        let key = format!("{base}.reference.{j}");
+        let tr = part::<Trajectory>(l, &key, t)?;
+        tr.validate().map_err(|m| src.error_key(&key, m))?;
+        reference.push(tr);
+    }
+    if reference.is_empty() {
+        reference = vec![Trajectory::Constant { value: 0.0 }; n];
+    }
+    for (key, v) in [("q0", q0), ("qd0", qd0)] {
+        if let Some(v) = v {
+            let key = format!("{pk}.{key}");
+            require(
+                &src,
+                v.len() == n,
+                &key,
+                format!("expected {n} values (one per joint), got {}", v.len()),
+            )?;
+            require(
+                &src,
+                v.iter().all(|x| x.is_finite()),
+                &key,
+                "values must be finite",
+            )?;
+        }
+    }
+    let lk = format!("{ck}.lambda_per_s");
+    let lambda = lambda_per_s
+        .diagonal(n)
+        .map_err(|m| src.error_key(&lk, m))?;
+    require(
+        &src,
+        lambda.iter().all(|x| *x > 0.0 && x.is_finite()),
+        &lk,
+        "Λ must be positive definite (positive diagonal entries), by A3",
+    )?;
+    require(
+        &src,
+        *b > 0.0 && b.is_finite(),
+        &format!("{ck}.b"),
+        "the wave impedance b must be > 0",
+    )?;
+    let kk = format!("{ck}.k_c");
+    let k_c = k_c.diagonal(n).map_err(|m| src.error_key(&kk, m))?;
+    require(
+        &src,
+        k_c.iter().all(|x| *x > 0.0 && x.is_finite()),
+        &kk,
+        "K_c must be a positive diagonal matrix (27)",
+    )?;
+    for (k, en) in bias.entries.iter().enumerate() {
+        let bk = format!("{ck}.bias.{k}");
+        require(
+            &src,
+            en.joint < n,
+            &format!("{bk}.joint"),
+            format!(
+                "joint {} out of range (0-based, the robot has {n} joints)",
+                en.joint
+            ),
+        )?;
+        require(
+            &src,
+            en.value.is_finite(),
+            &format!("{bk}.value"),
+            "must be finite",
+        )?;
+        require(
+            &src,
+            en.until.is_none_or(|u| u > en.from),
+            &format!("{bk}.until"),
+            format!("must be later than from = {}", en.from),
+        )?;
+    }
+    bias.validate(n)
+        .map_err(|e| src.error_key(&format!("{ck}.bias"), e.to_string()))?;
+    require(
+        &src,
+        energy.rel >= 0.0 && energy.abs >= 0.0,
+        &format!("{ck}.energy"),
+        "tolerances must be >= 0",
+    )?;
+    super::sampling::check(&src, &sk, &section, n, &lambda)?;
+    super::sampling::check_limits(&src, &sk, &section, l.allow_large)?;
+    // The cost: only Q_y (e = r − y) on a robot for now.
+    let ok = format!("{base}.cost");
+    let cost: CostSpec = match &e.cost {
+        Some(t) => part(l, &ok, t)?,
+        None => CostSpec::default(),
+    };
+    for (key, given) in [("q_x", cost.q_x.is_some()), ("r", cost.r.is_some())] {
+        require(
+            &src,
+            !given,
+            &format!("{ok}.{key}"),
+            "not available on a urdf plant yet: its cost weighs the tracking error only (q_y)",
+        )?;
+    }
+    let q_y = match &cost.q_y {
+        Some(rows) => {
+            let m = matrix(rows).map_err(|msg| src.error_key(&format!("{ok}.q_y"), msg))?;
+            require(
+                &src,
+                m.nrows() == n && m.ncols() == n,
+                &format!("{ok}.q_y"),
+                format!(
+                    "is {}x{}; expected {n}x{n} (one row per joint)",
+                    m.nrows(),
+                    m.ncols()
+                ),
+            )?;
+            crate::lti::check_psd("q_y", &m)
+                .map_err(|e| src.error_key(&format!("{ok}.q_y"), e.to_string()))?;
+            m
+        }
+        None => DMatrix::zeros(n, n),
+    };
+    // The hold: PBASC's VPH (24); `on_missing` is A6 (default "zero": a null packet).
+    let hk = format!("{base}.hold");
+    let given = e.hold.as_ref();
+    let hold_kind = match given.and_then(|t| t.get("kind")) {
+        Some(v) => v.as_str().unwrap_or_default().to_string(),
+        None => "vph".to_string(),
+    };
+    require(
+        &src,
+        hold_kind == "vph",
+        &format!("{hk}.kind"),
+        format!(
+            "`{hold_kind}`: a pbasc loop holds with `vph`, the passive hold of (24) (its default)"
+        ),
+    )?;
+    let on_missing = match given {
+        Some(t) if t.contains_key("on_missing") => {
+            let mut t = t.clone();
+            t.remove("kind");
+            part::<HoldSpec>(l, &hk, &t)?.on_missing
+        }
+        _ => OnMissingSpec::Zero,
+    };
+    let packets = HoldConfig {
+        reply_timing: *reply_timing,
+        missing_reply: match on_missing {
+            OnMissingSpec::Zero => MissingReply::Zero,
+            OnMissingSpec::Hold => MissingReply::HoldLast,
+        },
+    };
+    let hold = HoldSpec {
+        kind: hold_kind,
+        on_missing,
+    };
+    Ok((
+        PbascLoop {
+            chain,
+            lambda,
+            k_c,
+            section,
+            packets,
+            q_y,
+        },
+        (reference, cost, hold),
+    ))
 }
 
 /// Reads `table` as `T`, locating an error at `key.<field>` when the message names a field
@@ -556,6 +914,7 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
     )?;
     let mut loops = Vec::with_capacity(s.loops.len());
     let mut plants = Vec::with_capacity(s.loops.len());
+    let mut pbasc: Option<PbascLoop> = None;
     let mut nodes: Vec<String> = Vec::new();
     // Where each node was named: `Some(key)` when a loop gave it explicitly.
     let mut origin: Vec<Option<String>> = Vec::new();
@@ -582,171 +941,201 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
         let plant: PlantSpec = part(l, &format!("{base}.plant"), &e.plant)?;
         let sampler: SamplerSpec = part(l, &format!("{base}.sampler"), &e.sampler)?;
         let controller: ControllerSpec = part(l, &format!("{base}.controller"), &e.controller)?;
-        let cost: CostSpec = match &e.cost {
-            Some(t) => part(l, &format!("{base}.cost"), t)?,
-            None => CostSpec::default(),
-        };
-        let hold: HoldSpec = match &e.hold {
-            Some(t) => part(l, &format!("{base}.hold"), t)?,
-            None => HoldSpec::default(),
-        };
-        require(
-            &src,
-            hold.kind == "zoh",
-            &format!("{base}.hold.kind"),
-            format!("unknown hold `{}`: expected `zoh`", hold.kind),
-        )?;
-        // The plant.
-        let pk = format!("{base}.plant");
-        let PlantSpec::Lti {
-            a,
-            b,
-            c,
-            d,
-            g,
-            x0,
-            disturbance,
-        } = &plant;
-        let m = |key: &str, rows: &Rows| {
-            matrix(rows).map_err(|msg| src.error_key(&format!("{pk}.{key}"), msg))
-        };
-        let am = m("a", a)?;
-        let bm = m("b", b)?;
-        let cm = m("c", c)?;
-        let dm = d.as_ref().map(|d| m("d", d)).transpose()?;
-        let gm = g.as_ref().map(|g| m("g", g)).transpose()?;
-        let sys = Lti::new(am, bm, cm, dm, gm).map_err(|e| lti_error(l, &pk, e))?;
-        let (n, mi, q) = (sys.states(), sys.inputs(), sys.outputs());
-        require(
-            &src,
-            mi > 0,
-            &format!("{pk}.b"),
-            "the plant needs at least one input (a column of b)",
-        )?;
-        require(
-            &src,
-            q > 0,
-            &format!("{pk}.c"),
-            "the plant needs at least one output (a row of c)",
-        )?;
-        let x0 = match x0 {
-            Some(v) => {
-                require(
-                    &src,
-                    v.len() == n,
-                    &format!("{pk}.x0"),
-                    format!("{} entries; the plant has {n} states", v.len()),
-                )?;
-                DVector::from_column_slice(v)
-            }
-            None => DVector::zeros(n),
-        };
-        LtiPlant::new(sys.clone(), x0.clone(), &[]).map_err(|e| lti_error(l, &pk, e))?;
-        if let Some(DisturbanceSpec::PiecewiseConstantGaussian { period, covariance }) = disturbance
-        {
-            let dk = format!("{pk}.disturbance");
-            let p = sys.disturbances();
+        let on_pbasc = matches!(controller, ControllerSpec::Pbasc { .. })
+            || matches!(plant, PlantSpec::Urdf { .. })
+            || matches!(sampler, SamplerSpec::GammaD { .. });
+        let (reference, cost, hold) = if on_pbasc {
             require(
                 &src,
-                p > 0,
-                &dk,
-                "a disturbance enters through `g`, which this plant does not have",
+                s.loops.len() == 1,
+                "loops",
+                format!(
+                    "a pbasc loop (urdf plant, pbasc controller) runs on the PBASC engine and must be \
+                     the scenario's only loop for now; this scenario has {} loops (several PBASC \
+                     loops on one network: kind = \"pbasc\" with [loops], docs/multi-loop.md)",
+                    s.loops.len()
+                ),
             )?;
+            let (pb, parts) = prepare_pbasc(l, &base, e, &plant, &sampler, &controller)?;
+            let (_, n_max) = super::sampling::min_interval(&format!("{base}.sampler"), &pb.section);
+            let n_samples = limits::ticks(s.simulation.duration, n_max, 0);
+            checks.add(format!("{base}.sampler"), n_samples, "sampling instants");
+            samples_rows += n_samples;
+            pbasc = Some(pb);
+            parts
+        } else {
+            let cost: CostSpec = match &e.cost {
+                Some(t) => part(l, &format!("{base}.cost"), t)?,
+                None => CostSpec::default(),
+            };
+            let hold: HoldSpec = match &e.hold {
+                Some(t) => part(l, &format!("{base}.hold"), t)?,
+                None => HoldSpec::default(),
+            };
+            require(
+                &src,
+                hold.kind == "zoh",
+                &format!("{base}.hold.kind"),
+                format!("unknown hold `{}`: expected `zoh`", hold.kind),
+            )?;
+            // The plant.
+            let pk = format!("{base}.plant");
+            let PlantSpec::Lti {
+                a,
+                b,
+                c,
+                d,
+                g,
+                x0,
+                disturbance,
+            } = &plant
+            else {
+                return Err(src.error_key(&pk, "expected an lti plant"));
+            };
+            let m = |key: &str, rows: &Rows| {
+                matrix(rows).map_err(|msg| src.error_key(&format!("{pk}.{key}"), msg))
+            };
+            let am = m("a", a)?;
+            let bm = m("b", b)?;
+            let cm = m("c", c)?;
+            let dm = d.as_ref().map(|d| m("d", d)).transpose()?;
+            let gm = g.as_ref().map(|g| m("g", g)).transpose()?;
+            let sys = Lti::new(am, bm, cm, dm, gm).map_err(|e| lti_error(l, &pk, e))?;
+            let (n, mi, q) = (sys.states(), sys.inputs(), sys.outputs());
+            require(
+                &src,
+                mi > 0,
+                &format!("{pk}.b"),
+                "the plant needs at least one input (a column of b)",
+            )?;
+            require(
+                &src,
+                q > 0,
+                &format!("{pk}.c"),
+                "the plant needs at least one output (a row of c)",
+            )?;
+            let x0 = match x0 {
+                Some(v) => {
+                    require(
+                        &src,
+                        v.len() == n,
+                        &format!("{pk}.x0"),
+                        format!("{} entries; the plant has {n} states", v.len()),
+                    )?;
+                    DVector::from_column_slice(v)
+                }
+                None => DVector::zeros(n),
+            };
+            LtiPlant::new(sys.clone(), x0.clone(), &[]).map_err(|e| lti_error(l, &pk, e))?;
+            if let Some(DisturbanceSpec::PiecewiseConstantGaussian { period, covariance }) =
+                disturbance
+            {
+                let dk = format!("{pk}.disturbance");
+                let p = sys.disturbances();
+                require(
+                    &src,
+                    p > 0,
+                    &dk,
+                    "a disturbance enters through `g`, which this plant does not have",
+                )?;
+                require(
+                    &src,
+                    !period.is_zero(),
+                    &format!("{dk}.period"),
+                    "must be a positive duration",
+                )?;
+                limits::check_timer_duration(&src, &format!("{dk}.period"), *period)?;
+                checks.add(
+                    format!("{dk}.period"),
+                    limits::ticks(s.simulation.duration, *period, 0),
+                    "disturbance changes",
+                );
+                let cov = matrix(covariance)
+                    .map_err(|msg| src.error_key(&format!("{dk}.covariance"), msg))?;
+                require(
+                    &src,
+                    cov.nrows() == p && cov.ncols() == p,
+                    &format!("{dk}.covariance"),
+                    format!(
+                        "`covariance` is {}x{}; expected {p}x{p}, as `g` has {p} columns",
+                        cov.nrows(),
+                        cov.ncols()
+                    ),
+                )?;
+                crate::lti::check_psd("covariance", &cov)
+                    .map_err(|e| src.error_key(&format!("{dk}.covariance"), e.to_string()))?;
+            }
+            // The sampler.
+            let sk = format!("{base}.sampler");
+            let period = sampler.period();
+            if let Some(nz) = sampler.noise() {
+                require(
+                    &src,
+                    nz.std.len() == q,
+                    &format!("{sk}.noise.std"),
+                    format!("{} entries; the plant has {q} outputs", nz.std.len()),
+                )?;
+                require(
+                    &src,
+                    nz.std.iter().all(|v| *v >= 0.0),
+                    &format!("{sk}.noise.std"),
+                    "every standard deviation must be ≥ 0",
+                )?;
+            }
             require(
                 &src,
                 !period.is_zero(),
-                &format!("{dk}.period"),
+                &format!("{sk}.period"),
                 "must be a positive duration",
             )?;
-            limits::check_timer_duration(&src, &format!("{dk}.period"), *period)?;
-            checks.add(
-                format!("{dk}.period"),
-                limits::ticks(s.simulation.duration, *period, 0),
-                "disturbance changes",
-            );
-            let cov = matrix(covariance)
-                .map_err(|msg| src.error_key(&format!("{dk}.covariance"), msg))?;
+            Trigger::new(sampler.rule()).map_err(|e| {
+                let key = match sampler {
+                    SamplerSpec::EventTriggered { .. } => "sigma",
+                    _ => "delta",
+                };
+                src.error_key(&format!("{sk}.{key}"), e.to_string())
+            })?;
+            limits::check_timer_duration(&src, &format!("{sk}.period"), period)?;
+            let n_checks = limits::ticks(s.simulation.duration, period, 0);
+            checks.add(format!("{sk}.period"), n_checks, "sampler checks");
+            samples_rows += n_checks;
+            // The controller.
+            let ck = format!("{base}.controller");
+            build_law(l, &ck, &controller, n, mi, q)?;
+            // References.
             require(
                 &src,
-                cov.nrows() == p && cov.ncols() == p,
-                &format!("{dk}.covariance"),
+                e.reference.is_empty() || e.reference.len() == q,
+                &format!("{base}.reference"),
                 format!(
-                    "`covariance` is {}x{}; expected {p}x{p}, as `g` has {p} columns",
-                    cov.nrows(),
-                    cov.ncols()
+                    "{} references given; the plant has {q} outputs (one [[loops.reference]] per output, or none for 0)",
+                    e.reference.len()
                 ),
             )?;
-            crate::lti::check_psd("covariance", &cov)
-                .map_err(|e| src.error_key(&format!("{dk}.covariance"), e.to_string()))?;
-        }
-        // The sampler.
-        let sk = format!("{base}.sampler");
-        let period = sampler.period();
-        if let Some(nz) = sampler.noise() {
-            require(
-                &src,
-                nz.std.len() == q,
-                &format!("{sk}.noise.std"),
-                format!("{} entries; the plant has {q} outputs", nz.std.len()),
-            )?;
-            require(
-                &src,
-                nz.std.iter().all(|v| *v >= 0.0),
-                &format!("{sk}.noise.std"),
-                "every standard deviation must be ≥ 0",
-            )?;
-        }
-        require(
-            &src,
-            !period.is_zero(),
-            &format!("{sk}.period"),
-            "must be a positive duration",
-        )?;
-        Trigger::new(sampler.rule()).map_err(|e| {
-            let key = match sampler {
-                SamplerSpec::EventTriggered { .. } => "sigma",
-                _ => "delta",
+            let mut reference = Vec::with_capacity(q);
+            for (j, t) in e.reference.iter().enumerate() {
+                reference.push(part::<Trajectory>(l, &format!("{base}.reference.{j}"), t)?);
+            }
+            if reference.is_empty() {
+                reference = vec![Trajectory::Constant { value: 0.0 }; q];
+            }
+            // The cost.
+            let ok = format!("{base}.cost");
+            let w = |key: &str, rows: &Option<Rows>| {
+                rows.as_ref()
+                    .map(|r| matrix(r).map_err(|msg| src.error_key(&format!("{ok}.{key}"), msg)))
+                    .transpose()
             };
-            src.error_key(&format!("{sk}.{key}"), e.to_string())
-        })?;
-        limits::check_timer_duration(&src, &format!("{sk}.period"), period)?;
-        let n_checks = limits::ticks(s.simulation.duration, period, 0);
-        checks.add(format!("{sk}.period"), n_checks, "sampler checks");
-        samples_rows += n_checks;
-        // The controller.
-        let ck = format!("{base}.controller");
-        build_law(l, &ck, &controller, n, mi, q)?;
-        // References.
-        require(
-            &src,
-            e.reference.is_empty() || e.reference.len() == q,
-            &format!("{base}.reference"),
-            format!(
-                "{} references given; the plant has {q} outputs (one [[loops.reference]] per output, or none for 0)",
-                e.reference.len()
-            ),
-        )?;
-        let mut reference = Vec::with_capacity(q);
-        for (j, t) in e.reference.iter().enumerate() {
-            reference.push(part::<Trajectory>(l, &format!("{base}.reference.{j}"), t)?);
-        }
-        if reference.is_empty() {
-            reference = vec![Trajectory::Constant { value: 0.0 }; q];
-        }
-        // The cost.
-        let ok = format!("{base}.cost");
-        let w = |key: &str, rows: &Option<Rows>| {
-            rows.as_ref()
-                .map(|r| matrix(r).map_err(|msg| src.error_key(&format!("{ok}.{key}"), msg)))
-                .transpose()
+            let qc = QuadraticCost::new(
+                &sys,
+                w("q_x", &cost.q_x)?,
+                w("q_y", &cost.q_y)?,
+                w("r", &cost.r)?,
+            )
+            .map_err(|e| lti_error(l, &ok, e))?;
+            plants.push((sys, x0, qc));
+            (reference, cost, hold)
         };
-        let qc = QuadraticCost::new(
-            &sys,
-            w("q_x", &cost.q_x)?,
-            w("q_y", &cost.q_y)?,
-            w("r", &cost.r)?,
-        )
-        .map_err(|e| lti_error(l, &ok, e))?;
         // Nodes.
         let plant_node = e
             .plant_node
@@ -790,7 +1179,6 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
                 origin.push(given.then(|| format!("{base}.{field}")));
             }
         }
-        plants.push((sys, x0, qc));
         loops.push(ResolvedLoop {
             name: e.name.clone(),
             plant_node,
@@ -831,6 +1219,15 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
         }
     }
     network.check(l, &nodes, s.simulation.duration)?;
+    if pbasc.is_some()
+        && let Some(name) = s.nodes.keys().next()
+    {
+        return Err(src.error_key(
+            &format!("nodes.{name}"),
+            "node CPUs on a pbasc loop's nodes are not available in kind = \"control\" yet; \
+             kind = \"pbasc\" has them ([nodes.plant], [nodes.controller]: docs/node-kernels.md)",
+        ));
+    }
     check_nodes(l, &s, &loops, &nodes)?;
     Ok(Prepared {
         s: Resolved {
@@ -841,6 +1238,7 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
         },
         plants,
         nodes,
+        pbasc,
     })
 }
 
@@ -1033,6 +1431,12 @@ fn build_law(
             shape("d", &dm, m, q, "plant inputs x plant outputs")?;
             Box::new(DiscreteLti::new(am, bm, cm, dm).map_err(|e| ctl(e, "a"))?)
         }
+        ControllerSpec::Pbasc { .. } => {
+            return Err(src.error_key(
+                key,
+                "the pbasc controller needs a urdf plant and runs on the PBASC loop",
+            ));
+        }
     })
 }
 
@@ -1044,6 +1448,9 @@ pub fn resolved_toml(l: &Loaded) -> Result<String, ScenarioError> {
 /// Runs once.
 pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
     let p = prepare(l)?;
+    if let Some(pb) = &p.pbasc {
+        return run_pbasc(l, &p, pb, opts);
+    }
     let s = &p.s;
     let seed = opts.seed.unwrap_or(s.simulation.seed);
     let streams = StreamFactory::new(seed, opts.run_index);
@@ -1097,8 +1504,10 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
             on_missing,
             forms.len(),
         );
-        let PlantSpec::Lti { disturbance, .. } = &lp.plant;
-        if let Some(DisturbanceSpec::PiecewiseConstantGaussian { period, covariance }) = disturbance
+        if let PlantSpec::Lti {
+            disturbance: Some(DisturbanceSpec::PiecewiseConstantGaussian { period, covariance }),
+            ..
+        } = &lp.plant
         {
             let cov = matrix(covariance).map_err(RunError::Simulation)?;
             rt = rt.with_disturbance(Disturbance::new(
@@ -1260,6 +1669,184 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
                 c.cpu.schedule_csv().into_bytes(),
             );
         }
+        super::network_files(w.host.net.as_ref(), opts.stream_dir.as_deref(), &mut out)?;
+    }
+    let out = finish_files(l, &resolved, seed, &summary, out);
+    Ok(RunResult {
+        summary,
+        files: out.files,
+        streamed: out.streamed,
+        headline,
+    })
+}
+
+/// Trace columns of a PBASC loop named `name` with `n` joints: PBASC's trace
+/// (`docs/pbasc.md`) with y_d as the reference r: per joint `y`, `r`, `y_da`, `e` (y − r),
+/// `s`, then `t_i`, `T_i`.
+fn pbasc_columns(name: &str, n: usize) -> Vec<String> {
+    let mut c = Vec::with_capacity(5 * n + 2);
+    for j in 1..=n {
+        for v in ["y", "r", "y_da", "e", "s"] {
+            c.push(format!("{name}.{v}{j}"));
+        }
+    }
+    c.push(format!("{name}.t_i"));
+    c.push(format!("{name}.T_i"));
+    c
+}
+
+/// Runs the scenario's PBASC loop on the PBASC engine ([`super::pbasc::simulate`]): the same
+/// loop as `kind = "pbasc"` with the same nodes and network gives the same run.
+fn run_pbasc(
+    l: &Loaded,
+    p: &Prepared,
+    pb: &PbascLoop,
+    opts: &RunOptions,
+) -> Result<RunResult, RunError> {
+    let s = &p.s;
+    let lp = &s.loops[0];
+    let (
+        PlantSpec::Urdf { q0, qd0, .. },
+        ControllerSpec::Pbasc {
+            b, bias, energy, ..
+        },
+    ) = (&lp.plant, &lp.controller)
+    else {
+        return Err(RunError::Simulation(
+            "a pbasc loop needs a urdf plant and the pbasc controller".into(),
+        ));
+    };
+    let seed = opts.seed.unwrap_or(s.simulation.seed);
+    let streams = StreamFactory::new(seed, opts.run_index);
+    let net = s.network.build(l, &p.nodes, &streams)?;
+    let node_id = |nm: &str| p.nodes.iter().position(|n| n == nm).unwrap_or(0) as u32;
+    let layout = Layout {
+        names: p.nodes.clone(),
+        loops: vec![LoopAddress {
+            index: 0,
+            plant: node_id(&lp.plant_node),
+            controller: node_id(&lp.controller_node),
+            samples_flow: 0,
+            replies_flow: 1,
+        }],
+        controllers: vec![(lp.controller_node.clone(), vec![0])],
+        plant_names: vec![lp.plant_node.clone()],
+    };
+    let n = pb.chain.dof();
+    let no_cpus = super::nodes::NodesSection::default();
+    let setup = ArmSetup {
+        chain: &pb.chain,
+        lambda: &pb.lambda,
+        k_c: &pb.k_c,
+        b: *b,
+        trajectory: &lp.reference,
+        q0: q0.as_deref(),
+        qd0: qd0.as_deref(),
+        bias,
+        packets: pb.packets,
+        energy: *energy,
+        simulation: &s.simulation,
+        sampling: vec![&pb.section],
+        stagger: SimDuration::ZERO,
+        layout: &layout,
+        nodes: &no_cpus,
+    };
+    let Simulated {
+        world: mut w,
+        stats,
+        policies,
+    } = super::pbasc::simulate(
+        &setup,
+        net,
+        &streams,
+        opts,
+        &|_| true,
+        Some(pbasc_columns(&lp.name, n)),
+    )?;
+    let end = SimTime::ZERO + s.simulation.duration;
+    let t_s = s.simulation.duration.as_secs_f64();
+    let st: &LoopState = &w.loops[0];
+    let rx = st.receiver.counters();
+    let c = st.counters;
+    // J = ∫ eᵀ Q_y e dt = Σ_jk Q_y[j, k] ∫ e_j e_k dt, on the log grid.
+    let cost: f64 = (0..n)
+        .flat_map(|j| (0..n).map(move |k| (j, k)))
+        .map(|(j, k)| pb.q_y[(j, k)] * st.grid_eet[j * n + k])
+        .sum();
+    let outputs: Vec<serde_json::Value> = (0..n)
+        .map(|j| {
+            serde_json::json!({
+                "output": j + 1,
+                "iae": st.grid_iae[j],
+                "ise": st.grid_eet[j * n + j],
+            })
+        })
+        .collect();
+    let mut detail = super::pbasc::loop_json(st, pb.chain.joint_names());
+    detail.insert("sampling".into(), policies[0].clone());
+    let loop_json = serde_json::json!({
+        "name": lp.name,
+        "checks": c.samples_sent,
+        "samples_sent": c.samples_sent,
+        "samples_received": c.samples_received,
+        "samples_lost": c.samples_lost,
+        "controls_sent": c.replies_sent,
+        "controls_received": c.replies_received,
+        "controls_applied": rx.applied,
+        "controls_stale": rx.dropped_stale,
+        "controls_lost": c.replies_lost,
+        "controls_zeroed": rx.null_packets,
+        "cost": { "integral": cost, "mean": cost / t_s },
+        "outputs": outputs,
+        "pbasc": serde_json::Value::Object(detail),
+    });
+    let summary = serde_json::json!({
+        "kind": "control",
+        "seed": seed,
+        "duration_s": t_s,
+        "loops": [loop_json],
+        "kernel": { "events": stats.events, "same_time_ties": stats.same_time_ties },
+        "network": w.host.net.summary(end),
+    });
+    let (worst, worst_err) = (0..n)
+        .map(|j| (j, st.err_yda[j].mean()))
+        .fold((0, f64::NEG_INFINITY), |b, x| if x.1 > b.1 { x } else { b });
+    let e = st.energy.report();
+    let headline = format!(
+        "control: {} (pbasc, {}): joint {} mean |y - y_da| = {:.4} rad, {} samples sent, energy checks {}",
+        lp.name,
+        policies[0]["policy"].as_str().unwrap_or("?"),
+        worst + 1,
+        worst_err,
+        c.samples_sent,
+        if e.holds_22 && e.holds_23 && e.holds_24 {
+            "hold"
+        } else {
+            "FAILED"
+        }
+    );
+    let resolved = to_toml(l, s)?;
+    let mut out = RunFiles::default();
+    if opts.outputs {
+        let name = lp.name.clone();
+        let st = &mut w.loops[0];
+        out.push_trace("trace.csv".to_string(), &mut st.trace)?;
+        let mut sm = String::from(
+            "loop,seq,t_sampled_s,interval_s,e_norm_rad,s_norm_rad_per_s,up_norm,vcd_norm\n",
+        );
+        for r in &st.samples {
+            sm.push_str(&format!(
+                "{name},{},{},{},{},{},{},{}\n",
+                r.seq,
+                fmt_time_s(r.t),
+                fmt_f64(r.interval.as_secs_f64()),
+                fmt_f64(r.e_norm),
+                fmt_f64(r.s_norm),
+                fmt_f64(r.up_norm),
+                fmt_f64(r.vcd_norm)
+            ));
+        }
+        out.push("samples.csv", sm.into_bytes());
         super::network_files(w.host.net.as_ref(), opts.stream_dir.as_deref(), &mut out)?;
     }
     let out = finish_files(l, &resolved, seed, &summary, out);

@@ -297,11 +297,21 @@ pub fn load_robot(
     urdf: &std::path::Path,
     gravity_m_per_s2: Option<[f64; 3]>,
 ) -> Result<crate::dynamics::Chain, ScenarioError> {
+    load_robot_at(l, "plant.urdf", urdf, gravity_m_per_s2)
+}
+
+/// [`load_robot`] with errors located at `key`.
+pub fn load_robot_at(
+    l: &Loaded,
+    key: &str,
+    urdf: &std::path::Path,
+    gravity_m_per_s2: Option<[f64; 3]>,
+) -> Result<crate::dynamics::Chain, ScenarioError> {
     let src = l.source();
     let path = l.dir.join(urdf);
     if !path.exists() {
         return Err(src.error_key(
-            "plant.urdf",
+            key,
             format!(
                 "URDF file {} does not exist (paths are relative to the scenario file)",
                 path.display()
@@ -309,7 +319,7 @@ pub fn load_robot(
         ));
     }
     let mut chain = crate::dynamics::Chain::from_urdf_file(&path)
-        .map_err(|e| src.error_key("plant.urdf", e.to_string()))?;
+        .map_err(|e| src.error_key(key, e.to_string()))?;
     if let Some(g) = gravity_m_per_s2 {
         chain.set_gravity(nalgebra::Vector3::new(g[0], g[1], g[2]));
     }

@@ -439,7 +439,10 @@ fn locate_trajectory_error(l: &Loaded, e: ScenarioError) -> ScenarioError {
 
 /// The per-loop part of `summary.json` (the top level of a single-loop run; one element of
 /// `per_loop` with `[loops]`).
-fn loop_json(w: &LoopState, joint_names: &[String]) -> serde_json::Map<String, serde_json::Value> {
+pub(crate) fn loop_json(
+    w: &LoopState,
+    joint_names: &[String],
+) -> serde_json::Map<String, serde_json::Value> {
     let n = w.err_yda.len();
     let energy = w.energy.report();
     let rx = w.receiver.counters();

@@ -164,21 +164,24 @@ fn draw_control(
             fmt,
             &chart,
         )?);
-        let us = (1..=count("u"))
+        let us: Vec<Series> = (1..=count("u"))
             .map(|k| line(format!("{name}.u{k}"), format!("u{k}"), true))
             .collect();
-        let chart = Chart {
-            title: format!("Loop {name}: control applied at the plant (zero-order hold)"),
-            x_label: "t (s)".into(),
-            y_label: "u (plant units)".into(),
-            series: us,
-        };
-        out.push(write_chart(
-            dir,
-            &format!("loop_{name}_control"),
-            fmt,
-            &chart,
-        )?);
+        // A PBASC loop does not trace u (its torque is computed inside the arm's ODE).
+        if !us.is_empty() {
+            let chart = Chart {
+                title: format!("Loop {name}: control applied at the plant (zero-order hold)"),
+                x_label: "t (s)".into(),
+                y_label: "u (plant units)".into(),
+                series: us,
+            };
+            out.push(write_chart(
+                dir,
+                &format!("loop_{name}_control"),
+                fmt,
+                &chart,
+            )?);
+        }
         if let Some(s) = &samples {
             let (Some(loops), Some(t)) = (s.text.get("loop"), s.get("t_sampled_s")) else {
                 continue;
