@@ -577,6 +577,9 @@ pub struct PbascLoop {
     pub q_y: DMatrix<f64>,
 }
 
+/// A loop's references, cost weights and hold, as resolved.
+type LoopRest = (Vec<Trajectory>, CostSpec, HoldSpec);
+
 /// Checks a loop of urdf plant, `gamma_d` or `periodic` sampler and `pbasc` controller (any
 /// other combination with one of these parts is an error at the part that does not fit);
 /// returns its parts and the loop's references, cost and hold.
@@ -587,7 +590,7 @@ fn prepare_pbasc(
     plant: &PlantSpec,
     sampler: &SamplerSpec,
     controller: &ControllerSpec,
-) -> Result<(PbascLoop, (Vec<Trajectory>, CostSpec, HoldSpec)), ScenarioError> {
+) -> Result<(PbascLoop, LoopRest), ScenarioError> {
     let src = l.source();
     let (pk, sk, ck) = (
         format!("{base}.plant"),
