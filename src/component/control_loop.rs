@@ -340,6 +340,18 @@ impl LoopRt {
             .output(self.plant.state(), &DVector::from_column_slice(&self.u))
     }
 
+    /// y = C x + D u now, appended to `out`.
+    fn y_into(&mut self, out: &mut Vec<f64>) {
+        let sc = &mut self.scratch;
+        for (v, u) in sc.u.iter_mut().zip(&self.u) {
+            *v = *u;
+        }
+        self.plant
+            .system()
+            .output_into(self.plant.state(), &sc.u, &mut sc.y, &mut sc.du);
+        out.extend(sc.y.iter());
+    }
+
     /// Advances the plant to `t` with the held u, w, splitting at reference switches.
     pub fn advance_to(&mut self, t: SimTime) {
         while self.t < t {
@@ -443,6 +455,8 @@ pub struct ControlWorld {
     pub cpus: Vec<Option<CpuNode>>,
     /// Scratch row.
     row: Vec<f64>,
+    /// Vectors of payloads that arrived, reused for the next ones (no allocation per packet).
+    spare: Vec<Vec<f64>>,
 }
 
 impl ControlWorld {
@@ -460,8 +474,23 @@ impl ControlWorld {
             trace,
             cpus,
             row: Vec::new(),
+            spare: Vec::new(),
         }
     }
+    /// An empty vector, reused if one is spare.
+    fn vec(&mut self) -> Vec<f64> {
+        let mut v = self.spare.pop().unwrap_or_default();
+        v.clear();
+        v
+    }
+
+    /// Gives `v` back for reuse.
+    fn give(&mut self, v: Vec<f64>) {
+        if self.spare.len() < 64 {
+            self.spare.push(v);
+        }
+    }
+
     /// Advances every loop to `t`.
     pub fn advance_all(&mut self, t: SimTime) {
         for lp in &mut self.loops {
@@ -494,13 +523,17 @@ impl Component<Msg, ControlWorld> for Logger {
         let now = ctx.now();
         let w = ctx.world();
         w.advance_all(now);
-        let mut row = std::mem::take(&mut w.row);
-        row.clear();
-        for lp in &w.loops {
-            lp.trace_row(&mut row);
+        if w.trace.is_recording() {
+            let mut row = std::mem::take(&mut w.row);
+            row.clear();
+            for lp in &w.loops {
+                lp.trace_row(&mut row);
+            }
+            w.trace.push(now, &row);
+            w.row = row;
+        } else {
+            w.trace.skip_row();
         }
-        w.trace.push(now, &row);
-        w.row = row;
         self.k += 1;
         if let Some(next) = self
             .period
@@ -602,16 +635,22 @@ fn begin_check(w: &mut ControlWorld, i: usize, now: SimTime) {
 
 /// Reads y of loop `i` at `now`; `Some(y)` if its sampling rule sends it.
 fn read(w: &mut ControlWorld, i: usize, now: SimTime) -> Option<Vec<f64>> {
+    let mut y = w.vec();
     let lp = &mut w.loops[i];
     lp.advance_to(now);
-    let mut y: Vec<f64> = lp.y().iter().copied().collect();
+    lp.y_into(&mut y);
     if let Some(n) = lp.noise.as_mut() {
         for (yj, s) in y.iter_mut().zip(&n.std) {
             let xi: f64 = StandardNormal.sample(&mut n.stream);
             *yj += s * xi;
         }
     }
-    lp.trigger.check(&y).then_some(y)
+    if lp.trigger.check(&y) {
+        Some(y)
+    } else {
+        w.give(y);
+        None
+    }
 }
 
 /// Sends the sample `y` of loop `i`, read at `at`, now.
@@ -641,15 +680,18 @@ fn send_sample(w: &mut ControlWorld, i: usize, at: SimTime, y: Vec<f64>, now: Si
 
 /// The control law of loop `i` on the sample `seq` taken at `at`, with the reference at `now`.
 fn compute(w: &mut ControlWorld, i: usize, at: SimTime, y: &[f64], now: SimTime) -> Vec<f64> {
+    let mut u = w.vec();
+    let mut r = w.vec();
     let lp = &mut w.loops[i];
-    let r = lp.r_at(now);
+    r.extend(lp.refs.iter().map(|t| t.value_at_ns(now.as_nanos())));
     let h = match (lp.actual_interval, lp.last_computed) {
         (true, Some(prev)) if at > prev => (at - prev).as_secs_f64(),
         _ => lp.period.as_secs_f64(),
     };
     lp.last_computed = Some(lp.last_computed.map_or(at, |p| p.max(at)));
-    let mut u = vec![0.0; lp.law.controls()];
+    u.resize(lp.law.controls(), 0.0);
     lp.law.compute(y, &r, h, &mut u);
+    w.give(r);
     u
 }
 
@@ -849,6 +891,7 @@ impl Component<Msg, ControlWorld> for Node {
                             // No CPU: compute and send at once.
                             let w = ctx.world();
                             let u = compute(w, i, at, &y, now);
+                            w.give(y);
                             send_control(w, i, seq, u, now);
                             arm(ctx)?;
                         }
@@ -867,6 +910,7 @@ impl Component<Msg, ControlWorld> for Node {
                         } else {
                             lp.counters.controls_stale += 1;
                         }
+                        w.give(u);
                     }
                     None => {}
                 }
@@ -874,8 +918,14 @@ impl Component<Msg, ControlWorld> for Node {
             Msg::Net(NetEvent::Dropped { id, .. }) => {
                 let w = ctx.world();
                 match w.payloads.remove(&id) {
-                    Some(Payload::Sample { lp, .. }) => w.loops[lp].counters.samples_lost += 1,
-                    Some(Payload::Control { lp, .. }) => w.loops[lp].counters.controls_lost += 1,
+                    Some(Payload::Sample { lp, y, .. }) => {
+                        w.loops[lp].counters.samples_lost += 1;
+                        w.give(y);
+                    }
+                    Some(Payload::Control { lp, u, .. }) => {
+                        w.loops[lp].counters.controls_lost += 1;
+                        w.give(u);
+                    }
                     None => {}
                 }
             }

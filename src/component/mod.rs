@@ -15,6 +15,7 @@ pub mod pbasc;
 use crate::kernel::{Component, ComponentId, Context, Handle, HandlerResult};
 use crate::net::{NetEvent, Network, NodeId, PacketId, SendRequest};
 use crate::time::SimTime;
+use std::collections::VecDeque;
 
 /// The messages of every kairos run.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -72,9 +73,79 @@ impl NetHost {
 }
 
 /// A map keyed by packet id, looked up and removed by key only (never iterated, so its order
-/// cannot reach an output); a per-packet `BTreeMap` insert and remove was a measurable part of
-/// a run.
-pub type IdMap<V> = crate::hash::IntMap<PacketId, V>;
+/// cannot reach an output). Packet ids grow by one per send and packets mostly leave in the
+/// order they came, so the entries live in a ring indexed by `id − base` (an insert is a
+/// push, a remove a take and a trim of the front); an id more than [`IdMap::RING`] past the
+/// oldest entry (a packet stuck in a queue while thousands pass) goes to a hash map instead,
+/// so memory stays bounded by the entries held plus the ring.
+pub struct IdMap<V> {
+    /// Id of `ring[0]`.
+    base: PacketId,
+    ring: VecDeque<Option<V>>,
+    /// Entries outside the ring's window.
+    overflow: crate::hash::IntMap<PacketId, V>,
+}
+
+impl<V> Default for IdMap<V> {
+    fn default() -> Self {
+        IdMap {
+            base: 0,
+            ring: VecDeque::new(),
+            overflow: Default::default(),
+        }
+    }
+}
+
+impl<V> IdMap<V> {
+    /// The widest window of ids the ring covers.
+    pub const RING: u64 = 1 << 16;
+
+    /// Adds (or replaces) the entry of `id`.
+    pub fn insert(&mut self, id: PacketId, v: V) {
+        if !self.overflow.is_empty() {
+            self.overflow.remove(&id);
+        }
+        if self.ring.is_empty() {
+            self.base = id;
+        }
+        match id.checked_sub(self.base) {
+            Some(off) if off < Self::RING => {
+                let off = off as usize;
+                while self.ring.len() <= off {
+                    self.ring.push_back(None);
+                }
+                self.ring[off] = Some(v);
+            }
+            _ => {
+                self.overflow.insert(id, v);
+            }
+        }
+    }
+
+    /// Removes and returns the entry of `id`.
+    pub fn remove(&mut self, id: &PacketId) -> Option<V> {
+        let in_ring = id
+            .checked_sub(self.base)
+            .filter(|off| *off < self.ring.len() as u64);
+        let Some(off) = in_ring else {
+            return self.overflow.remove(id);
+        };
+        let v = self.ring[off as usize].take();
+        while matches!(self.ring.front(), Some(None)) {
+            self.ring.pop_front();
+            self.base += 1;
+        }
+        v
+    }
+
+    /// Whether `id` has an entry.
+    pub fn contains_key(&self, id: &PacketId) -> bool {
+        match id.checked_sub(self.base) {
+            Some(off) if off < self.ring.len() as u64 => self.ring[off as usize].is_some(),
+            _ => self.overflow.contains_key(id),
+        }
+    }
+}
 
 /// Worlds that contain a network.
 pub trait HasNet {
@@ -142,5 +213,59 @@ impl<W: HasNet> Component<Msg, W> for NetDriver {
         }
         ctx.world().net_host().targets = targets;
         arm(ctx)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::IdMap;
+    use std::collections::BTreeMap;
+
+    /// The ring-backed map against a `BTreeMap` under a pseudo-random mix of in-order sends,
+    /// out-of-order removals, a packet held back while more than `RING` others pass, and
+    /// removals of absent ids.
+    #[test]
+    fn id_map_agrees_with_a_btree_map() {
+        let mut m: IdMap<u64> = IdMap::default();
+        let mut model: BTreeMap<u64, u64> = BTreeMap::new();
+        let mut x: u64 = 0x2545_F491_4F6C_DD1D;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let mut id = 5u64;
+        let held = 5u64;
+        m.insert(held, 1);
+        model.insert(held, 1);
+        for step in 0..400_000u64 {
+            let r = next();
+            if r % 3 != 0 {
+                id += 1 + (r >> 60) % 3;
+                m.insert(id, step);
+                model.insert(id, step);
+            } else if let Some(&k) = model
+                .keys()
+                .nth(((r >> 8) % 4) as usize)
+                .filter(|k| **k != held)
+            {
+                assert_eq!(m.remove(&k), model.remove(&k), "remove {k}");
+            }
+            if r % 97 == 0 {
+                let absent = id + 10;
+                assert_eq!(m.remove(&absent), None);
+                assert!(!m.contains_key(&absent));
+            }
+        }
+        assert!(
+            id - held > IdMap::<u64>::RING,
+            "the held packet spans the ring"
+        );
+        for (k, v) in &model {
+            assert!(m.contains_key(k));
+            assert_eq!(m.remove(k), Some(*v), "drain {k}");
+        }
+        assert!(m.ring.is_empty() && m.overflow.is_empty());
     }
 }

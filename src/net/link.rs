@@ -82,7 +82,9 @@
 //! ```
 
 use std::cmp::Reverse;
-use std::collections::{BTreeMap, BTreeSet, BinaryHeap, HashMap};
+use std::collections::{BTreeMap, BTreeSet, BinaryHeap, VecDeque};
+
+use crate::hash::IntMap;
 
 use rand::Rng;
 use serde::Deserialize;
@@ -392,9 +394,14 @@ pub struct LinkNetwork {
     /// Per-direction parameters of the `[[network.direction]]` overrides, by `src * n + dst`.
     overrides: BTreeMap<usize, (DelayLaw, f64, bool)>,
     /// The directions that carried a packet, by `src * n + dst`.
-    dirs: HashMap<usize, Direction>,
+    dirs: IntMap<usize, Direction>,
     streams: StreamFactory,
+    /// Pending outcomes out of time order (a random delay shorter than an earlier one's).
     queue: BinaryHeap<Reverse<Pending>>,
+    /// Pending outcomes in `(at, seq)` order: every outcome no earlier than the last one
+    /// here goes to the back (an ideal or constant-delay link: all of them), so the heap
+    /// holds only the rest. Outcomes leave in `(at, seq)` order from the two together.
+    in_order: VecDeque<Pending>,
     next_id: PacketId,
     next_seq: u64,
 }
@@ -464,7 +471,8 @@ impl LinkNetwork {
             names: node_names.to_vec(),
             default,
             overrides,
-            dirs: HashMap::new(),
+            dirs: IntMap::default(),
+            in_order: VecDeque::new(),
             streams: *streams,
             queue: BinaryHeap::new(),
             next_id: 0,
@@ -545,7 +553,7 @@ impl LinkNetwork {
         };
         let seq = self.next_seq;
         self.next_seq += 1;
-        self.queue.push(Reverse(Pending {
+        let p = Pending {
             at,
             seq,
             sent_at: now,
@@ -554,7 +562,35 @@ impl LinkNetwork {
             flow,
             dst: dst as NodeId,
             lost,
-        }));
+        };
+        // `seq` grows, so an outcome at or after the last in-order one is in order.
+        if self.in_order.back().is_none_or(|b| b.at <= at) {
+            self.in_order.push_back(p);
+        } else {
+            self.queue.push(Reverse(p));
+        }
+    }
+
+    /// The earliest pending outcome by `(at, seq)`, removed if `take`.
+    fn next_pending(&mut self, now: SimTime) -> Option<Pending> {
+        let heap = self.queue.peek().map(|Reverse(p)| *p);
+        let fifo = self.in_order.front().copied();
+        let from_heap = match (heap, fifo) {
+            (Some(h), Some(f)) => h < f,
+            (Some(_), None) => true,
+            (None, Some(_)) => false,
+            (None, None) => return None,
+        };
+        let p = if from_heap { heap? } else { fifo? };
+        if p.at > now {
+            return None;
+        }
+        if from_heap {
+            self.queue.pop();
+        } else {
+            self.in_order.pop_front();
+        }
+        Some(p)
     }
 }
 
@@ -597,15 +633,16 @@ impl Network for LinkNetwork {
     }
 
     fn poll_at(&self) -> Option<SimTime> {
-        self.queue.peek().map(|Reverse(p)| p.at)
+        let heap = self.queue.peek().map(|Reverse(p)| p.at);
+        let fifo = self.in_order.front().map(|p| p.at);
+        match (heap, fifo) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        }
     }
 
     fn poll(&mut self, now: SimTime, out: &mut Vec<NetEvent>) {
-        while let Some(Reverse(p)) = self.queue.peek().copied() {
-            if p.at > now {
-                break;
-            }
-            self.queue.pop();
+        while let Some(p) = self.next_pending(now) {
             if p.lost {
                 out.push(NetEvent::Dropped {
                     id: p.id,

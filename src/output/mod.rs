@@ -368,6 +368,15 @@ impl Trace {
     pub fn set_recording(&mut self, on: bool) {
         self.discard = !on;
     }
+    /// Whether rows are formatted (see [`Trace::set_recording`]).
+    pub fn is_recording(&self) -> bool {
+        !self.discard
+    }
+    /// Counts a row without its values (a trace that is not recording: the caller need not
+    /// compute them).
+    pub fn skip_row(&mut self) {
+        self.rows += 1;
+    }
     /// Reserves room for `rows` more rows (an estimate; the buffer still grows if needed).
     pub fn reserve_rows(&mut self, rows: usize) {
         if !self.discard && self.stream.is_none() {
