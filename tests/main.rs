@@ -20,5 +20,6 @@ mod pbasc_nodes;
 mod pinned_outputs;
 pub mod scenarios;
 mod schema;
+mod stations;
 mod sweeps;
 mod wifi;

@@ -106,6 +106,13 @@ pub fn locate_network_error(l: &Loaded, e: ScenarioError) -> ScenarioError {
     struct Only<T> {
         network: T,
     }
+    // A station template's error names its key in its message (`TryFrom` cannot locate it).
+    let prefix = crate::net::wifi::stations::KEY_PREFIX;
+    if let Some(pos) = e.message.find(prefix)
+        && let Some((key, msg)) = e.message[pos + "at ".len()..].split_once(": ")
+    {
+        return l.source().error_key(key, msg.to_string());
+    }
     if e.key.as_deref() != Some("network") {
         return e;
     }

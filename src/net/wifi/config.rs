@@ -58,9 +58,11 @@ pub enum CollisionRx {
     RxError,
 }
 
-/// The whole channel.
+/// The whole channel. Read from [`super::stations::WifiConfigInput`], which expands the
+/// station templates (`[[network.stations]]`) into `nodes` and `traffic`.
 #[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize, schemars::JsonSchema)]
-#[serde(deny_unknown_fields)]
+#[serde(try_from = "super::stations::WifiConfigInput")]
+#[schemars(with = "super::stations::WifiConfigInput")]
 pub struct WifiConfig {
     /// Model fidelity: `"standard"` (default) or `"truetime"`.
     #[serde(default)]

@@ -42,6 +42,7 @@ pub mod log;
 pub mod medium;
 pub mod network;
 pub mod phy;
+pub mod stations;
 pub mod stats;
 pub mod traffic;
 pub mod txop;
