@@ -13,6 +13,7 @@ mod mutation;
 mod net_links;
 mod node_kernels;
 mod ode;
+mod outputs_switches;
 mod paper;
 mod pbasc;
 mod pbasc_loop;

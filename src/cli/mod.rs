@@ -166,7 +166,7 @@ pub fn main() -> i32 {
                     return fail(e.exit_code(), &e);
                 }
             }
-            if !no_plots {
+            if !no_plots && loaded.outputs.plots {
                 let fmt = crate::output::plot::Format::parse(&plot_format);
                 if let Err(e) = crate::output::plot::draw_run(dir.tmp_path(), fmt) {
                     return fail(1, &format!("drawing plots: {e}"));

@@ -125,7 +125,11 @@ pub fn sweep(a: SweepArgs) -> i32 {
         Ok(r) => r,
         Err(e) => return fail(e.exit_code(), &e),
     };
-    if let Err(e) = plots(&report, a.no_plots, &a.plot_format) {
+    // `[outputs] plots = false` in the scenario turns the sweep's plots off too (the scenario
+    // was read and checked by the sweep: a failure to read it again changes nothing here).
+    let plots_off =
+        crate::scenario::load(&opts.scenario, &opts.set).is_ok_and(|l| !l.outputs.plots);
+    if let Err(e) = plots(&report, a.no_plots || plots_off, &a.plot_format) {
         return fail(1, &e);
     }
     if let Some(dir) = staged {

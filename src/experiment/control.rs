@@ -5,6 +5,7 @@
 //! every error is located at its key: the tables are first taken as TOML, then each is read as
 //! the part its `kind` names, and an error in a part is placed at `loops.<i>.<part>.<field>`.
 
+use crate::scenario::outputs::OutputsSection;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
@@ -65,6 +66,9 @@ pub struct ControlScenario {
     /// `[nodes.<node>]`: CPUs of loop endpoint nodes (default: none, execution takes no time).
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub nodes: BTreeMap<String, ControlNodeSection>,
+    /// `[outputs]`: which files the run writes (default all; `docs/outputs.md`).
+    #[serde(default, skip_serializing_if = "OutputsSection::is_all")]
+    pub outputs: OutputsSection,
     /// `[sweep]`: read by `kairos sweep`, ignored by a single run.
     #[serde(default, skip_serializing)]
     #[schemars(with = "Option<serde_json::Map<String, serde_json::Value>>")]
@@ -547,6 +551,9 @@ pub struct Resolved {
     /// `[nodes.<node>]`.
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub nodes: BTreeMap<String, ControlNodeSection>,
+    /// `[outputs]`.
+    #[serde(skip_serializing_if = "OutputsSection::is_all")]
+    pub outputs: OutputsSection,
 }
 
 /// A checked scenario with its built parts' matrices.
@@ -1238,6 +1245,7 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
             network,
             loops,
             nodes: s.nodes.clone(),
+            outputs: s.outputs,
         },
         plants,
         nodes,
@@ -1528,8 +1536,8 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         loops.push(rt);
     }
     let mut trace = Trace::new(columns);
-    trace.set_recording(opts.outputs);
-    super::stream_trace(&mut trace, opts, "trace.csv")?;
+    trace.set_recording(super::trace_on(l, opts));
+    super::stream_trace(l, &mut trace, opts, "trace.csv")?;
     let n_endpoints = p.nodes.len();
     // Nodes after the endpoints (a disturbance station) have no component: the driver finds
     // no entry for them and their outcomes are only counted by the model.
@@ -1672,7 +1680,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
                 c.cpu.schedule_csv().into_bytes(),
             );
         }
-        super::network_files(w.host.net.as_ref(), opts.stream_dir.as_deref(), &mut out)?;
+        super::network_files(l, w.host.net.as_ref(), opts.stream_dir.as_deref(), &mut out)?;
     }
     let out = finish_files(l, &resolved, seed, &summary, out);
     Ok(RunResult {
@@ -1759,6 +1767,7 @@ fn run_pbasc(
         stats,
         policies,
     } = super::pbasc::simulate(
+        l,
         &setup,
         net,
         &streams,
@@ -1850,7 +1859,7 @@ fn run_pbasc(
             ));
         }
         out.push("samples.csv", sm.into_bytes());
-        super::network_files(w.host.net.as_ref(), opts.stream_dir.as_deref(), &mut out)?;
+        super::network_files(l, w.host.net.as_ref(), opts.stream_dir.as_deref(), &mut out)?;
     }
     let out = finish_files(l, &resolved, seed, &summary, out);
     Ok(RunResult {

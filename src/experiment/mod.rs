@@ -215,6 +215,8 @@ pub fn finish_files(
     mut out: RunFiles,
 ) -> RunFiles {
     use crate::output::{json_bytes, sha256_hex};
+    // `[outputs]`: the files switched off are not written (nor listed in the manifest).
+    out.files.retain(|(name, _)| l.outputs.keeps(name));
     out.push("summary.json", json_bytes(summary));
     out.push("scenario.resolved.toml", resolved_toml.as_bytes().to_vec());
     let mut hashes = serde_json::Map::new();
@@ -326,21 +328,29 @@ pub fn load_robot_at(
     Ok(chain)
 }
 
+/// Whether the run writes its traces: files are written (`RunOptions::outputs`) and
+/// `[outputs] trace` is on.
+pub fn trace_on(l: &Loaded, opts: &RunOptions) -> bool {
+    opts.outputs && l.outputs.trace
+}
+
 /// `packets.csv` and `frames.pcap` of a network model that keeps those logs (none for link
 /// models without a packet log).
 pub fn network_files(
+    l: &Loaded,
     net: &dyn crate::net::Network,
     stream_dir: Option<&std::path::Path>,
     out: &mut RunFiles,
 ) -> Result<(), RunError> {
     let mut pk = Vec::new();
-    if net
-        .write_packets_csv(&mut pk)
-        .map_err(|e| RunError::Simulation(e.to_string()))?
+    if l.outputs.packets
+        && net
+            .write_packets_csv(&mut pk)
+            .map_err(|e| RunError::Simulation(e.to_string()))?
     {
         out.push("packets.csv", pk);
     }
-    if let Some(frames) = net.frames() {
+    if let Some(frames) = net.frames().filter(|_| l.outputs.pcap) {
         let bad = |e: std::io::Error| RunError::Simulation(format!("frames.pcap: {e}"));
         let mac = &crate::net::pcap::default_node_mac;
         match stream_dir {
@@ -388,8 +398,17 @@ impl RunFiles {
 
 /// Starts streaming `trace` into the file `name` of [`RunOptions::stream_dir`], if the run
 /// writes files and has that directory; otherwise the trace stays in memory.
-pub fn stream_trace(trace: &mut Trace, opts: &RunOptions, name: &str) -> Result<(), RunError> {
-    if let (true, Some(dir)) = (opts.outputs, &opts.stream_dir) {
+pub fn stream_trace(
+    l: &Loaded,
+    trace: &mut Trace,
+    opts: &RunOptions,
+    name: &str,
+) -> Result<(), RunError> {
+    if !trace_on(l, opts) {
+        trace.set_recording(false);
+        return Ok(());
+    }
+    if let Some(dir) = &opts.stream_dir {
         trace.stream_to(&dir.join(name))?;
     }
     Ok(())

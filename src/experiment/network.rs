@@ -6,6 +6,7 @@ use super::{RunError, RunFiles, RunOptions, RunResult, finish_files, to_toml};
 use crate::net::Network;
 use crate::net::wifi::run_network_only;
 use crate::rng::StreamFactory;
+use crate::scenario::outputs::OutputsSection;
 use crate::scenario::{Loaded, ScenarioError, Simulation, check_simulation};
 use crate::time::SimTime;
 
@@ -17,6 +18,9 @@ pub struct NetworkScenario {
     pub simulation: Simulation,
     /// `[network]`: must be `model = "wifi80211b"` (link models have no traffic sources).
     pub network: NetworkSection,
+    /// `[outputs]`: which files the run writes (default all; `docs/outputs.md`).
+    #[serde(default, skip_serializing_if = "OutputsSection::is_all")]
+    pub outputs: OutputsSection,
     /// `[sweep]`: read by `kairos sweep`, ignored by a single run.
     #[serde(default, skip_serializing)]
     #[schemars(with = "Option<serde_json::Map<String, serde_json::Value>>")]
@@ -77,7 +81,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
     let resolved = to_toml(l, &s)?;
     let mut out = RunFiles::default();
     if opts.outputs {
-        super::network_files(&net, opts.stream_dir.as_deref(), &mut out)?;
+        super::network_files(l, &net, opts.stream_dir.as_deref(), &mut out)?;
     }
     let out = finish_files(l, &resolved, seed, &summary, out);
     Ok(RunResult {

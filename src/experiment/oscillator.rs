@@ -1,6 +1,7 @@
 //! `kind = "oscillator"`: a damped mass-spring plant, a periodic sampler and a proportional
 //! controller over a network (see [`crate::component::oscillator`]).
 
+use crate::scenario::outputs::OutputsSection;
 use std::collections::BTreeMap;
 
 use nalgebra::DVector;
@@ -30,6 +31,9 @@ pub struct OscillatorScenario {
     /// `[network]` (default: ideal).
     #[serde(default)]
     pub network: NetworkSection,
+    /// `[outputs]`: which files the run writes (default all; `docs/outputs.md`).
+    #[serde(default, skip_serializing_if = "OutputsSection::is_all")]
+    pub outputs: OutputsSection,
     /// `[sweep]`: read by `kairos sweep`, ignored by a single run.
     #[serde(default, skip_serializing)]
     #[schemars(with = "Option<serde_json::Map<String, serde_json::Value>>")]
@@ -165,7 +169,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
     );
     let order = opts.shuffle_ties.map_or(TieOrder::Fifo, TieOrder::Shuffled);
     let mut trace = Trace::new(vec!["x_m".into(), "v_m_per_s".into(), "u_n".into()]);
-    super::stream_trace(&mut trace, opts, "trace.csv")?;
+    super::stream_trace(l, &mut trace, opts, "trace.csv")?;
     // Component ids are assigned in order: 0 network driver, 1 plant, 2 controller.
     let world = OscWorld {
         plant,

@@ -1,6 +1,7 @@
 //! `kind = "pbasc"`: the paper's architecture (Fig. 2) around a URDF robot, with Γ_d or FSP
 //! sampling, over any network model (see [`crate::component::pbasc`] and `docs/pbasc.md`).
 
+use crate::scenario::outputs::OutputsSection;
 use std::path::PathBuf;
 
 use nalgebra::DVector;
@@ -61,6 +62,9 @@ pub struct PbascScenario {
     /// with nodes `plant` and `controller`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub loops: Option<LoopsSection>,
+    /// `[outputs]`: which files the run writes (default all; `docs/outputs.md`).
+    #[serde(default, skip_serializing_if = "OutputsSection::is_all")]
+    pub outputs: OutputsSection,
     /// `[sweep]`: read by `kairos sweep`, ignored by a single run.
     #[serde(default, skip_serializing)]
     #[schemars(with = "Option<serde_json::Map<String, serde_json::Value>>")]
@@ -635,6 +639,7 @@ pub(crate) struct Simulated {
 /// when `traced(i)` and files are written; `columns` renames the trace's columns (same
 /// count, same order) for a kind that names them its own way.
 pub(crate) fn simulate(
+    l: &Loaded,
     setup: &ArmSetup<'_>,
     net: Box<dyn crate::net::Network>,
     streams: &StreamFactory,
@@ -687,10 +692,10 @@ pub(crate) fn simulate(
             lp.trace = crate::output::Trace::new(c.clone());
         }
         // The error statistics come from the log grid either way; its text only if written.
-        let record = opts.outputs && traced(i);
+        let record = super::trace_on(l, opts) && traced(i);
         lp.trace.set_recording(record);
         if record {
-            super::stream_trace(&mut lp.trace, opts, &trace_file_name(i))?;
+            super::stream_trace(l, &mut lp.trace, opts, &trace_file_name(i))?;
             lp.trace.reserve_rows(usize::try_from(rows).unwrap_or(0));
         }
         lp.plant_cpu = super::nodes::build_plant(setup.nodes, plant_name, streams).map_err(sim)?;
@@ -807,7 +812,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         world: mut w,
         stats: kstats,
         policies: loop_policy_info,
-    } = simulate(&setup, net, &streams, opts, &traced, None)?;
+    } = simulate(l, &setup, net, &streams, opts, &traced, None)?;
     let names = p.chain.joint_names();
     let focus = if n >= 2 { 1 } else { 0 };
     let network = w.host.net.summary(end);
@@ -953,7 +958,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         if s.loops.is_some() {
             out.push("loops.csv", loops_csv(&w, &layout, &loop_policy_info));
         }
-        super::network_files(w.host.net.as_ref(), opts.stream_dir.as_deref(), &mut out)?;
+        super::network_files(l, w.host.net.as_ref(), opts.stream_dir.as_deref(), &mut out)?;
         let plant_cpus = w
             .loops
             .iter()

@@ -1,6 +1,7 @@
 //! `kind = "plant"`: a URDF robot alone, with no controller or a constant joint torque,
 //! integrated for a duration and logged at a fixed period (free swing, energy studies).
 
+use crate::scenario::outputs::OutputsSection;
 use std::path::PathBuf;
 
 use nalgebra::DVector;
@@ -20,6 +21,9 @@ pub struct PlantScenario {
     pub simulation: Simulation,
     /// `[plant]`.
     pub plant: FreePlant,
+    /// `[outputs]`: which files the run writes (default all; `docs/outputs.md`).
+    #[serde(default, skip_serializing_if = "OutputsSection::is_all")]
+    pub outputs: OutputsSection,
     /// `[sweep]`: read by `kairos sweep`, ignored by a single run.
     #[serde(default, skip_serializing)]
     #[schemars(with = "Option<serde_json::Map<String, serde_json::Value>>")]
@@ -144,7 +148,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         "total_energy_j".into(),
     ]);
     let mut trace = Trace::new(cols);
-    super::stream_trace(&mut trace, opts, "trace.csv")?;
+    super::stream_trace(l, &mut trace, opts, "trace.csv")?;
     let mut seg = Segmented::new(
         sys,
         x0,

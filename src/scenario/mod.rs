@@ -8,6 +8,7 @@
 pub mod diag;
 pub mod limits;
 pub mod matrix;
+pub mod outputs;
 
 use std::path::{Path, PathBuf};
 
@@ -79,6 +80,9 @@ pub struct Loaded {
     /// The `[sweep]` table, if any (read by `kairos sweep`; every kind's schema has a `sweep`
     /// field that accepts and ignores it, so that error locations stay those of the file).
     pub sweep: Option<toml::Table>,
+    /// `[outputs]`: which files a run writes (default all). Read here for the run options;
+    /// each kind's schema also has the field, so that a bad key is reported where it is.
+    pub outputs: outputs::OutputsSection,
     /// `--allow-large`: lift the soft resource limits (event rates, output rows, sweep size;
     /// `docs/limits.md`). Never lifts a limit that protects correctness.
     pub allow_large: bool,
@@ -328,12 +332,18 @@ pub fn load_str(path: &Path, raw: String, overrides: &[String]) -> Result<Loaded
         }
     };
     let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    // A malformed [outputs] is reported by the kind's own reading, at its key.
+    let outputs = doc
+        .get("outputs")
+        .and_then(|v| <outputs::OutputsSection as serde::Deserialize>::deserialize(v.clone()).ok())
+        .unwrap_or_default();
     Ok(Loaded {
         path: path.to_path_buf(),
         dir,
         text,
         kind,
         sweep,
+        outputs,
         allow_large: false,
         overridden,
     })
