@@ -23,4 +23,5 @@ pub mod scenarios;
 mod schema;
 mod stations;
 mod sweeps;
+mod warmup;
 mod wifi;

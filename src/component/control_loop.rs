@@ -457,6 +457,9 @@ pub struct ControlWorld {
     row: Vec<f64>,
     /// Vectors of payloads that arrived, reused for the next ones (no allocation per packet).
     spare: Vec<Vec<f64>>,
+    /// Per loop, the integrals and the IAE at the warm-up instant (`[analysis] warmup`);
+    /// `None` before it or without one.
+    pub at_warmup: Option<Vec<(Vec<f64>, Vec<f64>)>>,
 }
 
 impl ControlWorld {
@@ -475,6 +478,7 @@ impl ControlWorld {
             cpus,
             row: Vec::new(),
             spare: Vec::new(),
+            at_warmup: None,
         }
     }
     /// An empty vector, reused if one is spare.
@@ -515,14 +519,27 @@ pub struct Logger {
     pub k: u64,
 }
 
+/// Timer tag of the logger's warm-up instant (its log ticks are `Timer(0)`).
+pub const WARMUP_TAG: u32 = 1;
+
 impl Component<Msg, ControlWorld> for Logger {
     fn name(&self) -> &str {
         "trace"
     }
-    fn handle(&mut self, _msg: Msg, ctx: &mut Context<'_, Msg, ControlWorld>) -> HandlerResult {
+    fn handle(&mut self, msg: Msg, ctx: &mut Context<'_, Msg, ControlWorld>) -> HandlerResult {
         let now = ctx.now();
         let w = ctx.world();
         w.advance_all(now);
+        if msg == Msg::Timer(WARMUP_TAG) {
+            // The integrals so far, subtracted at the end: the costs count from now on.
+            w.at_warmup = Some(
+                w.loops
+                    .iter()
+                    .map(|lp| (lp.integrals.clone(), lp.iae.clone()))
+                    .collect(),
+            );
+            return Ok(());
+        }
         if w.trace.is_recording() {
             let mut row = std::mem::take(&mut w.row);
             row.clear();

@@ -421,6 +421,9 @@ pub struct LoopState {
     pub grid_iae: Vec<f64>,
     /// The last log point: its time (s) and e.
     grid_last: Option<(f64, Vec<f64>)>,
+    /// The error statistics and the grid integrals count log points at or after it (s;
+    /// `[analysis] warmup`, default 0).
+    pub warmup_s: f64,
 }
 
 /// The shared state of a PBASC run: one or more loops ([`LoopState`]) on one network.
@@ -481,6 +484,7 @@ impl LoopState {
             grid_eet: vec![0.0; n * n],
             grid_iae: vec![0.0; n],
             grid_last: None,
+            warmup_s: 0.0,
         }
     }
 
@@ -498,8 +502,10 @@ impl LoopState {
             grid_eet,
             grid_iae,
             grid_last,
+            warmup_s,
             ..
         } = self;
+        let warmup_s = *warmup_s;
         let mut row = vec![0.0; 5 * n + 2];
         let mut r_c = DVector::zeros(n);
         let mut e_now = vec![0.0; n];
@@ -517,11 +523,15 @@ impl LoopState {
                 row[5 * j + 2] = yda;
                 row[5 * j + 3] = e;
                 row[5 * j + 4] = s;
-                err_yda[j].push(y - yda);
-                err_yd[j].push(e);
+                if ts >= warmup_s {
+                    err_yda[j].push(y - yda);
+                    err_yd[j].push(e);
+                }
                 e_now[j] = e;
             }
-            if let Some((t0, e0)) = grid_last.as_mut() {
+            if ts < warmup_s {
+                // Before the window: the trace only.
+            } else if let Some((t0, e0)) = grid_last.as_mut() {
                 let half = 0.5 * (ts - *t0);
                 for j in 0..n {
                     grid_iae[j] += half * (e0[j].abs() + e_now[j].abs());

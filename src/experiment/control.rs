@@ -5,6 +5,7 @@
 //! every error is located at its key: the tables are first taken as TOML, then each is read as
 //! the part its `kind` names, and an error in a part is placed at `loops.<i>.<part>.<field>`.
 
+use crate::scenario::analysis::AnalysisSection;
 use crate::scenario::outputs::OutputsSection;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -19,7 +20,7 @@ use super::sampling::SamplingSection;
 use super::{RunError, RunFiles, RunOptions, RunResult, finish_files, to_toml};
 use crate::component::control_loop::{
     CPU_TAG, ControlWorld, CpuNode, Disturbance, Logger, LoopAddr, LoopRt, MeasurementNoise, Node,
-    OnMissing, TaskRole, check_tag, node_component,
+    OnMissing, TaskRole, WARMUP_TAG, check_tag, node_component,
 };
 use crate::component::cpu::NodeCpu;
 use crate::component::pbasc::{ACTION_COMPUTE, ACTION_READ, ACTION_SEND};
@@ -66,6 +67,9 @@ pub struct ControlScenario {
     /// `[nodes.<node>]`: CPUs of loop endpoint nodes (default: none, execution takes no time).
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub nodes: BTreeMap<String, ControlNodeSection>,
+    /// `[analysis]`: the measurement window (`docs/outputs.md`).
+    #[serde(default, skip_serializing_if = "AnalysisSection::is_default")]
+    pub analysis: AnalysisSection,
     /// `[outputs]`: which files the run writes (default all; `docs/outputs.md`).
     #[serde(default, skip_serializing_if = "OutputsSection::is_all")]
     pub outputs: OutputsSection,
@@ -554,6 +558,9 @@ pub struct Resolved {
     /// `[outputs]`.
     #[serde(skip_serializing_if = "OutputsSection::is_all")]
     pub outputs: OutputsSection,
+    /// `[analysis]`.
+    #[serde(skip_serializing_if = "AnalysisSection::is_default")]
+    pub analysis: AnalysisSection,
 }
 
 /// A checked scenario with its built parts' matrices.
@@ -907,6 +914,7 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
         .map_err(|e| super::network_section::locate_network_error(l, e))?;
     let src = l.source();
     check_simulation(&src, &s.simulation)?;
+    super::check_analysis(l, &s.simulation)?;
     require(
         &src,
         !s.loops.is_empty(),
@@ -1246,6 +1254,7 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
             loops,
             nodes: s.nodes.clone(),
             outputs: s.outputs,
+            analysis: s.analysis,
         },
         plants,
         nodes,
@@ -1578,6 +1587,14 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
     let sim = |e: crate::kernel::ScheduleError| RunError::Simulation(e.to_string());
     k.schedule_at(SimTime::ZERO, logger, Msg::Timer(0))
         .map_err(sim)?;
+    if !s.analysis.warmup.is_zero() {
+        k.schedule_at(
+            SimTime::ZERO + s.analysis.warmup,
+            logger,
+            Msg::Timer(WARMUP_TAG),
+        )
+        .map_err(sim)?;
+    }
     for (i, lp) in s.loops.iter().enumerate() {
         k.schedule_at(
             SimTime::ZERO,
@@ -1598,17 +1615,25 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
     let mut w = k.into_world();
     w.advance_all(end);
     let t_s = s.simulation.duration.as_secs_f64();
+    // The window of the costs: [warmup, T].
+    let window_s = (s.simulation.duration - s.analysis.warmup).as_secs_f64();
     let loops_json: Vec<serde_json::Value> = w
         .loops
         .iter()
-        .map(|lp| {
+        .enumerate()
+        .map(|(i, lp)| {
             let c = lp.counters;
+            let (j0, iae0) = match &w.at_warmup {
+                Some(v) => (v[i].0.clone(), v[i].1.clone()),
+                None => (vec![0.0; lp.integrals.len()], vec![0.0; lp.iae.len()]),
+            };
+            let integral = lp.integrals[0] - j0[0];
             let outputs: Vec<serde_json::Value> = (0..lp.iae.len())
                 .map(|j| {
                     serde_json::json!({
                         "output": j + 1,
-                        "iae": lp.iae[j],
-                        "ise": lp.integrals[1 + j],
+                        "iae": lp.iae[j] - iae0[j],
+                        "ise": lp.integrals[1 + j] - j0[1 + j],
                     })
                 })
                 .collect();
@@ -1624,7 +1649,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
                 "controls_stale": c.controls_stale,
                 "controls_lost": c.controls_lost,
                 "controls_zeroed": c.zeroed,
-                "cost": { "integral": lp.integrals[0], "mean": lp.integrals[0] / t_s },
+                "cost": { "integral": integral, "mean": integral / window_s },
                 "outputs": outputs,
                 "matrix_exponentials": lp.plant.exponentials(),
             })
@@ -1638,6 +1663,9 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         "kernel": { "events": stats.events, "same_time_ties": stats.same_time_ties },
         "network": w.host.net.summary(end),
     });
+    if !s.analysis.warmup.is_zero() {
+        summary["warmup_s"] = s.analysis.warmup.as_secs_f64().into();
+    }
     let cpu_nodes: serde_json::Map<String, serde_json::Value> = w
         .cpus
         .iter()
@@ -1651,11 +1679,12 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         let parts: Vec<String> = w
             .loops
             .iter()
-            .map(|lp| {
+            .enumerate()
+            .map(|(i, lp)| {
                 format!(
                     "{}: J = {} ({} samples, {} controls applied)",
                     lp.name,
-                    fmt_f64(lp.integrals[0]),
+                    fmt_f64(lp.integrals[0] - w.at_warmup.as_ref().map_or(0.0, |v| v[i].0[0])),
                     lp.counters.samples_sent,
                     lp.counters.controls_applied
                 )
@@ -1808,7 +1837,7 @@ fn run_pbasc(
         "controls_stale": rx.dropped_stale,
         "controls_lost": c.replies_lost,
         "controls_zeroed": rx.null_packets,
-        "cost": { "integral": cost, "mean": cost / t_s },
+        "cost": { "integral": cost, "mean": cost / (s.simulation.duration - s.analysis.warmup).as_secs_f64() },
         "outputs": outputs,
         "pbasc": serde_json::Value::Object(detail),
     });

@@ -328,6 +328,20 @@ pub fn load_robot_at(
     Ok(chain)
 }
 
+/// `[analysis] warmup` lies inside the run: 0 ≤ warmup < duration.
+pub fn check_analysis(l: &Loaded, sim: &crate::scenario::Simulation) -> Result<(), ScenarioError> {
+    let w = l.analysis.warmup;
+    crate::scenario::require(
+        &l.source(),
+        w < sim.duration,
+        "analysis.warmup",
+        format!(
+            "{w} is not before the end of the run ({}): the statistics would count nothing",
+            sim.duration
+        ),
+    )
+}
+
 /// Whether the run writes its traces: files are written (`RunOptions::outputs`) and
 /// `[outputs] trace` is on.
 pub fn trace_on(l: &Loaded, opts: &RunOptions) -> bool {

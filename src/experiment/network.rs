@@ -6,6 +6,7 @@ use super::{RunError, RunFiles, RunOptions, RunResult, finish_files, to_toml};
 use crate::net::Network;
 use crate::net::wifi::run_network_only;
 use crate::rng::StreamFactory;
+use crate::scenario::analysis::AnalysisSection;
 use crate::scenario::outputs::OutputsSection;
 use crate::scenario::{Loaded, ScenarioError, Simulation, check_simulation};
 use crate::time::SimTime;
@@ -18,6 +19,9 @@ pub struct NetworkScenario {
     pub simulation: Simulation,
     /// `[network]`: must be `model = "wifi80211b"` (link models have no traffic sources).
     pub network: NetworkSection,
+    /// `[analysis]`: the measurement window (`docs/outputs.md`).
+    #[serde(default, skip_serializing_if = "AnalysisSection::is_default")]
+    pub analysis: AnalysisSection,
     /// `[outputs]`: which files the run writes (default all; `docs/outputs.md`).
     #[serde(default, skip_serializing_if = "OutputsSection::is_all")]
     pub outputs: OutputsSection,
@@ -33,6 +37,7 @@ pub fn check(l: &Loaded) -> Result<NetworkScenario, ScenarioError> {
         .typed()
         .map_err(|e| super::network_section::locate_network_error(l, e))?;
     check_simulation(&l.source(), &s.simulation)?;
+    super::check_analysis(l, &s.simulation)?;
     match &s.network {
         NetworkSection::Wifi80211b(c) => {
             let located = |e| super::network_section::wifi_error(l, c, &e);
@@ -61,8 +66,9 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
     };
     let seed = opts.seed.unwrap_or(s.simulation.seed);
     let streams = StreamFactory::new(seed, opts.run_index);
-    let net = run_network_only(cfg, &streams, s.simulation.duration)
+    let mut net = run_network_only(cfg, &streams, s.simulation.duration)
         .map_err(|e| RunError::Simulation(e.to_string()))?;
+    net.set_warmup(SimTime::ZERO + s.analysis.warmup);
     let end = SimTime::ZERO + s.simulation.duration;
     let mut summary = net.summary(end);
     if let Some(o) = summary.as_object_mut() {

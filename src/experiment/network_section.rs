@@ -63,12 +63,14 @@ impl NetworkSection {
                         format!("probability {} is outside [0, 1]", c.loss),
                     ));
                 }
-                LinkNetwork::new(c, nodes, streams)
-                    .map(|n| Box::new(n) as Box<dyn Network>)
-                    .map_err(|e| link_error(l, c, &e))
+                let mut net =
+                    LinkNetwork::new(c, nodes, streams).map_err(|e| link_error(l, c, &e))?;
+                net.set_warmup(crate::time::SimTime::ZERO + l.analysis.warmup);
+                Ok(Box::new(net))
             }
             NetworkSection::Wifi80211b(c) => {
-                let net = WifiNetwork::new(c, streams).map_err(|e| wifi_error(l, c, &e))?;
+                let mut net = WifiNetwork::new(c, streams).map_err(|e| wifi_error(l, c, &e))?;
+                net.set_warmup(crate::time::SimTime::ZERO + l.analysis.warmup);
                 // Control-loop kinds address the endpoints by node id 0 and 1.
                 for (i, name) in nodes.iter().enumerate() {
                     match net.node_id(name) {

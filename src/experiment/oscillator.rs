@@ -1,6 +1,7 @@
 //! `kind = "oscillator"`: a damped mass-spring plant, a periodic sampler and a proportional
 //! controller over a network (see [`crate::component::oscillator`]).
 
+use crate::scenario::analysis::AnalysisSection;
 use crate::scenario::outputs::OutputsSection;
 use std::collections::BTreeMap;
 
@@ -31,6 +32,9 @@ pub struct OscillatorScenario {
     /// `[network]` (default: ideal).
     #[serde(default)]
     pub network: NetworkSection,
+    /// `[analysis]`: the measurement window (`docs/outputs.md`).
+    #[serde(default, skip_serializing_if = "AnalysisSection::is_default")]
+    pub analysis: AnalysisSection,
     /// `[outputs]`: which files the run writes (default all; `docs/outputs.md`).
     #[serde(default, skip_serializing_if = "OutputsSection::is_all")]
     pub outputs: OutputsSection,
@@ -105,6 +109,7 @@ pub fn check(l: &Loaded) -> Result<OscillatorScenario, ScenarioError> {
         .map_err(|e| super::network_section::locate_network_error(l, e))?;
     let src = l.source();
     check_simulation(&src, &s.simulation)?;
+    super::check_analysis(l, &s.simulation)?;
     let p = &s.plant;
     require(
         &src,

@@ -1,6 +1,7 @@
 //! `kind = "pbasc"`: the paper's architecture (Fig. 2) around a URDF robot, with Γ_d or FSP
 //! sampling, over any network model (see [`crate::component::pbasc`] and `docs/pbasc.md`).
 
+use crate::scenario::analysis::AnalysisSection;
 use crate::scenario::outputs::OutputsSection;
 use std::path::PathBuf;
 
@@ -62,6 +63,9 @@ pub struct PbascScenario {
     /// with nodes `plant` and `controller`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub loops: Option<LoopsSection>,
+    /// `[analysis]`: the measurement window (`docs/outputs.md`).
+    #[serde(default, skip_serializing_if = "AnalysisSection::is_default")]
+    pub analysis: AnalysisSection,
     /// `[outputs]`: which files the run writes (default all; `docs/outputs.md`).
     #[serde(default, skip_serializing_if = "OutputsSection::is_all")]
     pub outputs: OutputsSection,
@@ -151,6 +155,7 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
         .map_err(|e| super::network_section::locate_network_error(l, e))?;
     let src = l.source();
     check_simulation(&src, &s.simulation)?;
+    super::check_analysis(l, &s.simulation)?;
     let chain = super::load_robot(l, &s.plant.urdf, s.plant.gravity_m_per_s2)?;
     let n = chain.dof();
     require(&src, n > 0, "plant.urdf", "the robot has no movable joint")?;
@@ -691,6 +696,7 @@ pub(crate) fn simulate(
         if let Some(c) = &columns {
             lp.trace = crate::output::Trace::new(c.clone());
         }
+        lp.warmup_s = l.analysis.warmup.as_secs_f64();
         // The error statistics come from the log grid either way; its text only if written.
         let record = super::trace_on(l, opts) && traced(i);
         lp.trace.set_recording(record);

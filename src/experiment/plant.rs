@@ -1,6 +1,7 @@
 //! `kind = "plant"`: a URDF robot alone, with no controller or a constant joint torque,
 //! integrated for a duration and logged at a fixed period (free swing, energy studies).
 
+use crate::scenario::analysis::AnalysisSection;
 use crate::scenario::outputs::OutputsSection;
 use std::path::PathBuf;
 
@@ -21,6 +22,9 @@ pub struct PlantScenario {
     pub simulation: Simulation,
     /// `[plant]`.
     pub plant: FreePlant,
+    /// `[analysis]`: the measurement window (`docs/outputs.md`).
+    #[serde(default, skip_serializing_if = "AnalysisSection::is_default")]
+    pub analysis: AnalysisSection,
     /// `[outputs]`: which files the run writes (default all; `docs/outputs.md`).
     #[serde(default, skip_serializing_if = "OutputsSection::is_all")]
     pub outputs: OutputsSection,
@@ -92,6 +96,7 @@ pub fn prepare(l: &Loaded) -> Result<(PlantScenario, Chain), ScenarioError> {
     let s: PlantScenario = l.typed()?;
     let src = l.source();
     check_simulation(&src, &s.simulation)?;
+    super::check_analysis(l, &s.simulation)?;
     super::limits_log_grid(l, &s.simulation, 1)?;
     let chain = super::load_robot(l, &s.plant.urdf, s.plant.gravity_m_per_s2)?;
     let n = chain.dof();

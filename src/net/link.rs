@@ -404,6 +404,8 @@ pub struct LinkNetwork {
     in_order: VecDeque<Pending>,
     next_id: PacketId,
     next_seq: u64,
+    /// Packets sent before it are not counted in the statistics.
+    warmup: SimTime,
 }
 
 impl LinkNetwork {
@@ -473,6 +475,7 @@ impl LinkNetwork {
             overrides,
             dirs: IntMap::default(),
             in_order: VecDeque::new(),
+            warmup: SimTime::ZERO,
             streams: *streams,
             queue: BinaryHeap::new(),
             next_id: 0,
@@ -528,6 +531,7 @@ impl LinkNetwork {
     fn enqueue(&mut self, now: SimTime, id: PacketId, flow: u32, src: usize, dst: usize) {
         let n = self.n_nodes();
         let dir_index = src * n + dst;
+        let counted = now >= self.warmup;
         let dir = self.direction(dir_index);
         let delay_ns = dir.law.sample(&mut dir.delay_rng);
         // p = 0 and p = 1 consume no randomness; otherwise one Bernoulli trial (rand compares
@@ -537,9 +541,9 @@ impl LinkNetwork {
             1.0 => true,
             p => dir.loss_rng.random_bool(p),
         };
-        dir.stats.sent += 1;
+        dir.stats.sent += u64::from(counted);
         let at = if lost {
-            dir.stats.lost += 1;
+            dir.stats.lost += u64::from(counted);
             now
         } else {
             let mut at = now
@@ -632,6 +636,10 @@ impl Network for LinkNetwork {
         id
     }
 
+    fn set_warmup(&mut self, from: SimTime) {
+        self.warmup = from;
+    }
+
     fn poll_at(&self) -> Option<SimTime> {
         let heap = self.queue.peek().map(|Reverse(p)| p.at);
         let fifo = self.in_order.front().map(|p| p.at);
@@ -651,15 +659,18 @@ impl Network for LinkNetwork {
                     reason: DropReason::LostPostMac,
                 });
             } else {
+                let counted = p.sent_at >= self.warmup;
                 let stats = &mut self
                     .dirs
                     .get_mut(&p.dir)
                     .expect("a pending packet's direction exists")
                     .stats;
                 let delay_ns = (p.at - p.sent_at).as_nanos();
-                stats.delivered += 1;
-                stats.delay_sum_ns += u128::from(delay_ns);
-                stats.delay_max_ns = stats.delay_max_ns.max(delay_ns);
+                if counted {
+                    stats.delivered += 1;
+                    stats.delay_sum_ns += u128::from(delay_ns);
+                    stats.delay_max_ns = stats.delay_max_ns.max(delay_ns);
+                }
                 out.push(NetEvent::Delivered {
                     id: p.id,
                     flow: p.flow,

@@ -100,6 +100,10 @@ pub trait Network {
     /// Processes everything due at or before `now`, appending outcomes to `out` in the order
     /// they happened.
     fn poll(&mut self, now: SimTime, out: &mut Vec<NetEvent>);
+    /// Statistics count only packets handed to the model at or after `from` (the measurement
+    /// window's start, `[analysis] warmup`); the packet log keeps every packet. Default: a
+    /// model without statistics ignores it.
+    fn set_warmup(&mut self, _from: SimTime) {}
     /// Statistics for `summary.json` (units in the field names), at the end of a run.
     fn summary(&self, _end: SimTime) -> serde_json::Value {
         serde_json::Value::Null

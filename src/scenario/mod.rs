@@ -5,6 +5,7 @@
 //! a "did you mean") -> semantic checks (each naming its key and location). Every failure is a
 //! [`ScenarioError`] (exit code 2); nothing is run or written before all checks pass.
 
+pub mod analysis;
 pub mod diag;
 pub mod limits;
 pub mod matrix;
@@ -83,6 +84,8 @@ pub struct Loaded {
     /// `[outputs]`: which files a run writes (default all). Read here for the run options;
     /// each kind's schema also has the field, so that a bad key is reported where it is.
     pub outputs: outputs::OutputsSection,
+    /// `[analysis]`: the measurement window (default from t = 0), read like `outputs`.
+    pub analysis: analysis::AnalysisSection,
     /// `--allow-large`: lift the soft resource limits (event rates, output rows, sweep size;
     /// `docs/limits.md`). Never lifts a limit that protects correctness.
     pub allow_large: bool,
@@ -337,6 +340,12 @@ pub fn load_str(path: &Path, raw: String, overrides: &[String]) -> Result<Loaded
         .get("outputs")
         .and_then(|v| <outputs::OutputsSection as serde::Deserialize>::deserialize(v.clone()).ok())
         .unwrap_or_default();
+    let analysis = doc
+        .get("analysis")
+        .and_then(|v| {
+            <analysis::AnalysisSection as serde::Deserialize>::deserialize(v.clone()).ok()
+        })
+        .unwrap_or_default();
     Ok(Loaded {
         path: path.to_path_buf(),
         dir,
@@ -344,6 +353,7 @@ pub fn load_str(path: &Path, raw: String, overrides: &[String]) -> Result<Loaded
         kind,
         sweep,
         outputs,
+        analysis,
         allow_large: false,
         overridden,
     })

@@ -195,6 +195,8 @@ struct Station {
 
 /// The 802.11b channel: see the module docs of [`crate::net::wifi`].
 pub struct WifiNetwork {
+    /// The summary counts only packets enqueued at or after it (`[analysis] warmup`).
+    pub(crate) warmup: SimTime,
     cfg: WifiConfig,
     phy: Phy,
     ifs: Ifs,
@@ -316,6 +318,7 @@ impl WifiNetwork {
             out: Vec::new(),
             events: 0,
             keep_newest: cfg.mac.keep_newest_flows.clone(),
+            warmup: SimTime::ZERO,
         };
         for (k, t) in cfg.traffic.iter().enumerate() {
             let src = cfg.node_index(&t.src).unwrap_or(0);
@@ -1476,6 +1479,10 @@ impl Network for WifiNetwork {
     fn poll(&mut self, now: SimTime, out: &mut Vec<NetEvent>) {
         self.run(now, true);
         out.append(&mut self.out);
+    }
+
+    fn set_warmup(&mut self, from: SimTime) {
+        self.warmup = from;
     }
 
     fn summary(&self, end: SimTime) -> serde_json::Value {

@@ -3,7 +3,7 @@
 
 use super::config::Fidelity;
 use super::log::Outcome;
-use super::network::WifiNetwork;
+use super::network::{StationStats, WifiNetwork};
 use crate::net::{Destination, NodeId};
 use crate::time::{SimDuration, SimTime};
 use serde_json::{Value, json};
@@ -130,9 +130,51 @@ fn cons_json(c: &Conservation) -> Value {
     })
 }
 
-/// Builds the summary (see `docs/wifi.md` for every field).
+/// A station's counters over the packets enqueued at or after `from`, from the packet log:
+/// attempts, failed attempts (every attempt of a packet except the one the MAC delivered, or
+/// the last one of a packet still in the MAC at the end; broadcast attempts never fail),
+/// unicast attempts, delivered packets and payload bytes. The
+/// other counters (receive errors, per-attempt losses, airtime) stay the whole run's.
+fn windowed(net: &WifiNetwork, id: NodeId, from: SimTime, mut s: StationStats) -> StationStats {
+    let (mut att, mut fail, mut uni, mut del, mut bytes) = (0u64, 0u64, 0u64, 0u64, 0u64);
+    for p in net
+        .packets()
+        .iter()
+        .filter(|p| p.src == id && p.t_enqueue >= from)
+    {
+        let a = u64::from(p.attempts);
+        let unicast = matches!(p.dst, Destination::Node(_));
+        att += a;
+        if unicast {
+            uni += a;
+            // A packet the MAC delivered: all attempts but the last failed; a packet still
+            // in the MAC at the end: its last attempt is taken as pending, not failed.
+            fail += match p.outcome {
+                Some(Outcome::Delivered | Outcome::LostPostMac) | None => a.saturating_sub(1),
+                Some(Outcome::DroppedRetryLimit | Outcome::DroppedQueue) => a,
+            };
+        }
+        if p.outcome == Some(Outcome::Delivered) {
+            del += 1;
+            bytes += u64::from(p.bytes);
+        }
+    }
+    s.attempts = att;
+    s.failed_attempts = fail;
+    s.unicast_attempts = uni;
+    s.delivered = del;
+    s.delivered_bytes = bytes;
+    s
+}
+
+/// Builds the summary (see `docs/wifi.md` for every field). With a warm-up
+/// ([`WifiNetwork::set_warmup`]) the figures count only packets enqueued at or after it,
+/// rates are per second of the window [warmup, end], and the busy fraction is that of the
+/// window.
 pub fn summary(net: &WifiNetwork, end: SimTime) -> Value {
-    let dur_s = end.as_secs_f64();
+    let from = net.warmup.min(end);
+    let window = from > SimTime::ZERO;
+    let dur_s = (end - from).as_secs_f64();
     let mut nodes = Vec::new();
     let mut thr = Vec::new();
     let (mut att, mut fail, mut uni) = (0u64, 0u64, 0u64);
@@ -142,7 +184,7 @@ pub fn summary(net: &WifiNetwork, end: SimTime) -> Value {
     let n = net.node_count();
     let mut per_node = vec![Conservation::default(); n];
     let mut node_delays: Vec<Vec<SimDuration>> = vec![Vec::new(); n];
-    for p in net.packets() {
+    for p in net.packets().iter().filter(|p| p.t_enqueue >= from) {
         if let Some(c) = per_node.get_mut(p.src as usize) {
             c.count(p.outcome);
             if let Some(d) = p.access_delay() {
@@ -151,7 +193,10 @@ pub fn summary(net: &WifiNetwork, end: SimTime) -> Value {
         }
     }
     for id in 0..n as NodeId {
-        let s = net.station_stats(id).unwrap_or_default();
+        let mut s = net.station_stats(id).unwrap_or_default();
+        if window {
+            s = windowed(net, id, from, s);
+        }
         let c = per_node[id as usize];
         let mut delays = std::mem::take(&mut node_delays[id as usize]);
         all_delays.extend_from_slice(&delays);
@@ -182,15 +227,30 @@ pub fn summary(net: &WifiNetwork, end: SimTime) -> Value {
             "packets": cons_json(&c),
         }));
     }
-    let c = conservation(net, None);
+    let c = if window {
+        per_node.iter().fold(Conservation::default(), |mut a, n| {
+            a.enqueued += n.enqueued;
+            a.delivered += n.delivered;
+            a.dropped_retry_limit += n.dropped_retry_limit;
+            a.dropped_queue += n.dropped_queue;
+            a.lost_post_mac += n.lost_post_mac;
+            a.still_queued += n.still_queued;
+            a
+        })
+    } else {
+        conservation(net, None)
+    };
     let total_bytes: u64 = (0..net.node_count() as NodeId)
-        .map(|i| net.station_stats(i).unwrap_or_default().delivered_bytes)
+        .map(|i| {
+            let s = net.station_stats(i).unwrap_or_default();
+            if window { windowed(net, i, from, s) } else { s }.delivered_bytes
+        })
         .sum();
     let finished = c.delivered + c.dropped_retry_limit + c.dropped_queue + c.lost_post_mac;
     let unicast_delivered_mac = net
         .packets()
         .iter()
-        .filter(|p| matches!(p.dst, Destination::Node(_)))
+        .filter(|p| p.t_enqueue >= from && matches!(p.dst, Destination::Node(_)))
         .filter(|p| matches!(p.outcome, Some(Outcome::Delivered | Outcome::LostPostMac)))
         .count();
     let events = net.events_processed();
@@ -201,7 +261,7 @@ pub fn summary(net: &WifiNetwork, end: SimTime) -> Value {
             json!({"name": s.name, "flow": s.flow, "draws": s.draws, "draws_enqueuing": s.hits})
         })
         .collect();
-    json!({
+    let mut v = json!({
         "model": "wifi80211b",
         "fidelity": match net.config().fidelity { Fidelity::Standard => "standard", Fidelity::Truetime => "truetime" },
         "duration_s": dur_s,
@@ -214,8 +274,9 @@ pub fn summary(net: &WifiNetwork, end: SimTime) -> Value {
             "attempt_loss_rate": if att > 0 { fail as f64 / att as f64 } else { 0.0 },
             "delivery_loss_rate": if finished > 0 {
                 (c.dropped_retry_limit + c.dropped_queue + c.lost_post_mac) as f64 / finished as f64 } else { 0.0 },
-            "channel_busy_fraction": if end > SimTime::ZERO {
-                busy_time(net, end).as_nanos() as f64 / end.as_nanos() as f64 } else { 0.0 },
+            "channel_busy_fraction": if end > from {
+                (busy_time(net, end) - busy_time(net, from)).as_nanos() as f64
+                    / (end - from).as_nanos() as f64 } else { 0.0 },
             "access_delay_us": delay_stats_us(&mut all_delays),
             "drops_by_cause": {
                 "dropped_retry_limit": c.dropped_retry_limit,
@@ -229,5 +290,9 @@ pub fn summary(net: &WifiNetwork, end: SimTime) -> Value {
         "traffic_sources": sources,
         "events_processed": events,
         "events_per_delivered_packet": if c.delivered > 0 { events as f64 / c.delivered as f64 } else { 0.0 },
-    })
+    });
+    if window {
+        v["warmup_s"] = json!(from.as_secs_f64());
+    }
+    v
 }
