@@ -8,6 +8,7 @@ pub mod guard;
 mod hostile_inputs;
 mod hostile_network;
 mod kernel;
+mod mac_access;
 mod multi_loop;
 mod mutation;
 mod net_links;

@@ -79,11 +79,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
             s.simulation.duration.as_secs_f64().into(),
         );
     }
-    let headline = format!(
-        "network: {} frames on air over {} s",
-        net.frames().map_or(0, |f| f.len()),
-        s.simulation.duration.as_secs_f64()
-    );
+    let headline = network_headline(&summary, net.frames().map_or(0, |f| f.len()));
     let resolved = to_toml(l, &s)?;
     let mut out = RunFiles::default();
     if opts.outputs {
@@ -96,4 +92,30 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         streamed: out.streamed,
         headline,
     })
+}
+
+/// The console line of a network run: stations, throughput, collision probability, mean and
+/// p99 MAC access delay, busy fraction, frames on air (and the window with a warm-up).
+fn network_headline(summary: &serde_json::Value, frames: usize) -> String {
+    let t = &summary["total"];
+    let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
+    let stations = summary["nodes"].as_array().map_or(0, Vec::len);
+    let delay = &t["access_delay_us"];
+    let ms = |v: &serde_json::Value| match v.as_f64() {
+        Some(us) => format!("{:.3} ms", us / 1000.0),
+        None => "-".to_string(),
+    };
+    let window = match summary["warmup_s"].as_f64() {
+        Some(w) => format!(" from {w} s"),
+        None => String::new(),
+    };
+    format!(
+        "network: {stations} stations, throughput {:.3} Mbit/s, collision probability {:.4}, MAC access delay mean {} p99 {}, channel busy {:.1} %, {frames} frames on air over {} s{window}",
+        f(&t["throughput_bit_per_s"]) / 1e6,
+        f(&t["collision_probability"]),
+        ms(&delay["mean"]),
+        ms(&delay["p99"]),
+        100.0 * f(&t["channel_busy_fraction"]),
+        f(&summary["duration_s"]),
+    )
 }

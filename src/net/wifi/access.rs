@@ -39,6 +39,9 @@ pub struct ChannelAccess {
     pub backoff: Option<u32>,
     /// Instant the pending backoff was drawn (counting never starts before).
     pub backoff_from: SimTime,
+    /// With immediate access off: a frame that reached an empty queue on an idle medium is
+    /// not granted before this instant (its arrival plus DIFS, or EIFS).
+    pub access_from: SimTime,
     /// Instant of the armed access grant, if any.
     pub armed: Option<SimTime>,
     /// Generation of the armed grant (stale agenda entries carry an older one).
@@ -68,6 +71,7 @@ impl Default for ChannelAccess {
             rx_error: false,
             backoff: None,
             backoff_from: SimTime::ZERO,
+            access_from: SimTime::ZERO,
             armed: None,
             generation: 0,
             was_busy: false,
@@ -87,9 +91,15 @@ impl ChannelAccess {
         self.idle_since + gap
     }
 
+    /// End of the deferral: the DIFS/EIFS after the idle period's start, and with immediate
+    /// access off not before `access_from`.
+    pub fn defer_end(&self, ifs: &Ifs) -> SimTime {
+        self.ifs_end(ifs).max(self.access_from)
+    }
+
     /// Instant from which idle slots count down the backoff.
     pub fn count_start(&self, ifs: &Ifs) -> SimTime {
-        self.ifs_end(ifs).max(self.backoff_from)
+        self.defer_end(ifs).max(self.backoff_from)
     }
 
     /// The access grant if the medium stays idle from now on (call only while idle).

@@ -172,6 +172,11 @@ pub struct MacConfig {
     pub keep_newest_flows: Vec<u32>,
     /// Add an 8-byte LLC/SNAP header to every MSDU (default `false`).
     pub llc_snap: bool,
+    /// A frame reaching an empty queue while the medium is idle (and no backoff is pending)
+    /// is sent at once if the medium has been idle for DIFS (EIFS) already (`true`, default:
+    /// our reading of 10.3.4.2), or only after DIFS (EIFS) of idle medium counted from its
+    /// arrival (`false`: ns-3 3.44's behaviour). `docs/wifi.md`, "Immediate access".
+    pub immediate_access: bool,
 }
 
 impl Default for MacConfig {
@@ -186,6 +191,7 @@ impl Default for MacConfig {
             queue_length: 100,
             keep_newest_flows: Vec::new(),
             llc_snap: false,
+            immediate_access: true,
         }
     }
 }

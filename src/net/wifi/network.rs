@@ -533,7 +533,7 @@ impl WifiNetwork {
         {
             b.frozen += d;
         } else {
-            let e = st.ca.ifs_end(&ifs);
+            let e = st.ca.defer_end(&ifs);
             if now <= e {
                 b.ifs += d;
             } else if since >= e {
@@ -706,6 +706,15 @@ impl WifiNetwork {
             self.start_hol(i, now);
             if self.stations[i].ca.backoff.is_none() && self.stations[i].ca.busy(now) {
                 self.draw_backoff(i, now);
+            } else if !self.cfg.mac.immediate_access && self.stations[i].ca.backoff.is_none() {
+                // ns-3's reading: DIFS (EIFS) of idle medium from the arrival on.
+                let ca = &mut self.stations[i].ca;
+                let gap = if ca.rx_error {
+                    self.ifs.eifs
+                } else {
+                    self.ifs.difs
+                };
+                ca.access_from = now + gap;
             }
             self.update_access(i, now);
         }
