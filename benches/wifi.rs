@@ -1,4 +1,4 @@
-//! 802.11b channel: N = 10 saturated stations, 1000-byte payloads, 20 s simulated.
+//! 802.11b channel: N = 10 and N = 50 saturated stations, 1000-byte payloads, 20 s simulated.
 //!
 //! Run: `cargo bench --bench wifi`. Besides criterion's wall time per run, prints events per
 //! delivered packet, wall time per delivered packet and delivered packets per wall second.
@@ -25,13 +25,10 @@ fn saturated(n: usize, bytes: u32) -> WifiConfig {
     WifiConfig::from_toml_str(&t).expect("bench config")
 }
 
-fn bench(c: &mut Criterion) {
-    let cfg = saturated(10, 1000);
-    let dur = SimDuration::from_secs(20);
-    let streams = StreamFactory::new(1, 0);
-    // One instrumented run for the per-packet figures.
+/// One instrumented run of `n` saturated stations for the per-packet figures (printed).
+fn instrumented(n: usize, cfg: &WifiConfig, streams: &StreamFactory, dur: SimDuration) {
     let t0 = Instant::now();
-    let net = run_network_only(&cfg, &streams, dur).expect("runs");
+    let net = run_network_only(cfg, streams, dur).expect("runs");
     let wall = t0.elapsed();
     let delivered = net
         .packets()
@@ -39,24 +36,33 @@ fn bench(c: &mut Criterion) {
         .filter(|p| p.outcome == Some(Outcome::Delivered))
         .count() as f64;
     eprintln!(
-        "wifi N=10 1000 B 20 s: {delivered} delivered, {:.1} events/packet ({:.1} agenda pops), {:.2} us wall/packet, \
+        "wifi N={n} 1000 B 20 s: {delivered} delivered, {:.1} events/packet ({:.1} agenda pops), {:.2} us wall/packet, \
          {:.0} packets per wall second",
         net.events_processed() as f64 / delivered,
         net.agenda_pops() as f64 / delivered,
         wall.as_secs_f64() * 1e6 / delivered,
         delivered / wall.as_secs_f64()
     );
+}
+
+fn bench(c: &mut Criterion) {
+    let dur = SimDuration::from_secs(20);
+    let streams = StreamFactory::new(1, 0);
     let mut g = c.benchmark_group("wifi");
     g.sample_size(10);
-    g.bench_function("saturated_n10_1000B_20s", |b| {
-        b.iter(|| {
-            black_box(
-                run_network_only(&cfg, &streams, dur)
-                    .expect("runs")
-                    .events_processed(),
-            )
-        })
-    });
+    for n in [10, 50] {
+        let cfg = saturated(n, 1000);
+        instrumented(n, &cfg, &streams, dur);
+        g.bench_function(format!("saturated_n{n}_1000B_20s"), |b| {
+            b.iter(|| {
+                black_box(
+                    run_network_only(&cfg, &streams, dur)
+                        .expect("runs")
+                        .events_processed(),
+                )
+            })
+        });
+    }
     g.finish();
 }
 
