@@ -1,0 +1,575 @@
+//! `WifiNetwork`: the medium, every station and the traffic sources as one sans-IO object.
+//!
+//! It keeps a private agenda (a binary heap keyed by (time, sequence number): equal times run
+//! in scheduling order). Per frame it schedules the end of the transmission and, per node that
+//! hears it, the arrival and the end of arrival of the signal; per station one access deadline
+//! (re-armed, stale entries skipped by generation), one response and one timeout. Backoff is
+//! counted arithmetically ([`ChannelAccess`]), never slot by slot.
+//!
+//! The sublayers, as ns-3's wifi module splits them, each in its own file of methods on the
+//! one `WifiNetwork`: `channel_access.rs` (deferral, backoff, grants), `queue.rs` (the
+//! transmit queue and the traffic sources' firings), `transmit.rs` (frames on air and their
+//! arrivals at every station), `exchange.rs` (receive, respond, timeouts, success and
+//! failure). This file holds the state, its construction, the agenda and the `Network` trait.
+
+mod channel_access;
+mod exchange;
+mod queue;
+mod transmit;
+
+use super::access::{ChannelAccess, Ifs};
+use super::config::WifiConfigError;
+use super::config::{CollisionRx, DstName, Fidelity, QueuePolicy, TrafficKind, WifiConfig};
+use super::exchange::{Exchange, Response};
+use super::log::{Outcome, PacketRecord};
+use super::medium::{ArrivalOrder, Geometry, Lock};
+use super::phy::{self, Phy, Rate, sizes};
+use super::traffic::Source;
+use super::txop::{RetryCounter, Txop};
+use crate::net::{
+    Destination, DropReason, FlowId, FrameKind, FrameRecord, NetEvent, Network, NodeId, PacketId,
+    SendRequest,
+};
+use crate::rng::{Stream, StreamFactory};
+use crate::time::{SimDuration, SimTime};
+use rand::Rng;
+use std::cmp::Reverse;
+use std::collections::{BinaryHeap, HashMap, VecDeque};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+enum Ev {
+    Traffic(u32),
+    TxEnd { tx: u32 },
+    Arrivals { slot: u32 },
+    Respond { node: u32 },
+    Timeout { node: u32, generation: u64 },
+    ExchangeEnd { tx: u32 },
+}
+
+/// One cancellable deadline per station (access grants; NAV ends), keyed by
+/// (time << 64) | sequence number. Kept out of the agenda so that re-arming leaves no stale
+/// entry behind. The minimum is cached: arming is O(1), and only cancelling the current
+/// minimum costs a scan of the stations at the next query.
+#[derive(Clone, Debug)]
+struct Deadlines {
+    key: Vec<u128>,
+    /// Cached (key, station) of the minimum; `None` when it must be recomputed.
+    min: std::cell::Cell<Option<(u128, usize)>>,
+}
+
+fn pack(t: SimTime, q: u64) -> u128 {
+    ((t.as_nanos() as u128) << 64) | q as u128
+}
+
+impl Deadlines {
+    fn new(n: usize) -> Deadlines {
+        Deadlines {
+            key: vec![u128::MAX; n],
+            min: std::cell::Cell::new(Some((u128::MAX, 0))),
+        }
+    }
+    fn set(&mut self, i: usize, t: SimTime, q: u64) {
+        let k = pack(t, q);
+        let old = self.key[i];
+        self.key[i] = k;
+        match self.min.get() {
+            Some((m, _)) if k < m => self.min.set(Some((k, i))),
+            Some((_, mi)) if mi == i && k > old => self.min.set(None),
+            _ => {}
+        }
+    }
+    fn clear(&mut self, i: usize) {
+        self.key[i] = u128::MAX;
+        if let Some((m, mi)) = self.min.get()
+            && mi == i
+            && m != u128::MAX
+        {
+            self.min.set(None);
+        }
+    }
+    /// (packed key, station) of the earliest deadline, if any.
+    fn min(&self) -> Option<(u128, usize)> {
+        let m = match self.min.get() {
+            Some(m) => m,
+            None => {
+                let mut best = (u128::MAX, 0);
+                for (i, &k) in self.key.iter().enumerate() {
+                    if k < best.0 {
+                        best = (k, i);
+                    }
+                }
+                self.min.set(Some(best));
+                best
+            }
+        };
+        (m.0 != u128::MAX).then_some(m)
+    }
+}
+
+/// The arrivals of one frame at the nodes that hear it: first every signal start (sensed
+/// `cca` after arrival), then every signal end, each in order of propagation delay. One agenda
+/// entry walks through them; consecutive arrivals with no other event in between are
+/// processed without touching the agenda. Element k has the sequence number it would have had
+/// as a separate entry, so the order of events is the same as with one entry per arrival.
+#[derive(Clone, Debug)]
+struct Arrivals {
+    tx: u32,
+    order: ArrivalOrder,
+    start: SimTime,
+    end: SimTime,
+    cca: SimDuration,
+    base_seq: u64,
+    pos: u32,
+}
+
+/// Per-frame data the frame log does not carry.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct TxMeta {
+    /// A SIFS response (ACK, CTS, DATA after CTS): sent without deferral.
+    pub response: bool,
+    /// Receivers that decoded it.
+    pub ok_receivers: u32,
+    /// Receivers in range.
+    pub in_range: u32,
+}
+
+/// One backoff draw (for the invariant checker and statistics).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct BackoffDraw {
+    /// Station.
+    pub node: NodeId,
+    /// Instant of the draw.
+    pub at: SimTime,
+    /// Slots drawn.
+    pub slots: u32,
+    /// Contention window it was drawn from ([0, cw]).
+    pub cw: u32,
+}
+
+/// Counters of one station.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct StationStats {
+    /// Channel accesses won (DATA or RTS attempts).
+    pub attempts: u64,
+    /// Attempts that failed (no ACK/CTS, or TrueTime failure).
+    pub failed_attempts: u64,
+    /// Unicast attempts (the denominator of the collision probability).
+    pub unicast_attempts: u64,
+    /// Receptions that ended in a PHY error or bad FCS (then EIFS).
+    pub rx_errors: u64,
+    /// Frames this station's per-attempt loss destroyed.
+    pub per_attempt_losses: u64,
+    /// Packets from this station delivered to an application.
+    pub delivered: u64,
+    /// Payload bytes of those.
+    pub delivered_bytes: u64,
+    /// Time this station's transmissions were on air.
+    pub airtime: SimDuration,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Acct {
+    pkt: PacketId,
+    since: SimTime,
+    attempt: SimDuration,
+    done: bool,
+}
+
+/// The random streams of one station (kept apart from `Station` for cache locality).
+struct StationRngs {
+    backoff: Stream,
+    loss: Stream,
+    post_mac: Stream,
+}
+
+struct Station {
+    name: String,
+    ca: ChannelAccess,
+    txop: Txop,
+    ex: Exchange,
+    timeout_gen: u64,
+    timeout_expired: bool,
+    response: Option<Response>,
+    lock: Option<Lock>,
+    /// Sequence number of the last data frame decoded from each transmitter (duplicate
+    /// detection); only transmitters heard so far have an entry.
+    last_seq_from: HashMap<u32, u16>,
+    nav_armed: Option<SimTime>,
+    hol_seq: Option<u16>,
+    hol_sent: bool,
+    hol_rts: bool,
+    acct: Option<Acct>,
+    forced: VecDeque<u32>,
+    saturated: Vec<(FlowId, usize)>,
+    stats: StationStats,
+}
+
+/// The 802.11b channel: see the module docs of [`crate::net::wifi`].
+pub struct WifiNetwork {
+    /// The summary counts only packets enqueued at or after it (`[analysis] warmup`).
+    pub(crate) warmup: SimTime,
+    cfg: WifiConfig,
+    phy: Phy,
+    ifs: Ifs,
+    geo: Geometry,
+    /// Per-link frame error probabilities that differ from `loss.per_attempt`, by
+    /// (transmitter, receiver): only the configured links are stored.
+    link_loss: HashMap<(u32, u32), f64>,
+    stations: Vec<Station>,
+    rngs: Vec<StationRngs>,
+    sources: Vec<Source>,
+    agenda: BinaryHeap<Reverse<(SimTime, u64, Ev)>>,
+    grants: Deadlines,
+    arrivals: Vec<Arrivals>,
+    free_arrivals: Vec<u32>,
+    agenda_pops: u64,
+    limit: (SimTime, bool),
+    navs: Deadlines,
+    seq: u64,
+    now: SimTime,
+    frames: Vec<FrameRecord>,
+    meta: Vec<TxMeta>,
+    packets: Vec<PacketRecord>,
+    draws: Vec<BackoffDraw>,
+    out: Vec<NetEvent>,
+    events: u64,
+    keep_newest: Vec<FlowId>,
+}
+
+impl WifiNetwork {
+    /// Builds the channel. Random streams: `net.wifi.<node>.backoff`, `net.wifi.<node>.loss`,
+    /// `net.wifi.<node>.post_mac`, `net.wifi.traffic.<source>`.
+    pub fn new(cfg: &WifiConfig, streams: &StreamFactory) -> Result<WifiNetwork, WifiConfigError> {
+        cfg.validate()?;
+        let n = cfg.nodes.len();
+        let mut phy = Phy::standard(cfg.phy.preamble);
+        phy.slot = cfg.phy.slot;
+        phy.sifs = cfg.phy.sifs;
+        let ifs = match cfg.fidelity {
+            Fidelity::Standard => Ifs {
+                difs: phy.difs(),
+                eifs: phy.eifs(),
+                slot: phy.slot,
+            },
+            Fidelity::Truetime => Ifs {
+                difs: SimDuration::ZERO,
+                eifs: SimDuration::ZERO,
+                slot: phy.slot,
+            },
+        };
+        let geo = Geometry::new(cfg);
+        // Later entries override earlier ones, as the configuration lists them.
+        let mut link_loss = HashMap::new();
+        for l in &cfg.loss.links {
+            let a = cfg.node_index(&l.from).unwrap_or(0);
+            let b = cfg.node_index(&l.to).unwrap_or(0);
+            link_loss.insert((a, b), l.per_attempt);
+            if l.symmetric {
+                link_loss.insert((b, a), l.per_attempt);
+            }
+        }
+        let stations = cfg
+            .nodes
+            .iter()
+            .map(|nd| Station {
+                name: nd.name.clone(),
+                ca: ChannelAccess::default(),
+                txop: Txop::new(
+                    cfg.mac.queue_length as usize,
+                    cfg.mac.cw_min,
+                    cfg.mac.cw_max,
+                ),
+                ex: Exchange::Idle,
+                timeout_gen: 0,
+                timeout_expired: false,
+                response: None,
+                lock: None,
+                last_seq_from: HashMap::new(),
+                nav_armed: None,
+                hol_seq: None,
+                hol_sent: false,
+                hol_rts: false,
+                acct: None,
+                forced: VecDeque::new(),
+                saturated: Vec::new(),
+                stats: StationStats::default(),
+            })
+            .collect();
+        let rngs = cfg
+            .nodes
+            .iter()
+            .map(|nd| StationRngs {
+                backoff: streams.stream(&format!("net.wifi.{}.backoff", nd.name)),
+                loss: streams.stream(&format!("net.wifi.{}.loss", nd.name)),
+                post_mac: streams.stream(&format!("net.wifi.{}.post_mac", nd.name)),
+            })
+            .collect();
+        let mut net = WifiNetwork {
+            cfg: cfg.clone(),
+            phy,
+            ifs,
+            geo,
+            link_loss,
+            stations,
+            rngs,
+            sources: Vec::new(),
+            agenda: BinaryHeap::new(),
+            grants: Deadlines::new(n),
+            arrivals: Vec::new(),
+            free_arrivals: Vec::new(),
+            agenda_pops: 0,
+            limit: (SimTime::ZERO, false),
+            navs: Deadlines::new(n),
+            seq: 0,
+            now: SimTime::ZERO,
+            frames: Vec::new(),
+            meta: Vec::new(),
+            packets: Vec::new(),
+            draws: Vec::new(),
+            out: Vec::new(),
+            events: 0,
+            keep_newest: cfg.mac.keep_newest_flows.clone(),
+            warmup: SimTime::ZERO,
+        };
+        for (k, t) in cfg.traffic.iter().enumerate() {
+            let src = cfg.node_index(&t.src).unwrap_or(0);
+            let dst = match &t.dst {
+                DstName::Broadcast => Destination::Broadcast,
+                DstName::Node(d) => Destination::Node(cfg.node_index(d).unwrap_or(0)),
+            };
+            let flow = t.flow.unwrap_or(1000 + k as u32);
+            let rng = streams.stream(&format!("net.wifi.traffic.{}", t.name));
+            let mut s = Source::new(t, src, dst, flow, rng);
+            if t.kind == TrafficKind::Saturated {
+                net.stations[src as usize].saturated.push((flow, k));
+            }
+            let first = s.first();
+            net.sources.push(s);
+            if let Some(first) = first {
+                net.push(first, Ev::Traffic(k as u32));
+            }
+        }
+        Ok(net)
+    }
+
+    // ----- accessors -------------------------------------------------------------------------
+
+    /// The node named `name`.
+    pub fn node_id(&self, name: &str) -> Option<NodeId> {
+        self.cfg.node_index(name)
+    }
+    /// The name of node `id`.
+    pub fn node_name(&self, id: NodeId) -> Option<&str> {
+        self.stations.get(id as usize).map(|s| s.name.as_str())
+    }
+    /// Number of nodes.
+    pub fn node_count(&self) -> usize {
+        self.stations.len()
+    }
+    /// The configuration.
+    pub fn config(&self) -> &WifiConfig {
+        &self.cfg
+    }
+    /// PHY timing in use.
+    pub fn phy(&self) -> &Phy {
+        &self.phy
+    }
+    /// DIFS, EIFS and slot in use (zero IFS in TrueTime mode).
+    pub fn ifs(&self) -> Ifs {
+        self.ifs
+    }
+    /// Geometry (delays, connectivity).
+    pub fn geometry(&self) -> &Geometry {
+        &self.geo
+    }
+    /// Every frame put on air, in order of start.
+    pub fn frame_log(&self) -> &[FrameRecord] {
+        &self.frames
+    }
+    /// Per-frame extra data (parallel to [`Self::frame_log`]).
+    pub fn frame_meta(&self) -> &[TxMeta] {
+        &self.meta
+    }
+    /// Every packet handed to the MAC, by id.
+    pub fn packets(&self) -> &[PacketRecord] {
+        &self.packets
+    }
+    /// Every backoff draw.
+    pub fn backoff_draws(&self) -> &[BackoffDraw] {
+        &self.draws
+    }
+    /// Counters of node `id`.
+    pub fn station_stats(&self, id: NodeId) -> Option<StationStats> {
+        self.stations.get(id as usize).map(|s| s.stats)
+    }
+    /// Packets currently queued (including the one in service) at node `id`.
+    pub fn queued(&self, id: NodeId) -> usize {
+        self.stations
+            .get(id as usize)
+            .map(|s| s.txop.queue.len())
+            .unwrap_or(0)
+    }
+    /// Entries popped from the agenda so far (arrivals processed back to back share one).
+    pub fn agenda_pops(&self) -> u64 {
+        self.agenda_pops
+    }
+    /// Internal events processed so far (every arrival, grant, timeout... counts one).
+    pub fn events_processed(&self) -> u64 {
+        self.events
+    }
+    /// The traffic sources (disturbance draw counters).
+    pub fn sources(&self) -> &[Source] {
+        &self.sources
+    }
+    /// The instant of the last processed event.
+    pub fn now(&self) -> SimTime {
+        self.now
+    }
+    /// The DATA MPDU size of an MSDU of `bytes` (header + FCS + optional LLC/SNAP).
+    pub fn mpdu_bytes(&self, bytes: u32) -> u32 {
+        bytes
+            + sizes::DATA_HEADER
+            + sizes::FCS
+            + if self.cfg.mac.llc_snap {
+                sizes::LLC_SNAP
+            } else {
+                0
+            }
+    }
+    /// Airtime of the DATA frame carrying `bytes` in the current fidelity mode.
+    pub fn data_airtime(&self, bytes: u32) -> SimDuration {
+        match self.cfg.fidelity {
+            Fidelity::Standard => self
+                .phy
+                .txtime(self.mpdu_bytes(bytes), self.cfg.phy.data_rate),
+            Fidelity::Truetime => phy::truetime_airtime(
+                8 * bytes as u64,
+                self.cfg.truetime.min_frame_bits as u64,
+                self.cfg.phy.data_rate,
+            ),
+        }
+    }
+    /// Airtime of the ACK to a DATA frame.
+    pub fn ack_airtime(&self) -> SimDuration {
+        self.phy
+            .txtime(sizes::ACK, self.ack_rate(self.cfg.phy.data_rate))
+    }
+    fn ack_rate(&self, eliciting: Rate) -> Rate {
+        phy::response_rate(&self.cfg.phy.basic_rates, eliciting)
+    }
+
+    /// Forces the next backoff draws of `node` (tests: timelines with known draws). Values
+    /// above the current CW are clamped to it.
+    pub fn force_backoff(&mut self, node: NodeId, draws: impl IntoIterator<Item = u32>) {
+        if let Some(s) = self.stations.get_mut(node as usize) {
+            s.forced.extend(draws);
+        }
+    }
+
+    // ----- agenda ----------------------------------------------------------------------------
+
+    fn push(&mut self, at: SimTime, ev: Ev) {
+        self.seq += 1;
+        self.agenda.push(Reverse((at, self.seq, ev)));
+    }
+
+    fn next_key(&self) -> Option<(SimTime, u64)> {
+        let h = self.agenda.peek().map(|Reverse((t, q, _))| pack(*t, *q));
+        let g = self.grants.min().map(|(k, _)| k);
+        let v = self.navs.min().map(|(k, _)| k);
+        let k = [h, g, v].into_iter().flatten().min()?;
+        Some((SimTime::from_nanos((k >> 64) as u64), k as u64))
+    }
+
+    fn run(&mut self, limit: SimTime, inclusive: bool) {
+        self.limit = (limit, inclusive);
+        while let Some((t, q)) = self.next_key() {
+            if t > limit || (!inclusive && t == limit) {
+                break;
+            }
+            self.now = t;
+            self.events += 1;
+            if let Some((k, gi)) = self.grants.min()
+                && k == pack(t, q)
+            {
+                self.grants.clear(gi);
+                self.on_access(gi, t);
+            } else if let Some((k, vi)) = self.navs.min()
+                && k == pack(t, q)
+            {
+                self.navs.clear(vi);
+                self.stations[vi].nav_armed = None;
+                self.settle(vi, t);
+                self.update_access(vi, t);
+            } else if let Some(Reverse((t, _, ev))) = self.agenda.pop() {
+                self.agenda_pops += 1;
+                self.dispatch(t, ev);
+            }
+        }
+    }
+
+    fn dispatch(&mut self, now: SimTime, ev: Ev) {
+        match ev {
+            Ev::Traffic(k) => self.on_traffic(k as usize, now),
+            Ev::TxEnd { tx } => self.on_tx_end(tx, now),
+            Ev::Arrivals { slot } => self.on_arrivals(slot, now),
+            Ev::Respond { node } => self.on_respond(node as usize, now),
+            Ev::Timeout { node, generation } => self.on_timeout(node as usize, generation, now),
+            Ev::ExchangeEnd { tx } => self.on_exchange_end(tx, now),
+        }
+    }
+}
+
+impl Network for WifiNetwork {
+    fn send(&mut self, now: SimTime, req: SendRequest) -> PacketId {
+        self.run(now, false);
+        self.now = self.now.max(now);
+        let keep = self.keep_newest.contains(&req.flow);
+        self.enqueue(now, req, keep)
+    }
+
+    fn poll_at(&self) -> Option<SimTime> {
+        if !self.out.is_empty() {
+            return Some(self.now);
+        }
+        self.next_key().map(|(t, _)| t)
+    }
+
+    fn poll(&mut self, now: SimTime, out: &mut Vec<NetEvent>) {
+        self.run(now, true);
+        out.append(&mut self.out);
+    }
+
+    fn set_warmup(&mut self, from: SimTime) {
+        self.warmup = from;
+    }
+
+    fn summary(&self, end: SimTime) -> serde_json::Value {
+        super::stats::summary(self, end)
+    }
+
+    fn write_packets_csv(&self, w: &mut dyn std::io::Write) -> std::io::Result<bool> {
+        super::log::write_csv(&self.packets, w)?;
+        Ok(true)
+    }
+
+    fn frames(&self) -> Option<&[FrameRecord]> {
+        Some(&self.frames)
+    }
+}
+
+/// Runs the channel alone for `duration` (a network-only timing study): a plain loop over
+/// `poll_at` / `poll`. Outcomes are discarded (they are in the packet log).
+pub fn run_network_only(
+    cfg: &WifiConfig,
+    streams: &StreamFactory,
+    duration: SimDuration,
+) -> Result<WifiNetwork, WifiConfigError> {
+    let mut net = WifiNetwork::new(cfg, streams)?;
+    let end = SimTime::ZERO + duration;
+    let mut out = Vec::new();
+    // One poll processes every event up to `end` (the contract allows any `now` >= the
+    // deadline); polling at each `poll_at` gives the same result, only slower.
+    net.poll(end, &mut out);
+    Ok(net)
+}

@@ -1,0 +1,349 @@
+//! Transmissions and their arrivals (clause 16 PHY as the medium sees it): building data
+//! frames, starting an attempt, the end of a transmission, per-link losses, and the arrival of
+//! a frame's start and end at every station that hears it (reception locks, collisions).
+
+use super::*;
+
+impl WifiNetwork {
+    // ----- transmissions ---------------------------------------------------------------------
+
+    pub(super) fn transmit(
+        &mut self,
+        i: usize,
+        now: SimTime,
+        mut f: FrameRecord,
+        air: SimDuration,
+        response: bool,
+    ) -> u32 {
+        let tx = self.frames.len() as u32;
+        f.start = now;
+        f.end = now + air;
+        let end = f.end;
+        let unicast_rx = f.rx;
+        self.frames.push(f);
+        let order = self.geo.arrival_order(i as u32);
+        let in_range = order.len();
+        self.meta.push(TxMeta {
+            response,
+            ok_receivers: 0,
+            in_range,
+        });
+        let st = &mut self.stations[i];
+        st.ca.tx_busy = true;
+        st.lock = None;
+        st.stats.airtime += air;
+        self.push(end, Ev::TxEnd { tx });
+        let max_d = order.max_delay();
+        let rx_d = unicast_rx
+            .filter(|&j| self.geo.hears(i as u32, j))
+            .map(|j| self.geo.delay(i as u32, j));
+        let cca = self
+            .cfg
+            .phy
+            .cca_busy_delay
+            .min(SimDuration::from_nanos(air.as_nanos().saturating_sub(1)));
+        let m = order.len();
+        if m > 0 {
+            let base_seq = self.seq + 1;
+            self.seq += 2 * m as u64;
+            let a = Arrivals {
+                tx,
+                order,
+                start: now,
+                end,
+                cca,
+                base_seq,
+                pos: 0,
+            };
+            let slot = match self.free_arrivals.pop() {
+                Some(s) => {
+                    self.arrivals[s as usize] = a;
+                    s
+                }
+                None => {
+                    self.arrivals.push(a);
+                    self.arrivals.len() as u32 - 1
+                }
+            };
+            let (t, q) = self.arrival_key(slot);
+            self.agenda.push(Reverse((t, q, Ev::Arrivals { slot })));
+        }
+        match self.stations[i].ex {
+            Exchange::Broadcast { .. } => self.push(end + max_d, Ev::ExchangeEnd { tx }),
+            Exchange::TrueTime { .. } => self.push(
+                end + rx_d.unwrap_or(SimDuration::ZERO),
+                Ev::ExchangeEnd { tx },
+            ),
+            _ => {}
+        }
+        self.update_access(i, now);
+        tx
+    }
+
+    pub(super) fn data_frame(&mut self, i: usize) -> (FrameRecord, SimDuration) {
+        let p = self.stations[i].txop.queue[0];
+        let r = &self.packets[p as usize];
+        let st = &mut self.stations[i];
+        let seq = match st.hol_seq {
+            Some(s) => s,
+            None => {
+                let s = st.txop.take_seq();
+                st.hol_seq = Some(s);
+                s
+            }
+        };
+        let retry = st.hol_sent;
+        st.hol_sent = true;
+        let rx = match r.dst {
+            Destination::Node(n) => Some(n),
+            Destination::Broadcast => None,
+        };
+        let bytes = r.bytes;
+        let (mpdu, short, duration_us) = match self.cfg.fidelity {
+            Fidelity::Standard => {
+                let dur = if rx.is_some() {
+                    phy::duration_field_us(self.phy.sifs + self.ack_airtime())
+                } else {
+                    0
+                };
+                (
+                    self.mpdu_bytes(bytes),
+                    self.cfg.phy.preamble == phy::Preamble::Short,
+                    dur,
+                )
+            }
+            Fidelity::Truetime => (bytes, false, 0),
+        };
+        (
+            FrameRecord {
+                start: SimTime::ZERO,
+                end: SimTime::ZERO,
+                kind: FrameKind::Data,
+                tx: i as u32,
+                rx,
+                rate_kbps: self.cfg.phy.data_rate.kbps(),
+                short_preamble: short,
+                mpdu_bytes: mpdu,
+                duration_us,
+                seq,
+                retry,
+                packet: Some(p),
+                received: false,
+            },
+            self.data_airtime(bytes),
+        )
+    }
+
+    pub(super) fn start_attempt(&mut self, i: usize, now: SimTime) {
+        let p = self.stations[i].txop.queue[0];
+        let unicast;
+        {
+            let r = &mut self.packets[p as usize];
+            r.attempts += 1;
+            r.t_first_attempt.get_or_insert(now);
+            unicast = matches!(r.dst, Destination::Node(_));
+        }
+        let st = &mut self.stations[i];
+        st.stats.attempts += 1;
+        if unicast {
+            st.stats.unicast_attempts += 1;
+        }
+        let bytes = self.packets[p as usize].bytes;
+        let mpdu = self.mpdu_bytes(bytes);
+        let use_rts = self.cfg.fidelity == Fidelity::Standard
+            && unicast
+            && self.cfg.mac.rts_threshold_bytes.is_some_and(|t| mpdu > t);
+        if use_rts {
+            let Destination::Node(dst) = self.packets[p as usize].dst else {
+                return;
+            };
+            let rts_rate = self.ack_rate(self.cfg.phy.data_rate);
+            let cts_air = self.phy.txtime(sizes::CTS, self.ack_rate(rts_rate));
+            let nav = self.phy.sifs * 3 + cts_air + self.data_airtime(bytes) + self.ack_airtime();
+            let f = FrameRecord {
+                start: now,
+                end: now,
+                kind: FrameKind::Rts,
+                tx: i as u32,
+                rx: Some(dst),
+                rate_kbps: rts_rate.kbps(),
+                short_preamble: self.cfg.phy.preamble == phy::Preamble::Short,
+                mpdu_bytes: sizes::RTS,
+                duration_us: phy::duration_field_us(nav),
+                seq: 0,
+                retry: false,
+                packet: Some(p),
+                received: false,
+            };
+            let air = self.phy.txtime(sizes::RTS, rts_rate);
+            self.stations[i].hol_rts = true;
+            let tx = self.frames.len() as u32;
+            self.stations[i].ex = Exchange::AwaitCts { tx };
+            self.transmit(i, now, f, air, false);
+        } else {
+            let (f, air) = self.data_frame(i);
+            let tx = self.frames.len() as u32;
+            self.stations[i].ex = match (self.cfg.fidelity, unicast) {
+                (_, false) => Exchange::Broadcast { tx },
+                (Fidelity::Standard, true) => Exchange::AwaitAck { tx },
+                (Fidelity::Truetime, true) => Exchange::TrueTime { tx },
+            };
+            self.transmit(i, now, f, air, false);
+        }
+    }
+
+    pub(super) fn on_tx_end(&mut self, tx: u32, now: SimTime) {
+        let i = self.frames[tx as usize].tx as usize;
+        self.settle(i, now);
+        self.stations[i].ca.tx_busy = false;
+        self.update_access(i, now);
+        let st = &mut self.stations[i];
+        match st.ex {
+            Exchange::AwaitAck { tx: t } | Exchange::AwaitCts { tx: t } if t == tx => {
+                st.timeout_gen += 1;
+                st.timeout_expired = false;
+                let generation = st.timeout_gen;
+                let at = now + self.cfg.mac.ack_timeout.unwrap_or(self.phy.ack_timeout());
+                self.push(
+                    at,
+                    Ev::Timeout {
+                        node: i as u32,
+                        generation,
+                    },
+                );
+            }
+            _ => {}
+        }
+    }
+
+    pub(super) fn lost_on_link(&mut self, from: u32, to: usize) -> bool {
+        let p = if self.link_loss.is_empty() {
+            self.cfg.loss.per_attempt
+        } else {
+            self.link_loss
+                .get(&(from, to as u32))
+                .copied()
+                .unwrap_or(self.cfg.loss.per_attempt)
+        };
+        if p <= 0.0 {
+            return false;
+        }
+        let x: f64 = self.rngs[to].loss.random();
+        x < p
+    }
+
+    /// Instant and sequence number of the next arrival of `slot`.
+    pub(super) fn arrival_key(&self, slot: u32) -> (SimTime, u64) {
+        let a = &self.arrivals[slot as usize];
+        let m = a.order.len();
+        if a.pos < m {
+            let (_, d, k) = a.order.get(a.pos);
+            (a.start + d + a.cca, a.base_seq + 2 * k as u64)
+        } else {
+            let (_, d, k) = a.order.get(a.pos - m);
+            (a.end + d, a.base_seq + 2 * k as u64 + 1)
+        }
+    }
+
+    pub(super) fn on_arrivals(&mut self, slot: u32, mut now: SimTime) {
+        // The next other event, recomputed only when something was scheduled (every push and
+        // every armed deadline takes a sequence number). Cancellations only make the cached
+        // bound conservative: the walk then yields to the agenda one arrival early.
+        let mut bound = (self.seq, self.next_key());
+        loop {
+            let a = &mut self.arrivals[slot as usize];
+            let (tx, pos, m) = (a.tx, a.pos, a.order.len());
+            a.pos += 1;
+            if pos < m {
+                let j = a.order.get(pos).0;
+                self.on_rx_start(j as usize, tx, now);
+            } else {
+                let j = a.order.get(pos - m).0;
+                self.on_rx_end(j as usize, tx, now);
+            }
+            if pos + 1 >= 2 * m {
+                // Drop the order now: a computed one is not kept alive by a free slot.
+                self.arrivals[slot as usize].order = ArrivalOrder::AllAtOnce { n: 0, from: 0 };
+                self.free_arrivals.push(slot);
+                return;
+            }
+            let (t, q) = self.arrival_key(slot);
+            let beyond = t > self.limit.0 || (!self.limit.1 && t == self.limit.0);
+            if bound.0 != self.seq {
+                bound = (self.seq, self.next_key());
+            }
+            match bound.1 {
+                _ if beyond => {
+                    self.agenda.push(Reverse((t, q, Ev::Arrivals { slot })));
+                    return;
+                }
+                Some(k) if k < (t, q) => {
+                    self.agenda.push(Reverse((t, q, Ev::Arrivals { slot })));
+                    return;
+                }
+                _ => {
+                    // Nothing else comes first: this arrival is the next event.
+                    now = t;
+                    self.now = t;
+                    self.events += 1;
+                }
+            }
+        }
+    }
+
+    pub(super) fn on_rx_start(&mut self, j: usize, tx: u32, now: SimTime) {
+        self.settle(j, now);
+        let pd = self.cfg.phy.preamble_detection;
+        let energy_only = self.cfg.phy.collision_rx == CollisionRx::EnergyOnly;
+        let st = &mut self.stations[j];
+        st.ca.phys_busy += 1;
+        if st.ca.tx_busy {
+            // Half duplex: a transmitting station does not receive.
+        } else if st.ca.phys_busy == 1 {
+            st.lock = Some(Lock {
+                tx,
+                start: now,
+                corrupted: false,
+            });
+        } else if let Some(l) = st.lock.as_mut() {
+            if energy_only && now < l.start + pd {
+                st.lock = None;
+            } else {
+                l.corrupted = true;
+            }
+        }
+        self.update_access(j, now);
+    }
+
+    pub(super) fn on_rx_end(&mut self, j: usize, tx: u32, now: SimTime) {
+        self.settle(j, now);
+        let from = self.frames[tx as usize].tx;
+        self.stations[j].ca.phys_busy -= 1;
+        let mut ok = false;
+        if let Some(l) = self.stations[j].lock
+            && l.tx == tx
+        {
+            self.stations[j].lock = None;
+            if l.corrupted {
+                self.stations[j].ca.rx_error = true;
+                self.stations[j].stats.rx_errors += 1;
+            } else if self.lost_on_link(from, j) {
+                let st = &mut self.stations[j];
+                st.ca.rx_error = true;
+                st.stats.rx_errors += 1;
+                st.stats.per_attempt_losses += 1;
+            } else {
+                ok = true;
+                self.stations[j].ca.rx_error = false;
+            }
+        }
+        if ok {
+            self.receive(j, tx, now);
+        }
+        self.update_access(j, now);
+        let st = &self.stations[j];
+        if st.timeout_expired && st.ex.awaiting_response() && st.lock.is_none() {
+            self.failure(j, now);
+        }
+    }
+}
