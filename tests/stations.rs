@@ -151,3 +151,52 @@ fn bad_templates_exit_2_at_their_key() {
         &["network.stations.0.placement.radius_m"],
     );
 }
+
+#[test]
+fn in_a_loop_kind_templates_add_background_stations_as_a_listing_would() {
+    let tmpl = r#"
+[[network.stations]]
+name = "bg"
+count = 2
+placement = { kind = "line", start_m = [0.0, 5.0, 0.0], spacing_m = 1.0 }
+[network.stations.traffic]
+kind = "periodic"
+period = "20 ms"
+dst = "broadcast"
+bytes = 200
+"#;
+    let listed = r#"
+[[network.nodes]]
+name = "bg0"
+position_m = [0.0, 5.0, 0.0]
+[[network.nodes]]
+name = "bg1"
+position_m = [1.0, 5.0, 0.0]
+[[network.traffic]]
+name = "bg0"
+kind = "periodic"
+src = "bg0"
+period = "20 ms"
+dst = "broadcast"
+bytes = 200
+[[network.traffic]]
+name = "bg1"
+kind = "periodic"
+src = "bg1"
+period = "20 ms"
+dst = "broadcast"
+bytes = 200
+"#;
+    let dur = "simulation.duration=\"2 s\"";
+    let (a, af) = crate::scenarios::run_bundled_with("pendulum_etc", tmpl, &[dur]);
+    let (b, bf) = crate::scenarios::run_bundled_with("pendulum_etc", listed, &[dur]);
+    assert_eq!(a, b);
+    assert!(af["packets.csv"] == bf["packets.csv"]);
+    let names: Vec<&str> = a["network"]["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n["name"].as_str().unwrap())
+        .collect();
+    assert!(names.ends_with(&["bg0", "bg1"]), "{names:?}");
+}
