@@ -4,6 +4,7 @@ mod control_loops;
 mod control_timing;
 mod data_safety;
 mod dynamics;
+mod figures;
 pub mod guard;
 mod hostile_inputs;
 mod hostile_network;

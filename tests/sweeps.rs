@@ -460,6 +460,10 @@ fn kairos_plot_on_a_sweep_directory_draws_metric_versus_grid_key() {
     assert!(listed.contains(&want.display().to_string()), "{listed}");
     let svg = std::fs::read_to_string(&want).unwrap();
     // Two gain values: two lines, two shaded bands.
-    assert!(svg.contains("controller.gain_n_per_m=1"), "legend");
+    assert!(svg.contains("gain_n_per_m 1"), "short legend");
+    assert!(
+        !svg.contains("controller.gain_n_per_m=1"),
+        "raw dotted legend"
+    );
     assert!(svg.matches("<polygon").count() >= 2, "CI bands");
 }

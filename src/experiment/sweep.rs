@@ -259,6 +259,10 @@ pub struct Meta {
     pub shard: Option<Shard>,
     /// The run-index derivation in words.
     pub run_index_derivation: String,
+    /// `[sweep] plots`: the metrics to plot instead of the kind's headline metrics (absent
+    /// when the scenario does not choose). Not part of [`sweep_id`]: plots do not change runs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plots: Option<Vec<String>>,
 }
 
 /// One grid key of `sweep.json`.
@@ -441,6 +445,8 @@ pub struct SweepTable {
     pub seeds: Option<SeedMode>,
     /// `[sweep.grid]`: dotted keys (quoted or as nested tables) -> arrays of values.
     pub grid: Vec<Axis>,
+    /// `plots = ["dotted.metric", ...]`: the metrics to plot (`docs/sweeps.md`, "Plots").
+    pub plots: Option<Vec<String>>,
 }
 
 /// Parses a scenario's `[sweep]` table.
@@ -471,6 +477,27 @@ pub fn parse_sweep_table(l: &Loaded) -> Result<SweepTable, ScenarioError> {
                     }
                 });
             }
+            "plots" => {
+                let Some(a) = v.as_array() else {
+                    return Err(src.error_key(
+                        "sweep.plots",
+                        "expected an array of metric names, e.g. plots = [\"samples_sent\"]",
+                    ));
+                };
+                let mut names = Vec::new();
+                for (i, x) in a.iter().enumerate() {
+                    match x.as_str().filter(|s| !s.trim().is_empty()) {
+                        Some(s) => names.push(s.to_string()),
+                        None => {
+                            return Err(src.error_key(
+                                &format!("sweep.plots.{i}"),
+                                "expected a metric name (a dotted string such as \"samples_sent\")",
+                            ));
+                        }
+                    }
+                }
+                out.plots = Some(names);
+            }
             "grid" => {
                 let toml::Value::Table(g) = v else {
                     return Err(src.error_key("sweep.grid", "expected a table [sweep.grid]"));
@@ -478,13 +505,14 @@ pub fn parse_sweep_table(l: &Loaded) -> Result<SweepTable, ScenarioError> {
                 collect_grid(&src, "", g, &mut out.grid)?;
             }
             other => {
-                let hint = scenario::diag::closest(other, &["runs", "jobs", "seeds", "grid"])
-                    .map(|s| format!("; did you mean `{s}`?"))
-                    .unwrap_or_default();
+                let hint =
+                    scenario::diag::closest(other, &["runs", "jobs", "seeds", "grid", "plots"])
+                        .map(|s| format!("; did you mean `{s}`?"))
+                        .unwrap_or_default();
                 return Err(src.error_key(
                     &format!("sweep.{other}"),
                     format!(
-                        "unknown key `{other}` in [sweep]: expected runs, jobs, seeds or grid{hint}"
+                        "unknown key `{other}` in [sweep]: expected runs, jobs, seeds, grid or plots{hint}"
                     ),
                 ));
             }
@@ -540,6 +568,8 @@ pub struct Plan {
     pub jobs: usize,
     /// Directories `--force` never replaces (from the base scenario).
     pub guard: Guard,
+    /// The base scenario (for errors located in its `[sweep]` table).
+    pub base: Loaded,
 }
 
 fn toml_to_json(v: &toml::Value) -> Value {
@@ -610,6 +640,7 @@ pub fn plan(opts: &SweepOptions) -> Result<Plan, SweepError> {
             SeedMode::Independent => "run_index = u64 little-endian from the first 8 bytes of SHA-256(\"kairos.sweep.v1\" 0x00 point_key 0x00 replication(u64 LE)); point_key = \"key=<compact JSON value>\" lines joined by \\n, keys sorted".into(),
             SeedMode::Common => "run_index = replication (common random numbers across grid points)".into(),
         },
+        plots: table.plots.clone(),
     };
     let axes_vec: Vec<(&String, &Vec<toml::Value>)> = axes.iter().collect();
     let mut points = Vec::new();
@@ -647,6 +678,7 @@ pub fn plan(opts: &SweepOptions) -> Result<Plan, SweepError> {
         points,
         jobs,
         guard,
+        base,
     })
 }
 
@@ -1195,6 +1227,9 @@ pub fn sweep_staged(opts: &SweepOptions) -> Result<(SweepReport, Option<OutputDi
     plan.points.clear();
     let failed = count_failed(&rows);
     let aggregated = write_results(&out, &plan.meta, &plan.resolved_toml, &rows)?;
+    if aggregated {
+        check_plot_names(&plan.base, plan.meta.plots.as_deref(), &rows)?;
+    }
     let report = SweepReport {
         dir: out,
         total_runs: plan.meta.total_runs,
@@ -1205,6 +1240,48 @@ pub fn sweep_staged(opts: &SweepOptions) -> Result<(SweepReport, Option<OutputDi
         aggregated,
     };
     Ok((report, staged))
+}
+
+/// Checks `[sweep] plots` against the metrics the runs produced (the numeric leaves of their
+/// summaries, known once they ran): an unknown name is an error located at `sweep.plots.<i>`
+/// that lists the valid names. The sweep's files are complete by then; the same command again
+/// (with the name fixed) only draws the plots.
+fn check_plot_names(
+    base: &Loaded,
+    plots: Option<&[String]>,
+    rows: &Rows,
+) -> Result<(), SweepError> {
+    let Some(plots) = plots else {
+        return Ok(());
+    };
+    let mut names = std::collections::BTreeSet::new();
+    for line in rows.values() {
+        if let Ok(v) = serde_json::from_str::<Value>(line)
+            && let Some(m) = v["metrics"].as_object()
+        {
+            names.extend(m.keys().cloned());
+        }
+    }
+    for (i, p) in plots.iter().enumerate() {
+        if !names.contains(p) {
+            let list: Vec<&str> = names.iter().map(String::as_str).collect();
+            let hint = scenario::diag::closest(p, &list)
+                .map(|s| format!(" (did you mean `{s}`?)"))
+                .unwrap_or_default();
+            return Err(SweepError::Input(
+                base.source()
+                    .error_key(
+                        &format!("sweep.plots.{i}"),
+                        format!(
+                            "unknown metric `{p}`{hint}; the runs' metrics are: {}. The sweep's files are written; fix the name and run the same command again to draw the plots",
+                            list.join(", ")
+                        ),
+                    )
+                    .to_string(),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Removes the sweep's temporary files (`.runs.jsonl.tmp-PID`, ...) in `dir` left by processes
@@ -1689,6 +1766,7 @@ mod tests {
             points: 6,
             runs_per_point: 1,
             total_runs: 6,
+            plots: None,
             seed_override: None,
             seeds: SeedMode::Independent,
             shard: None,

@@ -1,11 +1,16 @@
-//! Plots specific to each kind of run: the paper's Fig. 3/4 panels for PBASC runs (joint
-//! trajectory with y_d and y_da; sampling intervals T_i over time), joint angles for plant runs,
-//! outputs, controls and sampling intervals per loop for control runs,
-//! and MAC delay CDF and per-node throughput for runs over 802.11b.
+//! Plots specific to each kind of run: for PBASC runs the joint trajectories with y_d and y_da,
+//! the tracking error per joint and the sampling intervals T_i over time; joint angles and
+//! energy for plant runs; outputs with references, tracking errors, controls and sampling
+//! intervals per loop for control runs; the MAC delay CDF and per-node throughput for runs over
+//! 802.11b. Titles are what the figure shows, with the scenario's `simulation.description`
+//! under them when it has one.
 
 use std::path::Path;
 
-use super::plot::{Chart, Columns, Format, Series, write_chart};
+use super::plot::{
+    Axes, Chart, Columns, Format, Marks, Series, log_ticks, title_for, write_chart,
+    write_chart_with,
+};
 
 fn moving_joints(trace: &Columns, n: usize) -> Vec<usize> {
     // Joints whose desired trajectory or bias moves (y_da not constant); at least joint 1.
@@ -46,7 +51,10 @@ pub fn draw_trace(
                     step: false,
                 };
                 let chart = Chart {
-                    title: format!("Joint {j} trajectory (cf. paper Fig. 3a/3b, 4a/4c)"),
+                    title: title_for(
+                        dir,
+                        &format!("Joint {j}: plant output y, desired y_d, biased y_da"),
+                    ),
                     x_label: "t (s)".into(),
                     y_label: format!("joint {j} (rad)"),
                     series: vec![
@@ -62,10 +70,33 @@ pub fn draw_trace(
                     &chart,
                 )?);
             }
+            // e_j = y_j - y_d,j of every joint whose error is not zero throughout.
+            let errors: Vec<Series> = (1..=n)
+                .filter_map(|j| {
+                    let pts = trace.xy("t", &format!("e{j}"))?;
+                    pts.iter().any(|p| p.1.abs() > 1e-9).then(|| Series {
+                        label: format!("joint {j}"),
+                        points: pts,
+                        step: false,
+                    })
+                })
+                .collect();
+            if !errors.is_empty() {
+                let chart = Chart {
+                    title: title_for(dir, "Tracking error e = y - y_d per joint"),
+                    x_label: "t (s)".into(),
+                    y_label: "e (rad)".into(),
+                    series: errors,
+                };
+                out.push(write_chart(dir, "tracking_error", fmt, &chart)?);
+            }
             if let Some(samples) = Columns::read(&dir.join("samples.csv"))? {
                 if let Some(p) = samples.xy("t_s", "interval_s") {
                     let chart = Chart {
-                        title: "Sampling intervals T_i (cf. paper Fig. 3c/3d, 4b/4d)".into(),
+                        title: title_for(
+                            dir,
+                            "Sampling intervals T_i at the sampling instants t_i",
+                        ),
                         x_label: "t_i (s)".into(),
                         y_label: "T_i (s)".into(),
                         series: vec![Series {
@@ -90,7 +121,7 @@ pub fn draw_trace(
                 })
                 .collect();
             let chart = Chart {
-                title: "Joint positions".into(),
+                title: title_for(dir, "Joint positions"),
                 x_label: "t (s)".into(),
                 y_label: "q (rad or m)".into(),
                 series,
@@ -98,7 +129,7 @@ pub fn draw_trace(
             out.push(write_chart(dir, "joint_positions", fmt, &chart)?);
             if let Some(p) = trace.xy("t", "total_energy_j") {
                 let chart = Chart {
-                    title: "Total energy (constant for a free swing without damping)".into(),
+                    title: title_for(dir, "Total energy T + V"),
                     x_label: "t (s)".into(),
                     y_label: "E (J)".into(),
                     series: vec![Series {
@@ -153,7 +184,7 @@ fn draw_control(
             ys.push(line(format!("{name}.r{j}"), format!("r{j}"), true));
         }
         let chart = Chart {
-            title: format!("Loop {name}: outputs and references"),
+            title: title_for(dir, &format!("Loop {name}: outputs and references")),
             x_label: "t (s)".into(),
             y_label: "y, r (plant units)".into(),
             series: ys,
@@ -164,13 +195,47 @@ fn draw_control(
             fmt,
             &chart,
         )?);
+        // r_j - y_j on the log grid (r is held between its changes, like the trace holds it).
+        let errs: Vec<Series> = (1..=count("y"))
+            .filter_map(|j| {
+                let y = trace.get(&format!("{name}.y{j}"))?;
+                let r = trace.get(&format!("{name}.r{j}"))?;
+                let t = trace.get("t")?;
+                Some(Series {
+                    label: format!("e{j} = r{j} - y{j}"),
+                    points: t
+                        .iter()
+                        .zip(r.iter().zip(y))
+                        .map(|(&t, (&r, &y))| (t, r - y))
+                        .collect(),
+                    step: false,
+                })
+            })
+            .collect();
+        if !errs.is_empty() {
+            let chart = Chart {
+                title: title_for(dir, &format!("Loop {name}: tracking error r - y")),
+                x_label: "t (s)".into(),
+                y_label: "e (plant units)".into(),
+                series: errs,
+            };
+            out.push(write_chart(
+                dir,
+                &format!("loop_{name}_error"),
+                fmt,
+                &chart,
+            )?);
+        }
         let us: Vec<Series> = (1..=count("u"))
             .map(|k| line(format!("{name}.u{k}"), format!("u{k}"), true))
             .collect();
         // A PBASC loop does not trace u (its torque is computed inside the arm's ODE).
         if !us.is_empty() {
             let chart = Chart {
-                title: format!("Loop {name}: control applied at the plant (zero-order hold)"),
+                title: title_for(
+                    dir,
+                    &format!("Loop {name}: control applied at the plant (zero-order hold)"),
+                ),
                 x_label: "t (s)".into(),
                 y_label: "u (plant units)".into(),
                 series: us,
@@ -194,8 +259,11 @@ fn draw_control(
                 .collect();
             let points: Vec<(f64, f64)> = mine.windows(2).map(|w| (w[1], w[1] - w[0])).collect();
             let chart = Chart {
-                title: format!(
-                    "Loop {name}: interval since the previous sample, at each sample sent"
+                title: title_for(
+                    dir,
+                    &format!(
+                        "Loop {name}: interval since the previous sample, at each sample sent"
+                    ),
                 ),
                 x_label: "t (s)".into(),
                 y_label: "interval (s)".into(),
@@ -217,8 +285,9 @@ fn draw_control(
 }
 
 /// Network plots when the run has a packet log: the CDF of the end-to-end delay of delivered
-/// packets per source node (`packets.csv`: `delay_us`), and the delivered payload throughput per
-/// node (`summary.json`: `nodes[].throughput_bit_per_s`, drawn as a step profile over node ids).
+/// packets per source node (`packets.csv`: `delay_us`) on a log time axis, and the delivered
+/// payload throughput per node (`summary.json`: `nodes[].throughput_bit_per_s`) as one bar per
+/// node, labelled with the node's name.
 pub fn draw_network(
     dir: &Path,
     fmt: Format,
@@ -228,10 +297,6 @@ pub fn draw_network(
     let Some(pk) = Columns::read(&dir.join("packets.csv"))? else {
         return Ok(out);
     };
-    let (Some(src), Some(delay)) = (pk.get("src"), pk.get("delay_us")) else {
-        return Ok(out);
-    };
-    let outcome = pk.text.get("outcome").cloned().unwrap_or_default();
     let net = summary.get("network").unwrap_or(summary);
     let names: Vec<String> = net["nodes"]
         .as_array()
@@ -241,9 +306,77 @@ pub fn draw_network(
                 .collect()
         })
         .unwrap_or_default();
+    if let Some(s) = delay_cdf(&pk, &names, "") {
+        let (series, axes) = s;
+        let chart = Chart {
+            title: title_for(dir, "End-to-end MAC delay of delivered packets (CDF)"),
+            x_label: "delay (ms, log scale)".into(),
+            y_label: "fraction of packets".into(),
+            series,
+        };
+        out.push(write_chart_with(
+            dir,
+            "mac_delay_cdf",
+            fmt,
+            &chart,
+            &[],
+            &axes,
+        )?);
+    }
+    if let Some(nodes) = net["nodes"].as_array() {
+        let pts: Vec<(f64, f64)> = nodes
+            .iter()
+            .enumerate()
+            .map(|(i, n)| {
+                (
+                    i as f64,
+                    n["throughput_bit_per_s"].as_f64().unwrap_or(0.0) / 1e6,
+                )
+            })
+            .collect();
+        let axes = Axes {
+            x_ticks: Some(
+                names
+                    .iter()
+                    .enumerate()
+                    .map(|(i, n)| (i as f64, n.clone()))
+                    .collect(),
+            ),
+            marks: Marks::Bars,
+            ..Axes::default()
+        };
+        let chart = Chart {
+            title: title_for(dir, "Delivered payload throughput per node"),
+            x_label: "node".into(),
+            y_label: "throughput (Mbit/s)".into(),
+            series: vec![Series {
+                label: "throughput".into(),
+                points: pts,
+                step: false,
+            }],
+        };
+        out.push(write_chart_with(
+            dir,
+            "throughput_per_node",
+            fmt,
+            &chart,
+            &[],
+            &axes,
+        )?);
+    }
+    Ok(out)
+}
+
+/// The delay CDF series of `packets.csv` (one per source node, delays in ms on a log10 axis,
+/// labelled `<prefix>from <node> (<n> packets)`) and the axes to draw them on; `None` without
+/// delivered packets.
+pub fn delay_cdf(pk: &Columns, names: &[String], prefix: &str) -> Option<(Vec<Series>, Axes)> {
+    let (src, delay) = (pk.get("src")?, pk.get("delay_us")?);
+    let outcome = pk.text.get("outcome").cloned().unwrap_or_default();
     let mut per_src: std::collections::BTreeMap<i64, Vec<f64>> = Default::default();
     for (k, (&s, &d)) in src.iter().zip(delay).enumerate() {
-        if outcome.get(k).is_none_or(|o| o == "delivered") && d.is_finite() {
+        // log10 needs d > 0; a zero delay (an ideal link) is not drawn.
+        if outcome.get(k).is_none_or(|o| o == "delivered") && d.is_finite() && d > 0.0 {
             per_src.entry(s as i64).or_default().push(d / 1000.0);
         }
     }
@@ -257,57 +390,42 @@ pub fn draw_network(
                 .cloned()
                 .unwrap_or_else(|| format!("node {s}"));
             Series {
-                label: format!("from {label} ({} packets)", v.len()),
+                label: format!("{prefix}from {label} ({} packets)", v.len()),
                 points: v
                     .iter()
                     .enumerate()
-                    .map(|(i, &x)| (x, (i + 1) as f64 / n))
+                    .map(|(i, &x)| (x.log10(), (i + 1) as f64 / n))
                     .collect(),
                 step: true,
             }
         })
         .collect();
-    if !series.is_empty() {
-        let chart = Chart {
-            title: "End-to-end MAC delay of delivered packets (CDF)".into(),
-            x_label: "delay (ms)".into(),
-            y_label: "fraction of packets".into(),
-            series,
-        };
-        out.push(write_chart(dir, "mac_delay_cdf", fmt, &chart)?);
+    cdf_axes(series)
+}
+
+/// Log-axis ticks and margins for CDF series whose x values are log10 of the quantity.
+pub fn cdf_axes(series: Vec<Series>) -> Option<(Vec<Series>, Axes)> {
+    let xs = series.iter().flat_map(|s| s.points.iter().map(|p| p.0));
+    let (lo, hi) = xs.fold((f64::INFINITY, f64::NEG_INFINITY), |a, x| {
+        (a.0.min(x), a.1.max(x))
+    });
+    if !lo.is_finite() {
+        return None;
     }
-    if let Some(nodes) = net["nodes"].as_array() {
-        let mut pts = Vec::new();
-        for (i, n) in nodes.iter().enumerate() {
-            let t = n["throughput_bit_per_s"].as_f64().unwrap_or(0.0) / 1e6;
-            pts.push((i as f64 - 0.4, 0.0));
-            pts.push((i as f64 - 0.4, t));
-            pts.push((i as f64 + 0.4, t));
-            pts.push((i as f64 + 0.4, 0.0));
-        }
-        let chart = Chart {
-            // Up to six names fit the title; beyond that the ids are in summary.json.
-            title: if names.len() <= 6 {
-                format!("Delivered payload per node (nodes: {})", names.join(", "))
-            } else {
-                format!(
-                    "Delivered payload per node ({} nodes: {} ... {}; ids in summary.json network.nodes)",
-                    names.len(),
-                    names[0],
-                    names[names.len() - 1]
-                )
-            },
-            x_label: "node id".into(),
-            y_label: "throughput (Mbit/s)".into(),
-            series: vec![Series {
-                label: "throughput".into(),
-                points: pts,
-                step: false,
-            }],
-        };
-        out.push(write_chart(dir, "throughput_per_node", fmt, &chart)?);
-    }
-    Ok(out)
+    // At least one decade wide, so that the axis has ticks to read.
+    let (lo, hi) = if hi - lo < 1.0 {
+        let m = (lo + hi) / 2.0;
+        (m - 0.5, m + 0.5)
+    } else {
+        (lo, hi)
+    };
+    let axes = Axes {
+        x_ticks: Some(log_ticks(lo - 0.05 * (hi - lo), hi + 0.05 * (hi - lo))),
+        x_margin: 0.05,
+        y_range: Some((-0.03, 1.03)),
+        ..Axes::default()
+    };
+    Some((series, axes))
 }
 
 /// `loops.svg` for multi-loop PBASC runs (`loops.csv`): each loop's mean and maximum
@@ -341,7 +459,7 @@ pub fn draw_loops(dir: &Path, fmt: Format) -> Result<Vec<String>, String> {
         return Ok(Vec::new());
     }
     let chart = Chart {
-        title: "Tracking error per loop".into(),
+        title: title_for(dir, "Tracking error per loop"),
         x_label: "loop".into(),
         y_label: "|y - y_da| (rad)".into(),
         series,

@@ -225,9 +225,9 @@ fn read_small_json(path: &Path) -> serde_json::Value {
 
 /// The names of the plots `kairos run` / `kairos plot` draw into a run directory (`.svg` or
 /// `.png`): these, `joint<J>_trajectory`, `schedule_<node>` beside a listed
-/// `schedule_<node>.csv`, and `loop_<name>_{outputs,control,samples}` of a `kind = "control"`
-/// loop.
-pub const RUN_PLOTS: [&str; 7] = [
+/// `schedule_<node>.csv`, and `loop_<name>_{outputs,error,control,samples}` of a
+/// `kind = "control"` loop.
+pub const RUN_PLOTS: [&str; 8] = [
     "energy",
     "joint_positions",
     "loops",
@@ -235,6 +235,7 @@ pub const RUN_PLOTS: [&str; 7] = [
     "position",
     "sampling_intervals",
     "throughput_per_node",
+    "tracking_error",
 ];
 
 /// Whether `name` is a plot kairos draws into a run directory whose listed files are `allowed`.
@@ -254,20 +255,23 @@ fn is_run_plot(name: &str, allowed: &BTreeSet<String>) -> bool {
         || (allowed.contains("samples.csv") && is_control_loop_plot(stem))
 }
 
-/// `loop_<name>_outputs`, `loop_<name>_control` or `loop_<name>_samples`, `<name>` a loop name
+/// `loop_<name>_outputs`, `loop_<name>_error`, `loop_<name>_control` or `loop_<name>_samples`,
+/// `<name>` a loop name
 /// (letters, digits, `_`, `-`).
 fn is_control_loop_plot(stem: &str) -> bool {
     let Some(rest) = stem.strip_prefix("loop_") else {
         return false;
     };
-    ["_outputs", "_control", "_samples"].iter().any(|suffix| {
-        rest.strip_suffix(suffix).is_some_and(|name| {
-            !name.is_empty()
-                && name
-                    .bytes()
-                    .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+    ["_outputs", "_error", "_control", "_samples"]
+        .iter()
+        .any(|suffix| {
+            rest.strip_suffix(suffix).is_some_and(|name| {
+                !name.is_empty()
+                    && name
+                        .bytes()
+                        .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+            })
         })
-    })
 }
 
 /// The first entry under `dir` (relative name `prefix` + entry) that is not allowed.
