@@ -152,6 +152,7 @@ pub fn main() -> i32 {
                 progress: !quiet && std::io::stderr().is_terminal(),
                 outputs: true,
                 stream_dir: Some(dir.tmp_path().to_path_buf()),
+                sim_progress: None,
             };
             let result = match experiment::run(&loaded, &opts) {
                 Ok(r) => r,

@@ -1585,7 +1585,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
                 .map_err(sim)?;
         }
     }
-    super::drive(&mut k, end, opts.progress)?;
+    super::drive_reporting(&mut k, end, opts.progress, opts.sim_progress.as_deref())?;
     let stats = k.stats();
     let mut w = k.into_world();
     w.advance_all(end);

@@ -38,6 +38,9 @@ pub struct RunOptions {
     /// ([`crate::output::FileStream`]) instead of being returned in [`RunResult::files`]; they
     /// are listed in [`RunResult::streamed`]. The bytes are the same either way.
     pub stream_dir: Option<std::path::PathBuf>,
+    /// Simulated time done, in ns, added to as the run advances (200 slices of its duration):
+    /// a sweep sums it over its running runs for its ETA. `None`: not reported.
+    pub sim_progress: Option<std::sync::Arc<std::sync::atomic::AtomicU64>>,
 }
 
 /// Why a run failed.
@@ -243,7 +246,36 @@ pub fn finish_files(
 /// (`run_until` at each slice end); since the world advances only at events, the result is
 /// identical to one `run_until(end)`.
 pub fn drive<M, W>(k: &mut Kernel<M, W>, end: SimTime, progress: bool) -> Result<(), RunError> {
+    drive_reporting(k, end, progress, None)
+}
+
+/// [`drive`], also adding the simulated time done to `sim_progress` after each of the 200
+/// slices (the sweep's ETA). The slices do not change the run (see [`drive`]).
+pub fn drive_reporting<M, W>(
+    k: &mut Kernel<M, W>,
+    end: SimTime,
+    progress: bool,
+    sim_progress: Option<&std::sync::atomic::AtomicU64>,
+) -> Result<(), RunError> {
     let fail = |e: crate::kernel::SimError| RunError::Simulation(e.to_string());
+    if let (false, Some(done)) = (progress, sim_progress) {
+        let slices = 200u64;
+        let mut last = 0u64;
+        for i in 1..=slices {
+            let t = if i == slices {
+                end
+            } else {
+                SimTime::from_nanos(end.as_nanos() / slices * i)
+            };
+            let reason = k.run_until(t).map_err(fail)?;
+            done.fetch_add(t.as_nanos() - last, std::sync::atomic::Ordering::Relaxed);
+            last = t.as_nanos();
+            if reason == crate::kernel::StopReason::Stopped {
+                break;
+            }
+        }
+        return Ok(());
+    }
     if !progress {
         return k.run_until(end).map(|_| ()).map_err(fail);
     }

@@ -747,7 +747,7 @@ pub(crate) fn simulate(
         k.schedule_at(SimTime::ZERO + first, *id, Msg::Timer(TIMER_SAMPLE))
             .map_err(|e| sim(e.to_string()))?;
     }
-    super::drive(&mut k, end, opts.progress)?;
+    super::drive_reporting(&mut k, end, opts.progress, opts.sim_progress.as_deref())?;
     let stats = k.stats();
     let mut world = k.into_world();
     world

@@ -570,6 +570,8 @@ pub struct Plan {
     pub guard: Guard,
     /// The base scenario (for errors located in its `[sweep]` table).
     pub base: Loaded,
+    /// Simulated duration of each grid point's runs, in ns (the progress bar's ETA).
+    pub durations_ns: Vec<u64>,
 }
 
 fn toml_to_json(v: &toml::Value) -> Value {
@@ -649,6 +651,7 @@ pub fn plan(opts: &SweepOptions) -> Result<Plan, SweepError> {
             "sweep size: cannot allocate the plan of {n_points} grid points (--grid / [sweep.grid]); nothing was written"
         ))
     })?;
+    let mut durations_ns = Vec::new();
     for g in 0..n_points {
         let idx = meta.indices(g);
         let mut set = opts.set.clone();
@@ -663,12 +666,17 @@ pub fn plan(opts: &SweepOptions) -> Result<Plan, SweepError> {
         let mut l = scenario::load(&opts.scenario, &set).map_err(|e| wrap(e.to_string()))?;
         l.allow_large = opts.allow_large;
         let resolved = check(&l).map_err(|e| wrap(e.to_string()))?.resolved_toml;
+        let table = toml::from_str::<toml::Table>(&resolved).ok();
+        let sim = table.as_ref().and_then(|t| t.get("simulation"));
         let seed = opts.seed.unwrap_or_else(|| {
-            toml::from_str::<toml::Table>(&resolved)
-                .ok()
-                .and_then(|t| t.get("simulation")?.get("seed")?.as_integer())
+            sim.and_then(|s| s.get("seed")?.as_integer())
                 .map_or(1, |s| s as u64)
         });
+        durations_ns.push(
+            sim.and_then(|s| s.get("duration")?.as_str())
+                .and_then(|d| crate::time::SimDuration::parse(d).ok())
+                .map_or(1, |d| d.as_nanos().max(1)),
+        );
         points.push((l, seed));
     }
     let guard = Guard::for_scenario(&base.path, &base.dir, &base.text);
@@ -679,6 +687,7 @@ pub fn plan(opts: &SweepOptions) -> Result<Plan, SweepError> {
         jobs,
         guard,
         base,
+        durations_ns,
     })
 }
 
@@ -788,7 +797,13 @@ pub fn flatten_metrics(summary: &Value) -> Map<String, Value> {
 }
 
 /// Runs one replication and returns its `runs.jsonl` line (without the newline).
-fn run_one(plan: &Plan, g: u64, k: u64) -> String {
+/// `sim_progress` receives the simulated time done as the run advances (the sweep's ETA).
+fn run_one(
+    plan: &Plan,
+    g: u64,
+    k: u64,
+    sim_progress: Option<std::sync::Arc<std::sync::atomic::AtomicU64>>,
+) -> String {
     let (l, seed) = &plan.points[g as usize];
     let r = plan.meta.run_index(g, k);
     let opts = RunOptions {
@@ -798,6 +813,7 @@ fn run_one(plan: &Plan, g: u64, k: u64) -> String {
         progress: false,
         outputs: false,
         stream_dir: None,
+        sim_progress,
     };
     let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(l, &opts)));
     let mut m = Map::new();
@@ -1194,26 +1210,49 @@ pub fn sweep_staged(opts: &SweepOptions) -> Result<(SweepReport, Option<OutputDi
         let state = Mutex::new((file, Vec::<((u64, u64), String)>::new(), None::<String>));
         let stop = AtomicBool::new(false);
         let plan_ref = &plan;
-        pool.install(|| {
-            use rayon::prelude::*;
-            todo.par_iter().for_each(|&(g, k)| {
-                if stop.load(Ordering::Relaxed) {
-                    return;
-                }
-                let mut line = run_one(plan_ref, g, k);
-                line.push('\n');
-                let mut st = state.lock().unwrap_or_else(|e| e.into_inner());
-                if st.2.is_none() {
-                    let res = st.0.write_all(line.as_bytes()).and_then(|_| st.0.flush());
-                    if let Err(e) = res {
-                        st.2 = Some(e.to_string());
-                        stop.store(true, Ordering::Relaxed);
+        let progress = SimProgress::new(
+            todo.iter()
+                .map(|&(g, _)| plan.durations_ns.get(g as usize).copied().unwrap_or(1))
+                .sum(),
+        );
+        let finished_all = AtomicBool::new(false);
+        std::thread::scope(|scope| {
+            if opts.progress {
+                scope.spawn(|| {
+                    while !finished_all.load(Ordering::Relaxed) {
+                        pb.set_message(progress.message(pb.position(), skipped));
+                        std::thread::sleep(std::time::Duration::from_millis(250));
                     }
-                }
-                line.pop();
-                st.1.push(((g, k), line));
-                pb.inc(1);
+                });
+            }
+            pool.install(|| {
+                use rayon::prelude::*;
+                todo.par_iter().for_each(|&(g, k)| {
+                    if stop.load(Ordering::Relaxed) {
+                        return;
+                    }
+                    let counter = progress.start((g, k));
+                    let mut line = run_one(plan_ref, g, k, Some(counter));
+                    progress.finish(
+                        (g, k),
+                        plan_ref.durations_ns.get(g as usize).copied().unwrap_or(1),
+                    );
+                    line.push('\n');
+                    let mut st = state.lock().unwrap_or_else(|e| e.into_inner());
+                    if st.2.is_none() {
+                        let res = st.0.write_all(line.as_bytes()).and_then(|_| st.0.flush());
+                        if let Err(e) = res {
+                            st.2 = Some(e.to_string());
+                            stop.store(true, Ordering::Relaxed);
+                        }
+                    }
+                    line.pop();
+                    st.1.push(((g, k), line));
+                    pb.inc(1);
+                    pb.set_message(progress.message(pb.position(), skipped));
+                });
             });
+            finished_all.store(true, Ordering::Relaxed);
         });
         pb.finish_and_clear();
         let (file, new_rows, err) = state.into_inner().unwrap_or_else(|e| e.into_inner());
@@ -1320,6 +1359,103 @@ fn count_failed(rows: &Rows) -> u64 {
         .count() as u64
 }
 
+/// The simulated time done by a sweep's runs: that of finished runs plus that of the running
+/// ones so far (each run adds to its own counter as it advances, [`RunOptions::sim_progress`]).
+/// The ETA is the wall time so far scaled by the simulated time left over the simulated time
+/// done, so it moves while long runs are in flight, not only when one finishes.
+struct SimProgress {
+    total_ns: u64,
+    finished_ns: std::sync::atomic::AtomicU64,
+    running: Mutex<BTreeMap<(u64, u64), std::sync::Arc<std::sync::atomic::AtomicU64>>>,
+    start: std::time::Instant,
+}
+
+impl SimProgress {
+    fn new(total_ns: u64) -> SimProgress {
+        SimProgress {
+            total_ns: total_ns.max(1),
+            finished_ns: Default::default(),
+            running: Mutex::new(BTreeMap::new()),
+            start: std::time::Instant::now(),
+        }
+    }
+
+    fn start(&self, run: (u64, u64)) -> std::sync::Arc<std::sync::atomic::AtomicU64> {
+        let c = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+        self.running
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(run, c.clone());
+        c
+    }
+
+    /// A run is done: its whole duration counts (also when it stopped early or did not report).
+    fn finish(&self, run: (u64, u64), duration_ns: u64) {
+        self.running
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .remove(&run);
+        self.finished_ns.fetch_add(duration_ns, Ordering::Relaxed);
+    }
+
+    fn done_ns(&self) -> u64 {
+        let running: u64 = self
+            .running
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .values()
+            .map(|c| c.load(Ordering::Relaxed))
+            .sum();
+        (self.finished_ns.load(Ordering::Relaxed) + running).min(self.total_ns)
+    }
+
+    /// `4.4 runs/s  ETA 12s`, from `runs_done` runs finished by this process.
+    fn message(&self, runs_done: u64, done_before: u64) -> String {
+        let secs = self.start.elapsed().as_secs_f64();
+        let done = self.done_ns();
+        let eta = if done == 0 {
+            "ETA -".to_string()
+        } else {
+            let left = secs * (self.total_ns - done) as f64 / done as f64;
+            format!("ETA {}", fmt_eta(left))
+        };
+        let before = if done_before > 0 {
+            format!("  ({done_before} already done)")
+        } else {
+            String::new()
+        };
+        format!("{}  {eta}{before}", fmt_rate(runs_done as f64, secs))
+    }
+}
+
+/// A run rate with two significant digits: `4.4 runs/s`, `12 runs/s`, `0.21 runs/s`.
+pub fn fmt_rate(runs: f64, secs: f64) -> String {
+    if secs <= 0.0 || runs <= 0.0 {
+        return "- runs/s".into();
+    }
+    let r = runs / secs;
+    if r >= 10.0 {
+        format!("{r:.0} runs/s")
+    } else if r >= 1.0 {
+        format!("{r:.1} runs/s")
+    } else {
+        let digits = (-(r.log10().floor()) as usize + 1).min(6);
+        format!("{r:.digits$} runs/s")
+    }
+}
+
+/// Seconds as `42s`, `3m 05s`, `2h 07m`.
+pub fn fmt_eta(secs: f64) -> String {
+    let s = secs.max(0.0).round() as u64;
+    if s < 60 {
+        format!("{s}s")
+    } else if s < 3600 {
+        format!("{}m {:02}s", s / 60, s % 60)
+    } else {
+        format!("{}h {:02}m", s / 3600, (s % 3600) / 60)
+    }
+}
+
 fn progress_bar(show: bool, len: u64, done_before: u64) -> indicatif::ProgressBar {
     if !show {
         return indicatif::ProgressBar::hidden();
@@ -1329,7 +1465,7 @@ fn progress_bar(show: bool, len: u64, done_before: u64) -> indicatif::ProgressBa
         indicatif::ProgressDrawTarget::stderr(),
     );
     if let Ok(style) = indicatif::ProgressStyle::with_template(
-        "{elapsed_precise} [{wide_bar}] {pos}/{len} runs  {per_sec}  ETA {eta}  {msg}",
+        "{elapsed_precise} [{wide_bar}] {pos}/{len} runs  {msg}",
     ) {
         pb.set_style(style.progress_chars("=> "));
     }
@@ -1743,6 +1879,24 @@ mod tests {
             flatten_metrics(&single).keys().collect::<Vec<_>>(),
             ["network.nodes.0.attempts"]
         );
+    }
+
+    #[test]
+    fn progress_prints_rates_with_two_digits_and_the_eta_from_simulated_time() {
+        assert_eq!(fmt_rate(100.0, 22.77), "4.4 runs/s");
+        assert_eq!(fmt_rate(12.0, 1.0), "12 runs/s");
+        assert_eq!(fmt_rate(1.0, 4.7), "0.21 runs/s");
+        assert_eq!(fmt_eta(185.0), "3m 05s");
+        // Two runs of 10 s each, one half done and still running: 25% of the simulated time.
+        let p = SimProgress::new(40);
+        let a = p.start((0, 0));
+        a.store(5, Ordering::Relaxed);
+        p.start((0, 1));
+        assert_eq!(p.done_ns(), 5);
+        p.finish((0, 1), 10);
+        assert_eq!(p.done_ns(), 15);
+        p.finish((0, 0), 10);
+        assert_eq!(p.done_ns(), 20);
     }
 
     #[test]
