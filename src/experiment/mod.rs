@@ -459,3 +459,30 @@ pub fn stream_trace(
     }
     Ok(())
 }
+
+/// Writes a run's files (all held in memory, as a library run returns them) into the
+/// directory `out` the way `kairos run` does: atomically, under the data-safety rules of
+/// `--force` (`docs/outputs.md`), with the plots drawn when `plots` is given and
+/// `[outputs] plots` is on. Returns the directory written, or the exit code the CLI would give
+/// and the message.
+pub fn write_run_dir(
+    l: &Loaded,
+    out: &std::path::Path,
+    force: bool,
+    files: &[(String, Vec<u8>)],
+    plots: Option<crate::output::plot::Format>,
+) -> Result<std::path::PathBuf, (i32, String)> {
+    use crate::output::OutputDir;
+    use crate::output::safety::Guard;
+    let guard = Guard::for_scenario(&l.path, &l.dir, &l.text);
+    let err = |e: crate::output::OutputError| (e.exit_code(), e.to_string());
+    let mut dir = OutputDir::create(out, force, &guard).map_err(err)?;
+    for (name, bytes) in files {
+        dir.write(name, bytes).map_err(err)?;
+    }
+    if let Some(fmt) = plots.filter(|_| l.outputs.plots) {
+        crate::output::plot::draw_run(dir.tmp_path(), fmt)
+            .map_err(|e| (1, format!("drawing plots: {e}")))?;
+    }
+    dir.commit().map_err(err)
+}

@@ -1,0 +1,171 @@
+"""kairos from Python: run and check scenarios, results as Python objects and numpy arrays.
+
+See docs/python.md for the walk-through. Nothing is written to disk unless asked
+(``Run.write``); the GIL is released while the simulator runs.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+from typing import Any, Dict, Mapping, Optional, Sequence, Union
+
+from . import _kairos
+
+__all__ = [
+    "Run",
+    "Scenario",
+    "ScenarioError",
+    "SimulationError",
+    "check",
+    "run",
+    "__version__",
+]
+
+__version__ = _kairos.version()
+
+
+class ScenarioError(Exception):
+    """Bad input: the CLI's located diagnostic (exit code 2 there), field by field."""
+
+    def __init__(self, d: Mapping[str, Any]):
+        super().__init__(d.get("text") or d.get("message"))
+        self.path: Optional[str] = d.get("path")
+        self.line: Optional[int] = d.get("line")
+        self.column: Optional[int] = d.get("column")
+        self.key: Optional[str] = d.get("key")
+        self.message: str = d.get("message", "")
+
+
+class SimulationError(Exception):
+    """The simulation (or writing its files) failed (exit code 1 in the CLI)."""
+
+
+class Scenario:
+    """A scenario given as TOML text; relative paths in it (a URDF) are resolved against
+    ``base_dir``."""
+
+    def __init__(self, text: str, path: str):
+        self.text = text
+        self.path = path
+
+    @classmethod
+    def from_toml(cls, text: str, base_dir: Union[str, os.PathLike] = ".") -> "Scenario":
+        return cls(text, os.path.join(os.fspath(base_dir), "scenario.toml"))
+
+
+def _toml_value(v: Any) -> str:
+    """A Python value as the TOML value of a ``--set key=value`` override."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)  # a TOML basic string: the same escapes as JSON
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot pass {type(v).__name__} as a scenario value: {v!r}")
+
+
+def _sets(set: Optional[Mapping[str, Any]]) -> list:
+    return [f"{k}={_toml_value(v)}" for k, v in (set or {}).items()]
+
+
+def _source(scenario: Union[str, os.PathLike, Scenario]):
+    if isinstance(scenario, Scenario):
+        return scenario.path, scenario.text
+    return os.fspath(scenario), None
+
+
+def _unwrap(outcome):
+    kind, value = outcome
+    if kind == "ok":
+        return value
+    if kind == "scenario":
+        raise ScenarioError(value)
+    raise SimulationError(value)
+
+
+def check(scenario: Union[str, os.PathLike, Scenario], set: Optional[Mapping[str, Any]] = None) -> Dict[str, Any]:
+    """The resolved scenario (every default filled in) as a dict; raises ``ScenarioError``."""
+    path, text = _source(scenario)
+    return json.loads(_unwrap(_kairos.check(path, text, _sets(set))))
+
+
+def _column(values: Sequence[str]):
+    """A CSV column as a numpy array: int64 if every cell is an integer, float64 if every
+    cell is a number (empty cells are NaN), else str."""
+    import numpy as np
+
+    try:
+        if all(v and (v.lstrip("-").isdigit()) for v in values):
+            return np.array([int(v) for v in values], dtype=np.int64)
+    except ValueError:
+        pass
+    try:
+        return np.array([float(v) if v != "" else math.nan for v in values], dtype=np.float64)
+    except ValueError:
+        return np.array(values, dtype=str)
+
+
+class Run:
+    """The result of one run: ``summary`` (dict), ``headline`` (str), ``files`` (name ->
+    bytes, exactly the CLI's files but the plots), ``table(name)``, ``write(dir)``."""
+
+    def __init__(self, source, sets, summary: str, files, headline: str):
+        self._source = source
+        self._sets = sets
+        self.summary: Dict[str, Any] = json.loads(summary)
+        self.files: Dict[str, bytes] = {n: bytes(b) for n, b in files}
+        self.headline = headline
+
+    def _csv_name(self, name: str) -> str:
+        if name.startswith("schedule:"):
+            return f"schedule_{name[len('schedule:'):]}.csv"
+        return f"{name}.csv"
+
+    def table(self, name: str) -> Dict[str, Any]:
+        """``"trace"``, ``"samples"``, ``"packets"``, ``"loops"`` or ``"schedule:<node>"``: a
+        dict of column name -> 1-D numpy array, the CSV's columns and values."""
+        file = self._csv_name(name)
+        if file not in self.files:
+            have = sorted(n[:-4] for n in self.files if n.endswith(".csv"))
+            raise KeyError(f"this run has no {file}; its tables: {', '.join(have)}")
+        rows = list(csv.reader(io.StringIO(self.files[file].decode("utf-8"))))
+        head, body = rows[0], rows[1:]
+        cols = list(zip(*body)) if body else [() for _ in head]
+        return {h: _column(list(c)) for h, c in zip(head, cols)}
+
+    def to_pandas(self, name: str):
+        """``table(name)`` as a pandas DataFrame (pandas must be installed)."""
+        import pandas as pd
+
+        return pd.DataFrame(self.table(name))
+
+    def write(self, directory: Union[str, os.PathLike], force: bool = False, plots: bool = True,
+              plot_format: str = "svg") -> str:
+        """Writes the CLI's output directory (files, plots, manifest), atomically and under the
+        CLI's data-safety rules (``force`` replaces only a directory kairos wrote)."""
+        path, text = self._source
+        files = list(self.files.items())
+        return _unwrap(_kairos.write(path, text, self._sets, os.fspath(directory), force, files,
+                                     plots, plot_format))
+
+
+def run(scenario: Union[str, os.PathLike, Scenario], *, seed: Optional[int] = None,
+        set: Optional[Mapping[str, Any]] = None) -> Run:
+    """Runs once (in memory); raises ``ScenarioError`` on bad input, ``SimulationError``
+    when the simulation fails."""
+    source = _source(scenario)
+    sets = _sets(set)
+    summary, files, headline = _unwrap(_kairos.run(source[0], source[1], sets, seed))
+    return Run(source, sets, summary, files, headline)
