@@ -22,6 +22,7 @@ __all__ = [
     "SimulationError",
     "check",
     "run",
+    "sweep",
     "__version__",
 ]
 
@@ -169,3 +170,51 @@ def run(scenario: Union[str, os.PathLike, Scenario], *, seed: Optional[int] = No
     sets = _sets(set)
     summary, files, headline = _unwrap(_kairos.run(source[0], source[1], sets, seed))
     return Run(source, sets, summary, files, headline)
+
+
+class SweepRows(list):
+    """The aggregate rows of a sweep (one dict per grid point and metric, the columns of
+    ``aggregate.csv`` with numbers as numbers); ``aggregate`` is ``aggregate.json`` as a dict,
+    ``dir`` the directory written (``None`` without ``out``)."""
+
+    aggregate: Dict[str, Any]
+    dir: Optional[str]
+
+    def to_pandas(self):
+        import pandas as pd
+
+        return pd.DataFrame(list(self))
+
+
+def _cell(v: str):
+    if v == "":
+        return None
+    try:
+        return int(v)
+    except ValueError:
+        pass
+    try:
+        return float(v)
+    except ValueError:
+        return v
+
+
+def sweep(scenario: Union[str, os.PathLike], *, runs: int, grid: Optional[Mapping[str, Sequence[Any]]] = None,
+          seed: Optional[int] = None, jobs: Optional[int] = None,
+          out: Optional[Union[str, os.PathLike]] = None, force: bool = False,
+          set: Optional[Mapping[str, Any]] = None) -> SweepRows:
+    """``kairos sweep``: seeded replications over a grid, the same numbers as the CLI for the
+    same arguments whatever ``jobs``. ``grid`` maps a dotted key to its values. Writes the
+    sweep directory only with ``out``."""
+    g = [f"{k}=" + ",".join(_grid_value(x) for x in vs) for k, vs in (grid or {}).items()]
+    csv_text, agg, d = _unwrap(_kairos.sweep(os.fspath(scenario), _sets(set), g, runs, seed, jobs,
+                                             None if out is None else os.fspath(out), force))
+    rows = SweepRows({k: _cell(v) for k, v in r.items()} for r in csv.DictReader(io.StringIO(csv_text)))
+    rows.aggregate = json.loads(agg)
+    rows.dir = d
+    return rows
+
+
+def _grid_value(v: Any) -> str:
+    """A grid value as ``--grid`` writes it (strings bare, as on the command line)."""
+    return v if isinstance(v, str) else _toml_value(v)

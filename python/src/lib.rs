@@ -140,6 +140,73 @@ fn write(
     }
 }
 
+/// `sweep(path, sets, grid, runs, seed, jobs, out, force)`: runs `kairos sweep` into `out`
+/// (or into a fresh temporary directory, removed afterwards, when `out` is None); returns
+/// `(aggregate.csv text, aggregate.json text, directory or None)`.
+#[pyfunction]
+#[pyo3(signature = (path, sets, grid, runs, seed, jobs, out, force))]
+#[allow(clippy::too_many_arguments)]
+fn sweep(
+    py: Python<'_>,
+    path: String,
+    sets: Vec<String>,
+    grid: Vec<String>,
+    runs: Option<u64>,
+    seed: Option<u64>,
+    jobs: Option<usize>,
+    out: Option<String>,
+    force: bool,
+) -> PyResult<Outcome> {
+    use kairos::experiment::sweep::{SweepError, SweepOptions};
+    let r = py.allow_threads(|| -> Result<(String, String, Option<String>), SweepError> {
+        // A directory of our own under the system's temporary directory; nothing else is
+        // ever removed.
+        let temp = out.is_none().then(|| {
+            static N: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+            let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            std::env::temp_dir().join(format!("kairos-py-sweep-{}-{n}", std::process::id()))
+        });
+        let dir = out
+            .clone()
+            .map(PathBuf::from)
+            .or(temp.clone())
+            .unwrap_or_default();
+        let opts = SweepOptions {
+            scenario: PathBuf::from(&path),
+            set: sets,
+            grid,
+            runs,
+            seed,
+            jobs,
+            shard: None,
+            out: dir,
+            force,
+            progress: false,
+            allow_large: false,
+        };
+        let report = kairos::experiment::sweep::sweep(&opts)?;
+        let read = |name: &str| {
+            std::fs::read_to_string(report.dir.join(name))
+                .map_err(|e| SweepError::Input(format!("{name}: {e}")))
+        };
+        let (csv, json) = (read("aggregate.csv")?, read("aggregate.json")?);
+        if temp.is_some() {
+            let _ = std::fs::remove_dir_all(&report.dir);
+        }
+        Ok((csv, json, out.map(|_| report.dir.display().to_string())))
+    });
+    match r {
+        Ok(v) => Ok(("ok".into(), v.into_pyobject(py)?.into_any().unbind())),
+        Err(SweepError::Input(m)) => Ok(("scenario".into(), {
+            let d = pyo3::types::PyDict::new(py);
+            d.set_item("message", m.clone())?;
+            d.set_item("text", m)?;
+            d.into_any().unbind()
+        })),
+        Err(e) => simulation_error(py, e.to_string()),
+    }
+}
+
 /// The kairos version this module was built from.
 #[pyfunction]
 fn version() -> &'static str {
@@ -151,6 +218,7 @@ fn _kairos(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(check, m)?)?;
     m.add_function(wrap_pyfunction!(run, m)?)?;
     m.add_function(wrap_pyfunction!(write, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep, m)?)?;
     m.add_function(wrap_pyfunction!(version, m)?)?;
     Ok(())
 }

@@ -131,3 +131,31 @@ def test_a_bad_override_names_the_key():
     with pytest.raises(kairos.ScenarioError) as ei:
         kairos.run(SCEN / "oscillator.toml", set={"simulation.duration": "-1 s"})
     assert "duration" in str(ei.value)
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_sweep_equals_the_cli_sweep_whatever_jobs(tmp_path, jobs):
+    scen = SCEN / "sweep_oscillator_delay.toml"
+    rows = kairos.sweep(scen, runs=3, jobs=jobs)
+    subprocess.run([kairos_bin(), "sweep", str(scen), "--runs", "3", "--jobs", "1", "--quiet",
+                    "--no-plots", "--out", str(tmp_path / "cli")], check=True)
+    with open(tmp_path / "cli" / "aggregate.csv") as f:
+        import csv
+
+        cli = list(csv.DictReader(f))
+    assert len(rows) == len(cli) > 0
+    for a, b in zip(rows, cli):
+        assert {k: ("" if v is None else str(v)) for k, v in a.items()}.keys() == b.keys()
+        for k in b:
+            if a[k] is None:
+                assert b[k] == ""
+            elif isinstance(a[k], float):
+                assert a[k] == float(b[k]), (k, a[k], b[k])
+            else:
+                assert str(a[k]) == b[k], (k, a[k], b[k])
+    assert rows.dir is None and rows.aggregate["points"]
+    # No temporary directory is left behind.
+    import glob
+    import tempfile
+
+    assert not glob.glob(os.path.join(tempfile.gettempdir(), f"kairos-py-sweep-{os.getpid()}-*"))
