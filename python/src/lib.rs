@@ -80,16 +80,38 @@ fn run(
     sets: Vec<String>,
     seed: Option<u64>,
 ) -> PyResult<Outcome> {
-    let r = py.allow_threads(|| -> Result<_, RunError> {
+    // The run goes on a thread of its own; this thread waits without the GIL and every 50 ms
+    // takes it to let Python handle signals: Ctrl-C (KeyboardInterrupt) sets the run's cancel
+    // flag, the run stops at its next slice, nothing is returned and nothing was written.
+    let cancel = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flag = cancel.clone();
+    let worker = std::thread::spawn(move || -> Result<_, RunError> {
         let l = load(&path, text, &sets)?;
         experiment::check(&l)?;
         let opts = RunOptions {
             seed,
             outputs: true,
+            cancel: Some(flag),
             ..Default::default()
         };
         experiment::run(&l, &opts)
     });
+    let mut interrupted = None;
+    while !worker.is_finished() {
+        py.allow_threads(|| std::thread::sleep(std::time::Duration::from_millis(50)));
+        if interrupted.is_none()
+            && let Err(e) = py.check_signals()
+        {
+            cancel.store(true, std::sync::atomic::Ordering::Relaxed);
+            interrupted = Some(e);
+        }
+    }
+    let r = py
+        .allow_threads(|| worker.join())
+        .map_err(|_| pyo3::exceptions::PyRuntimeError::new_err("the simulation thread panicked"))?;
+    if let Some(e) = interrupted {
+        return Err(e);
+    }
     match r {
         Ok(res) => {
             let files: Vec<(String, pyo3::Py<pyo3::types::PyBytes>)> = res

@@ -159,3 +159,24 @@ def test_sweep_equals_the_cli_sweep_whatever_jobs(tmp_path, jobs):
     import tempfile
 
     assert not glob.glob(os.path.join(tempfile.gettempdir(), f"kairos-py-sweep-{os.getpid()}-*"))
+
+
+def test_ctrl_c_interrupts_a_long_run(tmp_path):
+    # A 500 s PBASC run takes far longer than the 0.5 s before SIGINT.
+    code = (
+        "import kairos, signal, threading, os, time\n"
+        "threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT)).start()\n"
+        "t0 = time.time()\n"
+        "try:\n"
+        f"    kairos.run({str(SCEN / 'pbasc_nominal.toml')!r}, set={{'simulation.duration': '500 s'}})\n"
+        "    print('finished')\n"
+        "except KeyboardInterrupt:\n"
+        "    print('interrupted after', round(time.time() - t0, 1))\n"
+    )
+    import sys
+
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path,
+                       timeout=120)
+    assert p.stdout.startswith("interrupted after"), p.stdout + p.stderr
+    assert float(p.stdout.split()[-1]) < 30
+    assert list(tmp_path.iterdir()) == []

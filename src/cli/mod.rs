@@ -153,6 +153,7 @@ pub fn main() -> i32 {
                 outputs: true,
                 stream_dir: Some(dir.tmp_path().to_path_buf()),
                 sim_progress: None,
+                cancel: None,
             };
             let result = match experiment::run(&loaded, &opts) {
                 Ok(r) => r,

@@ -1610,7 +1610,13 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
                 .map_err(sim)?;
         }
     }
-    super::drive_reporting(&mut k, end, opts.progress, opts.sim_progress.as_deref())?;
+    super::drive_reporting(
+        &mut k,
+        end,
+        opts.progress,
+        opts.sim_progress.as_deref(),
+        opts.cancel.as_deref(),
+    )?;
     let stats = k.stats();
     let mut w = k.into_world();
     w.advance_all(end);

@@ -41,6 +41,9 @@ pub struct RunOptions {
     /// Simulated time done, in ns, added to as the run advances (200 slices of its duration):
     /// a sweep sums it over its running runs for its ETA. `None`: not reported.
     pub sim_progress: Option<std::sync::Arc<std::sync::atomic::AtomicU64>>,
+    /// Set by another thread to stop the run at the next of its 200 slices
+    /// ([`RunError::Interrupted`]): the Python module's Ctrl-C. `None`: never.
+    pub cancel: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
 
 /// Why a run failed.
@@ -49,6 +52,9 @@ pub enum RunError {
     /// The scenario is invalid (exit code 2).
     #[error("{0}")]
     Scenario(#[from] ScenarioError),
+    /// The run was stopped from outside ([`RunOptions::cancel`]); nothing was written.
+    #[error("interrupted")]
+    Interrupted,
     /// The simulation failed (exit code 1): divergence, a handler error.
     #[error("simulation failed: {0}")]
     Simulation(String),
@@ -248,7 +254,7 @@ pub fn finish_files(
 /// (`run_until` at each slice end); since the world advances only at events, the result is
 /// identical to one `run_until(end)`.
 pub fn drive<M, W>(k: &mut Kernel<M, W>, end: SimTime, progress: bool) -> Result<(), RunError> {
-    drive_reporting(k, end, progress, None)
+    drive_reporting(k, end, progress, None, None)
 }
 
 /// [`drive`], also adding the simulated time done to `sim_progress` after each of the 200
@@ -258,8 +264,11 @@ pub fn drive_reporting<M, W>(
     end: SimTime,
     progress: bool,
     sim_progress: Option<&std::sync::atomic::AtomicU64>,
+    cancel: Option<&std::sync::atomic::AtomicBool>,
 ) -> Result<(), RunError> {
     let fail = |e: crate::kernel::SimError| RunError::Simulation(e.to_string());
+    let unreported = std::sync::atomic::AtomicU64::new(0);
+    let sim_progress = sim_progress.or(cancel.map(|_| &unreported));
     if let (false, Some(done)) = (progress, sim_progress) {
         let slices = 200u64;
         let mut last = 0u64;
@@ -269,6 +278,9 @@ pub fn drive_reporting<M, W>(
             } else {
                 SimTime::from_nanos(end.as_nanos() / slices * i)
             };
+            if cancel.is_some_and(|c| c.load(std::sync::atomic::Ordering::Relaxed)) {
+                return Err(RunError::Interrupted);
+            }
             let reason = k.run_until(t).map_err(fail)?;
             done.fetch_add(t.as_nanos() - last, std::sync::atomic::Ordering::Relaxed);
             last = t.as_nanos();

@@ -814,6 +814,7 @@ fn run_one(
         outputs: false,
         stream_dir: None,
         sim_progress,
+        cancel: None,
     };
     let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(l, &opts)));
     let mut m = Map::new();
