@@ -158,6 +158,12 @@ impl SimDuration {
             .unwrap_or(t.len());
         let (num, unit) = t.split_at(split);
         let unit = unit.trim();
+        if num.is_empty() && t.starts_with('-') {
+            return Err(DurationParseError::new(
+                text,
+                "durations cannot be negative",
+            ));
+        }
         if num.is_empty() {
             return Err(DurationParseError::new(
                 text,

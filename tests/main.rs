@@ -3,6 +3,7 @@ mod bad_scenarios;
 mod control_loops;
 mod control_timing;
 mod data_safety;
+mod docs_true;
 mod dynamics;
 mod figures;
 pub mod guard;

@@ -91,9 +91,9 @@ enum Command {
     Sweep(sweep::SweepArgs),
     /// Merge the shard directories of one sweep into the files a single machine would write.
     Merge(sweep::MergeArgs),
-    /// Redraw the plots of a finished run directory.
+    /// Redraw the plots of a finished run or sweep directory.
     Plot {
-        /// A run output directory.
+        /// A run or sweep output directory.
         dir: PathBuf,
         /// Plot format.
         #[arg(long, default_value = "svg", value_parser = ["svg", "png"])]

@@ -238,7 +238,9 @@ impl GammaD {
         };
         if !(rho > 0.0 && rho < rho_0) {
             return Err(ControlError::Invalid(format!(
-                "rho must satisfy 0 < rho < rho_0 = {rho_0} (13), got {rho}"
+                "rho must satisfy 0 < rho < rho_0 = {} (13), got {rho}",
+                // Six significant digits: the eigenvalue of an exact 20 is 19.999999999999996.
+                format!("{rho_0:.5e}").parse::<f64>().unwrap_or(rho_0)
             )));
         }
         let d = params.delta.as_nanos();

@@ -253,13 +253,17 @@ pub fn drive<M, W>(k: &mut Kernel<M, W>, end: SimTime, progress: bool) -> Result
 
 /// [`drive`], also adding the simulated time done to `sim_progress` after each of the 200
 /// slices (the sweep's ETA). The slices do not change the run (see [`drive`]).
+///
+/// A failed handler becomes one message: "simulation failed: component 'plant': ..." with one
+/// time. An integration failure already names the instant of the last finite state (more
+/// useful than that of the event that found it), so the event time is left out then.
 pub fn drive_reporting<M, W>(
     k: &mut Kernel<M, W>,
     end: SimTime,
     progress: bool,
     sim_progress: Option<&std::sync::atomic::AtomicU64>,
 ) -> Result<(), RunError> {
-    let fail = |e: crate::kernel::SimError| RunError::Simulation(e.to_string());
+    let fail = sim_failure;
     if let (false, Some(done)) = (progress, sim_progress) {
         let slices = 200u64;
         let mut last = 0u64;
@@ -458,4 +462,16 @@ pub fn stream_trace(
         trace.stream_to(&dir.join(name))?;
     }
     Ok(())
+}
+
+/// The [`RunError`] of a failed kernel run: the component, then one time (see
+/// [`drive_reporting`]).
+fn sim_failure(e: crate::kernel::SimError) -> RunError {
+    match e.source.downcast_ref::<crate::ode::OdeError>() {
+        Some(ode) => RunError::Simulation(format!("component '{}': {ode}", e.component)),
+        None => RunError::Simulation(format!(
+            "component '{}' at t = {}: {}",
+            e.component, e.time, e.source
+        )),
+    }
 }

@@ -259,6 +259,7 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
     if let Some(ls) = &s.loops {
         super::loops::check(l, ls, s.simulation.duration, &s.network)?;
     }
+    endpoints_first(l, &s.network)?;
     expand_network(&s.network, &layout)
         .check(l, &layout.names, s.simulation.duration)
         .map_err(|mut e| {
@@ -1005,4 +1006,30 @@ fn loop_file_suffix(i: usize) -> String {
 /// `trace.csv` of loop 1, `trace_loop<k>.csv` of loop k.
 fn trace_file_name(i: usize) -> String {
     format!("trace{}.csv", loop_file_suffix(i))
+}
+
+/// On 802.11b, the entries `plant` and `controller` (the loop endpoints, or with `[loops]` their
+/// templates) must be the first two of `[[network.nodes]]`, in that order: node ids are the
+/// positions in that list (`packets.csv` `src`, `dst`; `summary.json` `network.nodes[]`), and
+/// the endpoints are nodes 0 and 1. A different order was once reordered silently, which made
+/// the ids disagree with the list; it is now an error at the misplaced entry.
+fn endpoints_first(l: &Loaded, network: &NetworkSection) -> Result<(), ScenarioError> {
+    let NetworkSection::Wifi80211b(c) = network else {
+        return Ok(());
+    };
+    for (want, name) in ["plant", "controller"].into_iter().enumerate() {
+        if let Some(at) = c.nodes.iter().position(|n| n.name == name)
+            && at != want
+        {
+            return Err(l.source().error_key(
+                &format!("network.nodes.{at}.name"),
+                format!(
+                    "`{name}` must be entry {} of [[network.nodes]] (the loop endpoints come \
+                     first, `plant` then `controller`: node ids follow the list)",
+                    want + 1
+                ),
+            ));
+        }
+    }
+    Ok(())
 }

@@ -83,12 +83,23 @@ pub fn check(
                 &format!("{key}.delta"),
                 format!("Δ = {delta} must not exceed T_min = {t_min}"),
             )?;
+            // Each bound is reported at its own key, with both values, so the reader sees
+            // which one is off the Δ grid.
             require(
                 src,
-                t_min.as_nanos() % delta.as_nanos() == 0
-                    && t_max.as_nanos() % delta.as_nanos() == 0,
-                &format!("{key}.delta"),
-                "T_min and T_max must be whole multiples of Δ (every T_i lies on the Δ grid)",
+                t_min.as_nanos() % delta.as_nanos() == 0,
+                &format!("{key}.t_min"),
+                format!(
+                    "T_min = {t_min} must be a whole multiple of Δ = {delta} (every T_i lies on the Δ grid)"
+                ),
+            )?;
+            require(
+                src,
+                t_max.as_nanos() % delta.as_nanos() == 0,
+                &format!("{key}.t_max"),
+                format!(
+                    "T_max = {t_max} must be a whole multiple of Δ = {delta} (every T_i lies on the Δ grid)"
+                ),
             )?;
             let pm = p
                 .to_matrix(n)
@@ -106,7 +117,10 @@ pub fn check(
                     src,
                     *r > 0.0 && *r < rho_0,
                     &format!("{key}.rho"),
-                    format!("ρ = {r} 1/s must satisfy 0 < ρ < ρ_0 = {rho_0} 1/s (13)"),
+                    format!(
+                        "ρ = {r} 1/s must satisfy 0 < ρ < ρ_0 = {} 1/s (13)",
+                        six_digits(rho_0)
+                    ),
                 )?,
                 RhoSpec::FractionOfRho0(f) => require(
                     src,
@@ -124,6 +138,12 @@ pub fn check(
         )?,
     }
     Ok(())
+}
+
+/// `x` rounded to six significant digits, for messages: ρ_0 is an eigenvalue computed in
+/// floating point, so an exact 20 comes out as 19.999999999999996, which reads as a bug.
+pub fn six_digits(x: f64) -> f64 {
+    format!("{x:.5e}").parse().unwrap_or(x)
 }
 
 /// The range and work limits of one sampling section (`docs/limits.md`): every duration at

@@ -229,7 +229,8 @@ pub enum OdeError {
     #[error(
         "the ODE state or its derivative became NaN or infinite at t = {t_s} s: the plant \
          diverged or its model returned NaN; integration stopped at the last finite state and \
-         this run cannot continue"
+         this run cannot continue \
+         (try a smaller `simulation.integrator.h_max`, or `method = \"rosenbrock\"` for a stiff system)"
     )]
     NonFinite {
         /// The last time (seconds) at which the state was finite.
@@ -239,7 +240,8 @@ pub enum OdeError {
     #[error(
         "the step size fell to {h_s:e} s at t = {t_s} s, below the smallest usable step: the \
          solution is probably escaping to infinity or the system is too stiff for an explicit \
-         method; integration stopped and this run cannot continue"
+         method; integration stopped and this run cannot continue \
+         (try a smaller `simulation.integrator.h_max`, or `method = \"rosenbrock\"` for a stiff system)"
     )]
     StepSizeUnderflow {
         /// Time (seconds) of the last accepted state.
@@ -251,7 +253,8 @@ pub enum OdeError {
     #[error(
         "too many integration steps in one segment (stopped at t = {t_s} s): the system is too \
          stiff or the tolerances too tight; raise Workspace::max_steps or loosen rtol/atol; \
-         this run cannot continue"
+         this run cannot continue (`method = \"rosenbrock\"` takes far fewer steps on a stiff \
+         system)"
     )]
     TooManySteps {
         /// Time (seconds) of the last accepted state.
