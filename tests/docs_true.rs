@@ -180,15 +180,17 @@ fn long_flags(text: &str) -> BTreeSet<String> {
 #[test]
 fn readme_plot_line_and_plot_help_agree() {
     let readme = doc("README.md");
-    let line = readme
+    let rows: Vec<&str> = readme
         .lines()
-        .find(|l| l.starts_with("| `kairos plot"))
-        .expect("README has a kairos plot row");
-    let usage = line.split('|').nth(1).unwrap();
+        .filter(|l| l.starts_with("| `kairos plot"))
+        .collect();
+    assert!(!rows.is_empty(), "README has a kairos plot row");
+    let line = rows[0];
+    let usage: String = rows.iter().map(|r| r.split('|').nth(1).unwrap()).collect();
     let out = kairos().args(["plot", "--help"]).output().unwrap();
     let help = String::from_utf8_lossy(&out.stdout);
     assert_eq!(
-        long_flags(usage),
+        long_flags(&usage),
         long_flags(&help),
         "README: {usage}\nhelp: {help}"
     );

@@ -1,5 +1,6 @@
 //! One integration-test binary (links once). Each module tests one area.
 mod bad_scenarios;
+mod compare;
 mod control_loops;
 mod control_timing;
 mod data_safety;

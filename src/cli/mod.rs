@@ -91,10 +91,22 @@ enum Command {
     Sweep(sweep::SweepArgs),
     /// Merge the shard directories of one sweep into the files a single machine would write.
     Merge(sweep::MergeArgs),
-    /// Redraw the plots of a finished run or sweep directory.
+    /// Redraw the plots of a finished run or sweep directory, or overlay runs (--compare).
     Plot {
-        /// A run or sweep output directory.
-        dir: PathBuf,
+        /// A run or sweep output directory (its plots are redrawn in place).
+        #[arg(required_unless_present = "compare", conflicts_with = "compare")]
+        dir: Option<PathBuf>,
+        /// Overlay two or more run directories of one kind into --out (docs/outputs.md,
+        /// "Comparing runs").
+        #[arg(long, num_args = 2.., value_name = "DIR", requires = "out")]
+        compare: Vec<PathBuf>,
+        /// The directory the --compare figures go to (written atomically, never inside an
+        /// input).
+        #[arg(long, value_name = "DIR", requires = "compare")]
+        out: Option<PathBuf>,
+        /// Replace an existing --out that kairos wrote.
+        #[arg(long, requires = "compare")]
+        force: bool,
         /// Plot format.
         #[arg(long, default_value = "svg", value_parser = ["svg", "png"])]
         format: String,
@@ -212,8 +224,31 @@ pub fn main() -> i32 {
         }
         Command::Sweep(a) => sweep::sweep(a),
         Command::Merge(a) => sweep::merge(a),
-        Command::Plot { dir, format } => {
+        Command::Plot {
+            dir,
+            compare,
+            out,
+            force,
+            format,
+        } => {
             let fmt = crate::output::plot::Format::parse(&format);
+            if !compare.is_empty() {
+                let Some(out) = out else {
+                    return fail(2, &"kairos plot --compare needs --out DIR");
+                };
+                return match crate::output::plot_compare::compare(&compare, &out, force, fmt) {
+                    Ok(files) => {
+                        for f in files {
+                            println!("{}", out.join(f).display());
+                        }
+                        0
+                    }
+                    Err(e) => fail(e.code, &e.message),
+                };
+            }
+            let Some(dir) = dir else {
+                return fail(2, &"kairos plot: give DIR, or --compare DIR... --out DIR");
+            };
             if !dir.is_dir() {
                 return fail(
                     2,
