@@ -260,3 +260,43 @@ fn run_plots_take_their_title_from_the_description_and_claim_no_figure() {
     assert!(texts.iter().any(|x| x == "joint 2"), "{texts:?}");
     assert!(!texts.iter().any(|x| x == "joint 0"));
 }
+
+/// `[outputs] schedule_window` is checked at its key and read back by the chart: a window
+/// [2.9 s, 3.1 s] titles the chart with it, and a reversed one exits 2 at the key.
+#[test]
+fn schedule_window_is_checked_and_drawn() {
+    let t = tempfile::tempdir().unwrap();
+    let out = t.path().join("o");
+    let run = |w: &str, out: &std::path::Path| {
+        crate::scenarios::kairos()
+            .args(["run", "scenarios/pbasc_nodes.toml", "--quiet", "--out"])
+            .arg(out)
+            .args(["--set", "simulation.duration=3.2 s"])
+            .args(["--set", &format!("outputs.schedule_window={w}")])
+            .output()
+            .unwrap()
+    };
+    let o = run(r#"["3.1 s","2.9 s"]"#, &out);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("`outputs.schedule_window`"), "{err}");
+    let o = run(r#"["2.9 s","4 s"]"#, &out);
+    assert_eq!(o.status.code(), Some(2), "beyond the run's end");
+    let o = run(r#"["2.9 s","3.1 s"]"#, &out);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let svg = std::fs::read_to_string(out.join("schedule_controller.svg")).unwrap();
+    assert!(
+        svg.contains("2900") && svg.contains("3100"),
+        "title names the window"
+    );
+    // The controller's 2 ms computation after the samples of ~2.94 s and ~3.04 s: every block
+    // drawn lies in the window (x from 2900 ms), none before it.
+    let csv = std::fs::read_to_string(out.join("schedule_controller.csv")).unwrap();
+    let starts = csv
+        .lines()
+        .filter(|l| l.ends_with(",start"))
+        .filter_map(|l| l.split(',').next()?.parse::<u64>().ok())
+        .filter(|&ns| (2_900_000_000..=3_100_000_000).contains(&ns))
+        .count();
+    assert!(starts >= 1, "the window holds controller jobs");
+}

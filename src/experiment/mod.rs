@@ -364,8 +364,20 @@ pub fn load_robot_at(
     Ok(chain)
 }
 
-/// `[analysis] warmup` lies inside the run: 0 ≤ warmup < duration.
+/// `[analysis] warmup` lies inside the run: 0 ≤ warmup < duration; and `[outputs]
+/// schedule_window` too: start < end ≤ duration.
 pub fn check_analysis(l: &Loaded, sim: &crate::scenario::Simulation) -> Result<(), ScenarioError> {
+    if let Some([a, b]) = l.outputs.schedule_window {
+        crate::scenario::require(
+            &l.source(),
+            a < b && b <= sim.duration,
+            "outputs.schedule_window",
+            format!(
+                "[{a}, {b}] must satisfy start < end <= the run's duration ({})",
+                sim.duration
+            ),
+        )?;
+    }
     let w = l.analysis.warmup;
     crate::scenario::require(
         &l.source(),

@@ -1,11 +1,12 @@
-//! Gantt-style schedule plots of node kernels, like TrueTime's schedule plots: one row per task
-//! (and per interrupt handler), a bar while it holds the CPU, a thin black tick at each job
-//! release and a red tick at each deadline miss (both in the top part of the row). Drawn from `schedule_<node>.csv` alone
-//! (`docs/outputs.md`), so `kairos plot DIR` redraws them.
+//! Schedule charts of node kernels, like TrueTime's schedule plots: one row per task (and per
+//! interrupt handler), execution blocks coloured by row, a thin black tick at each job release,
+//! an orange tick where a job is preempted and a red tick at each deadline miss (ticks in the
+//! top part of the row). Drawn from `schedule_<node>.csv` alone (`docs/outputs.md`), so
+//! `kairos plot DIR` redraws them.
 //!
-//! A plot shows the run from t = 0 up to the end of the [`MAX_BARS`]-th execution interval (the
-//! whole run if it has fewer), so that long runs stay readable and the SVG small; the title
-//! says which window is drawn, and the CSV always has everything.
+//! A chart shows the window of `[outputs] schedule_window` (read back from the run's
+//! `scenario.resolved.toml`), by default the first 100 ms of the run: blocks are clipped to
+//! it, so a job running across an edge is drawn up to the edge. The CSV has every event.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -14,9 +15,6 @@ use plotters::coord::ranged1d::{IntoSegmentedCoord, SegmentValue};
 use plotters::prelude::*;
 
 use super::plot::{Columns, Format};
-
-/// Execution intervals drawn at most per plot.
-pub const MAX_BARS: usize = 60;
 
 const PALETTE: [RGBColor; 6] = [
     RGBColor(31, 119, 180),
@@ -38,15 +36,16 @@ pub struct Gantt {
     pub releases: Vec<(usize, f64)>,
     /// Deadline misses (row, t).
     pub misses: Vec<(usize, f64)>,
-    /// The end of the window drawn (ms).
-    pub end_ms: f64,
-    /// Whether the window stops before the last event.
-    pub truncated: bool,
+    /// Preemptions (row, t).
+    pub preemptions: Vec<(usize, f64)>,
+    /// The window drawn (ms).
+    pub window_ms: (f64, f64),
 }
 
 impl Gantt {
-    /// Reduces the columns of a schedule CSV (`t_ns, task, job, event`).
-    pub fn from_columns(c: &Columns) -> Option<Gantt> {
+    /// Reduces the columns of a schedule CSV (`t_ns, task, job, event`) to the window
+    /// `[from, to]` (ms).
+    pub fn from_columns(c: &Columns, window_ms: (f64, f64)) -> Option<Gantt> {
         let t = c.get("t_ns")?;
         let task = c.text.get("task")?;
         let job = c.text.get("job")?;
@@ -75,10 +74,14 @@ impl Gantt {
             }
         };
         let mut open: BTreeMap<(usize, String), f64> = BTreeMap::new();
-        let last = t.last().copied().unwrap_or(0.0) / 1e6;
-        g.end_ms = last;
+        let (w0, w1) = window_ms;
+        g.window_ms = window_ms;
+        let inside = |x: f64| (w0..=w1).contains(&x);
         for k in 0..t.len() {
             let at = t[k] / 1e6;
+            if at > w1 {
+                break;
+            }
             let ev = event[k].as_str();
             let r = row(&task[k], ev.starts_with("handler_"));
             let key = (r, job[k].clone());
@@ -89,25 +92,56 @@ impl Gantt {
                 "preempt" | "finish" | "abort" | "handler_end" => {
                     if let Some(from) = open.remove(&key)
                         && at > from
+                        && at > w0
                     {
-                        g.bars.push((r, from, at));
-                        if g.bars.len() == MAX_BARS {
-                            g.truncated = at < last;
-                            g.end_ms = at;
-                            break;
-                        }
+                        g.bars.push((r, from.max(w0), at));
+                    }
+                    if ev == "preempt" && inside(at) {
+                        g.preemptions.push((r, at));
                     }
                 }
-                "release" => g.releases.push((r, at)),
-                "deadline_miss" => g.misses.push((r, at)),
+                "release" if inside(at) => g.releases.push((r, at)),
+                "deadline_miss" if inside(at) => g.misses.push((r, at)),
                 _ => {}
             }
         }
-        let end = g.end_ms;
-        g.releases.retain(|&(_, x)| x <= end);
-        g.misses.retain(|&(_, x)| x <= end);
+        // Jobs still on the CPU at the end of the window.
+        for ((r, _), from) in open {
+            if w1 > from {
+                g.bars.push((r, from.max(w0), w1));
+            }
+        }
         Some(g)
     }
+}
+
+/// The chart window of the run in `dir` (ms): `[outputs] schedule_window` of its
+/// `scenario.resolved.toml`, else the first 100 ms, cut to the run's duration.
+pub fn window_of(dir: &Path) -> (f64, f64) {
+    let toml: Option<toml::Table> = std::fs::read_to_string(dir.join("scenario.resolved.toml"))
+        .ok()
+        .and_then(|t| toml::from_str(&t).ok());
+    let dur = |v: &toml::Value| {
+        v.as_str()
+            .and_then(|s| crate::time::SimDuration::parse(s).ok())
+            .map(|d| d.as_nanos() as f64 / 1e6)
+    };
+    if let Some(w) = toml.as_ref().and_then(|t| {
+        t.get("outputs")?
+            .get("schedule_window")?
+            .as_array()
+            .cloned()
+    }) && let [a, b] = w.as_slice()
+        && let (Some(a), Some(b)) = (dur(a), dur(b))
+    {
+        return (a, b);
+    }
+    let default = crate::scenario::outputs::DEFAULT_SCHEDULE_WINDOW.as_nanos() as f64 / 1e6;
+    let end = toml
+        .as_ref()
+        .and_then(|t| dur(t.get("simulation")?.get("duration")?))
+        .unwrap_or(default);
+    (0.0, default.min(end))
 }
 
 /// Draws `schedule_<node>.{svg,png}` for every `schedule_<node>.csv` in `dir` (in name order);
@@ -120,12 +154,13 @@ pub fn draw_schedules(dir: &Path, fmt: Format) -> Result<Vec<String>, String> {
         .filter(|n| n.starts_with("schedule_") && n.ends_with(".csv"))
         .collect();
     csvs.sort();
+    let window = window_of(dir);
     let mut out = Vec::new();
     for name in csvs {
         let Some(cols) = Columns::read(&dir.join(&name))? else {
             continue;
         };
-        let Some(g) = Gantt::from_columns(&cols) else {
+        let Some(g) = Gantt::from_columns(&cols, window) else {
             continue;
         };
         if g.rows.is_empty() {
@@ -133,14 +168,11 @@ pub fn draw_schedules(dir: &Path, fmt: Format) -> Result<Vec<String>, String> {
         }
         let stem = name.trim_end_matches(".csv");
         let node = stem.trim_start_matches("schedule_");
-        let title = if g.truncated {
-            format!(
-                "Schedule of node {node}, first {:.1} ms ({} intervals; {name} has the whole run)",
-                g.end_ms, MAX_BARS
-            )
-        } else {
-            format!("Schedule of node {node}")
-        };
+        let title = format!(
+            "Schedule of node {node}, t = {} to {} ms",
+            super::plot::TickFormat::for_range(g.window_ms.0, g.window_ms.1).label(g.window_ms.0),
+            super::plot::TickFormat::for_range(g.window_ms.0, g.window_ms.1).label(g.window_ms.1),
+        );
         let ext = match fmt {
             Format::Svg => "svg",
             Format::Png => "png",
@@ -173,13 +205,14 @@ where
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     root.fill(&WHITE).map_err(e)?;
     let n = g.rows.len();
-    let x1 = if g.end_ms > 0.0 { g.end_ms } else { 1.0 };
+    let (x0, x1) = g.window_ms;
+    let x1 = if x1 > x0 { x1 } else { x0 + 1.0 };
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 18))
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(110)
-        .build_cartesian_2d(0.0..x1, (0..n - 1).into_segmented())
+        .build_cartesian_2d(x0..x1, (0..n - 1).into_segmented())
         .map_err(e)?;
     let names = g.rows.clone();
     // Row 0 at the top: the segmented axis counts upwards, so row r is drawn at n - 1 - r.
@@ -226,6 +259,13 @@ where
         .draw_series(g.releases.iter().map(|&(r, t)| tick(r, t, BLACK)))
         .map_err(e)?;
     chart
+        .draw_series(
+            g.preemptions
+                .iter()
+                .map(|&(r, t)| tick(r, t, RGBColor(255, 127, 14))),
+        )
+        .map_err(e)?;
+    chart
         .draw_series(g.misses.iter().map(|&(r, t)| tick(r, t, RED)))
         .map_err(e)?;
     root.present().map_err(e)?;
@@ -257,12 +297,15 @@ mod tests {
              4000000,0.004000000,n,lo,0,segment_end\n\
              4000000,0.004000000,n,lo,0,finish\n",
         );
-        let g = Gantt::from_columns(&c).unwrap();
+        let g = Gantt::from_columns(&c, (0.0, 100.0)).unwrap();
         assert_eq!(g.rows, ["net_rx", "lo"]);
         assert_eq!(g.bars, [(1, 0.0, 1.0), (0, 1.0, 1.5), (1, 1.5, 4.0)]);
         assert_eq!(g.releases, [(1, 0.0)]);
+        assert_eq!(g.preemptions, [(1, 1.0)]);
         assert_eq!(g.misses, [(1, 3.0)]);
-        assert_eq!(g.end_ms, 4.0);
-        assert!(!g.truncated);
+        // A window [1.2, 2] ms: the handler clipped at its start, the resumed job at the end.
+        let g = Gantt::from_columns(&c, (1.2, 2.0)).unwrap();
+        assert_eq!(g.bars, [(0, 1.2, 1.5), (1, 1.5, 2.0)]);
+        assert!(g.releases.is_empty() && g.preemptions.is_empty() && g.misses.is_empty());
     }
 }

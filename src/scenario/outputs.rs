@@ -17,7 +17,17 @@ pub struct OutputsSection {
     pub pcap: bool,
     /// The plots `kairos run` and `kairos sweep` draw (`--no-plots` also turns them off).
     pub plots: bool,
+    /// The window `[start, end]` of the schedule charts (`schedule_<node>.svg`), e.g.
+    /// `["2.9 s", "3.1 s"]`; start < end <= the run's duration. Default: the first 100 ms
+    /// (or the whole run if shorter). Only the charts depend on it; the CSV has every event.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub schedule_window: Option<[SimDuration; 2]>,
 }
+
+use crate::time::SimDuration;
+
+/// The default schedule-chart window: the first 100 ms.
+pub const DEFAULT_SCHEDULE_WINDOW: SimDuration = SimDuration::from_nanos(100_000_000);
 
 impl Default for OutputsSection {
     fn default() -> Self {
@@ -27,6 +37,7 @@ impl Default for OutputsSection {
             packets: true,
             pcap: true,
             plots: true,
+            schedule_window: None,
         }
     }
 }
