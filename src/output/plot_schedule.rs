@@ -204,7 +204,9 @@ where
     super::plot::register_font();
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     root.fill(&WHITE).map_err(e)?;
-    let n = g.rows.len();
+    // At least two rows: a segmented axis over 0..0 (one row) is empty, and plotters then
+    // draws the blocks outside the plot area; a lone row gets an empty one under it.
+    let n = g.rows.len().max(2);
     let (x0, x1) = g.window_ms;
     let x1 = if x1 > x0 { x1 } else { x0 + 1.0 };
     let mut chart = ChartBuilder::on(&root)
@@ -214,7 +216,8 @@ where
         .y_label_area_size(110)
         .build_cartesian_2d(x0..x1, (0..n - 1).into_segmented())
         .map_err(e)?;
-    let names = g.rows.clone();
+    let mut names = g.rows.clone();
+    names.resize(n, String::new());
     // Row 0 at the top: the segmented axis counts upwards, so row r is drawn at n - 1 - r.
     let at = move |r: usize| n - 1 - r;
     chart
