@@ -1,8 +1,10 @@
 //! One integration-test binary (links once). Each module tests one area.
 mod bad_scenarios;
+mod compare;
 mod control_loops;
 mod control_timing;
 mod data_safety;
+mod docs_true;
 mod dynamics;
 mod figures;
 pub mod guard;

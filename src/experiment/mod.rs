@@ -259,6 +259,10 @@ pub fn drive<M, W>(k: &mut Kernel<M, W>, end: SimTime, progress: bool) -> Result
 
 /// [`drive`], also adding the simulated time done to `sim_progress` after each of the 200
 /// slices (the sweep's ETA). The slices do not change the run (see [`drive`]).
+///
+/// A failed handler becomes one message: "simulation failed: component 'plant': ..." with one
+/// time. An integration failure already names the instant of the last finite state (more
+/// useful than that of the event that found it), so the event time is left out then.
 pub fn drive_reporting<M, W>(
     k: &mut Kernel<M, W>,
     end: SimTime,
@@ -266,7 +270,7 @@ pub fn drive_reporting<M, W>(
     sim_progress: Option<&std::sync::atomic::AtomicU64>,
     cancel: Option<&std::sync::atomic::AtomicBool>,
 ) -> Result<(), RunError> {
-    let fail = |e: crate::kernel::SimError| RunError::Simulation(e.to_string());
+    let fail = sim_failure;
     let unreported = std::sync::atomic::AtomicU64::new(0);
     let sim_progress = sim_progress.or(cancel.map(|_| &unreported));
     if let (false, Some(done)) = (progress, sim_progress) {
@@ -372,8 +376,20 @@ pub fn load_robot_at(
     Ok(chain)
 }
 
-/// `[analysis] warmup` lies inside the run: 0 ≤ warmup < duration.
+/// `[analysis] warmup` lies inside the run: 0 ≤ warmup < duration; and `[outputs]
+/// schedule_window` too: start < end ≤ duration.
 pub fn check_analysis(l: &Loaded, sim: &crate::scenario::Simulation) -> Result<(), ScenarioError> {
+    if let Some([a, b]) = l.outputs.schedule_window {
+        crate::scenario::require(
+            &l.source(),
+            a < b && b <= sim.duration,
+            "outputs.schedule_window",
+            format!(
+                "[{a}, {b}] must satisfy start < end <= the run's duration ({})",
+                sim.duration
+            ),
+        )?;
+    }
     let w = l.analysis.warmup;
     crate::scenario::require(
         &l.source(),
@@ -497,4 +513,16 @@ pub fn write_run_dir(
             .map_err(|e| (1, format!("drawing plots: {e}")))?;
     }
     dir.commit().map_err(err)
+}
+
+/// The [`RunError`] of a failed kernel run: the component, then one time (see
+/// [`drive_reporting`]).
+fn sim_failure(e: crate::kernel::SimError) -> RunError {
+    match e.source.downcast_ref::<crate::ode::OdeError>() {
+        Some(ode) => RunError::Simulation(format!("component '{}': {ode}", e.component)),
+        None => RunError::Simulation(format!(
+            "component '{}' at t = {}: {}",
+            e.component, e.time, e.source
+        )),
+    }
 }
