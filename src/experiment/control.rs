@@ -687,78 +687,36 @@ fn prepare_pbasc(
     if reference.is_empty() {
         reference = vec![Trajectory::Constant { value: 0.0 }; n];
     }
-    for (key, v) in [("q0", q0), ("qd0", qd0)] {
-        if let Some(v) = v {
-            let key = format!("{pk}.{key}");
-            require(
-                &src,
-                v.len() == n,
-                &key,
-                format!("expected {n} values (one per joint), got {}", v.len()),
-            )?;
-            require(
-                &src,
-                v.iter().all(|x| x.is_finite()),
-                &key,
-                "values must be finite",
-            )?;
-        }
-    }
-    let lk = format!("{ck}.lambda_per_s");
-    let lambda = lambda_per_s
-        .diagonal(n)
-        .map_err(|m| src.error_key(&lk, m))?;
-    require(
+    let keys = [
+        format!("{pk}.q0"),
+        format!("{pk}.qd0"),
+        format!("{ck}.lambda_per_s"),
+        format!("{ck}.b"),
+        format!("{ck}.k_c"),
+        format!("{ck}.bias"),
+        format!("{ck}.energy"),
+    ];
+    let (lambda, k_c) = super::pbasc::check_arm(
         &src,
-        lambda.iter().all(|x| *x > 0.0 && x.is_finite()),
-        &lk,
-        "Λ must be positive definite (positive diagonal entries), by A3",
-    )?;
-    require(
-        &src,
-        *b > 0.0 && b.is_finite(),
-        &format!("{ck}.b"),
-        "the wave impedance b must be > 0",
-    )?;
-    let kk = format!("{ck}.k_c");
-    let k_c = k_c.diagonal(n).map_err(|m| src.error_key(&kk, m))?;
-    require(
-        &src,
-        k_c.iter().all(|x| *x > 0.0 && x.is_finite()),
-        &kk,
-        "K_c must be a positive diagonal matrix (27)",
-    )?;
-    for (k, en) in bias.entries.iter().enumerate() {
-        let bk = format!("{ck}.bias.{k}");
-        require(
-            &src,
-            en.joint < n,
-            &format!("{bk}.joint"),
-            format!(
-                "joint {} out of range (0-based, the robot has {n} joints)",
-                en.joint
-            ),
-        )?;
-        require(
-            &src,
-            en.value.is_finite(),
-            &format!("{bk}.value"),
-            "must be finite",
-        )?;
-        require(
-            &src,
-            en.until.is_none_or(|u| u > en.from),
-            &format!("{bk}.until"),
-            format!("must be later than from = {}", en.from),
-        )?;
-    }
-    bias.validate(n)
-        .map_err(|e| src.error_key(&format!("{ck}.bias"), e.to_string()))?;
-    require(
-        &src,
-        energy.rel >= 0.0 && energy.abs >= 0.0,
-        &format!("{ck}.energy"),
-        "tolerances must be >= 0",
+        n,
+        &super::pbasc::ArmKeys {
+            q0: &keys[0],
+            qd0: &keys[1],
+            lambda: &keys[2],
+            b: &keys[3],
+            k_c: &keys[4],
+            bias: &keys[5],
+            energy: &keys[6],
+        },
+        super::pbasc::ArmParams {
+            q0,
+            qd0,
+            lambda: lambda_per_s,
+            b: *b,
+            k_c,
+            bias,
+            energy,
+        },
     )?;
     super::sampling::check(&src, &sk, &section, n, &lambda)?;
     super::sampling::check_limits(&src, &sk, &section, l.allow_large)?;
@@ -1878,22 +1836,8 @@ fn run_pbasc(
         let name = lp.name.clone();
         let st = &mut w.loops[0];
         out.push_trace("trace.csv".to_string(), &mut st.trace)?;
-        let mut sm = String::from(
-            "loop,seq,t_sampled_s,interval_s,e_norm_rad,s_norm_rad_per_s,up_norm,vcd_norm\n",
-        );
-        for r in &st.samples {
-            sm.push_str(&format!(
-                "{name},{},{},{},{},{},{},{}\n",
-                r.seq,
-                fmt_time_s(r.t),
-                fmt_f64(r.interval.as_secs_f64()),
-                fmt_f64(r.e_norm),
-                fmt_f64(r.s_norm),
-                fmt_f64(r.up_norm),
-                fmt_f64(r.vcd_norm)
-            ));
-        }
-        out.push("samples.csv", sm.into_bytes());
+        let sm = super::pbasc::samples_csv(st, Some(&name));
+        out.push("samples.csv", sm);
         super::network_files(l, w.host.net.as_ref(), opts.stream_dir.as_deref(), &mut out)?;
     }
     let out = finish_files(l, &resolved, seed, &summary, out);

@@ -172,82 +172,27 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
         t.validate()
             .map_err(|m| src.error_key(&format!("trajectory.{j}"), m))?;
     }
-    for (key, v) in [("plant.q0", &s.plant.q0), ("plant.qd0", &s.plant.qd0)] {
-        if let Some(v) = v {
-            require(
-                &src,
-                v.len() == n,
-                key,
-                format!("expected {n} values, got {}", v.len()),
-            )?;
-            require(
-                &src,
-                v.iter().all(|x| x.is_finite()),
-                key,
-                "values must be finite",
-            )?;
-        }
-    }
-    let lambda = s
-        .local_controller
-        .lambda_per_s
-        .diagonal(n)
-        .map_err(|m| src.error_key("local_controller.lambda_per_s", m))?;
-    require(
+    let (lambda, k_c) = check_arm(
         &src,
-        lambda.iter().all(|x| *x > 0.0 && x.is_finite()),
-        "local_controller.lambda_per_s",
-        "Λ must be positive definite (positive diagonal entries), by A3",
-    )?;
-    require(
-        &src,
-        s.wave.b > 0.0 && s.wave.b.is_finite(),
-        "wave.b",
-        "the wave impedance b must be > 0",
-    )?;
-    let k_c = s
-        .controller
-        .k_c
-        .diagonal(n)
-        .map_err(|m| src.error_key("controller.k_c", m))?;
-    require(
-        &src,
-        k_c.iter().all(|x| *x > 0.0 && x.is_finite()),
-        "controller.k_c",
-        "K_c must be a positive diagonal matrix (27)",
-    )?;
-    for (k, en) in s.controller.bias.entries.iter().enumerate() {
-        require(
-            &src,
-            en.joint < n,
-            &format!("controller.bias.{k}.joint"),
-            format!(
-                "joint {} out of range (0-based, the robot has {n} joints)",
-                en.joint
-            ),
-        )?;
-        require(
-            &src,
-            en.value.is_finite(),
-            &format!("controller.bias.{k}.value"),
-            "must be finite",
-        )?;
-        require(
-            &src,
-            en.until.is_none_or(|u| u > en.from),
-            &format!("controller.bias.{k}.until"),
-            format!("must be later than from = {}", en.from),
-        )?;
-    }
-    s.controller
-        .bias
-        .validate(n)
-        .map_err(|e| src.error_key("controller.bias", e.to_string()))?;
-    require(
-        &src,
-        s.energy.rel >= 0.0 && s.energy.abs >= 0.0,
-        "energy",
-        "tolerances must be >= 0",
+        n,
+        &ArmKeys {
+            q0: "plant.q0",
+            qd0: "plant.qd0",
+            lambda: "local_controller.lambda_per_s",
+            b: "wave.b",
+            k_c: "controller.k_c",
+            bias: "controller.bias",
+            energy: "energy",
+        },
+        ArmParams {
+            q0: &s.plant.q0,
+            qd0: &s.plant.qd0,
+            lambda: &s.local_controller.lambda_per_s,
+            b: s.wave.b,
+            k_c: &s.controller.k_c,
+            bias: &s.controller.bias,
+            energy: &s.energy,
+        },
     )?;
     super::sampling::check(&src, "sampling", &s.sampling, n, &lambda)?;
     if let Some(ls) = &s.loops {
@@ -286,6 +231,124 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
         lambda,
         k_c,
     })
+}
+
+/// The keys of a PBASC loop's parameters in a scenario, for error locations.
+pub(crate) struct ArmKeys<'a> {
+    /// q(0), q̇(0).
+    pub q0: &'a str,
+    /// q̇(0).
+    pub qd0: &'a str,
+    /// Λ.
+    pub lambda: &'a str,
+    /// The wave impedance.
+    pub b: &'a str,
+    /// K_c.
+    pub k_c: &'a str,
+    /// r_c(t).
+    pub bias: &'a str,
+    /// The energy tolerances.
+    pub energy: &'a str,
+}
+
+/// A PBASC loop's parameters as written.
+pub(crate) struct ArmParams<'a> {
+    /// q(0).
+    pub q0: &'a Option<Vec<f64>>,
+    /// q̇(0).
+    pub qd0: &'a Option<Vec<f64>>,
+    /// Λ.
+    pub lambda: &'a MatrixSpec,
+    /// b.
+    pub b: f64,
+    /// K_c.
+    pub k_c: &'a MatrixSpec,
+    /// r_c(t).
+    pub bias: &'a BiasSchedule,
+    /// The energy tolerances.
+    pub energy: &'a EnergyTolerance,
+}
+
+/// The semantic checks of a PBASC loop's parameters for a robot of `n` joints (A3, (18),
+/// (27)), located at `keys`; returns the diagonals of Λ and K_c.
+pub(crate) fn check_arm(
+    src: &crate::scenario::Source<'_>,
+    n: usize,
+    keys: &ArmKeys<'_>,
+    p: ArmParams<'_>,
+) -> Result<(DVector<f64>, DVector<f64>), ScenarioError> {
+    for (key, v) in [(keys.q0, p.q0), (keys.qd0, p.qd0)] {
+        if let Some(v) = v {
+            require(
+                src,
+                v.len() == n,
+                key,
+                format!("expected {n} values, got {}", v.len()),
+            )?;
+            require(
+                src,
+                v.iter().all(|x| x.is_finite()),
+                key,
+                "values must be finite",
+            )?;
+        }
+    }
+    let lambda = p
+        .lambda
+        .diagonal(n)
+        .map_err(|m| src.error_key(keys.lambda, m))?;
+    require(
+        src,
+        lambda.iter().all(|x| *x > 0.0 && x.is_finite()),
+        keys.lambda,
+        "Λ must be positive definite (positive diagonal entries), by A3",
+    )?;
+    require(
+        src,
+        p.b > 0.0 && p.b.is_finite(),
+        keys.b,
+        "the wave impedance b must be > 0",
+    )?;
+    let k_c = p.k_c.diagonal(n).map_err(|m| src.error_key(keys.k_c, m))?;
+    require(
+        src,
+        k_c.iter().all(|x| *x > 0.0 && x.is_finite()),
+        keys.k_c,
+        "K_c must be a positive diagonal matrix (27)",
+    )?;
+    for (k, en) in p.bias.entries.iter().enumerate() {
+        require(
+            src,
+            en.joint < n,
+            &format!("{}.{k}.joint", keys.bias),
+            format!(
+                "joint {} out of range (0-based, the robot has {n} joints)",
+                en.joint
+            ),
+        )?;
+        require(
+            src,
+            en.value.is_finite(),
+            &format!("{}.{k}.value", keys.bias),
+            "must be finite",
+        )?;
+        require(
+            src,
+            en.until.is_none_or(|u| u > en.from),
+            &format!("{}.{k}.until", keys.bias),
+            format!("must be later than from = {}", en.from),
+        )?;
+    }
+    p.bias
+        .validate(n)
+        .map_err(|e| src.error_key(keys.bias, e.to_string()))?;
+    require(
+        src,
+        p.energy.rel >= 0.0 && p.energy.abs >= 0.0,
+        keys.energy,
+        "tolerances must be >= 0",
+    )?;
+    Ok((lambda, k_c))
 }
 
 /// The limits of a PBASC run (`docs/limits.md`), before any work: the log grid of the K loops;
@@ -528,10 +591,20 @@ fn mean_err(w: &LoopState, j: usize) -> f64 {
     w.err_yda[j].mean()
 }
 
-/// `samples.csv` of one loop.
-fn samples_csv(w: &LoopState) -> Vec<u8> {
-    let mut sm = String::from("seq,t_s,interval_s,e_norm_rad,s_norm_rad_per_s,up_norm,vcd_norm\n");
+/// `samples.csv` of one loop. Under `kind = "control"` (`in_loop`: the loop's name) each row
+/// starts with the loop's name and the instant's column is `t_sampled_s`, as that kind names
+/// it.
+pub(crate) fn samples_csv(w: &LoopState, in_loop: Option<&str>) -> Vec<u8> {
+    let (lead, t) = match in_loop {
+        Some(_) => ("loop,", "t_sampled_s"),
+        None => ("", "t_s"),
+    };
+    let mut sm = format!("{lead}seq,{t},interval_s,e_norm_rad,s_norm_rad_per_s,up_norm,vcd_norm\n");
     for r in &w.samples {
+        if let Some(name) = in_loop {
+            sm.push_str(name);
+            sm.push(',');
+        }
         sm.push_str(&format!(
             "{},{},{},{},{},{},{}\n",
             r.seq,
@@ -965,7 +1038,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
             out.push_trace(trace_file_name(i), &mut lp.trace)?;
             out.push(
                 format!("samples{}.csv", loop_file_suffix(i)),
-                samples_csv(lp),
+                samples_csv(lp, None),
             );
         }
         if s.loops.is_some() {

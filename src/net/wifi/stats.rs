@@ -130,41 +130,45 @@ fn cons_json(c: &Conservation) -> Value {
     })
 }
 
-/// A station's counters over the packets enqueued at or after `from`, from the packet log:
-/// attempts, failed attempts (every attempt of a packet except the one the MAC delivered, or
-/// the last one of a packet still in the MAC at the end; broadcast attempts never fail),
-/// unicast attempts, delivered packets and payload bytes. The
+/// Every station's counters, by node id. Without a warm-up, the channel's own counters; with
+/// one (`from` > 0), the packet-derived ones over the packets enqueued at or after `from`, in
+/// one pass over the packet log: attempts, failed attempts (every attempt of a packet except
+/// the one the MAC delivered, or the last one of a packet still in the MAC at the end;
+/// broadcast attempts never fail), unicast attempts, delivered packets and payload bytes. The
 /// other counters (receive errors, per-attempt losses, airtime) stay the whole run's.
-fn windowed(net: &WifiNetwork, id: NodeId, from: SimTime, mut s: StationStats) -> StationStats {
-    let (mut att, mut fail, mut uni, mut del, mut bytes) = (0u64, 0u64, 0u64, 0u64, 0u64);
-    for p in net
-        .packets()
-        .iter()
-        .filter(|p| p.src == id && p.t_enqueue >= from)
-    {
+fn station_counters(net: &WifiNetwork, from: SimTime) -> Vec<StationStats> {
+    let n = net.node_count();
+    let mut st: Vec<StationStats> = (0..n as NodeId)
+        .map(|id| net.station_stats(id).unwrap_or_default())
+        .collect();
+    if from == SimTime::ZERO {
+        return st;
+    }
+    for s in &mut st {
+        (s.attempts, s.failed_attempts, s.unicast_attempts) = (0, 0, 0);
+        (s.delivered, s.delivered_bytes) = (0, 0);
+    }
+    for p in net.packets().iter().filter(|p| p.t_enqueue >= from) {
+        let Some(s) = st.get_mut(p.src as usize) else {
+            continue;
+        };
         let a = u64::from(p.attempts);
-        let unicast = matches!(p.dst, Destination::Node(_));
-        att += a;
-        if unicast {
-            uni += a;
+        s.attempts += a;
+        if matches!(p.dst, Destination::Node(_)) {
+            s.unicast_attempts += a;
             // A packet the MAC delivered: all attempts but the last failed; a packet still
             // in the MAC at the end: its last attempt is taken as pending, not failed.
-            fail += match p.outcome {
+            s.failed_attempts += match p.outcome {
                 Some(Outcome::Delivered | Outcome::LostPostMac) | None => a.saturating_sub(1),
                 Some(Outcome::DroppedRetryLimit | Outcome::DroppedQueue) => a,
             };
         }
         if p.outcome == Some(Outcome::Delivered) {
-            del += 1;
-            bytes += u64::from(p.bytes);
+            s.delivered += 1;
+            s.delivered_bytes += u64::from(p.bytes);
         }
     }
-    s.attempts = att;
-    s.failed_attempts = fail;
-    s.unicast_attempts = uni;
-    s.delivered = del;
-    s.delivered_bytes = bytes;
-    s
+    st
 }
 
 /// Builds the summary (see `docs/wifi.md` for every field). With a warm-up
@@ -192,11 +196,9 @@ pub fn summary(net: &WifiNetwork, end: SimTime) -> Value {
             }
         }
     }
+    let counters = station_counters(net, from);
     for id in 0..n as NodeId {
-        let mut s = net.station_stats(id).unwrap_or_default();
-        if window {
-            s = windowed(net, id, from, s);
-        }
+        let s = counters[id as usize];
         let c = per_node[id as usize];
         let mut delays = std::mem::take(&mut node_delays[id as usize]);
         all_delays.extend_from_slice(&delays);
@@ -240,12 +242,7 @@ pub fn summary(net: &WifiNetwork, end: SimTime) -> Value {
     } else {
         conservation(net, None)
     };
-    let total_bytes: u64 = (0..net.node_count() as NodeId)
-        .map(|i| {
-            let s = net.station_stats(i).unwrap_or_default();
-            if window { windowed(net, i, from, s) } else { s }.delivered_bytes
-        })
-        .sum();
+    let total_bytes: u64 = counters.iter().map(|s| s.delivered_bytes).sum();
     let finished = c.delivered + c.dropped_retry_limit + c.dropped_queue + c.lost_post_mac;
     let unicast_delivered_mac = net
         .packets()
