@@ -182,9 +182,9 @@ impl Lti {
         y: &mut DVector<f64>,
         du: &mut DVector<f64>,
     ) {
-        y.gemv(1.0, &self.c, x, 0.0);
-        du.gemv(1.0, &self.d, u, 0.0);
-        *y += &*du;
+        mat_vec(y.as_mut_slice(), self.c.as_slice(), x.as_slice());
+        mat_vec(du.as_mut_slice(), self.d.as_slice(), u.as_slice());
+        add_to(y, du);
     }
 }
 
@@ -291,6 +291,60 @@ impl QuadraticCost {
         uu += &self.r;
         qbar
     }
+}
+
+/// y = A x for a column-major A with `y.len()` rows, in the order of nalgebra's
+/// `y.gemv(1.0, &a, &x, 0.0)`: y = a₀ x₀, then y += aⱼ xⱼ column by column, without the
+/// dynamic-shape bookkeeping that dominates for the small matrices of a control loop.
+#[inline]
+fn mat_vec(y: &mut [f64], a: &[f64], x: &[f64]) {
+    let n = y.len();
+    debug_assert_eq!(a.len(), n * x.len());
+    if n == 0 {
+        return;
+    }
+    let Some(&x0) = x.first() else {
+        y.fill(0.0);
+        return;
+    };
+    for (yi, ai) in y.iter_mut().zip(&a[..n]) {
+        *yi = ai * x0;
+    }
+    for (col, &xj) in a.chunks_exact(n).zip(x).skip(1) {
+        for (yi, ai) in y.iter_mut().zip(col) {
+            *yi += ai * xj;
+        }
+    }
+}
+
+/// a += b element by element (as nalgebra's `a += &b`), over the slices.
+fn add_to(a: &mut DVector<f64>, b: &DVector<f64>) {
+    debug_assert_eq!(a.len(), b.len());
+    for (ai, bi) in a.as_mut_slice().iter_mut().zip(b.as_slice()) {
+        *ai += *bi;
+    }
+}
+
+/// a · b in the order of nalgebra's `dot` on dynamic vectors: blocks of eight summed through
+/// eight accumulators, then the rest one by one.
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    debug_assert_eq!(a.len(), b.len());
+    let mut res = 0.0;
+    let mut acc = [0.0f64; 8];
+    let blocks = a.len() / 8;
+    for k in 0..blocks {
+        for (l, accl) in acc.iter_mut().enumerate() {
+            *accl += a[8 * k + l] * b[8 * k + l];
+        }
+    }
+    res += acc[0] + acc[4];
+    res += acc[1] + acc[5];
+    res += acc[2] + acc[6];
+    res += acc[3] + acc[7];
+    for k in 8 * blocks..a.len() {
+        res += a[k] * b[k];
+    }
+    res
 }
 
 /// The matrices of one interval length.
@@ -525,7 +579,8 @@ impl LtiPlant {
     }
 
     /// Adds the step's form integrals from (x, v, r) to `acc` and moves x by Φ x + Γ v, as
-    /// `&phi * &x + &gamma * &v` computes it, without allocating.
+    /// `&phi * &x + &gamma * &v` computes it, without allocating (the slice kernels below
+    /// repeat nalgebra's order of operations, so the results are bit for bit the same).
     #[allow(clippy::too_many_arguments)]
     fn apply(
         step: &Step,
@@ -543,17 +598,19 @@ impl LtiPlant {
                 z.len(),
                 "r has one entry per output"
             );
-            for (zi, val) in z.iter_mut().zip(x.iter().chain(v.iter()).chain(r.iter())) {
-                *zi = *val;
-            }
+            let (n, k) = (x.len(), v.len());
+            let zs = z.as_mut_slice();
+            zs[..n].copy_from_slice(x.as_slice());
+            zs[n..n + k].copy_from_slice(v.as_slice());
+            zs[n + k..].copy_from_slice(r);
             for (a, wk) in acc.iter_mut().zip(ws) {
-                wz.gemv(1.0, wk, z, 0.0);
-                *a += z.dot(wz);
+                mat_vec(wz.as_mut_slice(), wk.as_slice(), z.as_slice());
+                *a += dot(z.as_slice(), wz.as_slice());
             }
         }
-        xn.gemv(1.0, &step.phi, x, 0.0);
-        gv.gemv(1.0, &step.gamma, v, 0.0);
-        *xn += &*gv;
+        mat_vec(xn.as_mut_slice(), step.phi.as_slice(), x.as_slice());
+        mat_vec(gv.as_mut_slice(), step.gamma.as_slice(), v.as_slice());
+        add_to(xn, gv);
         std::mem::swap(x, xn);
     }
 
@@ -576,9 +633,13 @@ impl LtiPlant {
         if self.whole(ns) {
             self.ensure(h, false);
             let step = &self.cache[&ns];
-            out.gemv(1.0, &step.phi, &self.x, 0.0);
-            self.gv.gemv(1.0, &step.gamma, &self.v, 0.0);
-            *out += &self.gv;
+            mat_vec(out.as_mut_slice(), step.phi.as_slice(), self.x.as_slice());
+            mat_vec(
+                self.gv.as_mut_slice(),
+                step.gamma.as_slice(),
+                self.v.as_slice(),
+            );
+            add_to(out, &self.gv);
             return;
         }
         out.copy_from(&self.x);
@@ -587,16 +648,20 @@ impl LtiPlant {
             let bit = 1u64 << (63 - rest.leading_zeros());
             self.ensure(SimDuration::from_nanos(bit), false);
             let step = &self.cache[&bit];
-            self.xn.gemv(1.0, &step.phi, out, 0.0);
-            self.gv.gemv(1.0, &step.gamma, &self.v, 0.0);
-            self.xn += &self.gv;
+            mat_vec(self.xn.as_mut_slice(), step.phi.as_slice(), out.as_slice());
+            mat_vec(
+                self.gv.as_mut_slice(),
+                step.gamma.as_slice(),
+                self.v.as_slice(),
+            );
+            add_to(&mut self.xn, &self.gv);
             out.copy_from(&self.xn);
             rest &= !bit;
         }
     }
 
     fn held(v: &mut DVector<f64>, u: &[f64], w: &[f64]) {
-        for (vi, x) in v.iter_mut().zip(u.iter().chain(w)) {
+        for (vi, x) in v.as_mut_slice().iter_mut().zip(u.iter().chain(w)) {
             *vi = *x;
         }
     }

@@ -221,7 +221,7 @@ fn abs_errors(sys: &crate::lti::Lti, x: Option<&DVector<f64>>, sc: &mut Scratch,
         1 => &mut sc.em,
         _ => &mut sc.e1,
     };
-    for ((e, r), y) in e.iter_mut().zip(&sc.r).zip(sc.y.iter()) {
+    for ((e, r), y) in e.iter_mut().zip(&sc.r).zip(sc.y.as_slice()) {
         *e = (r - y).abs();
     }
 }
@@ -343,13 +343,13 @@ impl LoopRt {
     /// y = C x + D u now, appended to `out`.
     fn y_into(&mut self, out: &mut Vec<f64>) {
         let sc = &mut self.scratch;
-        for (v, u) in sc.u.iter_mut().zip(&self.u) {
+        for (v, u) in sc.u.as_mut_slice().iter_mut().zip(&self.u) {
             *v = *u;
         }
         self.plant
             .system()
             .output_into(self.plant.state(), &sc.u, &mut sc.y, &mut sc.du);
-        out.extend(sc.y.iter());
+        out.extend_from_slice(sc.y.as_slice());
     }
 
     /// Advances the plant to `t` with the held u, w, splitting at reference switches.
@@ -372,7 +372,7 @@ impl LoopRt {
         let t_ns = self.t.as_nanos();
         sc.r.clear();
         sc.r.extend(self.refs.iter().map(|r| r.value_at_ns(t_ns)));
-        for (v, u) in sc.u.iter_mut().zip(&self.u) {
+        for (v, u) in sc.u.as_mut_slice().iter_mut().zip(&self.u) {
             *v = *u;
         }
         // IAE by Simpson's rule on the segment (the trapezoid when h is an odd number of ns).

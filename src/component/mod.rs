@@ -211,7 +211,14 @@ impl<W: HasNet> Component<Msg, W> for NetDriver {
         for &(target, ev) in &targets {
             ctx.send(target, Msg::Net(ev))?;
         }
+        let quiet = targets.is_empty();
         ctx.world().net_host().targets = targets;
+        if quiet {
+            // No node hears of this poll: until the next event of anyone else, the network
+            // only talks to itself, so it runs ahead without a kernel event per step.
+            let before = ctx.quiet_until();
+            ctx.world().net_host().net.advance_quiet(before);
+        }
         arm(ctx)
     }
 }

@@ -1666,7 +1666,9 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
     let mut out = RunFiles::default();
     if opts.outputs {
         out.push_trace("trace.csv".to_string(), &mut w.trace)?;
-        out.push("samples.csv", samples_csv(&w));
+        if l.outputs.samples {
+            out.push("samples.csv", samples_csv(&w));
+        }
         for c in w.cpus.iter().flatten() {
             out.push(
                 format!("schedule_{}.csv", c.cpu.name()),
@@ -1836,8 +1838,9 @@ fn run_pbasc(
         let name = lp.name.clone();
         let st = &mut w.loops[0];
         out.push_trace("trace.csv".to_string(), &mut st.trace)?;
-        let sm = super::pbasc::samples_csv(st, Some(&name));
-        out.push("samples.csv", sm);
+        if l.outputs.samples {
+            out.push("samples.csv", super::pbasc::samples_csv(st, Some(&name)));
+        }
         super::network_files(l, w.host.net.as_ref(), opts.stream_dir.as_deref(), &mut out)?;
     }
     let out = finish_files(l, &resolved, seed, &summary, out);

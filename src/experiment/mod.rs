@@ -224,7 +224,8 @@ pub fn finish_files(
     mut out: RunFiles,
 ) -> RunFiles {
     use crate::output::{json_bytes, sha256_hex};
-    // `[outputs]`: the files switched off are not written (nor listed in the manifest).
+    // `[outputs]`: the files switched off are not written (nor listed in the manifest). The
+    // kinds skip building them too; this keeps the rule in one place.
     out.files.retain(|(name, _)| l.outputs.keeps(name));
     out.push("summary.json", json_bytes(summary));
     out.push("scenario.resolved.toml", resolved_toml.as_bytes().to_vec());

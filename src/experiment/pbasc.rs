@@ -1036,10 +1036,12 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
                 continue;
             }
             out.push_trace(trace_file_name(i), &mut lp.trace)?;
-            out.push(
-                format!("samples{}.csv", loop_file_suffix(i)),
-                samples_csv(lp, None),
-            );
+            if l.outputs.samples {
+                out.push(
+                    format!("samples{}.csv", loop_file_suffix(i)),
+                    samples_csv(lp, None),
+                );
+            }
         }
         if s.loops.is_some() {
             out.push("loops.csv", loops_csv(&w, &layout, &loop_policy_info));

@@ -141,6 +141,8 @@ pub struct Context<'a, M, W> {
     queue: &'a mut EventQueue<Pending<M>>,
     world: &'a mut W,
     stop: &'a mut bool,
+    /// The `end` of the `run_until` that delivers this event.
+    end: SimTime,
 }
 
 fn schedule_checked<M>(
@@ -214,6 +216,17 @@ impl<M, W> Context<'_, M, W> {
     /// Ends the run after this handler returns.
     pub fn stop(&mut self) {
         *self.stop = true;
+    }
+    /// The instant before which no other event fires in this call of [`Kernel::run_until`]:
+    /// the earliest pending event (this instant, if events are pending now, including those
+    /// this handler sent), else just after the call's `end`. A component may advance a model
+    /// of its own up to (excluding) this instant without a kernel event per step: nothing
+    /// else can observe or change the world in between, so the order of events is the same
+    /// (lookahead, as in conservative parallel simulation).
+    pub fn quiet_until(&mut self) -> SimTime {
+        let next = self.queue.peek_time().unwrap_or(SimTime::MAX);
+        let after_end = SimTime::from_nanos(self.end.as_nanos().saturating_add(1));
+        next.min(after_end)
     }
 }
 
@@ -347,6 +360,7 @@ impl<M, W> Kernel<M, W> {
                 queue: &mut self.queue,
                 world: &mut self.world,
                 stop: &mut self.stop_requested,
+                end,
             };
             let result = comp.handle(msg, &mut ctx);
             self.components[idx] = Some(comp);

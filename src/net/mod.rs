@@ -100,6 +100,13 @@ pub trait Network {
     /// Processes everything due at or before `now`, appending outcomes to `out` in the order
     /// they happened.
     fn poll(&mut self, now: SimTime, out: &mut Vec<NetEvent>);
+    /// Processes, in order, the events due strictly before `before`, stopping after the first
+    /// one that produces outcomes (the next [`Network::poll`] returns them; [`Network::poll_at`]
+    /// is then that event's instant). For a driver that knows nothing outside the model
+    /// happens before `before` (a kernel's lookahead): the results are those of polling at
+    /// every `poll_at`, with fewer calls. Default: does nothing (the driver polls at every
+    /// `poll_at`).
+    fn advance_quiet(&mut self, _before: SimTime) {}
     /// Statistics count only packets handed to the model at or after `from` (the measurement
     /// window's start, `[analysis] warmup`); the packet log keeps every packet. Default: a
     /// model without statistics ignores it.

@@ -232,6 +232,8 @@ pub struct WifiNetwork {
     packets: Vec<PacketRecord>,
     draws: Vec<BackoffDraw>,
     out: Vec<NetEvent>,
+    /// Inside [`Network::advance_quiet`]: stop at the first outcome.
+    quiet: bool,
     events: u64,
     keep_newest: Vec<FlowId>,
 }
@@ -327,6 +329,7 @@ impl WifiNetwork {
             packets: Vec::new(),
             draws: Vec::new(),
             out: Vec::new(),
+            quiet: false,
             events: 0,
             keep_newest: cfg.mac.keep_newest_flows.clone(),
             warmup: SimTime::ZERO,
@@ -484,7 +487,7 @@ impl WifiNetwork {
     fn run(&mut self, limit: SimTime, inclusive: bool) {
         self.limit = (limit, inclusive);
         while let Some((t, q)) = self.next_key() {
-            if t > limit || (!inclusive && t == limit) {
+            if t > limit || (!inclusive && t == limit) || self.yields() {
                 break;
             }
             self.now = t;
@@ -506,6 +509,11 @@ impl WifiNetwork {
                 self.dispatch(t, ev);
             }
         }
+    }
+
+    /// In [`Network::advance_quiet`], whether to stop: an outcome is waiting for the driver.
+    fn yields(&self) -> bool {
+        self.quiet && !self.out.is_empty()
     }
 
     fn dispatch(&mut self, now: SimTime, ev: Ev) {
@@ -538,6 +546,12 @@ impl Network for WifiNetwork {
     fn poll(&mut self, now: SimTime, out: &mut Vec<NetEvent>) {
         self.run(now, true);
         out.append(&mut self.out);
+    }
+
+    fn advance_quiet(&mut self, before: SimTime) {
+        self.quiet = true;
+        self.run(before, false);
+        self.quiet = false;
     }
 
     fn set_warmup(&mut self, from: SimTime) {

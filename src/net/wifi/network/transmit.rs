@@ -268,7 +268,7 @@ impl WifiNetwork {
                 return;
             }
             let (t, q) = self.arrival_key(slot);
-            let beyond = t > self.limit.0 || (!self.limit.1 && t == self.limit.0);
+            let beyond = t > self.limit.0 || (!self.limit.1 && t == self.limit.0) || self.yields();
             if bound.0 != self.seq {
                 bound = (self.seq, self.next_key());
             }
