@@ -6,6 +6,7 @@ mod control_timing;
 mod data_safety;
 mod docs_true;
 mod dynamics;
+mod external_laws;
 mod figures;
 pub mod guard;
 mod hostile_inputs;

@@ -166,6 +166,7 @@ pub fn main() -> i32 {
                 stream_dir: Some(dir.tmp_path().to_path_buf()),
                 sim_progress: None,
                 cancel: None,
+                controllers: Default::default(),
             };
             let result = match experiment::run(&loaded, &opts) {
                 Ok(r) => r,

@@ -18,6 +18,11 @@
 //! so a sweep's summary equals a single run's.
 //!
 //! Flows: loop i (0-based) sends its samples on flow 2i and its controls on flow 2i + 1.
+//!
+//! A loop's law is built in ([`Law::Builtin`]) or supplied by the caller of the run
+//! ([`Law::External`], e.g. a Python function). An external law may fail, and so may the
+//! check that its control is finite: the handler then returns [`ControllerFailed`], which
+//! stops the kernel like any handler error (the run's `RunError::Controller`).
 
 use std::collections::{BTreeMap, VecDeque};
 
@@ -27,7 +32,7 @@ use rand_distr::{Distribution, StandardNormal};
 use super::cpu::NodeCpu;
 use super::pbasc::{ACTION_COMPUTE, ACTION_READ, ACTION_SEND};
 use super::{HasNet, Msg, NetHost, arm};
-use crate::control::law::ControlLaw;
+use crate::control::law::{ControlLaw, ExternalLaw, ExternalLawError};
 use crate::control::sampling_rule::Trigger;
 use crate::control::trajectory::Trajectory;
 use crate::kernel::{Component, ComponentId, Context, HandlerResult};
@@ -102,6 +107,46 @@ pub struct LoopAddr {
     pub control_bytes: u32,
 }
 
+/// The control law of a loop.
+pub enum Law {
+    /// One of kairos' laws (state feedback, PID, discrete state space).
+    Builtin(Box<dyn ControlLaw>),
+    /// A law the caller of the run supplied (`controller = { kind = "python" }`).
+    External(Box<dyn ExternalLaw>),
+}
+
+impl std::fmt::Debug for Law {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Law::Builtin(l) => l.fmt(f),
+            Law::External(_) => f.write_str("External"),
+        }
+    }
+}
+
+/// The external law of a loop failed at `time`, or left a non-finite entry in u: the handler
+/// error that stops the run.
+#[derive(Debug, thiserror::Error)]
+#[error("loop '{loop_name}': its controller failed at t = {time}: {source}")]
+pub struct ControllerFailed {
+    /// The loop's name.
+    pub loop_name: String,
+    /// The simulated time of the computation.
+    pub time: SimTime,
+    /// What the law returned (or the engine's finiteness check).
+    pub source: ExternalLawError,
+}
+
+/// The engine's check of an external law's control: every entry finite.
+#[derive(Debug, thiserror::Error)]
+#[error("the control it returned is not finite: u{index} = {value} (1-based)")]
+pub struct NotFiniteControl {
+    /// 1-based entry of u.
+    pub index: usize,
+    /// Its value.
+    pub value: f64,
+}
+
 /// One loop at run time.
 #[derive(Debug)]
 pub struct LoopRt {
@@ -132,7 +177,7 @@ pub struct LoopRt {
     /// Index of the next check.
     pub k: u64,
     /// The control law.
-    pub law: Box<dyn ControlLaw>,
+    pub law: Law,
     /// Whether the law is told the actual interval between the samples it computes from
     /// (aperiodic samplers) or the period.
     pub actual_interval: bool,
@@ -236,7 +281,7 @@ impl LoopRt {
         refs: Vec<Trajectory>,
         trigger: Trigger,
         period: SimDuration,
-        law: Box<dyn ControlLaw>,
+        law: Law,
         actual_interval: bool,
         on_missing: OnMissing,
         forms: usize,
@@ -696,7 +741,14 @@ fn send_sample(w: &mut ControlWorld, i: usize, at: SimTime, y: Vec<f64>, now: Si
 }
 
 /// The control law of loop `i` on the sample `seq` taken at `at`, with the reference at `now`.
-fn compute(w: &mut ControlWorld, i: usize, at: SimTime, y: &[f64], now: SimTime) -> Vec<f64> {
+/// Fails only with an external law (its error, or a non-finite control).
+fn compute(
+    w: &mut ControlWorld,
+    i: usize,
+    at: SimTime,
+    y: &[f64],
+    now: SimTime,
+) -> Result<Vec<f64>, ControllerFailed> {
     let mut u = w.vec();
     let mut r = w.vec();
     let lp = &mut w.loops[i];
@@ -706,10 +758,35 @@ fn compute(w: &mut ControlWorld, i: usize, at: SimTime, y: &[f64], now: SimTime)
         _ => lp.period.as_secs_f64(),
     };
     lp.last_computed = Some(lp.last_computed.map_or(at, |p| p.max(at)));
-    u.resize(lp.law.controls(), 0.0);
-    lp.law.compute(y, &r, h, &mut u);
+    // One entry per plant input (a built-in law's `controls()`, checked equal when it was
+    // built).
+    u.resize(lp.u.len(), 0.0);
+    let outcome = match &mut lp.law {
+        Law::Builtin(law) => {
+            law.compute(y, &r, h, &mut u);
+            Ok(())
+        }
+        Law::External(law) => {
+            law.compute(now.as_secs_f64(), y, &r, h, &mut u)
+                .and_then(|()| match u.iter().position(|v| !v.is_finite()) {
+                    Some(j) => Err(Box::new(NotFiniteControl {
+                        index: j + 1,
+                        value: u[j],
+                    }) as ExternalLawError),
+                    None => Ok(()),
+                })
+        }
+    };
+    let failed = outcome.err().map(|source| ControllerFailed {
+        loop_name: lp.name.clone(),
+        time: now,
+        source,
+    });
     w.give(r);
-    u
+    match failed {
+        Some(e) => Err(e),
+        None => Ok(u),
+    }
 }
 
 /// Sends the control `u` of loop `i`, answering sample `seq`, now.
@@ -761,7 +838,8 @@ impl Node {
             return Ok(());
         };
         let mut sent = false;
-        loop {
+        let mut failed = None;
+        while failed.is_none() {
             let evs = cn.cpu.take_events(now);
             if evs.is_empty() {
                 break;
@@ -811,10 +889,13 @@ impl Node {
                                 TaskRole::Controller(i),
                                 ACTION_COMPUTE,
                                 Some(Work::Sample { seq, at, y }),
-                            ) => Some(Work::Control {
-                                seq,
-                                u: compute(w, i, at, &y, now),
-                            }),
+                            ) => match compute(w, i, at, &y, now) {
+                                Ok(u) => Some(Work::Control { seq, u }),
+                                Err(e) => {
+                                    failed = Some(e);
+                                    break;
+                                }
+                            },
                             (
                                 TaskRole::Controller(i),
                                 ACTION_SEND,
@@ -842,6 +923,11 @@ impl Node {
                 }
             }
             cn.cpu.recycle(evs);
+        }
+        if let Some(e) = failed {
+            // The run stops here: the CPU goes back into the world as it is.
+            ctx.world().cpus[id] = Some(cn);
+            return Err(e.into());
         }
         let r = cn.cpu.rearm(ctx, CPU_TAG);
         ctx.world().cpus[id] = Some(cn);
@@ -907,7 +993,7 @@ impl Component<Msg, ControlWorld> for Node {
                         {
                             // No CPU: compute and send at once.
                             let w = ctx.world();
-                            let u = compute(w, i, at, &y, now);
+                            let u = compute(w, i, at, &y, now)?;
                             w.give(y);
                             send_control(w, i, seq, u, now);
                             arm(ctx)?;

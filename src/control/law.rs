@@ -9,6 +9,10 @@
 //!   *Computer-Controlled Systems* (3rd ed.), sec. 8.2, so a strictly proper controller
 //!   (D_c = 0) adds one sample of delay.
 //! - [`Pid`](super::pid::Pid): Åström & Wittenmark's listing 8.1.
+//! - [`ExternalLaw`]: a law supplied by the caller of a run (`controller = { kind = "python" }`,
+//!   the Python module's `controllers=`). Unlike the built-in laws it can fail: its
+//!   [`ExternalLaw::compute`] returns a `Result`, and the loop engine stops the run with the
+//!   loop's name and the simulated time when it does.
 //!
 //! Each law is a small state machine: no clock, no kernel; the caller passes the measurement,
 //! the reference and the time since the previous sample.
@@ -26,6 +30,31 @@ pub trait ControlLaw: std::fmt::Debug + Send {
     fn measurements(&self) -> usize;
     /// Entries of `u` it writes.
     fn controls(&self) -> usize;
+}
+
+/// The error of an [`ExternalLaw`]: whatever the supplier returns (the Python module returns
+/// the Python exception, so that it can chain it to the error it raises).
+pub type ExternalLawError = Box<dyn std::error::Error + Send + Sync>;
+
+/// A control law supplied from outside kairos for one loop of one run: the engine calls it
+/// exactly where and when it would call a built-in law's [`ControlLaw::compute`] (when a
+/// sample arrives at the controller node, or at the end of the controller task's `compute`
+/// segment on a node CPU).
+///
+/// Its dimensions are the plant's: `y` and `r` have one entry per plant output, `u` one per
+/// plant input. An `Err` stops the run (`RunError::Controller` in `experiment`, naming the loop
+/// and the simulated time); so does a non-finite entry left in `u`, which the engine checks.
+pub trait ExternalLaw: Send {
+    /// Writes into `u` the control for measurement `y` and reference `r` at simulated time
+    /// `t_s` (seconds); `h_s` is as in [`ControlLaw::compute`].
+    fn compute(
+        &mut self,
+        t_s: f64,
+        y: &[f64],
+        r: &[f64],
+        h_s: f64,
+        u: &mut [f64],
+    ) -> Result<(), ExternalLawError>;
 }
 
 fn finite(what: &'static str, m: &DMatrix<f64>) -> Result<(), ControlError> {

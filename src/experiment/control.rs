@@ -19,8 +19,8 @@ use super::pbasc::{ArmSetup, Simulated};
 use super::sampling::SamplingSection;
 use super::{RunError, RunFiles, RunOptions, RunResult, finish_files, to_toml};
 use crate::component::control_loop::{
-    CPU_TAG, ControlWorld, CpuNode, Disturbance, Logger, LoopAddr, LoopRt, MeasurementNoise, Node,
-    OnMissing, TaskRole, WARMUP_TAG, check_tag, node_component,
+    CPU_TAG, ControlWorld, CpuNode, Disturbance, Law, Logger, LoopAddr, LoopRt, MeasurementNoise,
+    Node, OnMissing, TaskRole, WARMUP_TAG, check_tag, node_component,
 };
 use crate::component::cpu::NodeCpu;
 use crate::component::pbasc::{ACTION_COMPUTE, ACTION_READ, ACTION_SEND};
@@ -445,6 +445,25 @@ pub enum ControllerSpec {
         #[serde(default)]
         energy: EnergyTolerance,
     },
+    /// A law supplied by the caller of the run: a Python function given as
+    /// `kairos.run(..., controllers={"<loop>": fn})` (`docs/python.md`), called where a
+    /// built-in law would compute. Its dimensions are the plant's. `kairos check` accepts it;
+    /// `kairos run` and `kairos sweep` refuse it at `loops.<i>.controller.kind` (no Python
+    /// function there).
+    Python {},
+}
+
+impl ControllerSpec {
+    /// The `kind` as written in the file.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            ControllerSpec::StateFeedback { .. } => "state_feedback",
+            ControllerSpec::Pid { .. } => "pid",
+            ControllerSpec::DiscreteLti { .. } => "discrete_lti",
+            ControllerSpec::Pbasc { .. } => "pbasc",
+            ControllerSpec::Python {} => "python",
+        }
+    }
 }
 
 fn default_n() -> f64 {
@@ -1310,7 +1329,8 @@ fn order_network(net: &NetworkSection, endpoints: &[String]) -> NetworkSection {
     NetworkSection::Wifi80211b(Box::new(c))
 }
 
-/// Builds the control law of `spec` for a plant with n states, m inputs, q outputs.
+/// Builds the control law of `spec` for a plant with n states, m inputs, q outputs; `None` for
+/// a `python` controller, whose law the caller of the run supplies.
 fn build_law(
     l: &Loaded,
     key: &str,
@@ -1318,7 +1338,7 @@ fn build_law(
     _n: usize,
     m: usize,
     q: usize,
-) -> Result<Box<dyn ControlLaw>, ScenarioError> {
+) -> Result<Option<Box<dyn ControlLaw>>, ScenarioError> {
     let src = l.source();
     let mat = |k: &str, rows: &Rows| {
         matrix(rows).map_err(|msg| src.error_key(&format!("{key}.{k}"), msg))
@@ -1338,7 +1358,7 @@ fn build_law(
     let ctl = |e: crate::control::ControlError, k: &str| {
         src.error_key(&format!("{key}.{k}"), e.to_string())
     };
-    Ok(match spec {
+    Ok(Some(match spec {
         ControllerSpec::StateFeedback { k, l: lm } => {
             let km = mat("k", k)?;
             shape("k", &km, m, q, "plant inputs x plant outputs")?;
@@ -1415,7 +1435,50 @@ fn build_law(
                 "the pbasc controller needs a urdf plant and runs on the PBASC loop",
             ));
         }
-    })
+        ControllerSpec::Python {} => return Ok(None),
+    }))
+}
+
+/// Every name in [`RunOptions::controllers`] is a loop of the scenario whose controller is
+/// `kind = "python"`.
+fn check_controllers(s: &Resolved, opts: &RunOptions) -> Result<(), RunError> {
+    for name in opts.controllers.names() {
+        match s.loops.iter().find(|lp| lp.name == name) {
+            None => {
+                let names: Vec<&str> = s.loops.iter().map(|lp| lp.name.as_str()).collect();
+                return Err(RunError::Controllers(format!(
+                    "controllers: `{name}` names no loop of this scenario (its loops: {})",
+                    names.join(", ")
+                )));
+            }
+            Some(lp) if !matches!(lp.controller, ControllerSpec::Python {}) => {
+                return Err(RunError::Controllers(format!(
+                    "controllers: loop `{name}` has controller kind = \"{}\", not \"python\": a \
+                     function replaces only a controller = {{ kind = \"python\" }}",
+                    lp.controller.kind()
+                )));
+            }
+            Some(_) => {}
+        }
+    }
+    Ok(())
+}
+
+/// The law of loop `i` (named `name`) whose controller is `kind = "python"`: a fresh one from
+/// [`RunOptions::controllers`], or the located error that says it needs one.
+fn external_law(l: &Loaded, i: usize, name: &str, opts: &RunOptions) -> Result<Law, ScenarioError> {
+    match opts.controllers.get(name) {
+        Some(make) => Ok(Law::External(make())),
+        None => Err(l.source().error_key(
+            &format!("loops.{i}.controller.kind"),
+            format!(
+                "loop `{name}` has controller kind = \"python\": it needs a Python function, \
+                 given as kairos.run(..., controllers={{\"{name}\": fn}}) from the kairos Python \
+                 module (docs/python.md); `kairos check` accepts the scenario, `kairos run` \
+                 cannot run it"
+            ),
+        )),
+    }
 }
 
 /// The resolved scenario as TOML.
@@ -1426,6 +1489,7 @@ pub fn resolved_toml(l: &Loaded) -> Result<String, ScenarioError> {
 /// Runs once.
 pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
     let p = prepare(l)?;
+    check_controllers(&p.s, opts)?;
     if let Some(pb) = &p.pbasc {
         return run_pbasc(l, &p, pb, opts);
     }
@@ -1442,14 +1506,17 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         forms.extend((0..q).map(|j| QuadraticCost::output_error(sys, j)));
         let plant = LtiPlant::new(sys.clone(), x0.clone(), &forms)
             .map_err(|e| RunError::Simulation(e.to_string()))?;
-        let law = build_law(
+        let law = match build_law(
             l,
             &format!("loops.{i}.controller"),
             &lp.controller,
             sys.states(),
             sys.inputs(),
             q,
-        )?;
+        )? {
+            Some(law) => Law::Builtin(law),
+            None => external_law(l, i, &lp.name, opts)?,
+        };
         let trigger =
             Trigger::new(lp.sampler.rule()).map_err(|e| RunError::Simulation(e.to_string()))?;
         columns.extend(LoopRt::trace_columns(

@@ -44,6 +44,45 @@ pub struct RunOptions {
     /// Set by another thread to stop the run at the next of its 200 slices
     /// ([`RunError::Interrupted`]): the Python module's Ctrl-C. `None`: never.
     pub cancel: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+    /// The laws of the loops whose controller is `kind = "python"`, by loop name (the Python
+    /// module's `controllers=`). Every such loop needs one (else [`RunError::Scenario`] at
+    /// `loops.<i>.controller.kind`), and every name must be such a loop (else
+    /// [`RunError::Controllers`]). Empty: none.
+    pub controllers: ExternalLaws,
+}
+
+/// Makes a fresh law for one run (each run, and each clone of the options, starts from a new
+/// law and its own state).
+pub type LawFactory =
+    std::sync::Arc<dyn Fn() -> Box<dyn crate::control::law::ExternalLaw> + Send + Sync>;
+
+/// Caller-supplied control laws by loop name ([`RunOptions::controllers`]).
+#[derive(Clone, Default)]
+pub struct ExternalLaws(std::collections::BTreeMap<String, LawFactory>);
+
+impl ExternalLaws {
+    /// Supplies the law of loop `name` (replacing an earlier one).
+    pub fn insert(&mut self, name: impl Into<String>, factory: LawFactory) {
+        self.0.insert(name.into(), factory);
+    }
+    /// The factory of loop `name`'s law.
+    pub fn get(&self, name: &str) -> Option<&LawFactory> {
+        self.0.get(name)
+    }
+    /// The loop names, sorted.
+    pub fn names(&self) -> impl Iterator<Item = &str> {
+        self.0.keys().map(String::as_str)
+    }
+    /// No law supplied.
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+}
+
+impl std::fmt::Debug for ExternalLaws {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_set().entries(self.names()).finish()
+    }
 }
 
 /// Why a run failed.
@@ -58,6 +97,21 @@ pub enum RunError {
     /// The simulation failed (exit code 1): divergence, a handler error.
     #[error("simulation failed: {0}")]
     Simulation(String),
+    /// A caller-supplied law ([`RunOptions::controllers`]) failed, or returned a non-finite
+    /// control, at `time`: the run stopped there (exit code 1; nothing is returned).
+    #[error("simulation failed: loop '{loop_name}': its controller failed at t = {time}: {source}")]
+    Controller {
+        /// The loop's name.
+        loop_name: String,
+        /// The simulated time of the failing computation.
+        time: SimTime,
+        /// The law's error (the Python module's: the Python exception).
+        source: crate::control::law::ExternalLawError,
+    },
+    /// [`RunOptions::controllers`] names a loop the scenario does not have, or one whose
+    /// controller is not `kind = "python"`. Nothing ran.
+    #[error("{0}")]
+    Controllers(String),
     /// A file streamed into the output directory during the run could not be written (exit
     /// code 1; the partial directory is removed).
     #[error("{0}")]
@@ -108,6 +162,15 @@ fn check_here(l: &Loaded) -> Result<Checked, ScenarioError> {
 
 /// Runs once.
 pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
+    if l.kind != Kind::Control
+        && let Some(name) = opts.controllers.names().next()
+    {
+        return Err(RunError::Controllers(format!(
+            "controllers: `{name}` names no loop: only kind = \"control\" scenarios have loops \
+             with controller kind = \"python\" (this one is kind = \"{}\")",
+            format!("{:?}", l.kind).to_lowercase()
+        )));
+    }
     let r = match l.kind {
         Kind::Oscillator => oscillator::run(l, opts),
         Kind::Pbasc => pbasc::run(l, opts),
@@ -518,6 +581,19 @@ pub fn write_run_dir(
 /// The [`RunError`] of a failed kernel run: the component, then one time (see
 /// [`drive_reporting`]).
 fn sim_failure(e: crate::kernel::SimError) -> RunError {
+    let e = match e
+        .source
+        .downcast::<crate::component::control_loop::ControllerFailed>()
+    {
+        Ok(f) => {
+            return RunError::Controller {
+                loop_name: f.loop_name,
+                time: f.time,
+                source: f.source,
+            };
+        }
+        Err(source) => crate::kernel::SimError { source, ..e },
+    };
     match e.source.downcast_ref::<crate::ode::OdeError>() {
         Some(ode) => RunError::Simulation(format!("component '{}': {ode}", e.component)),
         None => RunError::Simulation(format!(

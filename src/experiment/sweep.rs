@@ -667,6 +667,16 @@ pub fn plan(opts: &SweepOptions) -> Result<Plan, SweepError> {
         l.allow_large = opts.allow_large;
         let resolved = check(&l).map_err(|e| wrap(e.to_string()))?.resolved_toml;
         let table = toml::from_str::<toml::Table>(&resolved).ok();
+        if let Some(i) = table.as_ref().and_then(python_loop) {
+            // Its law would be a Python function, which a sweep has no way to be given.
+            let e = l.source().error_key(
+                &format!("loops.{i}.controller.kind"),
+                "a sweep cannot run a loop with controller kind = \"python\" (its law is a Python \
+                 function, given to kairos.run only; docs/python.md): sweep it from Python with \
+                 kairos.run in a loop",
+            );
+            return Err(SweepError::Input(l.relocate(e).to_string()));
+        }
         let sim = table.as_ref().and_then(|t| t.get("simulation"));
         let seed = opts.seed.unwrap_or_else(|| {
             sim.and_then(|s| s.get("seed")?.as_integer())
@@ -688,6 +698,17 @@ pub fn plan(opts: &SweepOptions) -> Result<Plan, SweepError> {
         guard,
         base,
         durations_ns,
+    })
+}
+
+/// The index of the first loop of a resolved control scenario whose controller is
+/// `kind = "python"`.
+fn python_loop(resolved: &toml::Table) -> Option<usize> {
+    resolved.get("loops")?.as_array()?.iter().position(|lp| {
+        lp.get("controller")
+            .and_then(|c| c.get("kind"))
+            .and_then(|k| k.as_str())
+            == Some("python")
     })
 }
 
@@ -815,6 +836,7 @@ fn run_one(
         stream_dir: None,
         sim_progress,
         cancel: None,
+        controllers: Default::default(),
     };
     let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(l, &opts)));
     let mut m = Map::new();
