@@ -11,7 +11,7 @@ import io
 import json
 import math
 import os
-from typing import Any, Dict, Mapping, Optional, Sequence, Union
+from typing import Any, Callable, Dict, Mapping, Optional, Sequence, Union
 
 from . import _kairos
 
@@ -93,7 +93,35 @@ def _unwrap(outcome):
         return value
     if kind == "scenario":
         raise ScenarioError(value)
+    if kind == "value":
+        raise ValueError(value)
+    if kind == "controller":
+        # A Python controller failed: the message names the loop and the simulated time; the
+        # exception it raised (if it raised) is the cause.
+        message, cause = value
+        if cause is not None:
+            raise SimulationError(message) from cause
+        raise SimulationError(message)
     raise SimulationError(value)
+
+
+Controller = Callable[[float, Any, Any, Dict[str, Any]], Any]
+
+
+def _controllers(controllers: Optional[Mapping[str, Controller]]) -> list:
+    """``controllers`` as (loop name, function) pairs, each checked callable."""
+    if controllers is None:
+        return []
+    if not isinstance(controllers, Mapping):
+        raise TypeError(f"controllers must be a dict of loop name -> function, not {type(controllers).__name__}")
+    pairs = []
+    for name, fn in controllers.items():
+        if not isinstance(name, str):
+            raise TypeError(f"controllers: a key must be a loop name (str), not {type(name).__name__}: {name!r}")
+        if not callable(fn):
+            raise TypeError(f"controllers[{name!r}] must be callable as fn(t, y, r, state) -> u, not {type(fn).__name__}")
+        pairs.append((name, fn))
+    return pairs
 
 
 def check(scenario: Union[str, os.PathLike, Scenario], set: Optional[Mapping[str, Any]] = None) -> Dict[str, Any]:
@@ -163,12 +191,25 @@ class Run:
 
 
 def run(scenario: Union[str, os.PathLike, Scenario], *, seed: Optional[int] = None,
-        set: Optional[Mapping[str, Any]] = None) -> Run:
+        set: Optional[Mapping[str, Any]] = None,
+        controllers: Optional[Mapping[str, Controller]] = None) -> Run:
     """Runs once (in memory); raises ``ScenarioError`` on bad input, ``SimulationError``
-    when the simulation fails."""
+    when the simulation fails.
+
+    ``controllers`` maps the name of each loop whose controller is ``kind = "python"`` to a
+    function ``fn(t, y, r, state) -> u``, called where and when a built-in controller would
+    compute: ``t`` the simulated time (s), ``y`` and ``r`` float64 numpy arrays (one entry per
+    plant output), ``state`` a dict kept for the loop across the run's calls (empty at the
+    first); ``u`` one number per plant input (a numpy array, list, tuple, or a float when the
+    plant has one input). An exception in ``fn`` stops the run with ``SimulationError`` (loop
+    name and simulated time in the message, the exception as ``__cause__``); so does a return
+    value of the wrong length, not numeric or not finite. A python loop without a function is
+    a ``ScenarioError`` at its ``loops.<i>.controller.kind``; a name that is no python loop a
+    ``ValueError``; a function that is not callable a ``TypeError``. See docs/python.md."""
     source = _source(scenario)
     sets = _sets(set)
-    summary, files, headline = _unwrap(_kairos.run(source[0], source[1], sets, seed))
+    laws = _controllers(controllers)
+    summary, files, headline = _unwrap(_kairos.run(source[0], source[1], sets, seed, laws))
     return Run(source, sets, summary, files, headline)
 
 
