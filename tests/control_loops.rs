@@ -1144,3 +1144,24 @@ fn bad_pbasc_loops_exit_2_at_the_key() {
         &["loops", "only loop"],
     );
 }
+
+/// A run cut into slices (a progress bar, a sweep's ETA) is the same run: the network's
+/// lookahead is bounded by the run's end, not by a slice's. 802.11b with CPUs, where the
+/// lookahead does most of the work.
+#[test]
+fn a_run_cut_into_slices_gives_the_same_summary_and_files() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/dc_servo_wifi.toml");
+    let l = kairos::scenario::load(&path, &[]).unwrap();
+    let run = |sliced: bool| {
+        let opts = kairos::experiment::RunOptions {
+            outputs: true,
+            sim_progress: sliced.then(|| std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0))),
+            ..Default::default()
+        };
+        let r = kairos::experiment::run(&l, &opts).unwrap();
+        (r.summary, r.files)
+    };
+    let (a, b) = (run(false), run(true));
+    assert_eq!(a.0["kernel"], b.0["kernel"]);
+    assert_eq!(a, b);
+}

@@ -329,3 +329,63 @@ proptest! {
         check_against_model(TieOrder::Fifo, ops)?;
     }
 }
+
+/// Records `quiet_until` as seen by each handler (after sending itself a message on `1`).
+struct Looker;
+impl Component<u32, Vec<(u32, SimTime)>> for Looker {
+    fn name(&self) -> &str {
+        "looker"
+    }
+    fn handle(
+        &mut self,
+        msg: u32,
+        ctx: &mut Context<'_, u32, Vec<(u32, SimTime)>>,
+    ) -> HandlerResult {
+        if msg == 1 {
+            ctx.send(ctx.me(), 2)?;
+        }
+        let q = ctx.quiet_until();
+        ctx.world().push((msg, q));
+        Ok(())
+    }
+}
+
+#[test]
+fn quiet_until_is_the_next_pending_event_or_just_past_the_horizon() {
+    let ms = |x: u64| SimTime::from_nanos(x * 1_000_000);
+    let run = |horizon: Option<SimTime>| {
+        let mut k = Kernel::new(Vec::new(), TieOrder::Fifo);
+        let id = k.add(Box::new(Looker));
+        for (t, m) in [(1, 0), (1, 5), (4, 1), (9, 0)] {
+            k.schedule_at(ms(t), id, m).unwrap();
+        }
+        if let Some(h) = horizon {
+            k.set_horizon(h);
+        }
+        // Two slices, as a progress bar cuts a run.
+        k.run_until(ms(6)).unwrap();
+        k.run_until(ms(20)).unwrap();
+        k.into_world()
+    };
+    let past = |t: SimTime| SimTime::from_nanos(t.as_nanos() + 1);
+    assert_eq!(
+        run(None),
+        vec![
+            (0, ms(1)), // the other event at 1 ms is pending
+            (5, ms(4)),
+            (1, ms(4)),       // it sent itself a message now
+            (2, past(ms(6))), // nothing left before the slice's end
+            (0, past(ms(20))),
+        ]
+    );
+    assert_eq!(
+        run(Some(ms(20))),
+        vec![
+            (0, ms(1)),
+            (5, ms(4)),
+            (1, ms(4)),
+            (2, ms(9)), // the horizon, not the slice, bounds the lookahead
+            (0, past(ms(20))),
+        ]
+    );
+}

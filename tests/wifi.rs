@@ -896,6 +896,94 @@ fn polling_at_every_deadline_equals_one_poll() {
     assert_eq!(a.packets(), b.packets());
 }
 
+/// A driver that lets the model run ahead (`advance_quiet`) up to the next instant at which
+/// it would act itself must see exactly what a driver polling at every deadline sees: the same
+/// outcomes at the same instants and the same frame and packet logs. The "other events" are
+/// sends from node 1 to node 2 at pseudo-random instants, between which the lookahead runs.
+#[test]
+fn running_ahead_between_outside_events_equals_polling_at_every_deadline() {
+    let cfg = saturated(3, 700, "[loss]\nper_attempt = 0.05\n");
+    let end = SimTime::ZERO + SimDuration::from_millis(300);
+    // Instants of the outside sends: an xorshift sequence of gaps in [0, 2 ms).
+    let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+    let mut sends = Vec::new();
+    let mut t = 0u64;
+    while t < end.as_nanos() {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        t += x % 2_000_000;
+        sends.push(SimTime::from_nanos(t));
+    }
+    let req = SendRequest {
+        src: 1,
+        dst: Destination::Node(2),
+        flow: 9,
+        bytes: 120,
+    };
+    // (instant the driver saw it, outcome)
+    let run = |ahead: bool| {
+        let mut net = WifiNetwork::new(&cfg, &StreamFactory::new(4, 0)).unwrap();
+        let mut seen = Vec::new();
+        let mut out = Vec::new();
+        let mut next_send = 0;
+        let mut polls = 0u64;
+        loop {
+            let outside = sends.get(next_send).copied().filter(|&s| s <= end);
+            let due = net.poll_at().filter(|&p| p <= end);
+            match (due, outside) {
+                (None, None) => break,
+                // The kernel's order: an outside event at the same instant as a poll was
+                // scheduled first (it is known in advance), so it goes first.
+                (Some(p), Some(s)) if s <= p => {
+                    net.send(s, req);
+                    next_send += 1;
+                }
+                (None, Some(s)) => {
+                    net.send(s, req);
+                    next_send += 1;
+                }
+                (Some(p), _) => {
+                    polls += 1;
+                    net.poll(p, &mut out);
+                    let quiet = out.is_empty();
+                    seen.extend(out.drain(..).map(|e| (p, e)));
+                    if ahead && quiet {
+                        let before = outside.unwrap_or(SimTime::from_nanos(end.as_nanos() + 1));
+                        net.advance_quiet(before);
+                    }
+                }
+            }
+        }
+        if let Err(e) = check_invariants(&net) {
+            panic!("invariant violated: {e}");
+        }
+        (
+            seen,
+            net.frame_log().to_vec(),
+            net.packets().to_vec(),
+            polls,
+        )
+    };
+    let (a, b) = (run(false), run(true));
+    assert!(a.0.len() > 100, "enough outcomes to compare: {}", a.0.len());
+    for (p, e) in &b.0 {
+        let at = match e {
+            NetEvent::Delivered { at, .. } | NetEvent::Dropped { at, .. } => *at,
+        };
+        assert_eq!(at, *p, "an outcome is seen at the instant it happens");
+    }
+    assert_eq!(a.0, b.0);
+    assert_eq!(a.1, b.1);
+    assert_eq!(a.2, b.2);
+    assert!(
+        b.3 * 3 < a.3,
+        "the lookahead saves polls: {} against {}",
+        b.3,
+        a.3
+    );
+}
+
 // ----- configuration ------------------------------------------------------------------------
 
 #[test]

@@ -335,6 +335,8 @@ pub fn drive_reporting<M, W>(
     cancel: Option<&std::sync::atomic::AtomicBool>,
 ) -> Result<(), RunError> {
     let fail = sim_failure;
+    // However the run is sliced below, components look ahead no further than its end.
+    k.set_horizon(end);
     let unreported = std::sync::atomic::AtomicU64::new(0);
     let sim_progress = sim_progress.or(cancel.map(|_| &unreported));
     if let (false, Some(done)) = (progress, sim_progress) {

@@ -131,6 +131,7 @@ pub struct Kernel<M, W> {
     tracer: Option<Tracer<M>>,
     stop_requested: bool,
     failed: Option<(SimTime, String, String)>,
+    horizon: Option<SimTime>,
 }
 
 /// What a handler sees: the time, its own id, the event set and the world.
@@ -141,7 +142,8 @@ pub struct Context<'a, M, W> {
     queue: &'a mut EventQueue<Pending<M>>,
     world: &'a mut W,
     stop: &'a mut bool,
-    /// The `end` of the `run_until` that delivers this event.
+    /// How far a component may look ahead: the kernel's horizon, else the `end` of the
+    /// `run_until` that delivers this event.
     end: SimTime,
 }
 
@@ -217,9 +219,10 @@ impl<M, W> Context<'_, M, W> {
     pub fn stop(&mut self) {
         *self.stop = true;
     }
-    /// The instant before which no other event fires in this call of [`Kernel::run_until`]:
-    /// the earliest pending event (this instant, if events are pending now, including those
-    /// this handler sent), else just after the call's `end`. A component may advance a model
+    /// The instant before which no other event fires: the earliest pending event (this
+    /// instant, if events are pending now, including those this handler sent), else just after
+    /// the kernel's horizon ([`Kernel::set_horizon`]; without one, the `end` of this call of
+    /// [`Kernel::run_until`]). A component may advance a model
     /// of its own up to (excluding) this instant without a kernel event per step: nothing
     /// else can observe or change the world in between, so the order of events is the same
     /// (lookahead, as in conservative parallel simulation).
@@ -248,6 +251,7 @@ impl<M, W> Kernel<M, W> {
             tracer: None,
             stop_requested: false,
             failed: None,
+            horizon: None,
         }
     }
 
@@ -311,6 +315,12 @@ impl<M, W> Kernel<M, W> {
     pub fn stats(&self) -> RunStats {
         self.stats
     }
+    /// Declares that the run will not go past `end` (inclusive): [`Context::quiet_until`] is
+    /// then bounded by it rather than by each [`Kernel::run_until`]'s end, so a run cut into
+    /// slices (for a progress bar) sees the same events as one `run_until(end)`.
+    pub fn set_horizon(&mut self, end: SimTime) {
+        self.horizon = Some(end);
+    }
     /// Number of pending events.
     pub fn pending(&self) -> usize {
         self.queue.len()
@@ -360,7 +370,7 @@ impl<M, W> Kernel<M, W> {
                 queue: &mut self.queue,
                 world: &mut self.world,
                 stop: &mut self.stop_requested,
-                end,
+                end: self.horizon.unwrap_or(end),
             };
             let result = comp.handle(msg, &mut ctx);
             self.components[idx] = Some(comp);
