@@ -298,11 +298,43 @@ impl QuadraticCost {
 /// dynamic-shape bookkeeping that dominates for the small matrices of a control loop.
 #[inline]
 fn mat_vec(y: &mut [f64], a: &[f64], x: &[f64]) {
+    // Control loops have a handful of states: fixed row counts unroll the inner loop.
+    match y.len() {
+        0 => {}
+        1 => mat_vec_rows::<1>(y, a, x),
+        2 => mat_vec_rows::<2>(y, a, x),
+        3 => mat_vec_rows::<3>(y, a, x),
+        4 => mat_vec_rows::<4>(y, a, x),
+        5 => mat_vec_rows::<5>(y, a, x),
+        6 => mat_vec_rows::<6>(y, a, x),
+        _ => mat_vec_any(y, a, x),
+    }
+}
+
+/// [`mat_vec`] for `N` rows.
+#[inline]
+fn mat_vec_rows<const N: usize>(y: &mut [f64], a: &[f64], x: &[f64]) {
+    debug_assert_eq!(a.len(), N * x.len());
+    let Some((&x0, rest)) = x.split_first() else {
+        y.fill(0.0);
+        return;
+    };
+    let mut acc = [0.0; N];
+    for (acc_i, a_i) in acc.iter_mut().zip(&a[..N]) {
+        *acc_i = a_i * x0;
+    }
+    for (col, &xj) in a[N..].chunks_exact(N).zip(rest) {
+        for (acc_i, a_i) in acc.iter_mut().zip(col) {
+            *acc_i += a_i * xj;
+        }
+    }
+    y.copy_from_slice(&acc);
+}
+
+/// [`mat_vec`] for any number of rows.
+fn mat_vec_any(y: &mut [f64], a: &[f64], x: &[f64]) {
     let n = y.len();
     debug_assert_eq!(a.len(), n * x.len());
-    if n == 0 {
-        return;
-    }
     let Some(&x0) = x.first() else {
         y.fill(0.0);
         return;
@@ -670,6 +702,39 @@ impl LtiPlant {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The slice kernels give nalgebra's `gemv` and `dot` bit for bit (the pinned outputs rely
+    /// on it), for every row count (the unrolled ones and the general one), with values
+    /// spanning many magnitudes so that a different order of additions would show.
+    #[test]
+    fn slice_kernels_equal_nalgebra_bit_for_bit() {
+        let mut x: u64 = 0x2545_F491_4F6C_DD1D;
+        let mut next = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let m = (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+            m * 10f64.powi((x % 13) as i32 - 6)
+        };
+        for rows in 0..10 {
+            for cols in 0..11 {
+                let a = DMatrix::from_fn(rows, cols, |_, _| next());
+                let v = DVector::from_fn(cols, |_, _| next());
+                let mut want = DVector::from_element(rows, f64::NAN);
+                want.gemv(1.0, &a, &v, 0.0);
+                let mut got = vec![f64::NAN; rows];
+                mat_vec(&mut got, a.as_slice(), v.as_slice());
+                let bits = |s: &[f64]| s.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&got), bits(want.as_slice()), "{rows} x {cols}");
+                let w = DVector::from_fn(cols, |_, _| next());
+                assert_eq!(
+                    dot(v.as_slice(), w.as_slice()).to_bits(),
+                    v.dot(&w).to_bits(),
+                    "dot of {cols}"
+                );
+            }
+        }
+    }
 
     #[test]
     fn a_length_met_once_costs_no_exponential_of_its_own() {
