@@ -182,7 +182,7 @@ pub fn main() -> i32 {
             }
             if !no_plots && loaded.outputs.plots {
                 let fmt = crate::output::plot::Format::parse(&plot_format);
-                if let Err(e) = crate::output::plot::draw_run(dir.tmp_path(), fmt) {
+                if let Err(e) = experiment::draw_plots(dir.tmp_path(), fmt) {
                     return fail(1, &format!("drawing plots: {e}"));
                 }
             }
@@ -256,7 +256,7 @@ pub fn main() -> i32 {
                     &format!("{}: not a run or sweep directory", dir.display()),
                 );
             }
-            match crate::output::plot::draw_run(&dir, fmt) {
+            match experiment::draw_plots(&dir, fmt) {
                 Ok(files) if files.is_empty() => fail(
                     2,
                     &format!(

@@ -104,13 +104,13 @@ pub struct ControlNodeSection {
 }
 
 impl ControlNodeSection {
-    /// The node-kernel configuration of node `node` for `loops` (their names, plant and
-    /// controller nodes): the loop tasks in loop order (the sampler before the controller of
-    /// a loop), then the background tasks; with the role of each loop task.
+    /// The node-kernel configuration of node `node` for `loops` (each loop's name, plant node
+    /// and controller node): the loop tasks in loop order (the sampler before the controller
+    /// of a loop), then the background tasks; with the role of each loop task.
     pub fn kernel_config(
         &self,
         node: &str,
-        loops: &[ResolvedLoop],
+        loops: &[(&str, &str, &str)],
     ) -> (NodeKernelConfig, Vec<TaskRole>) {
         let mut tasks = Vec::new();
         let mut roles = Vec::new();
@@ -118,11 +118,11 @@ impl ControlNodeSection {
             exec: exec.clone(),
             action,
         };
-        for (i, lp) in loops.iter().enumerate() {
-            if lp.plant_node == node {
+        for (i, &(name, plant_node, controller_node)) in loops.iter().enumerate() {
+            if plant_node == node {
                 let t = &self.sampler;
                 tasks.push(TaskConfig {
-                    name: format!("{}.sampler", lp.name),
+                    name: format!("{name}.sampler"),
                     period: None,
                     offset: SimDuration::ZERO,
                     deadline: t.deadline,
@@ -132,10 +132,10 @@ impl ControlNodeSection {
                 });
                 roles.push(TaskRole::Sampler(i));
             }
-            if lp.controller_node == node {
+            if controller_node == node {
                 let t = &self.controller;
                 tasks.push(TaskConfig {
-                    name: format!("{}.controller", lp.name),
+                    name: format!("{name}.controller"),
                     period: None,
                     offset: SimDuration::ZERO,
                     deadline: t.deadline,
@@ -164,6 +164,37 @@ impl ControlNodeSection {
             roles,
         )
     }
+}
+
+/// Each loop's (name, plant node, controller node), as [`ControlNodeSection::kernel_config`]
+/// takes them.
+fn loop_nodes(loops: &[ResolvedLoop]) -> Vec<(&str, &str, &str)> {
+    loops
+        .iter()
+        .map(|lp| (&*lp.name, &*lp.plant_node, &*lp.controller_node))
+        .collect()
+}
+
+/// The kernel configuration of every node CPU (`[nodes.<node>]`) of a resolved control
+/// scenario (the text of a run's `scenario.resolved.toml`), as the run builds them; empty if
+/// the text does not parse. The schedule charts take their rows and deadlines from these.
+pub fn node_configs(resolved: &str) -> Vec<NodeKernelConfig> {
+    let Ok(s) = toml::from_str::<ControlScenario>(resolved) else {
+        return Vec::new();
+    };
+    let names: Vec<(String, (String, String))> = s
+        .loops
+        .iter()
+        .map(|e| (e.name.clone(), e.node_names()))
+        .collect();
+    let loops: Vec<(&str, &str, &str)> = names
+        .iter()
+        .map(|(n, (p, c))| (n.as_str(), p.as_str(), c.as_str()))
+        .collect();
+    s.nodes
+        .iter()
+        .map(|(node, sec)| sec.kernel_config(node, &loops).0)
+        .collect()
 }
 
 /// One `[[loops]]` entry as read: its parts are TOML tables until their `kind` is known.
@@ -202,6 +233,21 @@ pub struct LoopEntry {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schemars(with = "Option<HoldSpec>")]
     pub hold: Option<toml::Table>,
+}
+
+impl LoopEntry {
+    /// The loop's plant and controller nodes: `plant_node` / `controller_node`, by default
+    /// `<name>.plant` and `<name>.controller`.
+    pub fn node_names(&self) -> (String, String) {
+        (
+            self.plant_node
+                .clone()
+                .unwrap_or_else(|| format!("{}.plant", self.name)),
+            self.controller_node
+                .clone()
+                .unwrap_or_else(|| format!("{}.controller", self.name)),
+        )
+    }
 }
 
 /// `[loops.plant]`.
@@ -1113,14 +1159,7 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
             (reference, cost, hold)
         };
         // Nodes.
-        let plant_node = e
-            .plant_node
-            .clone()
-            .unwrap_or_else(|| format!("{}.plant", e.name));
-        let controller_node = e
-            .controller_node
-            .clone()
-            .unwrap_or_else(|| format!("{}.controller", e.name));
+        let (plant_node, controller_node) = e.node_names();
         require(
             &src,
             plant_node != controller_node,
@@ -1231,6 +1270,7 @@ fn check_nodes(
     let src = l.source();
     let duration = s.simulation.duration;
     let mut budget = limits::TimerBudget::default();
+    let loop_nodes = loop_nodes(loops);
     for (name, sec) in &s.nodes {
         let key = format!("nodes.{name}");
         require(
@@ -1242,7 +1282,7 @@ fn check_nodes(
                 endpoints.join(", ")
             ),
         )?;
-        let (cfg, roles) = sec.kernel_config(name, loops);
+        let (cfg, roles) = sec.kernel_config(name, &loop_nodes);
         if let Err(e) = NodeKernel::new(&cfg, &StreamFactory::new(0, 0)) {
             let at = match &e {
                 crate::node::NodeConfigError::DuplicateName(n)
@@ -1513,10 +1553,11 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         .collect();
     let host = NetHost::new(net, ComponentId(0), endpoints);
     let mut cpus: Vec<Option<CpuNode>> = Vec::with_capacity(p.nodes.len());
+    let loop_nodes = loop_nodes(&s.loops);
     for nm in &p.nodes {
         cpus.push(match s.nodes.get(nm) {
             Some(sec) => {
-                let (cfg, roles) = sec.kernel_config(nm, &s.loops);
+                let (cfg, roles) = sec.kernel_config(nm, &loop_nodes);
                 let kernel = NodeKernel::new(&cfg, &streams)
                     .map_err(|e| RunError::Simulation(format!("nodes.{nm}: {e}")))?;
                 Some(CpuNode::new(NodeCpu::new(kernel), roles))

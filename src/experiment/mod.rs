@@ -488,6 +488,60 @@ pub fn stream_trace(
     Ok(())
 }
 
+/// Draws every plot of the run or sweep in `dir` ([`crate::output::plot::draw_run`]), the
+/// schedule charts with the rows and deadlines of the node CPUs of the run's
+/// `scenario.resolved.toml` ([`schedule_tasks`]); returns the files written.
+pub fn draw_plots(
+    dir: &std::path::Path,
+    fmt: crate::output::plot::Format,
+) -> Result<Vec<String>, String> {
+    crate::output::plot::draw_run(dir, fmt, &schedule_tasks(dir))
+}
+
+/// Node name -> its tasks and handlers, for the schedule charts of the run in `dir`: the
+/// kernel configurations its `scenario.resolved.toml` gives (`kind = "pbasc"`: `[nodes.plant]`
+/// and `[nodes.controller]` for the nodes that have a `schedule_<node>.csv`; `kind =
+/// "control"`: every `[nodes.<node>]`). Empty when the file is missing or of another kind.
+pub fn schedule_tasks(
+    dir: &std::path::Path,
+) -> std::collections::BTreeMap<String, crate::output::plot_schedule::NodeTasks> {
+    let Ok(text) = std::fs::read_to_string(dir.join("scenario.resolved.toml")) else {
+        return Default::default();
+    };
+    let kind = toml::from_str::<toml::Table>(&text)
+        .ok()
+        .and_then(|t| Some(t.get("simulation")?.get("kind")?.as_str()?.to_string()));
+    let cfgs = match kind.as_deref() {
+        Some("control") => control::node_configs(&text),
+        Some("pbasc") => {
+            let mut names: Vec<String> = std::fs::read_dir(dir)
+                .into_iter()
+                .flatten()
+                .filter_map(|e| e.ok())
+                .filter_map(|e| {
+                    let n = e.file_name().to_string_lossy().into_owned();
+                    Some(
+                        n.strip_prefix("schedule_")?
+                            .strip_suffix(".csv")?
+                            .to_string(),
+                    )
+                })
+                .collect();
+            names.sort();
+            nodes::node_configs(&text, &names)
+        }
+        _ => Vec::new(),
+    };
+    cfgs.iter()
+        .map(|c| {
+            (
+                c.name.clone(),
+                crate::output::plot_schedule::NodeTasks::of(c),
+            )
+        })
+        .collect()
+}
+
 /// Writes a run's files (all held in memory, as a library run returns them) into the
 /// directory `out` the way `kairos run` does: atomically, under the data-safety rules of
 /// `--force` (`docs/outputs.md`), with the plots drawn when `plots` is given and
@@ -509,8 +563,7 @@ pub fn write_run_dir(
         dir.write(name, bytes).map_err(err)?;
     }
     if let Some(fmt) = plots.filter(|_| l.outputs.plots) {
-        crate::output::plot::draw_run(dir.tmp_path(), fmt)
-            .map_err(|e| (1, format!("drawing plots: {e}")))?;
+        draw_plots(dir.tmp_path(), fmt).map_err(|e| (1, format!("drawing plots: {e}")))?;
     }
     dir.commit().map_err(err)
 }

@@ -389,3 +389,27 @@ pub fn build_controller(
         streams,
     )
 }
+
+/// The kernel configurations of the nodes `names` (e.g. `plant`, `controller.1`: with `[loops]`
+/// every `plant.k` takes `[nodes.plant]` and every controller `[nodes.controller]`) from the
+/// `[nodes]` table of a resolved PBASC scenario (the text of a run's
+/// `scenario.resolved.toml`), as the run builds them; a name without a table, or a text that
+/// does not parse, gives nothing. The schedule charts take their rows and deadlines from these.
+pub fn node_configs(resolved: &str, names: &[String]) -> Vec<NodeKernelConfig> {
+    #[derive(serde::Deserialize)]
+    struct Only {
+        #[serde(default)]
+        nodes: NodesSection,
+    }
+    let Ok(Only { nodes }) = toml::from_str::<Only>(resolved) else {
+        return Vec::new();
+    };
+    names
+        .iter()
+        .filter_map(|n| match n.split('.').next() {
+            Some("plant") => nodes.plant.as_ref().map(|p| p.kernel_config(n)),
+            Some("controller") => nodes.controller.as_ref().map(|c| c.kernel_config(n)),
+            _ => None,
+        })
+        .collect()
+}

@@ -139,6 +139,11 @@ pub struct TaskConfig {
 }
 
 impl TaskConfig {
+    /// The relative deadline the kernel enforces: `deadline`, else the period (periodic
+    /// tasks); `None` for an event-released task without a `deadline`.
+    pub fn relative_deadline(&self) -> Option<SimDuration> {
+        self.deadline.or(self.period)
+    }
     /// A periodic task with one segment of constant execution time and action tag 0.
     pub fn periodic(name: &str, period: SimDuration, exec: SimDuration) -> Self {
         TaskConfig {

@@ -141,7 +141,7 @@ impl NodeKernel {
         let mut tasks = Vec::with_capacity(cfg.tasks.len());
         for (i, t) in cfg.tasks.iter().enumerate() {
             let period = t.period.map(|p| p.as_nanos());
-            let rel_deadline = t.deadline.or(t.period).map(|d| d.as_nanos());
+            let rel_deadline = t.relative_deadline().map(|d| d.as_nanos());
             let mut task = Task {
                 name: t.name.clone(),
                 period,

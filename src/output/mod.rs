@@ -11,6 +11,7 @@
 pub mod plot;
 pub mod plot_compare;
 pub mod plot_kinds;
+pub mod plot_rows;
 pub mod plot_schedule;
 pub mod plot_sweep;
 pub mod safety;

@@ -659,8 +659,14 @@ impl Columns {
     }
 }
 
-/// Draws every plot that the files in `dir` allow; returns the files written.
-pub fn draw_run(dir: &Path, fmt: Format) -> Result<Vec<String>, String> {
+/// Draws every plot that the files in `dir` allow; returns the files written. `nodes` gives the
+/// task rows and deadlines of each node's schedule chart (node name -> its tasks;
+/// `experiment::draw_plots` builds it from the run's `scenario.resolved.toml`).
+pub fn draw_run(
+    dir: &Path,
+    fmt: Format,
+    nodes: &BTreeMap<String, super::plot_schedule::NodeTasks>,
+) -> Result<Vec<String>, String> {
     if !dir.is_dir() {
         return Err(format!("{} is not a run directory", dir.display()));
     }
@@ -699,6 +705,6 @@ pub fn draw_run(dir: &Path, fmt: Format) -> Result<Vec<String>, String> {
     }
     written.extend(super::plot_kinds::draw_loops(dir, fmt)?);
     written.extend(super::plot_kinds::draw_network(dir, fmt, &summary)?);
-    written.extend(super::plot_schedule::draw_schedules(dir, fmt)?);
+    written.extend(super::plot_schedule::draw_schedules(dir, fmt, nodes)?);
     Ok(written)
 }
