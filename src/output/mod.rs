@@ -9,6 +9,7 @@
 //! thread count is written anywhere (`docs/determinism.md`).
 
 pub mod plot;
+pub mod plot_channel;
 pub mod plot_compare;
 pub mod plot_kinds;
 pub mod plot_rows;

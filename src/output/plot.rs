@@ -705,6 +705,7 @@ pub fn draw_run(
     }
     written.extend(super::plot_kinds::draw_loops(dir, fmt)?);
     written.extend(super::plot_kinds::draw_network(dir, fmt, &summary)?);
+    written.extend(super::plot_channel::draw_channel(dir, fmt, &summary)?);
     written.extend(super::plot_schedule::draw_schedules(dir, fmt, nodes)?);
     Ok(written)
 }

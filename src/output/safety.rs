@@ -227,7 +227,8 @@ fn read_small_json(path: &Path) -> serde_json::Value {
 /// `.png`): these, `joint<J>_trajectory`, `schedule_<node>` beside a listed
 /// `schedule_<node>.csv`, and `loop_<name>_{outputs,error,control,samples}` of a
 /// `kind = "control"` loop.
-pub const RUN_PLOTS: [&str; 8] = [
+pub const RUN_PLOTS: [&str; 9] = [
+    "channel_timeline",
     "energy",
     "joint_positions",
     "loops",
