@@ -180,11 +180,15 @@ pub fn main() -> i32 {
                     return fail(e.exit_code(), &e);
                 }
             }
-            if !no_plots && loaded.outputs.plots {
+            let plots = !no_plots && loaded.outputs.plots;
+            if plots {
                 let fmt = crate::output::plot::Format::parse(&plot_format);
                 if let Err(e) = experiment::draw_plots(dir.tmp_path(), fmt) {
                     return fail(1, &format!("drawing plots: {e}"));
                 }
+            }
+            if let Err(e) = crate::output::report::write_report(dir.tmp_path(), plots) {
+                return fail(1, &format!("writing the report: {e}"));
             }
             match dir.commit() {
                 Ok(p) => {
@@ -267,6 +271,15 @@ pub fn main() -> i32 {
                 Ok(files) => {
                     for f in files {
                         println!("{}", dir.join(f).display());
+                    }
+                    // A sweep directory gets its report only once it is aggregated.
+                    let shard =
+                        dir.join("runs.jsonl").exists() && !dir.join("aggregate.json").exists();
+                    if !shard {
+                        match crate::output::report::write_report(&dir, true) {
+                            Ok(f) => println!("{}", dir.join(f).display()),
+                            Err(e) => return fail(1, &format!("writing the report: {e}")),
+                        }
                     }
                     0
                 }

@@ -81,13 +81,19 @@ pub struct MergeArgs {
     pub plot_format: String,
 }
 
+/// Draws the plots (unless `no_plots`) and writes `report.html` of an aggregated sweep (a shard
+/// has no aggregates: neither).
 fn plots(report: &SweepReport, no_plots: bool, format: &str) -> Result<(), String> {
-    if no_plots || !report.aggregated {
+    if !report.aggregated {
         return Ok(());
     }
-    crate::output::plot_sweep::draw_sweep(&report.dir, Format::parse(format))
+    if !no_plots {
+        crate::output::plot_sweep::draw_sweep(&report.dir, Format::parse(format))
+            .map_err(|e| format!("drawing plots: {e}"))?;
+    }
+    crate::output::report::write_report(&report.dir, !no_plots)
         .map(|_| ())
-        .map_err(|e| format!("drawing plots: {e}"))
+        .map_err(|e| format!("writing the report: {e}"))
 }
 
 /// `kairos sweep`; returns the exit code.

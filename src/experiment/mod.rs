@@ -545,7 +545,7 @@ pub fn schedule_tasks(
 /// Writes a run's files (all held in memory, as a library run returns them) into the
 /// directory `out` the way `kairos run` does: atomically, under the data-safety rules of
 /// `--force` (`docs/outputs.md`), with the plots drawn when `plots` is given and
-/// `[outputs] plots` is on. Returns the directory written, or the exit code the CLI would give
+/// `[outputs] plots` is on, and `report.html` last. Returns the directory written, or the exit code the CLI would give
 /// and the message.
 pub fn write_run_dir(
     l: &Loaded,
@@ -562,9 +562,12 @@ pub fn write_run_dir(
     for (name, bytes) in files {
         dir.write(name, bytes).map_err(err)?;
     }
-    if let Some(fmt) = plots.filter(|_| l.outputs.plots) {
+    let fmt = plots.filter(|_| l.outputs.plots);
+    if let Some(fmt) = fmt {
         draw_plots(dir.tmp_path(), fmt).map_err(|e| (1, format!("drawing plots: {e}")))?;
     }
+    crate::output::report::write_report(dir.tmp_path(), fmt.is_some())
+        .map_err(|e| (1, format!("writing the report: {e}")))?;
     dir.commit().map_err(err)
 }
 

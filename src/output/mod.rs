@@ -15,6 +15,7 @@ pub mod plot_kinds;
 pub mod plot_rows;
 pub mod plot_schedule;
 pub mod plot_sweep;
+pub mod report;
 pub mod safety;
 
 use std::fmt::Write as _;

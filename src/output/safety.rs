@@ -136,11 +136,12 @@ fn collect_strings(v: &toml::Value, out: &mut Vec<String>) {
     }
 }
 
-/// Whether `name` is a sweep's temporary file `.X.tmp-PID` (X one of [`SWEEP_FILES`]); its PID.
+/// Whether `name` is a sweep's temporary file `.X.tmp-PID` (X one of [`SWEEP_FILES`] or
+/// `report.html`); its PID.
 pub fn sweep_temp_pid(name: &str) -> Option<u32> {
     let rest = name.strip_prefix('.')?;
     let (file, pid) = rest.rsplit_once(".tmp-")?;
-    if !SWEEP_FILES.contains(&file) {
+    if !SWEEP_FILES.contains(&file) && file != super::report::REPORT {
         return None;
     }
     pid.parse().ok()
@@ -295,6 +296,7 @@ fn first_foreign(
             let ok = allowed.contains(&rel)
                 || prefix == "plots/"
                 || (prefix.is_empty() && is_run_plot(&name, allowed))
+                || (prefix.is_empty() && name == super::report::REPORT)
                 || (sweep && prefix.is_empty() && sweep_temp_pid(&name).is_some());
             if !ok {
                 return Ok(Some(rel));
