@@ -23,6 +23,7 @@ mod pbasc;
 mod pbasc_loop;
 mod pbasc_nodes;
 mod pinned_outputs;
+mod report;
 pub mod scenarios;
 mod schema;
 mod stations;

@@ -4,7 +4,7 @@
 //! CPU, a black triangle pointing up at each job release (row bottom), a dark red triangle
 //! pointing down at each absolute deadline (release + the task's relative deadline: its
 //! `deadline`, else its period, as [`crate::node::TaskConfig::relative_deadline`]; a task
-//! without either gets no deadline mark), a black diamond where a job is preempted and a
+//! without either gets no deadline mark), a dark grey diamond where a job is preempted and a
 //! red cross at each deadline miss. A legend right of the chart names the colours and marks.
 //!
 //! Drawn from `schedule_<node>.csv` and, for the rows and deadlines, the node's kernel
@@ -39,7 +39,7 @@ pub const RELEASE: RGBColor = RGBColor(0, 0, 0);
 /// Deadline marks.
 pub const DEADLINE: RGBColor = RGBColor(128, 0, 64);
 /// Preemption marks.
-pub const PREEMPT: RGBColor = RGBColor(0, 0, 0);
+pub const PREEMPT: RGBColor = RGBColor(40, 40, 40);
 /// Deadline-miss marks.
 pub const MISS: RGBColor = RGBColor(220, 0, 0);
 
