@@ -300,3 +300,173 @@ fn schedule_window_is_checked_and_drawn() {
         .count();
     assert!(starts >= 1, "the window holds controller jobs");
 }
+
+/// The `<rect>` elements of an SVG written by plotters whose attributes hold `attr`.
+fn rects_with(svg: &str, attr: &str) -> usize {
+    svg.split("<rect")
+        .skip(1)
+        .filter(|r| r.split_once("/>").is_some_and(|(a, _)| a.contains(attr)))
+        .count()
+}
+
+/// `channel_timeline.svg` of saturated 802.11b stations: one row per station, one DATA block
+/// per DATA frame on air in the window, a red outline per frame that overlaps another and a red
+/// band per maximal overlap interval of each station, all counted here from `frames.pcap` with
+/// the clause 16 TXTIME (not from the plot code).
+#[test]
+fn channel_timeline_shows_every_frame_and_every_overlap() {
+    use kairos::net::FrameKind;
+    use kairos::net::pcap::{node_of_default_mac, radiotap::FLAG_SHORT_PREAMBLE, read_pcap};
+    use kairos::net::wifi::phy::{Preamble, Rate, txtime_with};
+    let t = tempfile::tempdir().unwrap();
+    let out = t.path().join("o");
+    let o = kairos()
+        .args(["run", "scenarios/wifi_saturation.toml", "--quiet", "--out"])
+        .arg(&out)
+        .args(["--set", "simulation.duration=0.1 s"])
+        .args(["--set", r#"outputs.schedule_window=["10 ms","40 ms"]"#])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let svg = std::fs::read_to_string(out.join("channel_timeline.svg")).unwrap();
+    let texts = svg_texts(&svg);
+    let mut names = vec!["ap".to_string()];
+    names.extend((0..10).map(|i| format!("sta{i}")));
+    for n in &names {
+        assert_eq!(texts.iter().filter(|x| *x == n).count(), 1, "row {n}");
+    }
+    // The frames on air, from the pcap: (transmitter, start, end, kind), ns.
+    let recs = read_pcap(&std::fs::read(out.join("frames.pcap")).unwrap()).unwrap();
+    let mut frames: Vec<(u32, u64, u64, FrameKind)> = Vec::new();
+    let mut last_data_to: std::collections::BTreeMap<u32, u32> = Default::default();
+    for r in &recs {
+        let rate = Rate::from_kbps(u32::from(r.radiotap.rate_500kbps.unwrap()) * 500).unwrap();
+        let pre = if r.radiotap.flags.unwrap() & FLAG_SHORT_PREAMBLE != 0 {
+            Preamble::Short
+        } else {
+            Preamble::Long
+        };
+        let end = r.ts_ns + txtime_with(pre, r.mpdu_bytes, rate).as_nanos();
+        let tx = match r.mac.kind {
+            FrameKind::Data => {
+                let tx = node_of_default_mac(r.mac.ta.unwrap()).unwrap();
+                last_data_to.insert(tx, node_of_default_mac(r.mac.ra).unwrap());
+                tx
+            }
+            // The ACK comes from the station the acknowledged DATA went to.
+            _ => last_data_to[&node_of_default_mac(r.mac.ra).unwrap()],
+        };
+        frames.push((tx, r.ts_ns, end, r.mac.kind));
+    }
+    let (w0, w1) = (10_000_000u64, 40_000_000u64);
+    let shown = |f: &(u32, u64, u64, FrameKind)| f.1 < w1 && f.2 > w0;
+    let data = frames
+        .iter()
+        .filter(|f| f.3 == FrameKind::Data && shown(f))
+        .count();
+    assert!(data > 20, "{data} data frames in the window");
+    // Legend swatches are one rect each.
+    assert_eq!(rects_with(&svg, r##"fill="#1F77B4""##) - 1, data);
+    let acks = frames
+        .iter()
+        .filter(|f| f.3 == FrameKind::Ack && shown(f))
+        .count();
+    assert_eq!(rects_with(&svg, r##"fill="#2CA02C""##) - 1, acks);
+    // Overlaps: every pair of frames on air at once.
+    let mut overlapping = vec![false; frames.len()];
+    let mut bands: std::collections::BTreeMap<u32, Vec<(u64, u64)>> = Default::default();
+    for i in 0..frames.len() {
+        for j in 0..frames.len() {
+            let (a, b) = (frames[i], frames[j]);
+            let (from, to) = (a.1.max(b.1), a.2.min(b.2));
+            if i != j && to > from {
+                overlapping[i] = true;
+                bands.entry(a.0).or_default().push((from, to));
+            }
+        }
+    }
+    let outlined = (0..frames.len())
+        .filter(|&i| overlapping[i] && shown(&frames[i]))
+        .count();
+    assert!(outlined >= 2, "the window holds a collision");
+    assert_eq!(rects_with(&svg, r##"stroke="#DC0000""##) - 1, outlined);
+    // Per station, the union of its overlaps as disjoint intervals; those in the window.
+    let mut merged = 0;
+    for v in bands.values_mut() {
+        v.sort();
+        let mut runs: Vec<(u64, u64)> = Vec::new();
+        for &(a, b) in v.iter() {
+            match runs.last_mut() {
+                Some(last) if a <= last.1 => last.1 = last.1.max(b),
+                _ => runs.push((a, b)),
+            }
+        }
+        merged += runs.iter().filter(|&&(a, b)| a < w1 && b > w0).count();
+    }
+    assert_eq!(rects_with(&svg, r##"fill="#DC0000""##) - 1, merged);
+}
+
+/// The schedule chart of `pbasc_nodes`' plant: a row per handler and task of `[nodes.plant]`
+/// (`net_rx`, `sampler`, `load`), one deadline mark per job whose deadline falls in the window
+/// (sampler: release + its `deadline` of 5 ms; `load`: release + its 4 ms period, it has no
+/// `deadline`), counted from the CSV; the controller task (event-released, no deadline) none.
+#[test]
+fn schedule_chart_has_every_row_and_deadline() {
+    let t = tempfile::tempdir().unwrap();
+    let out = t.path().join("o");
+    let o = kairos()
+        .args(["run", "scenarios/pbasc_nodes.toml", "--quiet", "--out"])
+        .arg(&out)
+        .args(["--set", "simulation.duration=0.3 s"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let svg = std::fs::read_to_string(out.join("schedule_plant.svg")).unwrap();
+    let texts = svg_texts(&svg);
+    for row in ["net_rx", "sampler", "load"] {
+        assert!(texts.iter().any(|x| x == row), "row {row}: {texts:?}");
+    }
+    let csv = std::fs::read_to_string(out.join("schedule_plant.csv")).unwrap();
+    let window_ns = 100_000_000u64;
+    let mut expect = 0;
+    let mut releases = 0;
+    for l in csv.lines().skip(1) {
+        let f: Vec<&str> = l.split(',').collect();
+        let at: u64 = f[0].parse().unwrap();
+        if f[5] != "release" || at > window_ns {
+            continue;
+        }
+        releases += 1;
+        let d = match f[3] {
+            "sampler" => 5_000_000,
+            "load" => 4_000_000,
+            other => panic!("unexpected task {other}"),
+        };
+        if at + d <= window_ns {
+            expect += 1;
+        }
+    }
+    let polys = |fill: &str| {
+        svg.split("<polygon")
+            .skip(1)
+            .filter(|p| {
+                p.split_once("/>")
+                    .is_some_and(|(a, _)| a.contains(&format!("fill=\"{fill}\"")))
+            })
+            .count()
+    };
+    // One legend entry each.
+    assert_eq!(polys("#800040") - 1, expect, "deadline marks");
+    assert_eq!(polys("#000000") - 1, releases, "release marks");
+    let svg = std::fs::read_to_string(out.join("schedule_controller.svg")).unwrap();
+    assert_eq!(
+        svg.matches("fill=\"#800040\"").count(),
+        1,
+        "only the legend's"
+    );
+    assert!(
+        svg_texts(&svg)
+            .iter()
+            .any(|x| x == "controller (task, no deadline) running")
+    );
+}
