@@ -91,7 +91,8 @@ enum Command {
     Sweep(sweep::SweepArgs),
     /// Merge the shard directories of one sweep into the files a single machine would write.
     Merge(sweep::MergeArgs),
-    /// Redraw the plots of a finished run or sweep directory, or overlay runs (--compare).
+    /// Redraw the plots and report.html of a finished run or sweep directory, or overlay runs
+    /// (--compare).
     Plot {
         /// A run or sweep output directory (its plots are redrawn in place).
         #[arg(required_unless_present = "compare", conflicts_with = "compare")]
