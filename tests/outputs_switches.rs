@@ -51,9 +51,15 @@ fn each_switch_removes_its_files_and_leaves_the_summary_alone() {
     assert!(all.iter().any(|f| f.ends_with(".svg")), "plots by default");
     let off = format!("{base}\n[outputs]\npackets = false\npcap = false\nplots = false\n");
     let none = run_into(d, "off", &off);
-    let want: BTreeSet<String> = ["summary.json", "scenario.resolved.toml", "manifest.json"]
-        .map(String::from)
-        .into();
+    // report.html is always written too (with a note that plots are off), and not listed.
+    let want: BTreeSet<String> = [
+        "summary.json",
+        "scenario.resolved.toml",
+        "manifest.json",
+        "report.html",
+    ]
+    .map(String::from)
+    .into();
     assert_eq!(none, want);
     assert_eq!(summary(d, "all"), summary(d, "off"));
     // The manifest lists exactly the files written.

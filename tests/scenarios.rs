@@ -280,9 +280,12 @@ fn streamed_outputs_equal_the_in_memory_files() {
             cmd.args(["--set", s]);
         }
         cmd.assert().success();
+        // report.html is written by the CLI from the directory's files after them; a library
+        // run returns none.
         let mut on_disk: Vec<String> = std::fs::read_dir(&out)
             .unwrap()
             .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n != "report.html")
             .collect();
         on_disk.sort();
         let in_memory: Vec<String> = files.keys().cloned().collect();
