@@ -91,7 +91,8 @@ enum Command {
     Sweep(sweep::SweepArgs),
     /// Merge the shard directories of one sweep into the files a single machine would write.
     Merge(sweep::MergeArgs),
-    /// Redraw the plots of a finished run or sweep directory, or overlay runs (--compare).
+    /// Redraw the plots and report.html of a finished run or sweep directory, or overlay runs
+    /// (--compare).
     Plot {
         /// A run or sweep output directory (its plots are redrawn in place).
         #[arg(required_unless_present = "compare", conflicts_with = "compare")]
@@ -181,11 +182,15 @@ pub fn main() -> i32 {
                     return fail(e.exit_code(), &e);
                 }
             }
-            if !no_plots && loaded.outputs.plots {
+            let plots = !no_plots && loaded.outputs.plots;
+            if plots {
                 let fmt = crate::output::plot::Format::parse(&plot_format);
-                if let Err(e) = crate::output::plot::draw_run(dir.tmp_path(), fmt) {
+                if let Err(e) = experiment::draw_plots(dir.tmp_path(), fmt) {
                     return fail(1, &format!("drawing plots: {e}"));
                 }
+            }
+            if let Err(e) = crate::output::report::write_report(dir.tmp_path(), plots) {
+                return fail(1, &format!("writing the report: {e}"));
             }
             match dir.commit() {
                 Ok(p) => {
@@ -257,7 +262,7 @@ pub fn main() -> i32 {
                     &format!("{}: not a run or sweep directory", dir.display()),
                 );
             }
-            match crate::output::plot::draw_run(&dir, fmt) {
+            match experiment::draw_plots(&dir, fmt) {
                 Ok(files) if files.is_empty() => fail(
                     2,
                     &format!(
@@ -268,6 +273,15 @@ pub fn main() -> i32 {
                 Ok(files) => {
                     for f in files {
                         println!("{}", dir.join(f).display());
+                    }
+                    // A sweep directory gets its report only once it is aggregated.
+                    let shard =
+                        dir.join("runs.jsonl").exists() && !dir.join("aggregate.json").exists();
+                    if !shard {
+                        match crate::output::report::write_report(&dir, true) {
+                            Ok(f) => println!("{}", dir.join(f).display()),
+                            Err(e) => return fail(1, &format!("writing the report: {e}")),
+                        }
                     }
                     0
                 }

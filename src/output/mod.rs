@@ -9,10 +9,13 @@
 //! thread count is written anywhere (`docs/determinism.md`).
 
 pub mod plot;
+pub mod plot_channel;
 pub mod plot_compare;
 pub mod plot_kinds;
+pub mod plot_rows;
 pub mod plot_schedule;
 pub mod plot_sweep;
+pub mod report;
 pub mod safety;
 
 use std::fmt::Write as _;
