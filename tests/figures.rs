@@ -204,6 +204,27 @@ fn throughput_bars_are_labelled_with_the_node_names_of_the_summary() {
     );
 }
 
+/// A periodic sampler's intervals are one value (6 ms, up to rounding): the plot is a flat
+/// line on a plain axis around it, not ±6e-12 s of rounding noise behind a "minus 0.006".
+#[test]
+fn a_constant_series_is_drawn_on_a_plain_axis_around_its_value() {
+    let t = tempfile::tempdir().unwrap();
+    let out = t.path().join("s");
+    kairos()
+        .args(["run", "scenarios/dc_servo_pid.toml", "--quiet", "--out"])
+        .arg(&out)
+        .assert()
+        .success();
+    let texts = svg_texts(&std::fs::read_to_string(out.join("loop_servo_samples.svg")).unwrap());
+    assert!(!texts.iter().any(|x| x.contains("minus")), "{texts:?}");
+    let ticks: Vec<f64> = texts.iter().filter_map(|x| x.parse().ok()).collect();
+    assert!(ticks.contains(&0.006), "{ticks:?}");
+    assert!(
+        ticks.iter().all(|v| v.abs() < 1e-15 || v.abs() > 1e-4),
+        "no tick of rounding size: {ticks:?}"
+    );
+}
+
 #[test]
 fn tick_labels_of_a_flat_series_differ() {
     // A flat energy near 1.0382142611 J that varies by 2e-9 J.

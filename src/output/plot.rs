@@ -157,9 +157,15 @@ fn bounds(series: &[Series], bands: &[Band], axes: &Axes) -> ((f64, f64), (f64, 
     if let Some(r) = axes.y_range {
         return (x, r);
     }
-    let pad = ((y.1 - y.0) * 0.05)
-        .max(y.0.abs().max(y.1.abs()) * 1e-9)
-        .max(1e-12);
+    let mag = y.0.abs().max(y.1.abs());
+    let pad = if y.1 - y.0 <= mag * 1e-12 {
+        // Constant to rounding (a periodic sampler's intervals): a flat line on a plain axis,
+        // ±10 % around it, rather than its rounding noise blown up behind an offset.
+        if mag > 0.0 { mag * 0.1 } else { 1.0 }
+    } else {
+        // Else 5 % margins, and never narrower than the values' own precision allows.
+        ((y.1 - y.0) * 0.05).max(mag * 1e-9).max(1e-12)
+    };
     let lo = if axes.marks == Marks::Bars && y.0 >= 0.0 {
         0.0
     } else {
