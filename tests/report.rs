@@ -102,6 +102,11 @@ fn report_is_self_contained_escaped_complete_and_deterministic() {
         !html.contains("servo <b>"),
         "no raw markup from the scenario"
     );
+    // Headline metrics read as names, loops numbered from 1, with their summary.json key.
+    assert!(
+        html.contains("<td>loop 1 (servo) cost, mean<br><code>loops.0.cost.mean</code></td>"),
+        "readable headline labels"
+    );
     assert!(
         !html.contains(&*t.path().to_string_lossy()),
         "no absolute path"
@@ -125,7 +130,6 @@ fn report_is_self_contained_escaped_complete_and_deterministic() {
     let s: serde_json::Value =
         serde_json::from_slice(&std::fs::read(a.join("summary.json")).unwrap()).unwrap();
     assert!(s["loops"][0]["cost"]["mean"].is_number());
-    assert!(html.contains("<td>loops.0.cost.mean</td>"));
     // The report is not in the manifest (it quotes it), and --force may replace the directory.
     let m = std::fs::read_to_string(a.join("manifest.json")).unwrap();
     assert!(!m.contains("report.html"));
@@ -179,7 +183,10 @@ fn sweep_report_holds_grid_headline_with_cis_and_plots() {
     // One table row per grid point, with the headline metric's CI bounds.
     let points = agg["points"].as_array().unwrap();
     let rms = &points[0]["metrics"]["x_rms_at_samples_m"];
-    assert!(rms["ci95_low"].is_number() && html.contains("<th>x_rms_at_samples_m</th>"));
+    assert!(
+        rms["ci95_low"].is_number()
+            && html.contains("<th>x rms at samples (m)<br><code>x_rms_at_samples_m</code></th>")
+    );
     // One table row per grid point, led by its grid value, each metric as "mean [low, high]".
     for p in points {
         let v = p["grid"]["network.delay.max"].as_str().unwrap();
@@ -190,7 +197,7 @@ fn sweep_report_holds_grid_headline_with_cis_and_plots() {
     }
     let metrics = ["x_rms_at_samples_m", "samples_sent"];
     for m in metrics {
-        assert!(html.contains(&format!("<th>{m}</th>")), "{m}");
+        assert!(html.contains(&format!("<br><code>{m}</code></th>")), "{m}");
     }
     assert!(html.matches("</td><td class=\"n\">").count() >= points.len() * metrics.len());
     assert!(html.matches(" [").count() >= points.len() * metrics.len());

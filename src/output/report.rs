@@ -274,6 +274,7 @@ fn run_report(dir: &Path, plots_drawn: bool) -> String {
             rows.push((m, v.clone()));
         }
     }
+    let ctx = super::plot_sweep::Context::read(dir);
     for (k, v) in rows {
         let shown = match &v {
             Value::String(s) => escape(s),
@@ -282,17 +283,28 @@ fn run_report(dir: &Path, plots_drawn: bool) -> String {
         let _ = writeln!(
             h,
             "<tr><td>{}</td><td class=\"n\">{shown}</td></tr>",
-            escape(&k)
+            metric_cell(&k, &ctx)
         );
     }
     h.push_str(
-        "</table>\n<p class=\"note\">Every figure of the run is in <code>summary.json</code> \
-         (fields in <code>docs/outputs.md</code>).</p>\n",
+        "</table>\n<p class=\"note\">Every number of the run is in <code>summary.json</code> \
+         (its fields in <code>docs/outputs.md</code>).</p>\n",
     );
     figures(dir, plots_drawn, &mut h);
     provenance(&manifest, &mut h);
     h.push_str("</body>\n</html>\n");
     h
+}
+
+/// A metric as a reader names it (joints and loops from 1, the unit in parentheses) above its
+/// key in `summary.json`.
+fn metric_cell(key: &str, ctx: &super::plot_sweep::Context) -> String {
+    let label = super::plot_sweep::metric_label(key, ctx);
+    if label == key {
+        escape(key)
+    } else {
+        format!("{}<br><code>{}</code>", escape(&label), escape(key))
+    }
 }
 
 /// The page of the sweep directory `dir`.
@@ -362,7 +374,7 @@ fn sweep_report(dir: &Path, plots_drawn: bool) -> String {
         let _ = write!(h, "<th>{}</th>", escape(k));
     }
     for m in &metrics {
-        let _ = write!(h, "<th>{}</th>", escape(m));
+        let _ = write!(h, "<th>{}</th>", metric_cell(m, &ctx));
     }
     h.push_str("<th>runs</th></tr>\n");
     for p in &points {
