@@ -1676,13 +1676,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
                 .map_err(sim)?;
         }
     }
-    super::drive_reporting(
-        &mut k,
-        end,
-        opts.progress,
-        opts.sim_progress.as_deref(),
-        opts.cancel.as_deref(),
-    )?;
+    super::drive_with(&mut k, end, opts)?;
     let stats = k.stats();
     let mut w = k.into_world();
     w.advance_all(end);

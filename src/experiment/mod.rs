@@ -321,6 +321,22 @@ pub fn drive<M, W>(k: &mut Kernel<M, W>, end: SimTime, progress: bool) -> Result
     drive_reporting(k, end, progress, None, None)
 }
 
+/// [`drive_reporting`] with what `opts` asks: its progress bar, its sweep counter and its
+/// cancel flag (the call every kind makes).
+pub fn drive_with<M, W>(
+    k: &mut Kernel<M, W>,
+    end: SimTime,
+    opts: &RunOptions,
+) -> Result<(), RunError> {
+    drive_reporting(
+        k,
+        end,
+        opts.progress,
+        opts.sim_progress.as_deref(),
+        opts.cancel.as_deref(),
+    )
+}
+
 /// [`drive`], also adding the simulated time done to `sim_progress` after each of the 200
 /// slices (the sweep's ETA). The slices do not change the run (see [`drive`]).
 ///

@@ -204,13 +204,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
     k.schedule_at(SimTime::ZERO, sensor, Msg::Timer(0))
         .map_err(|e| RunError::Simulation(e.to_string()))?;
     let end = SimTime::ZERO + s.simulation.duration;
-    super::drive_reporting(
-        &mut k,
-        end,
-        opts.progress,
-        opts.sim_progress.as_deref(),
-        opts.cancel.as_deref(),
-    )?;
+    super::drive_with(&mut k, end, opts)?;
     let stats = k.stats();
     let mut w = k.into_world();
     w.advance(end)

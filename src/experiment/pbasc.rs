@@ -832,13 +832,7 @@ pub(crate) fn simulate(
         k.schedule_at(SimTime::ZERO + first, *id, Msg::Timer(TIMER_SAMPLE))
             .map_err(|e| sim(e.to_string()))?;
     }
-    super::drive_reporting(
-        &mut k,
-        end,
-        opts.progress,
-        opts.sim_progress.as_deref(),
-        opts.cancel.as_deref(),
-    )?;
+    super::drive_with(&mut k, end, opts)?;
     let stats = k.stats();
     let mut world = k.into_world();
     world

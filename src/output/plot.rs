@@ -335,6 +335,44 @@ fn legend_width(labels: &[&str]) -> u32 {
     (chars as f64 * 7.5 + 48.0).clamp(80.0, 420.0) as u32
 }
 
+/// Draws a chart's title (20 px) centred at the top of `area` and, under it, its subtitle
+/// (14 px, grey; the run's description) if any. Shared by every chart kind.
+pub(crate) fn draw_titles<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    subtitle: Option<&str>,
+) -> Result<(), String>
+where
+    DB::ErrorType: 'static,
+{
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    let (w, _) = area.dim_in_pixel();
+    let centre = plotters::style::text_anchor::Pos::new(
+        plotters::style::text_anchor::HPos::Center,
+        plotters::style::text_anchor::VPos::Top,
+    );
+    let tx = (w / 2) as i32;
+    area.draw(&Text::new(
+        title.to_string(),
+        (tx, 8),
+        TextStyle::from(("sans-serif", 20).into_font())
+            .color(&BLACK)
+            .pos(centre),
+    ))
+    .map_err(e)?;
+    if let Some(sub) = subtitle {
+        area.draw(&Text::new(
+            sub.to_string(),
+            (tx, 32),
+            TextStyle::from(("sans-serif", 14).into_font())
+                .color(&RGBColor(90, 90, 90))
+                .pos(centre),
+        ))
+        .map_err(e)?;
+    }
+    Ok(())
+}
+
 fn draw_chart<DB: DrawingBackend>(
     root: DrawingArea<DB, plotters::coord::Shift>,
     c: &Chart,
@@ -359,29 +397,7 @@ where
     };
     let head = if subtitle.is_some() { 52 } else { 34 };
     let (top, body) = root.split_vertically(head);
-    let centre = plotters::style::text_anchor::Pos::new(
-        plotters::style::text_anchor::HPos::Center,
-        plotters::style::text_anchor::VPos::Top,
-    );
-    let tx = (w / 2) as i32;
-    top.draw(&Text::new(
-        title.to_string(),
-        (tx, 8),
-        TextStyle::from(("sans-serif", 20).into_font())
-            .color(&BLACK)
-            .pos(centre),
-    ))
-    .map_err(e)?;
-    if let Some(sub) = subtitle {
-        top.draw(&Text::new(
-            sub.to_string(),
-            (tx, 32),
-            TextStyle::from(("sans-serif", 14).into_font())
-                .color(&RGBColor(90, 90, 90))
-                .pos(centre),
-        ))
-        .map_err(e)?;
-    }
+    draw_titles(&top, title, subtitle)?;
     let (area, legend_area) = body.split_horizontally(w.saturating_sub(lw));
     let yf = TickFormat::for_range(y0, y1);
     let xf = TickFormat::for_range(x0, x1);

@@ -217,26 +217,7 @@ where
         Some((a, b)) => (a, Some(b)),
         None => (c.title.as_str(), None),
     };
-    let centre = Pos::new(HPos::Center, VPos::Top);
-    let tx = (w / 2) as i32;
-    root.draw(&Text::new(
-        title.to_string(),
-        (tx, 8),
-        TextStyle::from(("sans-serif", 20).into_font())
-            .color(&BLACK)
-            .pos(centre),
-    ))
-    .map_err(e)?;
-    if let Some(sub) = subtitle {
-        root.draw(&Text::new(
-            sub.to_string(),
-            (tx, 32),
-            TextStyle::from(("sans-serif", 14).into_font())
-                .color(&RGBColor(90, 90, 90))
-                .pos(centre),
-        ))
-        .map_err(e)?;
-    }
+    super::plot::draw_titles(&root, title, subtitle)?;
     let (_, body) = root.split_vertically(layout.head);
     let (area, legend_area) = body.split_horizontally(w.saturating_sub(layout.legend_w));
     let n = c.rows.len().max(1);
