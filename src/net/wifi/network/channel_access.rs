@@ -112,8 +112,7 @@ impl WifiNetwork {
         if want_nav {
             let until = ca.nav_until;
             if self.stations[i].nav_armed != Some(until) {
-                self.seq += 1;
-                self.navs.set(i, until, self.seq);
+                self.arm_nav(i, until);
                 self.stations[i].nav_armed = Some(until);
             }
         } else if self.stations[i].nav_armed.is_some() {
@@ -123,8 +122,7 @@ impl WifiNetwork {
         if !busy && self.stations[i].ca.armed.is_none() && self.contending(i) {
             let at = self.stations[i].ca.grant_time(now, &ifs);
             self.stations[i].ca.arm(at);
-            self.seq += 1;
-            self.grants.set(i, at, self.seq);
+            self.arm_grant(i, at);
         }
     }
 

@@ -68,7 +68,8 @@ impl Deadlines {
             min: std::cell::Cell::new(Some((u128::MAX, 0))),
         }
     }
-    fn set(&mut self, i: usize, t: SimTime, q: u64) {
+    /// Sets station `i`'s deadline; returns its packed key.
+    fn set(&mut self, i: usize, t: SimTime, q: u64) -> u128 {
         let k = pack(t, q);
         let old = self.key[i];
         self.key[i] = k;
@@ -77,6 +78,7 @@ impl Deadlines {
             Some((_, mi)) if mi == i && k > old => self.min.set(None),
             _ => {}
         }
+        k
     }
     fn clear(&mut self, i: usize) {
         self.key[i] = u128::MAX;
@@ -226,6 +228,9 @@ pub struct WifiNetwork {
     limit: (SimTime, bool),
     navs: Deadlines,
     seq: u64,
+    /// The smallest key scheduled since [`Self::on_arrivals`] last looked: lets its walk
+    /// keep its bound on the next other event without recomputing the minimum.
+    fresh: u128,
     now: SimTime,
     frames: Vec<FrameRecord>,
     meta: Vec<TxMeta>,
@@ -323,6 +328,7 @@ impl WifiNetwork {
             limit: (SimTime::ZERO, false),
             navs: Deadlines::new(n),
             seq: 0,
+            fresh: u128::MAX,
             now: SimTime::ZERO,
             frames: Vec::new(),
             meta: Vec::new(),
@@ -473,15 +479,42 @@ impl WifiNetwork {
 
     fn push(&mut self, at: SimTime, ev: Ev) {
         self.seq += 1;
-        self.agenda.push(Reverse((at, self.seq, ev)));
+        self.agenda_push(at, self.seq, ev);
+    }
+
+    fn agenda_push(&mut self, at: SimTime, q: u64, ev: Ev) {
+        self.fresh = self.fresh.min(pack(at, q));
+        self.agenda.push(Reverse((at, q, ev)));
+    }
+
+    /// Arms station `i`'s access grant at `at` (a fresh sequence number).
+    fn arm_grant(&mut self, i: usize, at: SimTime) {
+        self.seq += 1;
+        let k = self.grants.set(i, at, self.seq);
+        self.fresh = self.fresh.min(k);
+    }
+
+    /// Arms station `i`'s NAV end at `at` (a fresh sequence number).
+    fn arm_nav(&mut self, i: usize, at: SimTime) {
+        self.seq += 1;
+        let k = self.navs.set(i, at, self.seq);
+        self.fresh = self.fresh.min(k);
+    }
+
+    /// The packed key of the next event (`u128::MAX` if none).
+    fn next_packed(&self) -> u128 {
+        let h = self
+            .agenda
+            .peek()
+            .map_or(u128::MAX, |Reverse((t, q, _))| pack(*t, *q));
+        let g = self.grants.min().map_or(u128::MAX, |(k, _)| k);
+        let v = self.navs.min().map_or(u128::MAX, |(k, _)| k);
+        h.min(g).min(v)
     }
 
     fn next_key(&self) -> Option<(SimTime, u64)> {
-        let h = self.agenda.peek().map(|Reverse((t, q, _))| pack(*t, *q));
-        let g = self.grants.min().map(|(k, _)| k);
-        let v = self.navs.min().map(|(k, _)| k);
-        let k = [h, g, v].into_iter().flatten().min()?;
-        Some((SimTime::from_nanos((k >> 64) as u64), k as u64))
+        let k = self.next_packed();
+        (k != u128::MAX).then(|| (SimTime::from_nanos((k >> 64) as u64), k as u64))
     }
 
     fn run(&mut self, limit: SimTime, inclusive: bool) {

@@ -66,7 +66,7 @@ impl WifiNetwork {
                 }
             };
             let (t, q) = self.arrival_key(slot);
-            self.agenda.push(Reverse((t, q, Ev::Arrivals { slot })));
+            self.agenda_push(t, q, Ev::Arrivals { slot });
         }
         match self.stations[i].ex {
             Exchange::Broadcast { .. } => self.push(end + max_d, Ev::ExchangeEnd { tx }),
@@ -246,10 +246,11 @@ impl WifiNetwork {
     }
 
     pub(super) fn on_arrivals(&mut self, slot: u32, mut now: SimTime) {
-        // The next other event, recomputed only when something was scheduled (every push and
-        // every armed deadline takes a sequence number). Cancellations only make the cached
-        // bound conservative: the walk then yields to the agenda one arrival early.
-        let mut bound = (self.seq, self.next_key());
+        // The key of the next other event: computed once, then lowered by whatever the
+        // handlers schedule (`fresh`). Cancellations only make the bound conservative: the
+        // walk then yields to the agenda one arrival early, which changes no order.
+        let mut bound = self.next_packed();
+        self.fresh = u128::MAX;
         loop {
             let a = &mut self.arrivals[slot as usize];
             let (tx, pos, m) = (a.tx, a.pos, a.order.len());
@@ -269,25 +270,16 @@ impl WifiNetwork {
             }
             let (t, q) = self.arrival_key(slot);
             let beyond = t > self.limit.0 || (!self.limit.1 && t == self.limit.0) || self.yields();
-            if bound.0 != self.seq {
-                bound = (self.seq, self.next_key());
+            bound = bound.min(self.fresh);
+            self.fresh = u128::MAX;
+            if beyond || bound < pack(t, q) {
+                self.agenda_push(t, q, Ev::Arrivals { slot });
+                return;
             }
-            match bound.1 {
-                _ if beyond => {
-                    self.agenda.push(Reverse((t, q, Ev::Arrivals { slot })));
-                    return;
-                }
-                Some(k) if k < (t, q) => {
-                    self.agenda.push(Reverse((t, q, Ev::Arrivals { slot })));
-                    return;
-                }
-                _ => {
-                    // Nothing else comes first: this arrival is the next event.
-                    now = t;
-                    self.now = t;
-                    self.events += 1;
-                }
-            }
+            // Nothing else comes first: this arrival is the next event.
+            now = t;
+            self.now = t;
+            self.events += 1;
         }
     }
 
