@@ -46,6 +46,7 @@ pub enum ArrivalOrder {
 
 impl ArrivalOrder {
     /// Number of arrivals.
+    #[inline]
     pub fn len(&self) -> u32 {
         match self {
             ArrivalOrder::AllAtOnce { n, .. } => n.saturating_sub(1),
@@ -59,6 +60,7 @@ impl ArrivalOrder {
     }
 
     /// The `k`-th arrival (`k < len()`).
+    #[inline]
     pub fn get(&self, k: u32) -> Arrival {
         match self {
             ArrivalOrder::AllAtOnce { from, .. } => {

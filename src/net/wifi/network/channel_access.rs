@@ -11,6 +11,7 @@ impl WifiNetwork {
     /// Attributes the time since the last settle to the head-of-line packet's buckets, by the
     /// station state during that interval (unchanged since, by construction: every handler
     /// settles before it mutates).
+    #[inline(always)]
     pub(super) fn settle(&mut self, i: usize, now: SimTime) {
         let ifs = self.ifs;
         let st = &mut self.stations[i];
@@ -46,18 +47,6 @@ impl WifiNetwork {
 
     // ----- channel access --------------------------------------------------------------------
 
-    pub(super) fn contending(&self, i: usize) -> bool {
-        let s = &self.stations[i];
-        s.ex == Exchange::Idle
-            && s.response.is_none()
-            && (!s.txop.queue.is_empty() || s.ca.backoff.is_some())
-    }
-
-    pub(super) fn frame_waiting(&self, i: usize) -> bool {
-        let s = &self.stations[i];
-        s.ex == Exchange::Idle && !s.txop.queue.is_empty()
-    }
-
     pub(super) fn draw_backoff(&mut self, i: usize, now: SimTime) {
         let st = &mut self.stations[i];
         let cw = st.txop.cw;
@@ -80,49 +69,50 @@ impl WifiNetwork {
 
     /// Reacts to a possible change of the station's medium state: freezes the backoff when
     /// the medium turns busy, records the idle instant when it turns idle, arms the grant.
+    /// (One borrow of the station per step: this runs at every arrival at every station.)
+    #[inline(always)]
     pub(super) fn update_access(&mut self, i: usize, now: SimTime) {
         let ifs = self.ifs;
-        let busy = self.stations[i].ca.busy(now);
-        let was = self.stations[i].ca.was_busy;
-        if busy && !was {
-            self.stations[i].ca.was_busy = true;
-            if self.stations[i].ca.armed.is_some() {
-                let had_backoff = self.stations[i].ca.backoff.is_some();
-                self.stations[i].ca.freeze(now, &ifs);
+        let st = &mut self.stations[i];
+        let busy = st.ca.busy(now);
+        if busy && !st.ca.was_busy {
+            st.ca.was_busy = true;
+            if st.ca.armed.is_some() {
+                let had_backoff = st.ca.backoff.is_some();
+                st.ca.freeze(now, &ifs);
                 self.grants.clear(i);
-                if !had_backoff && self.frame_waiting(i) {
+                if !had_backoff && st.frame_waiting() {
                     // The frame found the medium busy during its DIFS: back off (10.3.4.3).
                     self.draw_backoff(i, now);
                 }
-            } else {
-                let ca = &mut self.stations[i].ca;
-                if ca.rx_error && now >= ca.ifs_end(&ifs) {
-                    ca.rx_error = false;
-                }
+            } else if st.ca.rx_error && now >= st.ca.ifs_end(&ifs) {
+                st.ca.rx_error = false;
             }
-        } else if !busy && was {
-            let ca = &mut self.stations[i].ca;
-            ca.was_busy = false;
-            ca.idle_since = now;
+        } else if !busy && st.ca.was_busy {
+            st.ca.was_busy = false;
+            st.ca.idle_since = now;
         }
         // NAV end: an agenda entry only while the medium is physically idle (otherwise the
         // end of the physical busy period re-evaluates).
-        let ca = &self.stations[i].ca;
-        let want_nav = ca.phys_busy == 0 && !ca.tx_busy && ca.nav_until > now;
-        if want_nav {
-            let until = ca.nav_until;
-            if self.stations[i].nav_armed != Some(until) {
-                self.arm_nav(i, until);
-                self.stations[i].nav_armed = Some(until);
+        let st = &mut self.stations[i];
+        if st.ca.phys_busy == 0 && !st.ca.tx_busy && st.ca.nav_until > now {
+            let until = st.ca.nav_until;
+            if st.nav_armed != Some(until) {
+                st.nav_armed = Some(until);
+                self.seq += 1;
+                let k = self.navs.set(i, until, self.seq);
+                self.fresh = self.fresh.min(k);
             }
-        } else if self.stations[i].nav_armed.is_some() {
+        } else if st.nav_armed.is_some() {
+            st.nav_armed = None;
             self.navs.clear(i);
-            self.stations[i].nav_armed = None;
         }
-        if !busy && self.stations[i].ca.armed.is_none() && self.contending(i) {
-            let at = self.stations[i].ca.grant_time(now, &ifs);
-            self.stations[i].ca.arm(at);
-            self.arm_grant(i, at);
+        if !busy && st.ca.armed.is_none() && st.contending() {
+            let at = st.ca.grant_time(now, &ifs);
+            st.ca.arm(at);
+            self.seq += 1;
+            let k = self.grants.set(i, at, self.seq);
+            self.fresh = self.fresh.min(k);
         }
     }
 

@@ -33,7 +33,6 @@ use crate::net::{
 use crate::rng::{Stream, StreamFactory};
 use crate::time::{SimDuration, SimTime};
 use rand::Rng;
-use std::cmp::Reverse;
 use std::collections::{BinaryHeap, HashMap, VecDeque};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
@@ -44,6 +43,31 @@ enum Ev {
     Respond { node: u32 },
     Timeout { node: u32, generation: u64 },
     ExchangeEnd { tx: u32 },
+}
+
+/// An agenda entry, ordered by its packed key alone (reversed, so the heap pops the earliest):
+/// keys are unique (each holds its own sequence number), so the event never breaks a tie.
+#[derive(Clone, Copy, Debug)]
+struct Entry {
+    key: u128,
+    ev: Ev,
+}
+
+impl PartialEq for Entry {
+    fn eq(&self, other: &Self) -> bool {
+        self.key == other.key
+    }
+}
+impl Eq for Entry {}
+impl PartialOrd for Entry {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl Ord for Entry {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        other.key.cmp(&self.key)
+    }
 }
 
 /// One cancellable deadline per station (access grants; NAV ends), keyed by
@@ -206,6 +230,21 @@ struct Station {
     stats: StationStats,
 }
 
+impl Station {
+    /// The station contends for the medium: idle exchange, no response due, and a frame
+    /// queued or a backoff pending.
+    fn contending(&self) -> bool {
+        self.ex == Exchange::Idle
+            && self.response.is_none()
+            && (!self.txop.queue.is_empty() || self.ca.backoff.is_some())
+    }
+
+    /// A frame waits for the medium (no exchange in progress).
+    fn frame_waiting(&self) -> bool {
+        self.ex == Exchange::Idle && !self.txop.queue.is_empty()
+    }
+}
+
 /// The 802.11b channel: see the module docs of [`crate::net::wifi`].
 pub struct WifiNetwork {
     /// The summary counts only packets enqueued at or after it (`[analysis] warmup`).
@@ -220,7 +259,7 @@ pub struct WifiNetwork {
     stations: Vec<Station>,
     rngs: Vec<StationRngs>,
     sources: Vec<Source>,
-    agenda: BinaryHeap<Reverse<(SimTime, u64, Ev)>>,
+    agenda: BinaryHeap<Entry>,
     grants: Deadlines,
     arrivals: Vec<Arrivals>,
     free_arrivals: Vec<u32>,
@@ -483,22 +522,9 @@ impl WifiNetwork {
     }
 
     fn agenda_push(&mut self, at: SimTime, q: u64, ev: Ev) {
-        self.fresh = self.fresh.min(pack(at, q));
-        self.agenda.push(Reverse((at, q, ev)));
-    }
-
-    /// Arms station `i`'s access grant at `at` (a fresh sequence number).
-    fn arm_grant(&mut self, i: usize, at: SimTime) {
-        self.seq += 1;
-        let k = self.grants.set(i, at, self.seq);
-        self.fresh = self.fresh.min(k);
-    }
-
-    /// Arms station `i`'s NAV end at `at` (a fresh sequence number).
-    fn arm_nav(&mut self, i: usize, at: SimTime) {
-        self.seq += 1;
-        let k = self.navs.set(i, at, self.seq);
-        self.fresh = self.fresh.min(k);
+        let key = pack(at, q);
+        self.fresh = self.fresh.min(key);
+        self.agenda.push(Entry { key, ev });
     }
 
     /// The packed key of the next event (`u128::MAX` if none).
@@ -506,7 +532,7 @@ impl WifiNetwork {
         let h = self
             .agenda
             .peek()
-            .map_or(u128::MAX, |Reverse((t, q, _))| pack(*t, *q));
+            .map_or(u128::MAX, |e| e.key);
         let g = self.grants.min().map_or(u128::MAX, |(k, _)| k);
         let v = self.navs.min().map_or(u128::MAX, |(k, _)| k);
         h.min(g).min(v)
@@ -537,7 +563,7 @@ impl WifiNetwork {
                 self.stations[vi].nav_armed = None;
                 self.settle(vi, t);
                 self.update_access(vi, t);
-            } else if let Some(Reverse((t, _, ev))) = self.agenda.pop() {
+            } else if let Some(Entry { ev, .. }) = self.agenda.pop() {
                 self.agenda_pops += 1;
                 self.dispatch(t, ev);
             }

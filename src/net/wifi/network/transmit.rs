@@ -233,6 +233,7 @@ impl WifiNetwork {
     }
 
     /// Instant and sequence number of the next arrival of `slot`.
+    #[inline(always)]
     pub(super) fn arrival_key(&self, slot: u32) -> (SimTime, u64) {
         let a = &self.arrivals[slot as usize];
         let m = a.order.len();
