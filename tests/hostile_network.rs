@@ -405,7 +405,7 @@ fn a_broadcast_arrives_in_order_of_distance_at_end_plus_distance_over_c() {
     let mut net = WifiNetwork::new(&cfg, &StreamFactory::new(1, 0)).unwrap();
     let mut out = Vec::new();
     net.poll(SimTime::ZERO + SimDuration::from_millis(10), &mut out);
-    let frames = net.frames().unwrap();
+    let frames = net.logs().frames.unwrap();
     assert_eq!(frames.len(), 1);
     let end = frames[0].end;
     let got: Vec<(u32, SimTime)> = out

@@ -135,7 +135,7 @@ fn constant_delay_is_exact() {
         };
         assert_eq!(at, SimTime::from_nanos(id * 1_300_000) + d);
     }
-    let s = net.summary(SimTime::MAX);
+    let s = kairos::output::network::summary_json(net.statistics(SimTime::MAX).as_ref());
     assert_eq!(s["total"]["delay_max_s"], 0.005);
     assert_eq!(s["total"]["delay_mean_s"], 0.005);
 }
@@ -255,7 +255,7 @@ fn bernoulli_loss_rate_matches_p() {
     assert!(outcomes.iter().flatten().all(|&d| d == 0));
     let s = net.stats(0, 1).unwrap();
     assert_eq!((s.sent, s.lost, s.delivered), (n, lost, n - lost));
-    let summary = net.summary(SimTime::MAX);
+    let summary = kairos::output::network::summary_json(net.statistics(SimTime::MAX).as_ref());
     assert_eq!(summary["directions"][0]["from"], "plant");
     assert_eq!(summary["directions"][0]["lost"], lost);
     assert_eq!(
@@ -432,7 +432,7 @@ delay = { kind = "constant", value = "0 s" }"#,
         "an outcome reported twice"
     );
     assert!(sent.windows(2).all(|w| w[0] < w[1]), "ids increase");
-    let s = net.summary(now);
+    let s = kairos::output::network::summary_json(net.statistics(now).as_ref());
     let total = &s["total"];
     assert_eq!(total["sent"], sent.len() as u64);
     assert_eq!(total["in_flight"], 0);

@@ -717,7 +717,10 @@ fn drop_tail_and_keep_newest_queues_conserve_packets() {
         "#,
     );
     let net = checked(&cfg, 4, SimDuration::from_secs(2));
-    let s = net.summary(SimTime::ZERO + SimDuration::from_secs(2));
+    let s = kairos::output::network::summary_json(
+        net.statistics(SimTime::ZERO + SimDuration::from_secs(2))
+            .as_ref(),
+    );
     let c = &s["conservation"];
     assert_eq!(c["holds"], true);
     assert!(c["dropped_queue"].as_u64().unwrap() > 100, "{c}");
@@ -763,8 +766,8 @@ fn loss_layers_per_attempt_and_post_mac() {
     let per = checked(&saturated(1, 500, "[loss]\nper_attempt = 0.2\n"), 2, dur);
     let post = checked(&saturated(1, 500, "[loss]\npost_mac = 0.3\n"), 2, dur);
     let end = SimTime::ZERO + dur;
-    let sp = per.summary(end);
-    let sq = post.summary(end);
+    let sp = kairos::output::network::summary_json(per.statistics(end).as_ref());
+    let sq = kairos::output::network::summary_json(post.statistics(end).as_ref());
     // per_attempt acts on every frame at every receiver (DATA and ACK): an attempt fails if
     // either is lost, 1 - 0.8^2 = 0.36, and is repaired by retries (7 attempts).
     let a = sp["total"]["attempt_loss_rate"].as_f64().unwrap();
@@ -781,14 +784,13 @@ fn loss_layers_per_attempt_and_post_mac() {
 #[test]
 fn packets_csv_columns_and_exact_sums() {
     let net = checked(&saturated(3, 300, ""), 8, SimDuration::from_millis(500));
-    let mut buf = Vec::new();
-    assert!(net.write_packets_csv(&mut buf).unwrap());
+    let buf = kairos::output::network::packets_csv(net.logs().packets.unwrap());
     let text = String::from_utf8(buf).unwrap();
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
     assert_eq!(
         header,
-        kairos::net::wifi::log::CSV_HEADER
+        kairos::output::network::PACKETS_CSV_HEADER
             .split(',')
             .collect::<Vec<_>>()
     );
@@ -832,7 +834,7 @@ fn packets_csv_columns_and_exact_sums() {
 fn summary_reports_units_and_conservation() {
     let dur = SimDuration::from_secs(2);
     let net = checked(&saturated(4, 1000, ""), 1, dur);
-    let s = net.summary(SimTime::ZERO + dur);
+    let s = kairos::output::network::summary_json(net.statistics(SimTime::ZERO + dur).as_ref());
     let t = &s["total"];
     for k in [
         "throughput_bit_per_s",
@@ -859,8 +861,7 @@ fn same_seed_same_logs_other_seed_other_logs() {
     let dur = SimDuration::from_millis(300);
     let csv = |seed| {
         let net = checked(&cfg, seed, dur);
-        let mut b = Vec::new();
-        net.write_packets_csv(&mut b).unwrap();
+        let b = kairos::output::network::packets_csv(net.logs().packets.unwrap());
         (b, net.frame_log().to_vec())
     };
     assert_eq!(csv(1), csv(1));
@@ -1096,7 +1097,9 @@ fn option_matrix_keeps_the_invariants() {
                     let cfg = parse(&text);
                     let dur = SimDuration::from_secs(1);
                     let net = checked(&cfg, 17, dur);
-                    let s = net.summary(SimTime::ZERO + dur);
+                    let s = kairos::output::network::summary_json(
+                        net.statistics(SimTime::ZERO + dur).as_ref(),
+                    );
                     assert_eq!(
                         s["conservation"]["holds"], true,
                         "{fidelity} {rts} {rx} {pl}"

@@ -1727,7 +1727,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         "duration_s": t_s,
         "loops": loops_json,
         "kernel": { "events": stats.events, "same_time_ties": stats.same_time_ties },
-        "network": w.host.net.summary(end),
+        "network": crate::output::network::summary_json(w.host.net.statistics(end).as_ref()),
     });
     if !s.analysis.warmup.is_zero() {
         summary["warmup_s"] = s.analysis.warmup.as_secs_f64().into();
@@ -1777,7 +1777,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
                 c.cpu.schedule_csv().into_bytes(),
             );
         }
-        super::network_files(l, w.host.net.as_ref(), opts.stream_dir.as_deref(), &mut out)?;
+        super::network_files(l, w.host.net.logs(), opts.stream_dir.as_deref(), &mut out)?;
     }
     let out = finish_files(l, &resolved, seed, &summary, out);
     Ok(RunResult {
@@ -1915,7 +1915,7 @@ fn run_pbasc(
         "duration_s": t_s,
         "loops": [loop_json],
         "kernel": { "events": stats.events, "same_time_ties": stats.same_time_ties },
-        "network": w.host.net.summary(end),
+        "network": crate::output::network::summary_json(w.host.net.statistics(end).as_ref()),
     });
     let (worst, worst_err) = (0..n)
         .map(|j| (j, st.err_yda[j].mean()))
@@ -1943,7 +1943,7 @@ fn run_pbasc(
         if l.outputs.samples {
             out.push("samples.csv", super::pbasc::samples_csv(st, Some(&name)));
         }
-        super::network_files(l, w.host.net.as_ref(), opts.stream_dir.as_deref(), &mut out)?;
+        super::network_files(l, w.host.net.logs(), opts.stream_dir.as_deref(), &mut out)?;
     }
     let out = finish_files(l, &resolved, seed, &summary, out);
     Ok(RunResult {

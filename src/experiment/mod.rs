@@ -491,37 +491,27 @@ pub fn trace_on(l: &Loaded, opts: &RunOptions) -> bool {
 }
 
 /// `packets.csv` and `frames.pcap` of a network model that keeps those logs (none for link
-/// models without a packet log).
+/// models without a packet log), each if `[outputs]` asks for it.
 pub fn network_files(
     l: &Loaded,
-    net: &dyn crate::net::Network,
+    logs: crate::net::NetLogs<'_>,
     stream_dir: Option<&std::path::Path>,
     out: &mut RunFiles,
 ) -> Result<(), RunError> {
-    let mut pk = Vec::new();
-    if l.outputs.packets
-        && net
-            .write_packets_csv(&mut pk)
-            .map_err(|e| RunError::Simulation(e.to_string()))?
-    {
-        out.push("packets.csv", pk);
+    use crate::output::network as files;
+    if let Some(packets) = logs.packets.filter(|_| l.outputs.packets) {
+        out.push("packets.csv", files::packets_csv(packets));
     }
-    if let Some(frames) = net.frames().filter(|_| l.outputs.pcap) {
+    if let Some(frames) = logs.frames.filter(|_| l.outputs.pcap) {
         let bad = |e: std::io::Error| RunError::Simulation(format!("frames.pcap: {e}"));
-        let mac = &crate::net::pcap::default_node_mac;
         match stream_dir {
             Some(dir) => {
                 let mut st = crate::output::FileStream::create(&dir.join("frames.pcap"))?;
-                crate::net::pcap::pcap_chunks(frames, mac, crate::output::STREAM_CHUNK, &mut |b| {
-                    st.write(b)
-                })
-                .map_err(bad)?;
+                files::pcap_chunks(frames, crate::output::STREAM_CHUNK, &mut |b| st.write(b))
+                    .map_err(bad)?;
                 out.streamed.push(("frames.pcap".to_string(), st.finish()?));
             }
-            None => {
-                let buf = crate::net::pcap::pcap_bytes(frames, mac).map_err(bad)?;
-                out.push("frames.pcap", buf);
-            }
+            None => out.push("frames.pcap", files::pcap_bytes(frames).map_err(bad)?),
         }
     }
     Ok(())

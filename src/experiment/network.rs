@@ -70,7 +70,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         .map_err(|e| RunError::Simulation(e.to_string()))?;
     net.set_warmup(SimTime::ZERO + s.analysis.warmup);
     let end = SimTime::ZERO + s.simulation.duration;
-    let mut summary = net.summary(end);
+    let mut summary = crate::output::network::summary_json(net.statistics(end).as_ref());
     if let Some(o) = summary.as_object_mut() {
         o.insert("kind".into(), "network".into());
         o.insert("seed".into(), seed.into());
@@ -79,11 +79,11 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
             s.simulation.duration.as_secs_f64().into(),
         );
     }
-    let headline = network_headline(&summary, net.frames().map_or(0, |f| f.len()));
+    let headline = network_headline(&summary, net.logs().frames.map_or(0, |f| f.len()));
     let resolved = to_toml(l, &s)?;
     let mut out = RunFiles::default();
     if opts.outputs {
-        super::network_files(l, &net, opts.stream_dir.as_deref(), &mut out)?;
+        super::network_files(l, net.logs(), opts.stream_dir.as_deref(), &mut out)?;
     }
     let out = finish_files(l, &resolved, seed, &summary, out);
     Ok(RunResult {

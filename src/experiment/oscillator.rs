@@ -224,7 +224,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         "x_rms_at_samples_m": rms,
         "kernel": { "events": stats.events, "same_time_ties": stats.same_time_ties },
         "ode": { "steps": ode.steps, "rejected_steps": ode.rejected, "rhs_evals": ode.rhs_evals, "jacobians": ode.jacobians },
-        "network": w.host.net.summary(end),
+        "network": crate::output::network::summary_json(w.host.net.statistics(end).as_ref()),
     });
     let headline = format!(
         "oscillator: {} samples, x(end) = {:.6} m, RMS x at samples = {:.6} m",

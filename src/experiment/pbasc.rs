@@ -895,7 +895,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
     } = simulate(l, &setup, net, &streams, opts, &traced, None)?;
     let names = p.chain.joint_names();
     let focus = if n >= 2 { 1 } else { 0 };
-    let network = w.host.net.summary(end);
+    let network = crate::output::network::summary_json(w.host.net.statistics(end).as_ref());
     let mut summary = serde_json::json!({
         "kind": "pbasc",
         "seed": seed,
@@ -1040,7 +1040,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         if s.loops.is_some() {
             out.push("loops.csv", loops_csv(&w, &layout, &loop_policy_info));
         }
-        super::network_files(l, w.host.net.as_ref(), opts.stream_dir.as_deref(), &mut out)?;
+        super::network_files(l, w.host.net.logs(), opts.stream_dir.as_deref(), &mut out)?;
         let plant_cpus = w
             .loops
             .iter()

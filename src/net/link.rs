@@ -87,10 +87,11 @@ use std::collections::{BTreeMap, BTreeSet, BinaryHeap, VecDeque};
 use crate::hash::IntMap;
 
 use rand::Rng;
-use serde::Deserialize;
-use serde_json::json;
+use serde::{Deserialize, Serialize};
 
-use crate::net::{Destination, DropReason, NetEvent, Network, NodeId, PacketId, SendRequest};
+use crate::net::{
+    Destination, DropReason, NetEvent, NetStats, Network, NodeId, PacketId, SendRequest,
+};
 use crate::rng::{Stream, StreamFactory};
 use crate::time::{NANOS_PER_SEC, SimDuration, SimTime};
 
@@ -322,6 +323,62 @@ impl DelayLaw {
                 let i = cumulative.partition_point(|&c| c <= u);
                 delays_ns[i.min(delays_ns.len() - 1)]
             }
+        }
+    }
+}
+
+/// A link network's statistics at the end of a run (the `network` object of `summary.json`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LinkStats {
+    /// Always `"link"`.
+    pub model: &'static str,
+    /// The directions that carried at least one packet, in `(src, dst)` id order.
+    pub directions: Vec<LinkDirectionFigures>,
+    /// Over every direction.
+    pub total: LinkFigures,
+}
+
+/// One direction's figures.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LinkDirectionFigures {
+    /// Sending node.
+    pub from: String,
+    /// Receiving node.
+    pub to: String,
+    /// Its counters.
+    #[serde(flatten)]
+    pub figures: LinkFigures,
+}
+
+/// Counters and delays of a direction (or of all), as the summary shows them.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct LinkFigures {
+    /// Packets handed to it.
+    pub sent: u64,
+    /// Packets delivered.
+    pub delivered: u64,
+    /// Packets lost.
+    pub lost: u64,
+    /// Neither delivered nor lost at the end.
+    pub in_flight: u64,
+    /// `lost / sent` (null without packets).
+    pub loss_rate: Option<f64>,
+    /// Mean delay of delivered packets (s; null if none).
+    pub delay_mean_s: Option<f64>,
+    /// Largest delay of a delivered packet (s; null if none).
+    pub delay_max_s: Option<f64>,
+}
+
+impl From<&DirectionStats> for LinkFigures {
+    fn from(s: &DirectionStats) -> LinkFigures {
+        LinkFigures {
+            sent: s.sent,
+            delivered: s.delivered,
+            lost: s.lost,
+            in_flight: s.in_flight(),
+            loss_rate: s.loss_rate(),
+            delay_mean_s: s.delay_mean_s(),
+            delay_max_s: (s.delivered > 0).then(|| s.delay_max_ns as f64 / NANOS_PER_SEC as f64),
         }
     }
 }
@@ -681,24 +738,10 @@ impl Network for LinkNetwork {
         }
     }
 
-    /// `{"model": "link", "directions": [...], "total": {...}}`: one entry per direction that
-    /// carried at least one packet, in `(src, dst)` id order, with `from`, `to`, `sent`,
-    /// `delivered`, `lost`, `in_flight`, `loss_rate` (`lost / sent`), `delay_mean_s`,
-    /// `delay_max_s` (null when undefined).
-    fn summary(&self, _end: SimTime) -> serde_json::Value {
+    /// One entry per direction that carried at least one packet, in `(src, dst)` id order,
+    /// and the totals ([`LinkStats`]).
+    fn statistics(&self, _end: SimTime) -> Option<NetStats> {
         let n = self.n_nodes();
-        let entry = |s: &DirectionStats| {
-            json!({
-                "sent": s.sent,
-                "delivered": s.delivered,
-                "lost": s.lost,
-                "in_flight": s.in_flight(),
-                "loss_rate": s.loss_rate(),
-                "delay_mean_s": s.delay_mean_s(),
-                "delay_max_s": (s.delivered > 0)
-                    .then(|| s.delay_max_ns as f64 / NANOS_PER_SEC as f64),
-            })
-        };
         let mut total = DirectionStats::default();
         let mut directions = Vec::new();
         // In (src, dst) id order: the directions that carried a packet, sorted.
@@ -713,12 +756,17 @@ impl Network for LinkNetwork {
             total.lost += d.stats.lost;
             total.delay_sum_ns += d.stats.delay_sum_ns;
             total.delay_max_ns = total.delay_max_ns.max(d.stats.delay_max_ns);
-            let mut e = entry(&d.stats);
-            e["from"] = json!(self.names[i / n]);
-            e["to"] = json!(self.names[i % n]);
-            directions.push(e);
+            directions.push(LinkDirectionFigures {
+                from: self.names[i / n].clone(),
+                to: self.names[i % n].clone(),
+                figures: LinkFigures::from(&d.stats),
+            });
         }
-        json!({ "model": "link", "directions": directions, "total": entry(&total) })
+        Some(NetStats::Link(LinkStats {
+            model: "link",
+            directions,
+            total: LinkFigures::from(&total),
+        }))
     }
 }
 

@@ -111,18 +111,36 @@ pub trait Network {
     /// window's start, `[analysis] warmup`); the packet log keeps every packet. Default: a
     /// model without statistics ignores it.
     fn set_warmup(&mut self, _from: SimTime) {}
-    /// Statistics for `summary.json` (units in the field names), at the end of a run.
-    fn summary(&self, _end: SimTime) -> serde_json::Value {
-        serde_json::Value::Null
-    }
-    /// Writes `packets.csv` if the model keeps a packet log; returns `false` if it does not.
-    fn write_packets_csv(&self, _w: &mut dyn std::io::Write) -> std::io::Result<bool> {
-        Ok(false)
-    }
-    /// The frames that went on air, if the model has frames (for `frames.pcap`).
-    fn frames(&self) -> Option<&[FrameRecord]> {
+    /// The model's statistics at the end of a run, as typed records (`output::network`
+    /// writes them into `summary.json`). Default: none.
+    fn statistics(&self, _end: SimTime) -> Option<NetStats> {
         None
     }
+    /// The logs the model keeps (`output::network` encodes them as `packets.csv` and
+    /// `frames.pcap`). Default: none.
+    fn logs(&self) -> NetLogs<'_> {
+        NetLogs::default()
+    }
+}
+
+/// A network model's statistics at the end of a run, by model. Serialised as the `network`
+/// object of `summary.json` (units in the field names).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[serde(untagged)]
+pub enum NetStats {
+    /// An ideal, delay or loss link network ([`link::LinkStats`]).
+    Link(link::LinkStats),
+    /// The 802.11b channel ([`wifi::stats::WifiStats`]).
+    Wifi(Box<wifi::stats::WifiStats>),
+}
+
+/// The logs a network model keeps, borrowed for the outputs.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct NetLogs<'a> {
+    /// One record per packet handed to the model, by id (`packets.csv`).
+    pub packets: Option<&'a [wifi::log::PacketRecord]>,
+    /// Every frame put on air, in order of start (`frames.pcap`).
+    pub frames: Option<&'a [FrameRecord]>,
 }
 
 /// Kinds of 802.11 frame that a model puts on air.

@@ -8,6 +8,7 @@
 //! Every file's bytes depend only on the scenario and the seed: no wall-clock time, host name or
 //! thread count is written anywhere (`docs/determinism.md`).
 
+pub mod network;
 pub mod plot;
 pub mod plot_channel;
 pub mod plot_compare;

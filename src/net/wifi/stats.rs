@@ -1,17 +1,49 @@
-//! `summary.json` of the channel: throughput, collision probability, channel use, MAC access
-//! delay, drops by cause, fairness and the conservation line. Units in the field names.
+//! The channel's statistics as typed records: throughput, collision probability, channel use,
+//! MAC access delay, drops by cause, fairness and the conservation line. Units in the field
+//! names; `output::network` turns them into the `network` object of `summary.json` (every
+//! field is documented in `docs/wifi.md`).
 
 use super::config::Fidelity;
 use super::log::Outcome;
 use super::network::{StationStats, WifiNetwork};
 use crate::net::{Destination, NodeId};
 use crate::time::{SimDuration, SimTime};
-use serde_json::{Value, json};
+use serde::Serialize;
+
+/// Nearest-rank percentiles and mean of a set of durations, in microseconds (only `count`
+/// when there are none).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct DelayStatsUs {
+    /// Number of values.
+    pub count: usize,
+    /// Mean (us).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mean: Option<f64>,
+    /// Median, nearest rank (us).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub p50: Option<f64>,
+    /// 90th percentile, nearest rank (us).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub p90: Option<f64>,
+    /// 99th percentile, nearest rank (us).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub p99: Option<f64>,
+    /// Largest value (us).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max: Option<f64>,
+}
 
 /// Nearest-rank percentiles and mean of a set of durations, in microseconds.
-pub fn delay_stats_us(values: &mut [SimDuration]) -> Value {
+pub fn delay_stats_us(values: &mut [SimDuration]) -> DelayStatsUs {
     if values.is_empty() {
-        return json!({"count": 0});
+        return DelayStatsUs {
+            count: 0,
+            mean: None,
+            p50: None,
+            p90: None,
+            p99: None,
+            max: None,
+        };
     }
     values.sort_unstable();
     let n = values.len();
@@ -21,14 +53,14 @@ pub fn delay_stats_us(values: &mut [SimDuration]) -> Value {
         us(values[rank - 1])
     };
     let sum: u128 = values.iter().map(|d| d.as_nanos() as u128).sum();
-    json!({
-        "count": n,
-        "mean": sum as f64 / n as f64 / 1000.0,
-        "p50": pct(0.50),
-        "p90": pct(0.90),
-        "p99": pct(0.99),
-        "max": us(values[n - 1]),
-    })
+    DelayStatsUs {
+        count: n,
+        mean: Some(sum as f64 / n as f64 / 1000.0),
+        p50: Some(pct(0.50)),
+        p90: Some(pct(0.90)),
+        p99: Some(pct(0.99)),
+        max: Some(us(values[n - 1])),
+    }
 }
 
 /// Jain's fairness index (sum x)^2 / (n sum x^2) of non-negative values (1 for no values).
@@ -118,16 +150,143 @@ pub fn conservation(net: &WifiNetwork, node: Option<NodeId>) -> Conservation {
     c
 }
 
-fn cons_json(c: &Conservation) -> Value {
-    json!({
-        "enqueued": c.enqueued,
-        "delivered": c.delivered,
-        "dropped_retry_limit": c.dropped_retry_limit,
-        "dropped_queue": c.dropped_queue,
-        "lost_post_mac": c.lost_post_mac,
-        "still_queued": c.still_queued,
-        "holds": c.holds(),
-    })
+/// Outcome counts with the conservation check, as the summary shows them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub struct ConservationLine {
+    /// Packets handed to the MAC.
+    pub enqueued: u64,
+    /// Delivered to the application.
+    pub delivered: u64,
+    /// Discarded at the retry limit.
+    pub dropped_retry_limit: u64,
+    /// Dropped by the queue.
+    pub dropped_queue: u64,
+    /// Lost after the MAC.
+    pub lost_post_mac: u64,
+    /// Still in the MAC.
+    pub still_queued: u64,
+    /// `enqueued = delivered + dropped + lost + still queued`.
+    pub holds: bool,
+}
+
+impl From<&Conservation> for ConservationLine {
+    fn from(c: &Conservation) -> ConservationLine {
+        ConservationLine {
+            enqueued: c.enqueued,
+            delivered: c.delivered,
+            dropped_retry_limit: c.dropped_retry_limit,
+            dropped_queue: c.dropped_queue,
+            lost_post_mac: c.lost_post_mac,
+            still_queued: c.still_queued,
+            holds: c.holds(),
+        }
+    }
+}
+
+/// One station's figures (`nodes[]`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct NodeFigures {
+    /// Node id.
+    pub id: NodeId,
+    /// Node name.
+    pub name: Option<String>,
+    /// Payload bits delivered from this node per second of the window.
+    pub throughput_bit_per_s: f64,
+    /// Payload bytes delivered from this node.
+    pub delivered_payload_bytes: u64,
+    /// Channel accesses won.
+    pub attempts: u64,
+    /// Attempts that failed.
+    pub failed_attempts: u64,
+    /// `failed_attempts / unicast attempts` (0 without unicast attempts).
+    pub collision_probability: f64,
+    /// Receptions that ended in a PHY error or bad FCS.
+    pub rx_errors: u64,
+    /// Frames its per-attempt loss destroyed.
+    pub per_attempt_losses: u64,
+    /// Time its transmissions were on air (s).
+    pub airtime_s: f64,
+    /// MAC access delay of its delivered packets.
+    pub access_delay_us: DelayStatsUs,
+    /// Outcomes of its packets.
+    pub packets: ConservationLine,
+}
+
+/// Drops by cause (`total.drops_by_cause`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub struct DropsByCause {
+    /// Discarded at the retry limit.
+    pub dropped_retry_limit: u64,
+    /// Dropped by the queue.
+    pub dropped_queue: u64,
+    /// Lost after the MAC.
+    pub lost_post_mac: u64,
+}
+
+/// The whole channel's figures (`total`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TotalFigures {
+    /// Payload bits delivered per second of the window.
+    pub throughput_bit_per_s: f64,
+    /// Channel accesses won.
+    pub attempts: u64,
+    /// Attempts that failed.
+    pub failed_attempts: u64,
+    /// `failed_attempts / unicast attempts`.
+    pub collision_probability: f64,
+    /// `failed_attempts / attempts`.
+    pub attempt_loss_rate: f64,
+    /// Packets not delivered / finished packets.
+    pub delivery_loss_rate: f64,
+    /// Fraction of the window with a frame on air.
+    pub channel_busy_fraction: f64,
+    /// MAC access delay of every delivered packet.
+    pub access_delay_us: DelayStatsUs,
+    /// Drops by cause.
+    pub drops_by_cause: DropsByCause,
+    /// Jain's index of the per-node throughputs (nodes that sent).
+    pub jain_fairness_index: f64,
+    /// Unicast packets the MAC delivered (including those lost after it).
+    pub mac_delivered_unicast_packets: usize,
+}
+
+/// One traffic source's draw counters (`traffic_sources[]`).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct SourceFigures {
+    /// Source name.
+    pub name: String,
+    /// Its flow.
+    pub flow: crate::net::FlowId,
+    /// Random draws (on-off and disturbance sources).
+    pub draws: u64,
+    /// Draws that enqueued a packet.
+    pub draws_enqueuing: u64,
+}
+
+/// The channel's statistics at the end of a run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct WifiStats {
+    /// Always `"wifi80211b"`.
+    pub model: &'static str,
+    /// `"standard"` or `"truetime"`.
+    pub fidelity: &'static str,
+    /// Length of the measurement window (s).
+    pub duration_s: f64,
+    /// Per station, by node id.
+    pub nodes: Vec<NodeFigures>,
+    /// The whole channel.
+    pub total: TotalFigures,
+    /// Outcomes of every counted packet.
+    pub conservation: ConservationLine,
+    /// Traffic sources.
+    pub traffic_sources: Vec<SourceFigures>,
+    /// Internal events of the model.
+    pub events_processed: u64,
+    /// `events_processed / delivered`.
+    pub events_per_delivered_packet: f64,
+    /// Start of the measurement window (s), with a warm-up.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub warmup_s: Option<f64>,
 }
 
 /// Every station's counters, by node id. Without a warm-up, the channel's own counters; with
@@ -175,7 +334,7 @@ fn station_counters(net: &WifiNetwork, from: SimTime) -> Vec<StationStats> {
 /// ([`WifiNetwork::set_warmup`]) the figures count only packets enqueued at or after it,
 /// rates are per second of the window [warmup, end], and the busy fraction is that of the
 /// window.
-pub fn summary(net: &WifiNetwork, end: SimTime) -> Value {
+pub fn stats(net: &WifiNetwork, end: SimTime) -> WifiStats {
     let from = net.warmup.min(end);
     let window = from > SimTime::ZERO;
     let dur_s = (end - from).as_secs_f64();
@@ -213,21 +372,24 @@ pub fn summary(net: &WifiNetwork, end: SimTime) -> Value {
         att += s.attempts;
         fail += s.failed_attempts;
         uni += s.unicast_attempts;
-        nodes.push(json!({
-            "id": id,
-            "name": net.node_name(id),
-            "throughput_bit_per_s": t,
-            "delivered_payload_bytes": s.delivered_bytes,
-            "attempts": s.attempts,
-            "failed_attempts": s.failed_attempts,
-            "collision_probability": if s.unicast_attempts > 0 {
-                s.failed_attempts as f64 / s.unicast_attempts as f64 } else { 0.0 },
-            "rx_errors": s.rx_errors,
-            "per_attempt_losses": s.per_attempt_losses,
-            "airtime_s": s.airtime.as_secs_f64(),
-            "access_delay_us": delay_stats_us(&mut delays),
-            "packets": cons_json(&c),
-        }));
+        nodes.push(NodeFigures {
+            id,
+            name: net.node_name(id).map(str::to_string),
+            throughput_bit_per_s: t,
+            delivered_payload_bytes: s.delivered_bytes,
+            attempts: s.attempts,
+            failed_attempts: s.failed_attempts,
+            collision_probability: if s.unicast_attempts > 0 {
+                s.failed_attempts as f64 / s.unicast_attempts as f64
+            } else {
+                0.0
+            },
+            rx_errors: s.rx_errors,
+            per_attempt_losses: s.per_attempt_losses,
+            airtime_s: s.airtime.as_secs_f64(),
+            access_delay_us: delay_stats_us(&mut delays),
+            packets: ConservationLine::from(&c),
+        });
     }
     let c = if window {
         per_node.iter().fold(Conservation::default(), |mut a, n| {
@@ -251,45 +413,54 @@ pub fn summary(net: &WifiNetwork, end: SimTime) -> Value {
         .filter(|p| matches!(p.outcome, Some(Outcome::Delivered | Outcome::LostPostMac)))
         .count();
     let events = net.events_processed();
-    let sources: Vec<Value> = net
+    let traffic_sources = net
         .sources()
         .iter()
-        .map(|s| {
-            json!({"name": s.name, "flow": s.flow, "draws": s.draws, "draws_enqueuing": s.hits})
+        .map(|s| SourceFigures {
+            name: s.name.clone(),
+            flow: s.flow,
+            draws: s.draws,
+            draws_enqueuing: s.hits,
         })
         .collect();
-    let mut v = json!({
-        "model": "wifi80211b",
-        "fidelity": match net.config().fidelity { Fidelity::Standard => "standard", Fidelity::Truetime => "truetime" },
-        "duration_s": dur_s,
-        "nodes": nodes,
-        "total": {
-            "throughput_bit_per_s": if dur_s > 0.0 { 8.0 * total_bytes as f64 / dur_s } else { 0.0 },
-            "attempts": att,
-            "failed_attempts": fail,
-            "collision_probability": if uni > 0 { fail as f64 / uni as f64 } else { 0.0 },
-            "attempt_loss_rate": if att > 0 { fail as f64 / att as f64 } else { 0.0 },
-            "delivery_loss_rate": if finished > 0 {
-                (c.dropped_retry_limit + c.dropped_queue + c.lost_post_mac) as f64 / finished as f64 } else { 0.0 },
-            "channel_busy_fraction": if end > from {
-                (busy_time(net, end) - busy_time(net, from)).as_nanos() as f64
-                    / (end - from).as_nanos() as f64 } else { 0.0 },
-            "access_delay_us": delay_stats_us(&mut all_delays),
-            "drops_by_cause": {
-                "dropped_retry_limit": c.dropped_retry_limit,
-                "dropped_queue": c.dropped_queue,
-                "lost_post_mac": c.lost_post_mac,
-            },
-            "jain_fairness_index": jain_index(&thr),
-            "mac_delivered_unicast_packets": unicast_delivered_mac,
+    let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { 0.0 };
+    WifiStats {
+        model: "wifi80211b",
+        fidelity: match net.config().fidelity {
+            Fidelity::Standard => "standard",
+            Fidelity::Truetime => "truetime",
         },
-        "conservation": cons_json(&c),
-        "traffic_sources": sources,
-        "events_processed": events,
-        "events_per_delivered_packet": if c.delivered > 0 { events as f64 / c.delivered as f64 } else { 0.0 },
-    });
-    if window {
-        v["warmup_s"] = json!(from.as_secs_f64());
+        duration_s: dur_s,
+        nodes,
+        total: TotalFigures {
+            throughput_bit_per_s: ratio(8.0 * total_bytes as f64, dur_s),
+            attempts: att,
+            failed_attempts: fail,
+            collision_probability: ratio(fail as f64, uni as f64),
+            attempt_loss_rate: ratio(fail as f64, att as f64),
+            delivery_loss_rate: ratio(
+                (c.dropped_retry_limit + c.dropped_queue + c.lost_post_mac) as f64,
+                finished as f64,
+            ),
+            channel_busy_fraction: if end > from {
+                (busy_time(net, end) - busy_time(net, from)).as_nanos() as f64
+                    / (end - from).as_nanos() as f64
+            } else {
+                0.0
+            },
+            access_delay_us: delay_stats_us(&mut all_delays),
+            drops_by_cause: DropsByCause {
+                dropped_retry_limit: c.dropped_retry_limit,
+                dropped_queue: c.dropped_queue,
+                lost_post_mac: c.lost_post_mac,
+            },
+            jain_fairness_index: jain_index(&thr),
+            mac_delivered_unicast_packets: unicast_delivered_mac,
+        },
+        conservation: ConservationLine::from(&c),
+        traffic_sources,
+        events_processed: events,
+        events_per_delivered_packet: ratio(events as f64, c.delivered as f64),
+        warmup_s: window.then(|| from.as_secs_f64()),
     }
-    v
 }

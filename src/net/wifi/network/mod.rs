@@ -27,8 +27,8 @@ use super::phy::{self, Phy, Rate, sizes};
 use super::traffic::Source;
 use super::txop::{RetryCounter, Txop};
 use crate::net::{
-    Destination, DropReason, FlowId, FrameKind, FrameRecord, NetEvent, Network, NodeId, PacketId,
-    SendRequest,
+    Destination, DropReason, FlowId, FrameKind, FrameRecord, NetEvent, NetLogs, NetStats, Network,
+    NodeId, PacketId, SendRequest,
 };
 use crate::rng::{Stream, StreamFactory};
 use crate::time::{SimDuration, SimTime};
@@ -529,10 +529,7 @@ impl WifiNetwork {
 
     /// The packed key of the next event (`u128::MAX` if none).
     fn next_packed(&self) -> u128 {
-        let h = self
-            .agenda
-            .peek()
-            .map_or(u128::MAX, |e| e.key);
+        let h = self.agenda.peek().map_or(u128::MAX, |e| e.key);
         let g = self.grants.min().map_or(u128::MAX, |(k, _)| k);
         let v = self.navs.min().map_or(u128::MAX, |(k, _)| k);
         h.min(g).min(v)
@@ -617,17 +614,15 @@ impl Network for WifiNetwork {
         self.warmup = from;
     }
 
-    fn summary(&self, end: SimTime) -> serde_json::Value {
-        super::stats::summary(self, end)
+    fn statistics(&self, end: SimTime) -> Option<NetStats> {
+        Some(NetStats::Wifi(Box::new(super::stats::stats(self, end))))
     }
 
-    fn write_packets_csv(&self, w: &mut dyn std::io::Write) -> std::io::Result<bool> {
-        super::log::write_csv(&self.packets, w)?;
-        Ok(true)
-    }
-
-    fn frames(&self) -> Option<&[FrameRecord]> {
-        Some(&self.frames)
+    fn logs(&self) -> NetLogs<'_> {
+        NetLogs {
+            packets: Some(&self.packets),
+            frames: Some(&self.frames),
+        }
     }
 }
 
