@@ -105,6 +105,24 @@ pub struct PacketRecord {
 }
 
 impl PacketRecord {
+    /// The record of a packet just handed to the MAC at `now`.
+    pub fn new(id: PacketId, req: &crate::net::SendRequest, now: SimTime) -> PacketRecord {
+        PacketRecord {
+            id,
+            flow: req.flow,
+            src: req.src,
+            dst: req.dst,
+            bytes: req.bytes,
+            t_enqueue: now,
+            t_hol: None,
+            t_first_attempt: None,
+            t_done: None,
+            attempts: 0,
+            backoff_slots_drawn: 0,
+            outcome: None,
+            breakdown: Breakdown::default(),
+        }
+    }
     /// End-to-end delay, if finished.
     pub fn delay(&self) -> Option<SimDuration> {
         self.t_done.map(|t| t - self.t_enqueue)

@@ -83,15 +83,6 @@ impl WifiNetwork {
         }
     }
 
-    pub(super) fn post_mac_lost(&mut self, j: usize) -> bool {
-        let p = self.cfg.loss.post_mac;
-        if p <= 0.0 {
-            return false;
-        }
-        let x: f64 = self.rngs[j].post_mac.random();
-        x < p
-    }
-
     pub(super) fn deliver(&mut self, p: PacketId, j: usize, now: SimTime) {
         if self.packets[p as usize].outcome.is_some() {
             return;

@@ -10,10 +10,11 @@
 //! one `WifiNetwork`: `channel_access.rs` (deferral, backoff, grants), `queue.rs` (the
 //! transmit queue and the traffic sources' firings), `transmit.rs` (frames on air and their
 //! arrivals at every station), `exchange.rs` (receive, respond, timeouts, success and
-//! failure). This file holds the state, its construction, the agenda and the `Network` trait.
+//! failure), `loss.rs` (the per-attempt and post-MAC loss models). This file holds the state, its construction, the agenda and the `Network` trait.
 
 mod channel_access;
 mod exchange;
+mod loss;
 mod queue;
 mod transmit;
 
@@ -304,16 +305,7 @@ impl WifiNetwork {
             },
         };
         let geo = Geometry::new(cfg);
-        // Later entries override earlier ones, as the configuration lists them.
-        let mut link_loss = HashMap::new();
-        for l in &cfg.loss.links {
-            let a = cfg.node_index(&l.from).unwrap_or(0);
-            let b = cfg.node_index(&l.to).unwrap_or(0);
-            link_loss.insert((a, b), l.per_attempt);
-            if l.symmetric {
-                link_loss.insert((b, a), l.per_attempt);
-            }
-        }
+        let link_loss = loss::link_table(cfg);
         let stations = cfg
             .nodes
             .iter()

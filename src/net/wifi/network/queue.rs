@@ -30,21 +30,7 @@ impl WifiNetwork {
         keep_newest: bool,
     ) -> PacketId {
         let id = self.packets.len() as PacketId;
-        self.packets.push(PacketRecord {
-            id,
-            flow: req.flow,
-            src: req.src,
-            dst: req.dst,
-            bytes: req.bytes,
-            t_enqueue: now,
-            t_hol: None,
-            t_first_attempt: None,
-            t_done: None,
-            attempts: 0,
-            backoff_slots_drawn: 0,
-            outcome: None,
-            breakdown: Default::default(),
-        });
+        self.packets.push(PacketRecord::new(id, &req, now));
         let i = req.src as usize;
         if i >= self.stations.len() {
             self.emit_drop(id, now, Outcome::DroppedQueue);
@@ -147,21 +133,7 @@ impl WifiNetwork {
             };
             // Pushed directly: the head-of-line logic below takes it.
             let id = self.packets.len() as PacketId;
-            self.packets.push(PacketRecord {
-                id,
-                flow: req.flow,
-                src: req.src,
-                dst: req.dst,
-                bytes: req.bytes,
-                t_enqueue: now,
-                t_hol: None,
-                t_first_attempt: None,
-                t_done: None,
-                attempts: 0,
-                backoff_slots_drawn: 0,
-                outcome: None,
-                breakdown: Default::default(),
-            });
+            self.packets.push(PacketRecord::new(id, &req, now));
             self.stations[i].txop.queue.push_back(id);
         }
         self.start_hol(i, now);

@@ -216,22 +216,6 @@ impl WifiNetwork {
         }
     }
 
-    pub(super) fn lost_on_link(&mut self, from: u32, to: usize) -> bool {
-        let p = if self.link_loss.is_empty() {
-            self.cfg.loss.per_attempt
-        } else {
-            self.link_loss
-                .get(&(from, to as u32))
-                .copied()
-                .unwrap_or(self.cfg.loss.per_attempt)
-        };
-        if p <= 0.0 {
-            return false;
-        }
-        let x: f64 = self.rngs[to].loss.random();
-        x < p
-    }
-
     /// Instant and sequence number of the next arrival of `slot`.
     #[inline(always)]
     pub(super) fn arrival_key(&self, slot: u32) -> (SimTime, u64) {
