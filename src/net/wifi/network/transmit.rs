@@ -236,28 +236,43 @@ impl WifiNetwork {
         // walk then yields to the agenda one arrival early, which changes no order.
         let mut bound = self.next_packed();
         self.fresh = u128::MAX;
+        // The walk's state in locals (the handlers may add slots, never touch this one);
+        // the position is written back only when the walk yields.
+        let a = &self.arrivals[slot as usize];
+        let (tx, m, start, end, cca, base_seq) =
+            (a.tx, a.order.len(), a.start, a.end, a.cca, a.base_seq);
+        let order = a.order.clone();
+        let mut pos = a.pos;
         loop {
-            let a = &mut self.arrivals[slot as usize];
-            let (tx, pos, m) = (a.tx, a.pos, a.order.len());
-            a.pos += 1;
             if pos < m {
-                let j = a.order.get(pos).0;
+                let j = order.get(pos).0;
+                pos += 1;
                 self.on_rx_start(j as usize, tx, now);
             } else {
-                let j = a.order.get(pos - m).0;
+                let j = order.get(pos - m).0;
+                pos += 1;
                 self.on_rx_end(j as usize, tx, now);
             }
-            if pos + 1 >= 2 * m {
+            if pos >= 2 * m {
                 // Drop the order now: a computed one is not kept alive by a free slot.
-                self.arrivals[slot as usize].order = ArrivalOrder::AllAtOnce { n: 0, from: 0 };
+                let a = &mut self.arrivals[slot as usize];
+                a.pos = pos;
+                a.order = ArrivalOrder::AllAtOnce { n: 0, from: 0 };
                 self.free_arrivals.push(slot);
                 return;
             }
-            let (t, q) = self.arrival_key(slot);
+            let (t, q) = if pos < m {
+                let (_, d, k) = order.get(pos);
+                (start + d + cca, base_seq + 2 * k as u64)
+            } else {
+                let (_, d, k) = order.get(pos - m);
+                (end + d, base_seq + 2 * k as u64 + 1)
+            };
             let beyond = t > self.limit.0 || (!self.limit.1 && t == self.limit.0) || self.yields();
             bound = bound.min(self.fresh);
             self.fresh = u128::MAX;
             if beyond || bound < pack(t, q) {
+                self.arrivals[slot as usize].pos = pos;
                 self.agenda_push(t, q, Ev::Arrivals { slot });
                 return;
             }
