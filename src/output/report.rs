@@ -424,15 +424,17 @@ pub fn report(dir: &Path, plots_drawn: bool) -> String {
     }
 }
 
-/// Writes `report.html` into `dir` ([`report`]), atomically (a temporary sibling renamed over
-/// it); returns the file name.
+/// Writes `report.html` into `dir` ([`report`]), atomically ([`super::safety::write_atomic`]);
+/// returns the file name.
 pub fn write_report(dir: &Path, plots_drawn: bool) -> Result<String, String> {
     let html = report(dir, plots_drawn);
-    let tmp = dir.join(format!(".{REPORT}.tmp-{}", std::process::id()));
-    std::fs::write(&tmp, html.as_bytes()).map_err(|e| format!("{}: {e}", tmp.display()))?;
-    std::fs::rename(&tmp, dir.join(REPORT)).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        format!("{REPORT}: {e}")
+    super::safety::write_atomic(dir, REPORT, html.as_bytes()).map_err(|e| {
+        // The rename is reported by the file's name, the temporary file by its path.
+        if e.path == dir.join(REPORT) {
+            format!("{REPORT}: {}", e.source)
+        } else {
+            e.to_string()
+        }
     })?;
     Ok(REPORT.to_string())
 }

@@ -359,6 +359,48 @@ pub fn old_path(target: &Path, pid: u32) -> PathBuf {
     parent.join(format!(".{name}.old-{pid}"))
 }
 
+/// `.NAME.tmp-PID` in `dir`: the temporary file through which [`write_atomic`] writes
+/// `dir/NAME` (what [`sweep_temp_pid`] recognises).
+pub fn temp_path(dir: &Path, name: &str, pid: u32) -> PathBuf {
+    dir.join(format!(".{name}.tmp-{pid}"))
+}
+
+/// Why [`write_atomic`] failed: the path it failed on (the temporary file, or `dir/NAME` for
+/// the rename) and the error; shown as `PATH: ERROR`.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {source}", .path.display())]
+pub struct WriteError {
+    /// The path the failing step worked on.
+    pub path: PathBuf,
+    /// The error.
+    pub source: io::Error,
+}
+
+/// Replaces the file `dir/name` with `bytes` in one step: writes them to [`temp_path`] (this
+/// process's PID), syncs that file to disk, then renames it over `dir/name`. A reader, or a
+/// run after a crash, finds the old file or the new one, never a part of one; a temporary file
+/// left by a process that died is removed by the next sweep that opens `dir`. On an error the
+/// temporary file is removed. Used for the files written in place into an existing directory
+/// (a sweep's files, `report.html`); a run's directory is made atomic as a whole instead
+/// ([`super::OutputDir`]).
+pub fn write_atomic(dir: &Path, name: &str, bytes: &[u8]) -> Result<(), WriteError> {
+    use std::io::Write;
+    let tmp = temp_path(dir, name, std::process::id());
+    let path = dir.join(name);
+    let fail = |at: &Path, source: io::Error| {
+        let _ = std::fs::remove_file(&tmp);
+        WriteError {
+            path: at.to_path_buf(),
+            source,
+        }
+    };
+    let mut f = std::fs::File::create(&tmp).map_err(|e| fail(&tmp, e))?;
+    f.write_all(bytes).map_err(|e| fail(&tmp, e))?;
+    f.sync_all().map_err(|e| fail(&tmp, e))?;
+    drop(f);
+    std::fs::rename(&tmp, &path).map_err(|e| fail(&path, e))
+}
+
 /// Removes the partials of `target` whose process is gone (`alive` says which are not):
 /// `.NAME.partial-PID` directories are deleted; a `.NAME.old-PID` is renamed back to `NAME` if
 /// `NAME` is missing (its process died between the two renames of [`replace`]), else deleted.

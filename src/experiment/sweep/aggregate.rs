@@ -1,0 +1,131 @@
+//! Aggregation: per grid point and metric, the statistics of the runs' values ([`Stats`]: mean,
+//! standard deviation, Student-t 95 % interval, percentiles), as `aggregate.csv` and
+//! `aggregate.json`.
+
+use std::collections::BTreeMap;
+
+use serde_json::{Map, Value, json};
+
+use super::SweepError;
+use super::plan::Meta;
+use super::stats::Stats;
+use crate::output::{fmt_f64, json_bytes};
+
+/// Per grid point and metric statistics, as `aggregate.csv` and `aggregate.json` bytes, from
+/// the canonical rows (`runs.jsonl` lines by (point, replication), [`super::Rows`]).
+pub fn aggregate(
+    meta: &Meta,
+    rows: &BTreeMap<(u64, u64), String>,
+) -> Result<(Vec<u8>, Vec<u8>), SweepError> {
+    // point -> (runs, failed, metric -> values in replication order)
+    type PointRuns = (u64, u64, BTreeMap<String, Vec<f64>>);
+    let mut per: BTreeMap<u64, PointRuns> = BTreeMap::new();
+    for ((g, _), line) in rows {
+        let v: Value = serde_json::from_str(line)
+            .map_err(|e| SweepError::Input(format!("runs.jsonl row: {e}")))?;
+        let e = per.entry(*g).or_default();
+        e.0 += 1;
+        if v["status"] == "ok" {
+            if let Some(m) = v["metrics"].as_object() {
+                for (name, x) in m {
+                    if let Some(x) = x.as_f64() {
+                        e.2.entry(name.clone()).or_default().push(x);
+                    }
+                }
+            }
+        } else {
+            e.1 += 1;
+        }
+    }
+    let keys: Vec<&str> = meta.grid.iter().map(|a| a.key.as_str()).collect();
+    let mut w = csv::Writer::from_writer(Vec::new());
+    let mut header: Vec<&str> = vec!["point"];
+    header.extend(&keys);
+    header.extend([
+        "runs",
+        "failed",
+        "metric",
+        "count",
+        "mean",
+        "std",
+        "ci95_low",
+        "ci95_high",
+        "min",
+        "p50",
+        "p90",
+        "max",
+    ]);
+    let csv_err = |e: csv::Error| SweepError::Io(format!("aggregate.csv: {e}"));
+    w.write_record(&header).map_err(csv_err)?;
+    let opt = |x: Option<f64>| x.map(fmt_f64).unwrap_or_default();
+    let num = |x: Option<f64>| x.map_or(Value::Null, |x| json!(x));
+    let mut points = Vec::new();
+    for (g, (n_runs, n_failed, metrics)) in &per {
+        let grid = meta.point_grid(*g);
+        let mut prefix = vec![g.to_string()];
+        for k in &keys {
+            prefix.push(match &grid[*k] {
+                Value::String(s) => s.clone(),
+                v => v.to_string(),
+            });
+        }
+        prefix.push(n_runs.to_string());
+        prefix.push(n_failed.to_string());
+        let mut mj = Map::new();
+        if metrics.is_empty() {
+            let mut rec = prefix.clone();
+            rec.extend(["".into(), "0".into()]);
+            rec.extend(std::iter::repeat_n(String::new(), 8));
+            w.write_record(&rec).map_err(csv_err)?;
+        }
+        for (name, xs) in metrics {
+            let Some(s) = Stats::of(xs) else { continue };
+            let mut rec = prefix.clone();
+            rec.push(name.clone());
+            rec.push(s.count.to_string());
+            rec.push(fmt_f64(s.mean));
+            rec.push(opt(s.std));
+            rec.push(opt(s.ci95_low()));
+            rec.push(opt(s.ci95_high()));
+            rec.push(fmt_f64(s.min));
+            rec.push(fmt_f64(s.p50));
+            rec.push(fmt_f64(s.p90));
+            rec.push(fmt_f64(s.max));
+            w.write_record(&rec).map_err(csv_err)?;
+            mj.insert(
+                name.clone(),
+                json!({
+                    "count": s.count,
+                    "mean": s.mean,
+                    "std": num(s.std),
+                    "ci95_low": num(s.ci95_low()),
+                    "ci95_high": num(s.ci95_high()),
+                    "ci95_half_width": num(s.ci95_half_width),
+                    "min": s.min,
+                    "p50": s.p50,
+                    "p90": s.p90,
+                    "max": s.max,
+                }),
+            );
+        }
+        points.push(json!({
+            "point": g,
+            "grid": grid,
+            "runs": n_runs,
+            "failed": n_failed,
+            "metrics": mj,
+        }));
+    }
+    let csv = w
+        .into_inner()
+        .map_err(|e| SweepError::Io(format!("aggregate.csv: {e}")))?;
+    let doc = json!({
+        "sweep_id": meta.sweep_id,
+        "grid_keys": keys,
+        "confidence_level": 0.95,
+        "interval": "Student t: mean ± t(0.975; n-1) std / sqrt(n), std with n-1",
+        "percentiles": "Hyndman & Fan (1996) definition 7 (linear interpolation, as R and NumPy)",
+        "points": points,
+    });
+    Ok((csv, json_bytes(&doc)))
+}

@@ -1,0 +1,403 @@
+//! The resume store: a sweep directory and its files. Each `runs.jsonl` row ends with the
+//! SHA-256 of its own bytes ([`with_checksum`]) and is checked against the sweep when read back
+//! ([`read_rows`]: a torn last line is cut off, an altered or foreign line refused). A directory
+//! is opened only if it is new, empty, or holds this very sweep ([`open_dir`]). Every whole file
+//! is written atomically ([`safety::write_atomic`]) and `manifest.json` last
+//! ([`write_results`]), so a directory is complete exactly when it has its manifest.
+
+use std::collections::BTreeMap;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+use serde_json::{Map, Value, json};
+
+use super::SweepError;
+use super::aggregate::aggregate;
+use super::plan::Meta;
+use super::seeds::Shard;
+use crate::output::safety;
+use crate::output::{json_bytes, sha256_hex};
+
+/// The member a `runs.jsonl` line ends with: `,"sha256":"<64 hex digits>"}`.
+const CHECKSUM_PREFIX: &str = ",\"sha256\":\"";
+
+/// Appends the checksum member to the compact JSON object `body` (`{...}`): the line becomes
+/// `body` without its closing `}`, then `,"sha256":"<hex>"}`, where `<hex>` is the lower-case
+/// SHA-256 of the bytes of `body`. The hash covers the exact bytes written (no float is
+/// parsed back and printed again), so the check is exact.
+pub fn with_checksum(body: &str) -> String {
+    let sum = sha256_hex(body.as_bytes());
+    let open = body.strip_suffix('}').unwrap_or(body);
+    format!("{open}{CHECKSUM_PREFIX}{sum}\"}}")
+}
+
+/// Checks the checksum of a `runs.jsonl` line ([`with_checksum`]).
+fn verify_checksum(line: &str) -> Result<(), String> {
+    let Some(i) = line.rfind(CHECKSUM_PREFIX) else {
+        return Err("it has no `sha256` checksum at its end (docs/sweeps.md)".into());
+    };
+    let got = &line[i + CHECKSUM_PREFIX.len()..];
+    let got = got.strip_suffix("\"}").unwrap_or(got);
+    let body = format!("{}}}", &line[..i]);
+    let want = sha256_hex(body.as_bytes());
+    if got != want {
+        return Err(format!(
+            "its sha256 {got} does not match the SHA-256 of the rest of the line ({want}): the line was altered"
+        ));
+    }
+    Ok(())
+}
+
+/// `runs.jsonl` lines by (point, replication).
+pub type Rows = BTreeMap<(u64, u64), String>;
+
+pub(super) fn io_err(path: &Path, e: impl std::fmt::Display) -> SweepError {
+    SweepError::Io(format!("{}: {e}", path.display()))
+}
+
+/// Writes `dir/name` atomically ([`safety::write_atomic`]).
+fn write_atomic(dir: &Path, name: &str, bytes: &[u8]) -> Result<(), SweepError> {
+    safety::write_atomic(dir, name, bytes).map_err(|e| SweepError::Io(e.to_string()))
+}
+
+/// Why a `runs.jsonl` row is not accepted.
+enum RowError {
+    /// Not a row (a torn write, when it is the last line).
+    Bad(String),
+    /// A whole row whose checksum does not match: refused wherever it is.
+    Checksum(String),
+}
+
+impl From<String> for RowError {
+    fn from(s: String) -> Self {
+        RowError::Bad(s)
+    }
+}
+
+impl From<&str> for RowError {
+    fn from(s: &str) -> Self {
+        RowError::Bad(s.to_string())
+    }
+}
+
+/// Checks one `runs.jsonl` row against the sweep and returns its (point, replication).
+fn validate_row(meta: &Meta, line: &str) -> Result<(u64, u64), RowError> {
+    let v: Value = serde_json::from_str(line).map_err(|e| format!("not JSON: {e}"))?;
+    verify_checksum(line).map_err(RowError::Checksum)?;
+    let g = v["point"].as_u64().ok_or("no `point`")?;
+    let k = v["replication"].as_u64().ok_or("no `replication`")?;
+    if g >= meta.points || k >= meta.runs_per_point {
+        return Err(format!(
+            "point {g} replication {k} is outside this sweep ({} points x {} runs)",
+            meta.points, meta.runs_per_point
+        )
+        .into());
+    }
+    if v["run_index"].as_u64() != Some(meta.run_index(g, k)) {
+        return Err(
+            format!("point {g} replication {k}: run_index differs from the derivation").into(),
+        );
+    }
+    if v["grid"] != Value::Object(meta.point_grid(g)) {
+        return Err(
+            format!("point {g} replication {k}: grid values differ from sweep.json").into(),
+        );
+    }
+    match v["status"].as_str() {
+        Some("ok") | Some("failed") => {}
+        _ => return Err(format!("point {g} replication {k}: bad `status`").into()),
+    }
+    Ok((g, k))
+}
+
+/// The longest `runs.jsonl` row a sweep is assumed to write: 1 MiB (a row is one run's key and
+/// flattened metrics; the largest bundled sweep writes a few kB per row).
+pub const MAX_ROW_BYTES: u64 = 1024 * 1024;
+
+/// The size a sweep's `runs.jsonl` may have: [`MAX_ROW_BYTES`] per planned run, at least
+/// 64 MiB.
+fn runs_jsonl_limit(meta: &Meta) -> u64 {
+    meta.total_runs
+        .saturating_mul(MAX_ROW_BYTES)
+        .max(64 * 1024 * 1024)
+}
+
+/// Reads `runs.jsonl`. A torn or unparsable *last* line is reported by the returned length of
+/// the good prefix; an invalid line elsewhere is an error.
+pub(super) fn read_rows(meta: &Meta, path: &Path) -> Result<(Rows, u64, bool), SweepError> {
+    let mut text = Vec::new();
+    match std::fs::metadata(path) {
+        Ok(md) => {
+            // Checked before reading: a device or FIFO (`runs.jsonl -> /dev/zero`) or a file
+            // far larger than the sweep's own rows could be is refused, not read into memory.
+            let limit = runs_jsonl_limit(meta);
+            if !md.is_file() {
+                return Err(SweepError::Input(format!(
+                    "{} is not a regular file; a sweep's runs.jsonl is one (nothing was read)",
+                    path.display()
+                )));
+            }
+            if md.len() > limit {
+                return Err(SweepError::Input(format!(
+                    "{} is {} bytes, more than this sweep's {} runs can have written ({limit}                      bytes at {MAX_ROW_BYTES} bytes per row, docs/limits.md); nothing was read",
+                    path.display(),
+                    md.len(),
+                    meta.total_runs
+                )));
+            }
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok((Rows::new(), 0, false)),
+        Err(e) => return Err(io_err(path, e)),
+    }
+    match std::fs::File::open(path) {
+        Ok(f) => {
+            f.take(runs_jsonl_limit(meta))
+                .read_to_end(&mut text)
+                .map_err(|e| io_err(path, e))?;
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok((Rows::new(), 0, false)),
+        Err(e) => return Err(io_err(path, e)),
+    }
+    let mut rows = Rows::new();
+    let mut good = 0usize;
+    let mut torn = false;
+    let mut start = 0usize;
+    let mut line_no = 0;
+    while start < text.len() {
+        line_no += 1;
+        let end = text[start..].iter().position(|&b| b == b'\n');
+        let (line, next) = match end {
+            Some(e) => (&text[start..start + e], start + e + 1),
+            None => (&text[start..], text.len()),
+        };
+        let is_last = next >= text.len();
+        let parsed = std::str::from_utf8(line)
+            .map_err(|e| RowError::Bad(e.to_string()))
+            .and_then(|s| validate_row(meta, s).map(|gk| (gk, s.to_string())));
+        match parsed {
+            Ok((gk, s)) if end.is_some() => {
+                rows.entry(gk).or_insert(s);
+                good = next;
+            }
+            // No newline: the process died while writing this line.
+            Ok(_) => torn = true,
+            Err(RowError::Checksum(e)) => {
+                return Err(SweepError::Input(format!(
+                    "{} line {line_no}: {e}; remove the line to have that run redone",
+                    path.display()
+                )));
+            }
+            Err(RowError::Bad(_)) if is_last => torn = true,
+            Err(RowError::Bad(e)) => {
+                return Err(SweepError::Input(format!(
+                    "{} line {line_no} is corrupt or belongs to another sweep: {e}",
+                    path.display()
+                )));
+            }
+        }
+        start = next;
+    }
+    Ok((rows, good as u64, torn))
+}
+
+/// Opens `out` for the sweep `meta`: a missing directory is created; an existing one is resumed
+/// only if its `sweep.json` describes this very sweep (same sweep id and shard, no more runs per
+/// point than `meta`), or if it is empty or holds only a dead sweep's temporary files; anything
+/// else is refused before a run starts. Temporary files of dead processes are removed.
+/// (`force` only changes the hint of the refusal: the caller has staged a fresh directory
+/// then.)
+pub(super) fn open_dir(out: &Path, meta: &Meta, force: bool) -> Result<(), SweepError> {
+    let meta_path = out.join("sweep.json");
+    if out.exists() {
+        if !out.is_dir() {
+            return Err(SweepError::Input(format!(
+                "{} exists and is not a directory",
+                out.display()
+            )));
+        }
+        match std::fs::read(&meta_path) {
+            Ok(bytes) => {
+                let old: Meta = serde_json::from_slice(&bytes).map_err(|e| {
+                    SweepError::Input(format!(
+                        "{}: not a kairos sweep description ({e}); pass --force to replace the directory",
+                        meta_path.display()
+                    ))
+                })?;
+                if old.sweep_id != meta.sweep_id {
+                    return Err(SweepError::Input(format!(
+                        "{} holds a different sweep (the scenario, --set, the grid, --seed, the seed mode or the kairos version changed); nothing was run. Use another --out, or --force to discard it",
+                        out.display()
+                    )));
+                }
+                if old.shard != meta.shard {
+                    let show = |s: Option<Shard>| {
+                        s.map_or("the whole sweep".to_string(), |s| {
+                            format!("shard {}/{}", s.index, s.count)
+                        })
+                    };
+                    return Err(SweepError::Input(format!(
+                        "{} holds {} but this command runs {}; use another --out",
+                        out.display(),
+                        show(old.shard),
+                        show(meta.shard)
+                    )));
+                }
+                if old.runs_per_point > meta.runs_per_point {
+                    return Err(SweepError::Input(format!(
+                        "{} holds a sweep with {} runs per point; --runs {} would drop runs (raise --runs, or use another --out)",
+                        out.display(),
+                        old.runs_per_point,
+                        meta.runs_per_point
+                    )));
+                }
+            }
+            Err(_) => {
+                // No sweep.json: an empty directory, or a sweep that died before its first
+                // sweep.json was in place (its temporary files only).
+                let mut names: Vec<(String, bool)> = Vec::new();
+                for e in std::fs::read_dir(out).map_err(|e| io_err(out, e))? {
+                    let e = e.map_err(|e| io_err(out, e))?;
+                    let is_file = e.file_type().is_ok_and(|t| t.is_file());
+                    names.push((e.file_name().to_string_lossy().into_owned(), is_file));
+                }
+                names.sort();
+                if let Some((n, _)) = names
+                    .iter()
+                    .find(|(n, f)| !*f || safety::sweep_temp_pid(n).is_none())
+                {
+                    return Err(SweepError::Input(format!(
+                        "output directory {} exists and is not a sweep directory (it holds {n}); nothing was run. Use another --out{}",
+                        out.display(),
+                        if force {
+                            ""
+                        } else {
+                            ", or --force to replace it if kairos wrote it"
+                        }
+                    )));
+                }
+            }
+        }
+        clean_sweep_temps(out);
+    }
+    std::fs::create_dir_all(out).map_err(|e| {
+        SweepError::Input(format!(
+            "cannot create the output directory {}: {e} (nothing was written)",
+            out.display()
+        ))
+    })?;
+    Ok(())
+}
+
+/// The rows of a sweep being resumed ([`read_rows`]); a torn last line is cut off the file, so
+/// that the rows appended next start on a line of their own.
+pub(super) fn resume_rows(meta: &Meta, runs_path: &Path) -> Result<Rows, SweepError> {
+    let (rows, good_len, torn) = read_rows(meta, runs_path)?;
+    if torn {
+        let f = std::fs::OpenOptions::new()
+            .write(true)
+            .open(runs_path)
+            .map_err(|e| io_err(runs_path, e))?;
+        f.set_len(good_len).map_err(|e| io_err(runs_path, e))?;
+    }
+    Ok(rows)
+}
+
+/// Writes the sweep's identity (`sweep.json`) and its resolved base scenario into `out`; when
+/// runs are still to do (`complete` false), removes `manifest.json` and the aggregates, so the
+/// directory reads as incomplete until [`write_results`] has written them again.
+pub(super) fn write_identity(
+    out: &Path,
+    meta: &Meta,
+    resolved_toml: &str,
+    complete: bool,
+) -> Result<(), SweepError> {
+    write_atomic(out, "sweep.json", &json_bytes(&meta_value(meta)))?;
+    write_atomic(out, "scenario.resolved.toml", resolved_toml.as_bytes())?;
+    if !complete {
+        for f in ["manifest.json", "aggregate.csv", "aggregate.json"] {
+            let _ = std::fs::remove_file(out.join(f));
+        }
+    }
+    Ok(())
+}
+
+/// Removes the sweep's temporary files (`.runs.jsonl.tmp-PID`, ...) in `dir` left by processes
+/// that no longer exist (one line on stderr each).
+fn clean_sweep_temps(dir: &Path) {
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return;
+    };
+    let mut dead: Vec<PathBuf> = rd
+        .flatten()
+        .filter(|e| e.file_type().is_ok_and(|t| t.is_file()))
+        .filter(|e| {
+            safety::sweep_temp_pid(&e.file_name().to_string_lossy())
+                .is_some_and(|pid| !safety::pid_alive(pid))
+        })
+        .map(|e| e.path())
+        .collect();
+    dead.sort();
+    for p in dead {
+        if std::fs::remove_file(&p).is_ok() {
+            eprintln!(
+                "removed {}, left by a process that no longer exists",
+                p.display()
+            );
+        }
+    }
+}
+
+fn meta_value(meta: &Meta) -> Value {
+    serde_json::to_value(meta).unwrap_or(Value::Null)
+}
+
+pub(super) fn count_failed(rows: &Rows) -> u64 {
+    rows.values()
+        .filter(|l| l.contains("\"status\":\"failed\""))
+        .count() as u64
+}
+
+/// Writes canonical `runs.jsonl`, the aggregates (whole sweep only) and `manifest.json`.
+/// Returns whether aggregates were written.
+pub(super) fn write_results(
+    out: &Path,
+    meta: &Meta,
+    resolved_toml: &str,
+    rows: &Rows,
+) -> Result<bool, SweepError> {
+    let mut runs = String::new();
+    for line in rows.values() {
+        runs.push_str(line);
+        runs.push('\n');
+    }
+    let meta_bytes = json_bytes(&meta_value(meta));
+    let mut files: Vec<(&str, Vec<u8>)> = vec![
+        ("runs.jsonl", runs.into_bytes()),
+        ("scenario.resolved.toml", resolved_toml.as_bytes().to_vec()),
+        ("sweep.json", meta_bytes),
+    ];
+    let aggregated = !meta.is_sharded();
+    if aggregated {
+        let (csv, json) = aggregate(meta, rows)?;
+        files.push(("aggregate.csv", csv));
+        files.push(("aggregate.json", json));
+    }
+    files.sort_by(|a, b| a.0.cmp(b.0));
+    let mut hashes = Map::new();
+    for (name, bytes) in &files {
+        write_atomic(out, name, bytes)?;
+        hashes.insert(name.to_string(), sha256_hex(bytes).into());
+    }
+    let failed = count_failed(rows);
+    let manifest = json!({
+        "kairos_version": env!("CARGO_PKG_VERSION"),
+        "sweep_id": meta.sweep_id,
+        "shard": meta.shard,
+        "generator": safety::GENERATOR,
+        "runs": { "total": rows.len(), "ok": rows.len() as u64 - failed, "failed": failed },
+        "files_sha256": hashes,
+        "note": "written last: a sweep directory is complete when this file exists; no wall-clock time, host or thread count is recorded",
+    });
+    write_atomic(out, "manifest.json", &json_bytes(&manifest))?;
+    Ok(aggregated)
+}
