@@ -2,7 +2,7 @@
 //! against summary.json, the sweep figures' bands against the documented physical ranges).
 
 use assert_cmd::Command;
-use kairos::output::plot::{TickFormat, log_ticks};
+use kairos::output::chart::{TickFormat, log_ticks};
 use kairos::output::plot_sweep::{Context, figures, headline};
 use serde_json::{Value, json};
 

@@ -8,11 +8,11 @@
 //! Every file's bytes depend only on the scenario and the seed: no wall-clock time, host name or
 //! thread count is written anywhere (`docs/determinism.md`).
 
+pub mod chart;
 pub mod plot;
 pub mod plot_channel;
 pub mod plot_compare;
 pub mod plot_kinds;
-pub mod plot_rows;
 pub mod plot_schedule;
 pub mod plot_sweep;
 pub mod report;

@@ -18,8 +18,8 @@ use std::path::Path;
 
 use plotters::style::RGBColor;
 
-use super::plot::Format;
-use super::plot_rows::{Block, Height, RowChart, Swatch};
+use super::chart::rows::{Block, Height, RowChart, Swatch, window_label, window_of};
+use super::chart::{Format, title_for};
 use crate::net::FrameKind;
 use crate::net::pcap::radiotap::FLAG_SHORT_PREAMBLE;
 use crate::net::pcap::{node_of_default_mac, read_pcap};
@@ -212,7 +212,7 @@ pub fn draw_channel(
     if rows.is_empty() {
         return Ok(Vec::new());
     }
-    let window = super::plot_schedule::window_of(dir);
+    let window = window_of(dir);
     let (w0, w1) = (window.0 * 1e6, window.1 * 1e6);
     let clip = |from: u64, to: u64| {
         let (a, b) = ((from as f64).max(w0), (to as f64).min(w1));
@@ -278,12 +278,9 @@ pub fn draw_channel(
         ),
     ];
     let chart = RowChart {
-        title: super::plot::title_for(
+        title: title_for(
             dir,
-            &format!(
-                "802.11b channel: frames on air, {}",
-                super::plot_schedule::window_label(window)
-            ),
+            &format!("802.11b channel: frames on air, {}", window_label(window)),
         ),
         rows,
         window_ms: window,
@@ -291,7 +288,7 @@ pub fn draw_channel(
         marks: Vec::new(),
         legend,
     };
-    Ok(vec![super::plot_rows::write(
+    Ok(vec![super::chart::rows::write(
         dir,
         "channel_timeline",
         fmt,

@@ -21,8 +21,9 @@
 
 use std::path::{Path, PathBuf};
 
-use super::plot::{Chart, Columns, Format, Series, write_chart, write_chart_with};
-use super::plot_kinds::cdf_axes;
+use super::chart::{
+    Chart, Columns, Format, Series, cdf_axes, description, write_chart, write_chart_with,
+};
 use super::safety::Guard;
 use super::{OutputDir, json_bytes, sha256_hex};
 
@@ -75,7 +76,7 @@ impl Run {
                 dir.display()
             )));
         }
-        let name = super::plot::description(dir).unwrap_or_else(|| dir_name(dir));
+        let name = description(dir).unwrap_or_else(|| dir_name(dir));
         let trace = Columns::read(&dir.join("trace.csv")).map_err(bad)?;
         let samples = Columns::read(&dir.join("samples.csv")).map_err(bad)?;
         Ok(Run {

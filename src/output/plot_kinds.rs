@@ -7,9 +7,8 @@
 
 use std::path::Path;
 
-use super::plot::{
-    Axes, Chart, Columns, Format, Marks, Series, log_ticks, title_for, write_chart,
-    write_chart_with,
+use super::chart::{
+    Axes, Chart, Columns, Format, Marks, Series, cdf_axes, title_for, write_chart, write_chart_with,
 };
 
 fn moving_joints(trace: &Columns, n: usize) -> Vec<usize> {
@@ -401,31 +400,6 @@ pub fn delay_cdf(pk: &Columns, names: &[String], prefix: &str) -> Option<(Vec<Se
         })
         .collect();
     cdf_axes(series)
-}
-
-/// Log-axis ticks and margins for CDF series whose x values are log10 of the quantity.
-pub fn cdf_axes(series: Vec<Series>) -> Option<(Vec<Series>, Axes)> {
-    let xs = series.iter().flat_map(|s| s.points.iter().map(|p| p.0));
-    let (lo, hi) = xs.fold((f64::INFINITY, f64::NEG_INFINITY), |a, x| {
-        (a.0.min(x), a.1.max(x))
-    });
-    if !lo.is_finite() {
-        return None;
-    }
-    // At least one decade wide, so that the axis has ticks to read.
-    let (lo, hi) = if hi - lo < 1.0 {
-        let m = (lo + hi) / 2.0;
-        (m - 0.5, m + 0.5)
-    } else {
-        (lo, hi)
-    };
-    let axes = Axes {
-        x_ticks: Some(log_ticks(lo - 0.05 * (hi - lo), hi + 0.05 * (hi - lo))),
-        x_margin: 0.05,
-        y_range: Some((-0.03, 1.03)),
-        ..Axes::default()
-    };
-    Some((series, axes))
 }
 
 /// `loops.svg` for multi-loop PBASC runs (`loops.csv`): each loop's mean and maximum

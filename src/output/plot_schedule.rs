@@ -20,8 +20,10 @@ use std::path::Path;
 
 use plotters::style::RGBColor;
 
-use super::plot::{Columns, Format};
-use super::plot_rows::{Block, Height, Mark, Place, RowChart, Shape, Swatch};
+use super::chart::rows::{
+    Block, Height, Mark, Place, RowChart, Shape, Swatch, window_label, window_of,
+};
+use super::chart::{Columns, Format, title_for};
 
 /// Task colours, by row (tab10 without red, which marks misses).
 pub const PALETTE: [RGBColor; 8] = [
@@ -312,41 +314,6 @@ impl Gantt {
     }
 }
 
-/// The chart window of the run in `dir` (ms): `[outputs] schedule_window` of its
-/// `scenario.resolved.toml`, else the first 100 ms, cut to the run's duration.
-pub fn window_of(dir: &Path) -> (f64, f64) {
-    let toml: Option<toml::Table> = std::fs::read_to_string(dir.join("scenario.resolved.toml"))
-        .ok()
-        .and_then(|t| toml::from_str(&t).ok());
-    let dur = |v: &toml::Value| {
-        v.as_str()
-            .and_then(|s| crate::time::SimDuration::parse(s).ok())
-            .map(|d| d.as_nanos() as f64 / 1e6)
-    };
-    if let Some(w) = toml.as_ref().and_then(|t| {
-        t.get("outputs")?
-            .get("schedule_window")?
-            .as_array()
-            .cloned()
-    }) && let [a, b] = w.as_slice()
-        && let (Some(a), Some(b)) = (dur(a), dur(b))
-    {
-        return (a, b);
-    }
-    let default = crate::scenario::outputs::DEFAULT_SCHEDULE_WINDOW.as_nanos() as f64 / 1e6;
-    let end = toml
-        .as_ref()
-        .and_then(|t| dur(t.get("simulation")?.get("duration")?))
-        .unwrap_or(default);
-    (0.0, default.min(end))
-}
-
-/// The window as the charts' titles print it: `t = 0 to 100 ms`.
-pub fn window_label((a, b): (f64, f64)) -> String {
-    let f = super::plot::TickFormat::for_range(a, b);
-    format!("t = {} to {} ms", f.label(a), f.label(b))
-}
-
 /// Draws `schedule_<node>.{svg,png}` for every `schedule_<node>.csv` in `dir` (in name order),
 /// with the rows and deadlines of `nodes` (node name -> its tasks; a node missing there is
 /// drawn from its CSV alone); returns the files written.
@@ -376,11 +343,11 @@ pub fn draw_schedules(
         if g.rows.is_empty() {
             continue;
         }
-        let title = super::plot::title_for(
+        let title = title_for(
             dir,
             &format!("Schedule of node {node}, {}", window_label(g.window_ms)),
         );
-        out.push(super::plot_rows::write(dir, stem, fmt, &g.chart(title))?);
+        out.push(super::chart::rows::write(dir, stem, fmt, &g.chart(title))?);
     }
     Ok(out)
 }

@@ -22,7 +22,7 @@ use std::path::Path;
 
 use serde_json::Value;
 
-use super::plot::{Axes, Band, Chart, Format, Marks, Series, description, write_chart_with};
+use super::chart::{Axes, Band, Chart, Format, Marks, Series, description, write_chart_with};
 use crate::time::SimDuration;
 
 fn sanitize(s: &str) -> String {

@@ -244,7 +244,7 @@ fn head(title: &str, h: &mut String) {
 fn run_report(dir: &Path, plots_drawn: bool) -> String {
     let manifest = read_json(dir, "manifest.json");
     let summary = read_json(dir, "summary.json");
-    let desc = super::plot::description(dir);
+    let desc = super::chart::description(dir);
     let kind = summary["kind"].as_str().unwrap_or("");
     let scenario = manifest["scenario_file"].as_str().unwrap_or("run");
     let mut h = String::new();
@@ -312,7 +312,7 @@ fn sweep_report(dir: &Path, plots_drawn: bool) -> String {
     let manifest = read_json(dir, "manifest.json");
     let meta = read_json(dir, "sweep.json");
     let agg = read_json(dir, "aggregate.json");
-    let desc = super::plot::description(dir);
+    let desc = super::chart::description(dir);
     let ctx = super::plot_sweep::Context::read(dir);
     let scenario = meta["scenario_file"].as_str().unwrap_or("sweep");
     let mut h = String::new();

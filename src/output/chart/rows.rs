@@ -6,14 +6,15 @@
 //! row behind the others) and marks (small shapes at an instant, at the bottom, middle or top
 //! of the row). A legend right of the plot area names every colour and shape used, so a chart
 //! reads without the docs. Times are in ms; blocks are clipped to the window by the caller and
-//! drawn at least one pixel wide, so a 30 µs handler over a 100 ms window stays visible.
+//! drawn at least one pixel wide, so a 30 µs handler over a 100 ms window stays visible. The
+//! window of a run is its `[outputs] schedule_window` ([`window_of`]).
 
 use std::path::Path;
 
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use super::plot::{Format, TickFormat};
+use super::{Format, TickFormat};
 
 /// How tall a block is drawn within its row.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -209,7 +210,7 @@ fn draw<DB: DrawingBackend>(
 where
     DB::ErrorType: 'static,
 {
-    super::plot::register_font();
+    super::register_font();
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     root.fill(&WHITE).map_err(e)?;
     let (w, _) = root.dim_in_pixel();
@@ -217,7 +218,7 @@ where
         Some((a, b)) => (a, Some(b)),
         None => (c.title.as_str(), None),
     };
-    super::plot::draw_titles(&root, title, subtitle)?;
+    super::draw_titles(&root, title, subtitle)?;
     let (_, body) = root.split_vertically(layout.head);
     let (area, legend_area) = body.split_horizontally(w.saturating_sub(layout.legend_w));
     let n = c.rows.len().max(1);
@@ -360,4 +361,39 @@ where
     }
     root.present().map_err(e)?;
     Ok(())
+}
+
+/// The chart window of the run in `dir` (ms): `[outputs] schedule_window` of its
+/// `scenario.resolved.toml`, else the first 100 ms, cut to the run's duration.
+pub fn window_of(dir: &Path) -> (f64, f64) {
+    let toml: Option<toml::Table> = std::fs::read_to_string(dir.join("scenario.resolved.toml"))
+        .ok()
+        .and_then(|t| toml::from_str(&t).ok());
+    let dur = |v: &toml::Value| {
+        v.as_str()
+            .and_then(|s| crate::time::SimDuration::parse(s).ok())
+            .map(|d| d.as_nanos() as f64 / 1e6)
+    };
+    if let Some(w) = toml.as_ref().and_then(|t| {
+        t.get("outputs")?
+            .get("schedule_window")?
+            .as_array()
+            .cloned()
+    }) && let [a, b] = w.as_slice()
+        && let (Some(a), Some(b)) = (dur(a), dur(b))
+    {
+        return (a, b);
+    }
+    let default = crate::scenario::outputs::DEFAULT_SCHEDULE_WINDOW.as_nanos() as f64 / 1e6;
+    let end = toml
+        .as_ref()
+        .and_then(|t| dur(t.get("simulation")?.get("duration")?))
+        .unwrap_or(default);
+    (0.0, default.min(end))
+}
+
+/// The window as the charts' titles print it: `t = 0 to 100 ms`.
+pub fn window_label((a, b): (f64, f64)) -> String {
+    let f = TickFormat::for_range(a, b);
+    format!("t = {} to {} ms", f.label(a), f.label(b))
 }
