@@ -1086,8 +1086,8 @@ fn trace_file_name(i: usize) -> String {
 /// On 802.11b, the entries `plant` and `controller` (the loop endpoints, or with `[loops]` their
 /// templates) must be the first two of `[[network.nodes]]`, in that order: node ids are the
 /// positions in that list (`packets.csv` `src`, `dst`; `summary.json` `network.nodes[]`), and
-/// the endpoints are nodes 0 and 1. A different order was once reordered silently, which made
-/// the ids disagree with the list; it is now an error at the misplaced entry.
+/// the endpoints are nodes 0 and 1. Another order is an error at the misplaced entry, not
+/// reordered silently: reordering would make the ids disagree with the list the user wrote.
 fn endpoints_first(l: &Loaded, network: &NetworkSection) -> Result<(), ScenarioError> {
     let NetworkSection::Wifi80211b(c) = network else {
         return Ok(());

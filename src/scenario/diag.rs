@@ -433,7 +433,7 @@ mod tests {
 
     #[test]
     fn an_error_far_along_a_long_line_shows_a_window_around_its_column() {
-        // A column beyond 65535 used to be a format width: the Display impl panicked.
+        // A column beyond 65535 would panic as a format width: Display must print a window.
         let line = format!("x = [{}]", "1, ".repeat(40_000));
         let e = ScenarioError {
             file: "f.toml".into(),

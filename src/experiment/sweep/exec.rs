@@ -357,7 +357,7 @@ mod tests {
                 "network.total.attempts"
             ]
         );
-        // Without `per_loop`, per-node entries are metrics as before.
+        // Without `per_loop` (a single-loop run), per-node entries are metrics.
         let single = json!({ "network": { "nodes": [ { "attempts": 3 } ] } });
         assert_eq!(
             flatten_metrics(&single).keys().collect::<Vec<_>>(),
