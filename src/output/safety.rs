@@ -20,7 +20,8 @@ use std::collections::BTreeSet;
 use std::io;
 use std::path::{Path, PathBuf};
 
-/// `sweep.json`'s `format` (the same as `experiment::sweep::FORMAT`).
+/// `sweep.json`'s `format`, which `experiment::sweep::FORMAT` names too (the one definition sits
+/// here, below `experiment`, so that both can use it).
 pub const SWEEP_FORMAT: &str = "kairos.sweep.v1";
 
 /// The value of `"generator"` in every `manifest.json` kairos writes.

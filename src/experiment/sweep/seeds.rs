@@ -5,7 +5,7 @@
 use serde_json::{Map, Value};
 
 /// Format tag of `sweep.json`; also the domain separator of the run-index derivation.
-pub const FORMAT: &str = "kairos.sweep.v1";
+pub const FORMAT: &str = crate::output::safety::SWEEP_FORMAT;
 
 /// How run indices are derived (`[sweep] seeds = ...`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
