@@ -244,7 +244,7 @@ fn head(title: &str, h: &mut String) {
 fn run_report(dir: &Path, plots_drawn: bool) -> String {
     let manifest = read_json(dir, "manifest.json");
     let summary = read_json(dir, "summary.json");
-    let desc = super::plot::description(dir);
+    let desc = super::chart::description(dir);
     let kind = summary["kind"].as_str().unwrap_or("");
     let scenario = manifest["scenario_file"].as_str().unwrap_or("run");
     let mut h = String::new();
@@ -312,7 +312,7 @@ fn sweep_report(dir: &Path, plots_drawn: bool) -> String {
     let manifest = read_json(dir, "manifest.json");
     let meta = read_json(dir, "sweep.json");
     let agg = read_json(dir, "aggregate.json");
-    let desc = super::plot::description(dir);
+    let desc = super::chart::description(dir);
     let ctx = super::plot_sweep::Context::read(dir);
     let scenario = meta["scenario_file"].as_str().unwrap_or("sweep");
     let mut h = String::new();
@@ -424,15 +424,17 @@ pub fn report(dir: &Path, plots_drawn: bool) -> String {
     }
 }
 
-/// Writes `report.html` into `dir` ([`report`]), atomically (a temporary sibling renamed over
-/// it); returns the file name.
+/// Writes `report.html` into `dir` ([`report`]), atomically ([`super::safety::write_atomic`]);
+/// returns the file name.
 pub fn write_report(dir: &Path, plots_drawn: bool) -> Result<String, String> {
     let html = report(dir, plots_drawn);
-    let tmp = dir.join(format!(".{REPORT}.tmp-{}", std::process::id()));
-    std::fs::write(&tmp, html.as_bytes()).map_err(|e| format!("{}: {e}", tmp.display()))?;
-    std::fs::rename(&tmp, dir.join(REPORT)).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        format!("{REPORT}: {e}")
+    super::safety::write_atomic(dir, REPORT, html.as_bytes()).map_err(|e| {
+        // The rename is reported by the file's name, the temporary file by its path.
+        if e.path == dir.join(REPORT) {
+            format!("{REPORT}: {}", e.source)
+        } else {
+            e.to_string()
+        }
     })?;
     Ok(REPORT.to_string())
 }
