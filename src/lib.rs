@@ -32,6 +32,7 @@ pub mod component;
 pub mod control;
 pub mod dynamics;
 pub mod experiment;
+pub mod fmu;
 pub mod hash;
 pub mod kernel;
 pub mod lti;

@@ -201,6 +201,8 @@ pub struct LoopRt {
     next_disturbance: SimTime,
     /// Measurement noise added at every read.
     noise: Option<MeasurementNoise>,
+    /// An FMU plant in place of `plant` (which then only gives the loop's dimensions).
+    fmu: Option<Box<crate::fmu::FmuPlant>>,
 }
 
 /// A piecewise-constant Gaussian disturbance: w = S ξ_k over [k T, (k + 1) T), S Sᵀ the
@@ -318,6 +320,7 @@ impl LoopRt {
             disturbance: None,
             next_disturbance: SimTime::MAX,
             noise: None,
+            fmu: None,
             scratch: Scratch {
                 u: DVector::zeros(m),
                 y: DVector::zeros(q),
@@ -338,6 +341,37 @@ impl LoopRt {
         self.disturbance = Some(d);
         self.draw_disturbance();
         self
+    }
+
+    /// Makes an FMU the plant.
+    pub fn with_fmu(mut self, p: crate::fmu::FmuPlant) -> LoopRt {
+        self.fmu = Some(Box::new(p));
+        self
+    }
+
+    /// The FMU plant, if the plant is one.
+    pub fn fmu(&self) -> Option<&crate::fmu::FmuPlant> {
+        self.fmu.as_deref()
+    }
+
+    /// The FMU plant's failure, if any, naming the loop.
+    pub fn fmu_failure(&self) -> Option<String> {
+        let f = self.fmu.as_ref()?.failure()?;
+        Some(format!("loop '{}': FMU plant: {f}", self.name))
+    }
+
+    /// An FMU plant's advance to `t` (seconds from the SimTime), split at reference switches.
+    fn advance_fmu(&mut self, t: SimTime) {
+        while self.t < t {
+            let end = t.min(self.next_switch);
+            let r = self.r_at(self.t);
+            let Some(f) = self.fmu.as_mut() else { return };
+            f.advance(end.as_secs_f64(), &self.u, &r, &mut self.integrals, &mut self.iae);
+            self.t = end;
+            if self.t == self.next_switch {
+                self.next_switch = self.switch_after(self.t);
+            }
+        }
     }
 
     /// Adds measurement noise.
@@ -380,6 +414,9 @@ impl LoopRt {
 
     /// y = C x + D u now.
     pub fn y(&self) -> DVector<f64> {
+        if let Some(f) = &self.fmu {
+            return DVector::from_vec(f.outputs(&self.u));
+        }
         self.plant
             .system()
             .output(self.plant.state(), &DVector::from_column_slice(&self.u))
@@ -387,6 +424,10 @@ impl LoopRt {
 
     /// y = C x + D u now, appended to `out`.
     fn y_into(&mut self, out: &mut Vec<f64>) {
+        if let Some(f) = &self.fmu {
+            out.extend(f.outputs(&self.u));
+            return;
+        }
         let sc = &mut self.scratch;
         for (v, u) in sc.u.as_mut_slice().iter_mut().zip(&self.u) {
             *v = *u;
@@ -399,6 +440,9 @@ impl LoopRt {
 
     /// Advances the plant to `t` with the held u, w, splitting at reference switches.
     pub fn advance_to(&mut self, t: SimTime) {
+        if self.fmu.is_some() {
+            return self.advance_fmu(t);
+        }
         while self.t < t {
             let end = t.min(self.next_switch).min(self.next_disturbance);
             self.segment(end);
@@ -444,7 +488,10 @@ impl LoopRt {
 
     /// The values of a trace row: x, y, r, u.
     fn trace_row(&self, row: &mut Vec<f64>) {
-        row.extend(self.plant.state().iter());
+        match &self.fmu {
+            Some(f) => row.extend(f.state()),
+            None => row.extend(self.plant.state().iter()),
+        }
         row.extend(self.y().iter());
         row.extend(self.r_at(self.t));
         row.extend(self.u.iter());

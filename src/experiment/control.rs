@@ -290,6 +290,9 @@ pub enum PlantSpec {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         gravity_m_per_s2: Option<[f64; 3]>,
     },
+    /// An FMU (FMI 2.0 or 3.0, Model Exchange or Co-Simulation): u into its `inputs`, y from
+    /// its `outputs` (`docs/control-loops.md`, "FMU plants").
+    Fmu(crate::fmu::FmuSpec),
 }
 
 /// `[loops.plant.disturbance]`.
@@ -1021,6 +1024,12 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
             )?;
             // The plant.
             let pk = format!("{base}.plant");
+            // An FMU plant is checked against its FMU; the rest of the loop is checked
+            // against an LTI plant of its shape (zero matrices, never run).
+            let shape = match &plant {
+                PlantSpec::Fmu(f) => Some(crate::fmu::check(l, &pk, f)?.shape()),
+                _ => None,
+            };
             let PlantSpec::Lti {
                 a,
                 b,
@@ -1029,7 +1038,7 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
                 g,
                 x0,
                 disturbance,
-            } = &plant
+            } = shape.as_ref().unwrap_or(&plant)
             else {
                 return Err(src.error_key(&pk, "expected an lti plant"));
             };
@@ -1589,6 +1598,15 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
             on_missing,
             forms.len(),
         );
+        if let PlantSpec::Fmu(f) = &lp.plant {
+            let weights = crate::fmu::Weights {
+                q_x: cost.q_x.clone(),
+                q_y: cost.q_y.clone(),
+                r: cost.r.clone(),
+            };
+            let key = format!("loops.{i}.plant");
+            rt = rt.with_fmu(crate::fmu::FmuPlant::new(l, &key, f, &lp.name, weights)?);
+        }
         if let PlantSpec::Lti {
             disturbance: Some(DisturbanceSpec::PiecewiseConstantGaussian { period, covariance }),
             ..
@@ -1680,6 +1698,9 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
     let stats = k.stats();
     let mut w = k.into_world();
     w.advance_all(end);
+    if let Some(e) = w.loops.iter().find_map(|lp| lp.fmu_failure()) {
+        return Err(RunError::Simulation(e));
+    }
     let t_s = s.simulation.duration.as_secs_f64();
     // The window of the costs: [warmup, T].
     let window_s = (s.simulation.duration - s.analysis.warmup).as_secs_f64();
@@ -1703,7 +1724,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
                     })
                 })
                 .collect();
-            serde_json::json!({
+            let mut entry = serde_json::json!({
                 "name": lp.name,
                 "checks": c.checks,
                 "samples_sent": c.samples_sent,
@@ -1718,7 +1739,11 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
                 "cost": { "integral": integral, "mean": integral / window_s },
                 "outputs": outputs,
                 "matrix_exponentials": lp.plant.exponentials(),
-            })
+            });
+            if let Some(f) = lp.fmu() {
+                entry["fmu"] = crate::fmu::summary_json(f);
+            }
+            entry
         })
         .collect();
     let mut summary = serde_json::json!({

@@ -45,7 +45,7 @@
 //! assert!(stats.steps > 0);
 //! ```
 
-mod dopri5;
+pub(crate) mod dopri5;
 mod lu;
 mod rk4;
 mod rosenbrock;

@@ -1,0 +1,194 @@
+//! Reading an FMU archive: a zip with `modelDescription.xml` at its root, the binaries under
+//! `binaries/<platform>/` and optional `resources/`. Hostile archives are refused, never
+//! trusted: the archive file, the number of entries, `modelDescription.xml` and the bytes
+//! extracted are capped ([`super::MAX_FMU_BYTES`] and the others, `docs/limits.md`) by
+//! counting the bytes actually inflated, not the sizes the archive claims; an entry whose path
+//! is absolute or leaves the directory (`..`) is an error; only the binary of this platform
+//! and `resources/` are extracted, into a fresh temporary directory that is removed when the
+//! [`Extracted`] is dropped.
+
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+
+use super::{MAX_EXTRACTED_BYTES, MAX_FMU_BYTES, MAX_MODEL_DESCRIPTION_BYTES, MAX_ZIP_ENTRIES};
+
+/// An FMU opened: its `modelDescription.xml` and the names of its entries.
+pub struct Archive {
+    zip: zip::ZipArchive<std::io::Cursor<Vec<u8>>>,
+    /// The text of `modelDescription.xml`.
+    pub model_description: String,
+}
+
+/// The extracted part of an FMU, in a temporary directory removed on drop.
+pub struct Extracted {
+    dir: tempfile::TempDir,
+    /// The shared library of this platform.
+    pub binary: PathBuf,
+}
+
+impl Extracted {
+    /// The `resources` directory (created empty if the FMU has none).
+    pub fn resources(&self) -> PathBuf {
+        self.dir.path().join("resources")
+    }
+}
+
+impl std::fmt::Debug for Extracted {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Extracted")
+            .field("binary", &self.binary)
+            .finish()
+    }
+}
+
+/// The FMI platform folder of this machine (`binaries/<folder>/`), per FMI version.
+pub fn platform_folder(v: super::FmiVersion) -> Option<&'static str> {
+    let v2 = v == super::FmiVersion::V2;
+    if cfg!(all(target_os = "linux", target_arch = "x86_64")) {
+        Some(if v2 { "linux64" } else { "x86_64-linux" })
+    } else if cfg!(all(target_os = "linux", target_arch = "x86")) {
+        Some(if v2 { "linux32" } else { "x86-linux" })
+    } else if cfg!(all(target_os = "linux", target_arch = "aarch64")) {
+        Some(if v2 { "linux64" } else { "aarch64-linux" })
+    } else if cfg!(all(target_os = "macos", target_arch = "x86_64")) {
+        Some(if v2 { "darwin64" } else { "x86_64-darwin" })
+    } else if cfg!(all(target_os = "macos", target_arch = "aarch64")) {
+        Some(if v2 { "darwin64" } else { "aarch64-darwin" })
+    } else if cfg!(all(target_os = "windows", target_arch = "x86_64")) {
+        Some(if v2 { "win64" } else { "x86_64-windows" })
+    } else {
+        None
+    }
+}
+
+/// The file name of a shared library for `model_identifier` on this platform.
+pub fn library_name(model_identifier: &str) -> String {
+    format!(
+        "{model_identifier}{}",
+        if cfg!(target_os = "windows") {
+            ".dll"
+        } else if cfg!(target_os = "macos") {
+            ".dylib"
+        } else {
+            ".so"
+        }
+    )
+}
+
+/// Reads at most `cap` bytes from `r`; `Err` with the cap when there are more.
+fn read_capped(r: &mut impl Read, cap: u64, what: &str) -> Result<Vec<u8>, String> {
+    let mut buf = Vec::new();
+    r.take(cap + 1)
+        .read_to_end(&mut buf)
+        .map_err(|e| format!("{what} cannot be read from the archive: {e}"))?;
+    if buf.len() as u64 > cap {
+        return Err(format!("{what} is larger than {cap} bytes (the limit)"));
+    }
+    Ok(buf)
+}
+
+impl Archive {
+    /// Opens the FMU at `path`: a zip of at most [`MAX_FMU_BYTES`] with at most
+    /// [`MAX_ZIP_ENTRIES`] entries, none of them outside the archive's root, and a
+    /// `modelDescription.xml` of at most [`MAX_MODEL_DESCRIPTION_BYTES`] in UTF-8.
+    pub fn open(path: &Path) -> Result<Archive, String> {
+        let f = std::fs::File::open(path).map_err(|e| {
+            format!(
+                "FMU file {} cannot be opened: {e} (paths are relative to the scenario file)",
+                path.display()
+            )
+        })?;
+        let bytes = read_capped(&mut &f, MAX_FMU_BYTES, &format!("FMU {}", path.display()))?;
+        let mut zip = zip::ZipArchive::new(std::io::Cursor::new(bytes))
+            .map_err(|e| format!("FMU {} is not a zip archive: {e}", path.display()))?;
+        if zip.len() > MAX_ZIP_ENTRIES {
+            return Err(format!(
+                "FMU {} has {} entries; at most {MAX_ZIP_ENTRIES}",
+                path.display(),
+                zip.len()
+            ));
+        }
+        for i in 0..zip.len() {
+            let e = zip
+                .by_index_raw(i)
+                .map_err(|e| format!("FMU {}: entry {i} is unreadable: {e}", path.display()))?;
+            if e.enclosed_name().is_none() {
+                return Err(format!(
+                    "FMU {}: entry `{}` is an absolute path or leaves the archive (`..`)",
+                    path.display(),
+                    e.name()
+                ));
+            }
+        }
+        let md = {
+            let mut e = zip.by_name("modelDescription.xml").map_err(|_| {
+                format!(
+                    "FMU {} has no modelDescription.xml at its root",
+                    path.display()
+                )
+            })?;
+            read_capped(&mut e, MAX_MODEL_DESCRIPTION_BYTES, "modelDescription.xml")?
+        };
+        let model_description = String::from_utf8(md)
+            .map_err(|_| "modelDescription.xml is not UTF-8".to_string())?;
+        Ok(Archive {
+            zip,
+            model_description,
+        })
+    }
+
+    /// Whether the archive holds a file named `name`.
+    pub fn has(&self, name: &str) -> bool {
+        self.zip.index_for_name(name).is_some()
+    }
+
+    /// Extracts `binary` (an entry name) and everything under `resources/` into a new
+    /// temporary directory, at most [`MAX_EXTRACTED_BYTES`] in all.
+    pub fn extract(&mut self, binary: &str) -> Result<Extracted, String> {
+        let dir = tempfile::Builder::new()
+            .prefix("kairos-fmu-")
+            .tempdir()
+            .map_err(|e| format!("cannot create a temporary directory for the FMU: {e}"))?;
+        std::fs::create_dir_all(dir.path().join("resources"))
+            .map_err(|e| format!("cannot create the FMU's resources directory: {e}"))?;
+        let mut left = MAX_EXTRACTED_BYTES;
+        for i in 0..self.zip.len() {
+            let mut e = self
+                .zip
+                .by_index(i)
+                .map_err(|e| format!("entry {i} is unreadable: {e}"))?;
+            let name = e.name().to_string();
+            if !(name == binary || name.starts_with("resources/")) {
+                continue;
+            }
+            let Some(rel) = e.enclosed_name() else {
+                return Err(format!("entry `{name}` leaves the archive"));
+            };
+            let to = dir.path().join(rel);
+            if e.is_dir() {
+                std::fs::create_dir_all(&to)
+                    .map_err(|err| format!("cannot create {}: {err}", to.display()))?;
+                continue;
+            }
+            if let Some(p) = to.parent() {
+                std::fs::create_dir_all(p)
+                    .map_err(|err| format!("cannot create {}: {err}", p.display()))?;
+            }
+            let data = read_capped(
+                &mut e,
+                left,
+                &format!("the extracted FMU (at `{name}`; {MAX_EXTRACTED_BYTES} bytes in all)"),
+            )?;
+            left -= data.len() as u64;
+            let mut f = std::fs::File::create(&to)
+                .map_err(|err| format!("cannot write {}: {err}", to.display()))?;
+            f.write_all(&data)
+                .map_err(|err| format!("cannot write {}: {err}", to.display()))?;
+        }
+        let path = dir.path().join(binary);
+        if !path.is_file() {
+            return Err(format!("the FMU has no `{binary}`"));
+        }
+        Ok(Extracted { dir, binary: path })
+    }
+}
