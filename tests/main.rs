@@ -8,6 +8,8 @@ mod docs_true;
 mod dynamics;
 mod external_laws;
 mod figures;
+mod fmu;
+mod fmu_support;
 pub mod guard;
 mod hostile_inputs;
 mod hostile_network;

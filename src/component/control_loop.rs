@@ -366,7 +366,13 @@ impl LoopRt {
             let end = t.min(self.next_switch);
             let r = self.r_at(self.t);
             let Some(f) = self.fmu.as_mut() else { return };
-            f.advance(end.as_secs_f64(), &self.u, &r, &mut self.integrals, &mut self.iae);
+            f.advance(
+                end.as_secs_f64(),
+                &self.u,
+                &r,
+                &mut self.integrals,
+                &mut self.iae,
+            );
             self.t = end;
             if self.t == self.next_switch {
                 self.next_switch = self.switch_after(self.t);

@@ -129,8 +129,8 @@ impl Archive {
             })?;
             read_capped(&mut e, MAX_MODEL_DESCRIPTION_BYTES, "modelDescription.xml")?
         };
-        let model_description = String::from_utf8(md)
-            .map_err(|_| "modelDescription.xml is not UTF-8".to_string())?;
+        let model_description =
+            String::from_utf8(md).map_err(|_| "modelDescription.xml is not UTF-8".to_string())?;
         Ok(Archive {
             zip,
             model_description,

@@ -166,9 +166,8 @@ api!(Fmi3Me {
     get_states: "fmi3GetContinuousStates" => fn(Comp, *mut f64, usize) -> St;
 });
 
-type IntermediateUpdate = Option<
-    unsafe extern "C" fn(*mut c_void, f64, bool, bool, bool, bool, *mut bool, *mut f64),
->;
+type IntermediateUpdate =
+    Option<unsafe extern "C" fn(*mut c_void, f64, bool, bool, bool, bool, *mut bool, *mut f64)>;
 
 api!(Fmi3Cs {
     instantiate: "fmi3InstantiateCoSimulation" => fn(*const c_char, *const c_char, *const c_char, bool, bool, bool, bool, *const u32, usize, *mut c_void, Option<unsafe extern "C" fn(*mut c_void, St, *const c_char, *const c_char)>, IntermediateUpdate) -> Comp;
@@ -467,7 +466,13 @@ impl Instance {
                 (c.get_real)(self.raw, vrs.as_ptr(), vrs.len(), out.as_mut_ptr())
             }),
             Tables::V3(c, ..) => status("fmi3GetFloat64", unsafe {
-                (c.get_f64)(self.raw, vrs.as_ptr(), vrs.len(), out.as_mut_ptr(), out.len())
+                (c.get_f64)(
+                    self.raw,
+                    vrs.as_ptr(),
+                    vrs.len(),
+                    out.as_mut_ptr(),
+                    out.len(),
+                )
             }),
         }
     }

@@ -79,8 +79,21 @@ fn number<T: std::str::FromStr>(v: Option<String>, what: &str) -> Result<Option<
 
 /// The FMI 3 type elements of model variables.
 const FMI3_TYPES: &[&str] = &[
-    "Float32", "Float64", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64",
-    "UInt64", "Boolean", "String", "Binary", "Enumeration", "Clock",
+    "Float32",
+    "Float64",
+    "Int8",
+    "UInt8",
+    "Int16",
+    "UInt16",
+    "Int32",
+    "UInt32",
+    "Int64",
+    "UInt64",
+    "Boolean",
+    "String",
+    "Binary",
+    "Enumeration",
+    "Clock",
 ];
 
 /// Parses `xml`. Errors: not XML, no `fmiModelDescription` root, an `fmiVersion` other than
@@ -129,8 +142,11 @@ pub fn parse(xml: &str) -> Result<ModelDescription, String> {
                 }
                 .unwrap_or_default();
                 let event_indicators = match version {
-                    FmiVersion::V2 => number(attr(e, "numberOfEventIndicators")?, "numberOfEventIndicators")?
-                        .unwrap_or(0usize),
+                    FmiVersion::V2 => number(
+                        attr(e, "numberOfEventIndicators")?,
+                        "numberOfEventIndicators",
+                    )?
+                    .unwrap_or(0usize),
                     FmiVersion::V3 => 0,
                 };
                 md = Some(ModelDescription {
@@ -241,7 +257,9 @@ pub fn parse(xml: &str) -> Result<ModelDescription, String> {
         FmiVersion::V2 => {
             for i in &derivative_indices {
                 let d = m.variables.get(i.wrapping_sub(1)).ok_or_else(|| {
-                    format!("modelDescription.xml: Derivatives lists variable {i}, which does not exist")
+                    format!(
+                        "modelDescription.xml: Derivatives lists variable {i}, which does not exist"
+                    )
                 })?;
                 states.push(state_of(d)?);
             }

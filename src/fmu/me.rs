@@ -213,7 +213,10 @@ fn integrate(p: &mut FmuPlant, t: &mut f64, tb: f64, u: &[f64], r: &[f64]) -> Re
             let mut sum = 0.0;
             for i in 0..controlled {
                 let e = hs
-                    * (E1 * ks[0][i] + E3 * ks[2][i] + E4 * ks[3][i] + E5 * ks[4][i]
+                    * (E1 * ks[0][i]
+                        + E3 * ks[2][i]
+                        + E4 * ks[3][i]
+                        + E5 * ks[4][i]
                         + E6 * ks[5][i]
                         + E7 * ks[6][i]);
                 let sk = super::ATOL + rtol * p.me.z[i].abs().max(p.me.z_new[i].abs());

@@ -340,12 +340,7 @@ fn open(
     Ok((checked, keep.then(|| (ext, Rc::new(bin)))))
 }
 
-fn require(
-    l: &Loaded,
-    ok: bool,
-    key: &str,
-    msg: impl Into<String>,
-) -> Result<(), ScenarioError> {
+fn require(l: &Loaded, ok: bool, key: &str, msg: impl Into<String>) -> Result<(), ScenarioError> {
     crate::scenario::require(&l.source(), ok, key, msg)
 }
 
@@ -460,12 +455,7 @@ impl FmuPlant {
         let u_set: Vec<f64> = c
             .inputs
             .iter()
-            .map(|vr| {
-                start
-                    .iter()
-                    .find(|(s, _)| s == vr)
-                    .map_or(0.0, |(_, v)| *v)
-            })
+            .map(|vr| start.iter().find(|(s, _)| s == vr).map_or(0.0, |(_, v)| *v))
             .collect();
         let mut p = FmuPlant {
             inst,
@@ -580,7 +570,8 @@ impl FmuPlant {
             s
         };
         let e = |j: usize| r[j] - y[j];
-        out[0] = quad(&w.q_x, &|i| x[i], x.len()) + quad(&w.q_y, &e, q) + quad(&w.r, &|i| u[i], u.len());
+        out[0] =
+            quad(&w.q_x, &|i| x[i], x.len()) + quad(&w.q_y, &e, q) + quad(&w.r, &|i| u[i], u.len());
         for j in 0..q {
             out[1 + j] = e(j) * e(j);
             out[1 + q + j] = e(j).abs();
