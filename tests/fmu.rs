@@ -20,7 +20,8 @@ fn work() -> PathBuf {
 fn good(version: u8) -> PathBuf {
     static BUILT: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
     let (a, b) = BUILT.get_or_init(|| {
-        let w = work();
+        // Its own directory: the other tests' directories beside it stay.
+        let w = work().join("fmus");
         let _ = std::fs::remove_dir_all(&w);
         let mut out = Vec::new();
         for v in [2u8, 3] {
@@ -475,4 +476,46 @@ fn bad_fmus_exit_2_at_the_key_with_the_reason() {
         0,
         "the extracted FMU is removed"
     );
+}
+
+#[test]
+fn a_sweep_runs_fmu_plants_in_parallel_replications() {
+    let dir = work().join("sweep");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy(good(3), dir.join("msd.fmu")).unwrap();
+    let text = format!(
+        "{}[sweep]\nruns = 3\n[sweep.grid]\n\"loops.0.plant.mode\" = [\"model_exchange\", \"co_simulation\"]\n",
+        scenario(
+            &fmu_plant(Path::new("msd.fmu"), "model_exchange", "[\"x\", \"v\"]"),
+            "2 s",
+            FEEDBACK
+        )
+    );
+    std::fs::write(dir.join("sweep.toml"), text).unwrap();
+    crate::guard::kairos_bounded(&dir)
+        .args(["sweep", "sweep.toml", "--out", "out"])
+        .assert()
+        .success();
+    // Every replication of a point gives the same cost (the model has no randomness), and
+    // the two modes agree to the Co-Simulation tolerance.
+    let csv = std::fs::read_to_string(dir.join("out/aggregate.csv")).unwrap();
+    let costs: Vec<(f64, f64, f64)> = csv
+        .lines()
+        .filter(|l| l.contains(",loops.0.cost.integral,"))
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            assert_eq!((f[2], f[3]), ("3", "0"), "three runs, none failed: {l}");
+            (
+                f[6].parse().unwrap(),
+                f[10].parse().unwrap(),
+                f[13].parse().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(costs.len(), 2, "{csv}");
+    for (mean, min, max) in &costs {
+        assert_eq!(min, max, "replications agree");
+        assert!(((mean - costs[0].0) / costs[0].0).abs() < 1e-5);
+    }
 }

@@ -22,7 +22,9 @@ pub enum FmiVersion {
 }
 
 /// The interface of an instance.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Mode {
     /// Model Exchange: kairos integrates the continuous states.

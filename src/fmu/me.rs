@@ -46,7 +46,7 @@ impl Work {
 }
 
 /// dz/dt at (t, z) into `dz`.
-fn rhs(
+pub(super) fn rhs(
     p: &mut FmuPlant,
     t: f64,
     z: &[f64],

@@ -63,7 +63,6 @@ pub struct FmuSpec {
     pub path: PathBuf,
     /// `model_exchange` or `co_simulation` (default: Model Exchange if the FMU offers it).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schemars(with = "Option<String>")]
     pub mode: Option<Mode>,
     /// The FMU's input variables, in the order of u (causality `input`, type Real/Float64).
     pub inputs: Vec<String>,
@@ -645,6 +644,20 @@ impl FmuPlant {
         }
         self.t = t1;
         Ok(())
+    }
+
+    /// Model Exchange, for benchmarks: one right-hand-side evaluation of the integrator at
+    /// time `t`, z = [x; J; e²; |e|] (n + 1 + 2q entries) into `dz`, with u and r.
+    pub fn me_rhs(
+        &mut self,
+        t: f64,
+        z: &[f64],
+        dz: &mut [f64],
+        u: &[f64],
+        r: &[f64],
+    ) -> Result<(), String> {
+        self.set_inputs(u)?;
+        me::rhs(self, t, z, dz, u, r)
     }
 
     /// Model Exchange, for tests and benchmarks: the derivatives at state `x` and time `t`
