@@ -211,6 +211,7 @@ fn integrate(p: &mut FmuPlant, t: &mut f64, tb: f64, u: &[f64], r: &[f64]) -> Re
             }
             // The error estimate over x and the cost and squared-error integrals.
             let mut sum = 0.0;
+            #[allow(clippy::needless_range_loop)] // i indexes z, z_new and seven stages
             for i in 0..controlled {
                 let e = hs
                     * (E1 * ks[0][i]

@@ -153,13 +153,16 @@ pub fn check(l: &Loaded, key: &str, spec: &FmuSpec) -> Result<Checked, ScenarioE
     Ok(c)
 }
 
-/// [`check`], and with `extract` the extracted FMU with its binary loaded.
+/// A checked FMU, with its extracted files and loaded binary when they were kept.
+type Opened = (Checked, Option<(archive::Extracted, Rc<ffi::Binary>)>);
+
+/// [`check`], and with `keep` the extracted FMU with its binary loaded.
 fn open(
     l: &Loaded,
     key: &str,
     spec: &FmuSpec,
     keep: bool,
-) -> Result<(Checked, Option<(archive::Extracted, Rc<ffi::Binary>)>), ScenarioError> {
+) -> Result<Opened, ScenarioError> {
     let src = l.source();
     let pk = format!("{key}.path");
     let path = l.dir.join(&spec.path);
