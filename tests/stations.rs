@@ -150,6 +150,22 @@ fn bad_templates_exit_2_at_their_key() {
         ),
         &["network.stations.0.placement.radius_m"],
     );
+    // A missing field is named at the template (line 12), not at `[network]`.
+    bad(
+        good.replace(
+            "placement = { kind = \"line\", start_m = [1.0, 0.0, 0.0], spacing_m = 1.5 }\n",
+            "",
+        ),
+        &[
+            "bad.toml:12:",
+            "network.stations.0.placement",
+            "missing field `placement`",
+        ],
+    );
+    bad(
+        good.replace("dst = \"ap\"\n", ""),
+        &["network.stations.0.traffic.dst", "missing field `dst`"],
+    );
 }
 
 #[test]

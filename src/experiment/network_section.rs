@@ -115,7 +115,16 @@ pub fn locate_network_error(l: &Loaded, e: ScenarioError) -> ScenarioError {
     {
         return l.source().error_key(key, msg.to_string());
     }
-    if e.key.as_deref() != Some("network") {
+    // Located at the table: the error itself, or a missing field reported as
+    // `network.<field>` although it may be missing from any table inside `[network]`.
+    let at_table = match e.key.as_deref() {
+        Some("network") => true,
+        Some(k) => k.strip_prefix("network.").is_some_and(|f| {
+            !f.contains('.') && e.message.starts_with(&format!("missing field `{f}`"))
+        }),
+        None => false,
+    };
+    if !at_table {
         return e;
     }
     let Some(at) = crate::scenario::diag::locate(&l.text, "network.model") else {
@@ -139,7 +148,7 @@ pub fn locate_network_error(l: &Loaded, e: ScenarioError) -> ScenarioError {
                 text: &blanked,
             };
             let mut err = src.from_toml(&precise);
-            if err.key.as_deref().is_some_and(|k| k != "network") {
+            if err.key.as_deref().is_some_and(|k| k != "network") && err.key != e.key {
                 // The blanked line is never the error line; show the file's own text anyway.
                 err.source_line = err
                     .location

@@ -157,12 +157,7 @@ pub fn check(l: &Loaded, key: &str, spec: &FmuSpec) -> Result<Checked, ScenarioE
 type Opened = (Checked, Option<(archive::Extracted, Rc<ffi::Binary>)>);
 
 /// [`check`], and with `keep` the extracted FMU with its binary loaded.
-fn open(
-    l: &Loaded,
-    key: &str,
-    spec: &FmuSpec,
-    keep: bool,
-) -> Result<Opened, ScenarioError> {
+fn open(l: &Loaded, key: &str, spec: &FmuSpec, keep: bool) -> Result<Opened, ScenarioError> {
     let src = l.source();
     let pk = format!("{key}.path");
     let path = l.dir.join(&spec.path);
