@@ -1,0 +1,300 @@
+use super::*;
+
+/// The slice kernels give nalgebra's `gemv` and `dot` bit for bit (the pinned outputs rely
+/// on it), for every row count (the unrolled ones and the general one), with values
+/// spanning many magnitudes so that a different order of additions would show.
+#[test]
+fn slice_kernels_equal_nalgebra_bit_for_bit() {
+    let mut x: u64 = 0x2545_F491_4F6C_DD1D;
+    let mut next = move || {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        let m = (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+        m * 10f64.powi((x % 13) as i32 - 6)
+    };
+    for rows in 0..10 {
+        for cols in 0..11 {
+            let a = DMatrix::from_fn(rows, cols, |_, _| next());
+            let v = DVector::from_fn(cols, |_, _| next());
+            let mut want = DVector::from_element(rows, f64::NAN);
+            want.gemv(1.0, &a, &v, 0.0);
+            let mut got = vec![f64::NAN; rows];
+            mat_vec(&mut got, a.as_slice(), v.as_slice());
+            let bits = |s: &[f64]| s.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&got), bits(want.as_slice()), "{rows} x {cols}");
+            let w = DVector::from_fn(cols, |_, _| next());
+            assert_eq!(
+                dot(v.as_slice(), w.as_slice()).to_bits(),
+                v.dot(&w).to_bits(),
+                "dot of {cols}"
+            );
+        }
+    }
+}
+
+#[test]
+fn a_length_met_once_costs_no_exponential_of_its_own() {
+    // 1000 different interval lengths (odd ns counts near 1 ms): only power-of-two steps
+    // are computed (at most 64), never one per length; the state equals the closed form of
+    // the free decay over their sum.
+    let sys = Lti::new(
+        DMatrix::from_element(1, 1, -2.0),
+        DMatrix::from_element(1, 1, 1.0),
+        DMatrix::from_element(1, 1, 1.0),
+        None,
+        None,
+    )
+    .unwrap();
+    let q = QuadraticCost::new(&sys, Some(DMatrix::from_element(1, 1, 1.0)), None, None).unwrap();
+    let mut p = LtiPlant::new(sys, DVector::from_element(1, 1.0), &[q]).unwrap();
+    let mut total_ns = 0u64;
+    let mut acc = [0.0];
+    for i in 0..1000u64 {
+        let ns = 1_000_000 + 2 * i + 1;
+        total_ns += ns;
+        p.advance(SimDuration::from_nanos(ns), &[0.0], &[], &[0.0], &mut acc);
+    }
+    // Each power of two costs Φ and one Van Loan weight: 2 per piece.
+    assert!(p.exponentials() <= 2 * 64, "{}", p.exponentials());
+    let t = total_ns as f64 * 1e-9;
+    assert!(rel(p.state()[0], (-2.0 * t).exp()) < 1e-12);
+    // ∫ e^{-4t} dt = (1 − e^{−4T}) / 4.
+    assert!(rel(acc[0], (1.0 - (-4.0 * t).exp()) / 4.0) < 1e-12);
+}
+
+fn ms(v: u64) -> SimDuration {
+    SimDuration::from_millis(v)
+}
+
+fn rel(a: f64, b: f64) -> f64 {
+    (a - b).abs() / b.abs().max(1e-300)
+}
+
+#[test]
+fn a_first_order_plant_follows_its_closed_form_state_and_cost() {
+    // x' = −α x + β u; x(h) = e^{−αh} x0 + β/α (1 − e^{−αh}) u.
+    let (alpha, beta, q, rho, x0, u) = (3.0, 2.0, 5.0, 0.25, 1.5, -0.7);
+    let sys = Lti::new(
+        DMatrix::from_element(1, 1, -alpha),
+        DMatrix::from_element(1, 1, beta),
+        DMatrix::from_element(1, 1, 1.0),
+        None,
+        None,
+    )
+    .unwrap();
+    let cost = QuadraticCost::new(
+        &sys,
+        Some(DMatrix::from_element(1, 1, q)),
+        None,
+        Some(DMatrix::from_element(1, 1, rho)),
+    )
+    .unwrap();
+    let mut p = LtiPlant::new(sys, DVector::from_element(1, x0), &[cost]).unwrap();
+    let h = 0.4;
+    let mut acc = [0.0];
+    p.advance(ms(400), &[u], &[], &[0.0], &mut acc);
+    let j = acc[0];
+    let e1 = (-alpha * h).exp();
+    let xinf = beta * u / alpha;
+    let want_x = e1 * x0 + xinf * (1.0 - e1);
+    assert!(
+        rel(p.state()[0], want_x) < 1e-13,
+        "{} {want_x}",
+        p.state()[0]
+    );
+    // ∫ x² = x∞² h + 2 x∞ (x0 − x∞)(1 − e^{−αh})/α + (x0 − x∞)²(1 − e^{−2αh})/(2α).
+    let d = x0 - xinf;
+    let int_x2 = xinf * xinf * h
+        + 2.0 * xinf * d * (1.0 - e1) / alpha
+        + d * d * (1.0 - e1 * e1) / (2.0 * alpha);
+    let want_j = q * int_x2 + rho * u * u * h;
+    assert!(rel(j, want_j) < 1e-12, "{j} {want_j}");
+}
+
+#[test]
+fn the_dc_servo_moves_as_its_closed_form_zero_order_hold_model() {
+    // G(s) = 1000/(s(s+1)): x1' = x2, x2' = −x2 + 1000 u.
+    // Φ = [[1, 1 − e^{−h}], [0, e^{−h}]], Γ = 1000 [h − 1 + e^{−h}, 1 − e^{−h}]ᵀ.
+    let sys = Lti::new(
+        DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 0.0, -1.0]),
+        DMatrix::from_row_slice(2, 1, &[0.0, 1000.0]),
+        DMatrix::from_row_slice(1, 2, &[1.0, 0.0]),
+        None,
+        None,
+    )
+    .unwrap();
+    let (x0, u) = ([0.3, -2.0], 0.01);
+    let mut p = LtiPlant::new(sys, DVector::from_row_slice(&x0), &[]).unwrap();
+    let h: f64 = 0.006;
+    // The peek meets 6 ms first (power-of-two pieces), the advance second (its own step):
+    // the same state to rounding.
+    let peeked = p.peek(ms(6), &[u], &[]);
+    p.advance(ms(6), &[u], &[], &[], &mut []);
+    for i in 0..2 {
+        assert!(
+            rel(peeked[i], p.state()[i]) < 1e-14,
+            "{peeked} {}",
+            p.state()
+        );
+    }
+    let eh = (-h).exp();
+    let want = [
+        x0[0] + (1.0 - eh) * x0[1] + 1000.0 * (h - 1.0 + eh) * u,
+        eh * x0[1] + 1000.0 * (1.0 - eh) * u,
+    ];
+    for (i, w) in want.iter().enumerate() {
+        assert!(rel(p.state()[i], *w) < 1e-12, "{i}: {} {w}", p.state()[i]);
+    }
+}
+
+#[test]
+fn intervals_compose_and_cost_adds_up() {
+    // Φ(a)Φ(b) = Φ(a + b) and W splits additively along the trajectory: advancing 7 ms
+    // then 5 ms equals advancing 12 ms, with a disturbance input and a reference held.
+    let sys = Lti::new(
+        DMatrix::from_row_slice(3, 3, &[0.0, 1.0, 0.0, -4.0, -0.4, 1.0, 0.0, 0.0, -2.0]),
+        DMatrix::from_row_slice(3, 2, &[0.0, 0.0, 1.0, 0.5, 0.0, 2.0]),
+        DMatrix::from_row_slice(2, 3, &[1.0, 0.0, 0.0, 0.0, 0.0, 1.0]),
+        Some(DMatrix::from_row_slice(2, 2, &[0.0, 0.0, 0.1, 0.0])),
+        Some(DMatrix::from_row_slice(3, 1, &[0.0, 1.0, 0.0])),
+    )
+    .unwrap();
+    let cost = QuadraticCost::new(
+        &sys,
+        Some(DMatrix::from_row_slice(
+            3,
+            3,
+            &[2.0, 0.5, 0.0, 0.5, 1.0, 0.0, 0.0, 0.0, 0.1],
+        )),
+        Some(DMatrix::from_row_slice(2, 2, &[1.0, 0.0, 0.0, 3.0])),
+        Some(DMatrix::from_row_slice(2, 2, &[0.01, 0.0, 0.0, 0.02])),
+    )
+    .unwrap();
+    let x0 = DVector::from_row_slice(&[0.2, -0.1, 0.4]);
+    let (u, w, r) = ([0.3, -0.2], [0.05], [1.0, -0.5]);
+    let forms = [
+        cost,
+        QuadraticCost::output_error(&sys, 0),
+        QuadraticCost::output_error(&sys, 1),
+    ];
+    let mut one = LtiPlant::new(sys.clone(), x0.clone(), &forms).unwrap();
+    let mut j1 = [0.0; 3];
+    one.advance(ms(12), &u, &w, &r, &mut j1);
+    let mut two = LtiPlant::new(sys, x0, &forms).unwrap();
+    let mut j2 = [0.0; 3];
+    two.advance(ms(7), &u, &w, &r, &mut j2);
+    two.advance(ms(5), &u, &w, &r, &mut j2);
+    for i in 0..3 {
+        assert!(rel(one.state()[i], two.state()[i]) < 1e-12);
+        assert!(rel(j1[i], j2[i]) < 1e-12, "{j1:?} {j2:?}");
+        assert!(j1[i] > 0.0);
+    }
+}
+
+#[test]
+fn the_cost_integral_matches_quadrature_of_the_exact_trajectory() {
+    // An independent oracle: Simpson's rule on 2 000 panels of the integrand, with the
+    // state at each node from x(t) = e^{At} x0 + ∫ e^{As} ds B u computed by a separate
+    // exponential per node (not through the cached W).
+    let a = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, -9.0, -0.6]);
+    let b = DMatrix::from_row_slice(2, 1, &[0.0, 1.0]);
+    let c = DMatrix::from_row_slice(1, 2, &[1.0, 0.0]);
+    let sys = Lti::new(a.clone(), b.clone(), c.clone(), None, None).unwrap();
+    let qx = DMatrix::from_row_slice(2, 2, &[1.0, 0.2, 0.2, 0.5]);
+    let qy = DMatrix::from_element(1, 1, 4.0);
+    let rr = DMatrix::from_element(1, 1, 0.3);
+    let cost =
+        QuadraticCost::new(&sys, Some(qx.clone()), Some(qy.clone()), Some(rr.clone())).unwrap();
+    let x0 = DVector::from_row_slice(&[1.0, -0.5]);
+    let (u, r) = (0.7, 0.25);
+    let ise = QuadraticCost::output_error(&sys, 0);
+    let mut p = LtiPlant::new(sys, x0.clone(), &[cost, ise]).unwrap();
+    let h = 0.8;
+    let mut acc = [0.0; 2];
+    p.advance(ms(800), &[u], &[], &[r], &mut acc);
+    let j = acc[0];
+    let state_at = |t: f64| {
+        let mut f = DMatrix::zeros(3, 3);
+        f.view_mut((0, 0), (2, 2)).copy_from(&a);
+        f.view_mut((0, 2), (2, 1)).copy_from(&b);
+        let e = (f * t).exp();
+        e.view((0, 0), (2, 2)) * &x0 + e.view((0, 2), (2, 1)) * DVector::from_element(1, u)
+    };
+    let integrand = |t: f64| {
+        let x = state_at(t);
+        let e = r - (&c * &x)[0];
+        (x.transpose() * &qx * &x)[(0, 0)] + qy[(0, 0)] * e * e + rr[(0, 0)] * u * u
+    };
+    let sq_err = |t: f64| (r - (&c * state_at(t))[0]).powi(2);
+    let simpson = |f: &dyn Fn(f64) -> f64| {
+        let panels = 2000;
+        let dt = h / panels as f64;
+        let mut s = f(0.0) + f(h);
+        for k in 1..panels {
+            s += f(k as f64 * dt) * if k % 2 == 1 { 4.0 } else { 2.0 };
+        }
+        s * dt / 3.0
+    };
+    let want = simpson(&integrand);
+    assert!(rel(j, want) < 1e-10, "{j} {want}");
+    let want_ise = simpson(&sq_err);
+    assert!(rel(acc[1], want_ise) < 1e-10, "{} {want_ise}", acc[1]);
+}
+
+#[test]
+fn repeated_interval_lengths_reuse_their_matrices() {
+    let sys = Lti::new(
+        DMatrix::from_element(1, 1, -1.0),
+        DMatrix::from_element(1, 1, 1.0),
+        DMatrix::from_element(1, 1, 1.0),
+        None,
+        None,
+    )
+    .unwrap();
+    let mut p = LtiPlant::new(sys, DVector::from_element(1, 1.0), &[]).unwrap();
+    // Round 1 meets each length first (its power-of-two pieces, at most 24 exponentials
+    // each), round 2 computes each length's own step; then nothing more is computed.
+    for _ in 0..2 {
+        p.advance(ms(10), &[0.0], &[], &[], &mut []);
+        p.advance(ms(3), &[0.0], &[], &[], &mut []);
+    }
+    let after_two = p.exponentials();
+    assert!((2..=2 + 2 * 24).contains(&after_two), "{after_two}");
+    for _ in 2..50 {
+        p.advance(ms(10), &[0.0], &[], &[], &mut []);
+        p.advance(ms(3), &[0.0], &[], &[], &mut []);
+    }
+    assert_eq!(p.exponentials(), after_two);
+    // 50 x 13 ms of free decay from 1.
+    assert!(rel(p.state()[0], (-0.65f64).exp()) < 1e-12);
+}
+
+#[test]
+fn bad_shapes_and_weights_are_named() {
+    let a = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 0.0, -1.0]);
+    let b3 = DMatrix::from_row_slice(3, 1, &[0.0, 1.0, 2.0]);
+    let c = DMatrix::from_row_slice(1, 2, &[1.0, 0.0]);
+    let e = Lti::new(a.clone(), b3, c.clone(), None, None).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            LtiError::Shape {
+                name: "b",
+                rows: 3,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    let ns = DMatrix::from_row_slice(2, 3, &[0.0; 6]);
+    let e = Lti::new(ns, DMatrix::zeros(2, 1), c.clone(), None, None).unwrap_err();
+    assert!(matches!(e, LtiError::Shape { name: "a", .. }), "{e}");
+    let sys = Lti::new(a, DMatrix::from_row_slice(2, 1, &[0.0, 1.0]), c, None, None).unwrap();
+    let asym = DMatrix::from_row_slice(2, 2, &[1.0, 0.5, 0.0, 1.0]);
+    let e = QuadraticCost::new(&sys, Some(asym), None, None).unwrap_err();
+    assert!(matches!(e, LtiError::NotPsd { name: "q_x", .. }), "{e}");
+    let indefinite = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
+    let e = QuadraticCost::new(&sys, Some(indefinite), None, None).unwrap_err();
+    assert!(matches!(e, LtiError::NotPsd { name: "q_x", .. }), "{e}");
+}
