@@ -391,7 +391,7 @@ fn existing_runs_keep_their_numbers_when_the_grid_grows_or_runs_are_added() {
 }
 
 /// The per-direction mean delay of a uniform [0, 20 ms] link has expectation 10 ms exactly
-/// (integer-uniform law, `src/net/link.rs`). A 1 s run at a 100 ms period averages 10 delays
+/// (integer-uniform law, `src/net/link/mod.rs`). A 1 s run at a 100 ms period averages 10 delays
 /// per direction (every packet sent before 0.9 s arrives within 40 ms; the one sent at 1 s is
 /// still in flight whatever its delay, so no bias). With 5 runs per grid point the Student
 /// interval uses t(0.975; 4) = 2.776; 200 grid points (the controller gain does not touch the
