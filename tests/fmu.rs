@@ -519,3 +519,94 @@ fn a_sweep_runs_fmu_plants_in_parallel_replications() {
         assert!(((mean - costs[0].0) / costs[0].0).abs() < 1e-5);
     }
 }
+
+/// A Python with FMPy (`KAIROS_FMPY_PYTHON`; `.ci/run` sets it to its venv's), or `None`
+/// outside CI; under CI (`CI` set) a missing one fails the test.
+fn fmpy_python() -> Option<PathBuf> {
+    let p = std::env::var_os("KAIROS_FMPY_PYTHON").map(PathBuf::from);
+    let ok = p.as_ref().is_some_and(|p| {
+        std::process::Command::new(p)
+            .args(["-c", "import fmpy"])
+            .status()
+            .is_ok_and(|s| s.success())
+    });
+    if !ok {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "KAIROS_FMPY_PYTHON must name a Python with fmpy under CI (.ci/run installs it)"
+        );
+        eprintln!("skipped: no KAIROS_FMPY_PYTHON with fmpy");
+        return None;
+    }
+    p
+}
+
+/// An outside check: FMPy (its own FMI loader and, for Model Exchange, SUNDIALS CVode) runs the
+/// same FMU's free response, and kairos's plant-only run (u = 0, `k = 0`) gives the same x(t)
+/// on the 10 ms grid: to 1e-7 for Model Exchange (both integrate to tight tolerances), to 1e-12
+/// for Co-Simulation (the FMU's own RK4 in both).
+#[test]
+fn fmu_free_response_agrees_with_fmpy() {
+    let Some(py) = fmpy_python() else { return };
+    let out = work().join("fmpy");
+    std::fs::create_dir_all(&out).unwrap();
+    for v in [2u8, 3] {
+        for (mode, fmi_type, tol) in [
+            // kairos integrates at its default rtol 1e-8 and FMPy's CVode at 1e-10, so x
+            // (amplitude 1) agrees to about ten times kairos's tolerance.
+            ("model_exchange", "ModelExchange", 1e-7),
+            // Both drive the FMU's own fixed-step RK4 (0.1 ms substeps) over the same 10 ms
+            // grid: only rounding may differ.
+            ("co_simulation", "CoSimulation", 1e-12),
+        ] {
+            let (_, files) = run(&scenario(
+                &fmu_plant(&good(v), mode, "[\"x\", \"v\"]"),
+                "5 s",
+                "kind = \"state_feedback\"\nk = [[0.0, 0.0]]",
+            ));
+            let ours = trace(&files, "msd.x1");
+            let csv = out.join(format!("fmpy_{v}_{mode}.csv"));
+            let script = format!(
+                "import fmpy, numpy\n\
+                 r = fmpy.simulate_fmu({fmu:?}, fmi_type={fmi_type:?}, start_values={{'x': 1.0}}, \
+                 stop_time=5.0, output_interval=0.01, relative_tolerance=1e-10, output=['x'])\n\
+                 numpy.savetxt({csv:?}, numpy.column_stack([r['time'], r['x']]), delimiter=',', fmt='%.17g')\n",
+                fmu = good(v).display().to_string(),
+                csv = csv.display().to_string(),
+            );
+            let st = std::process::Command::new(&py)
+                .args(["-c", &script])
+                .output()
+                .unwrap();
+            assert!(
+                st.status.success(),
+                "fmpy on FMI {v} {mode}: {}",
+                String::from_utf8_lossy(&st.stderr)
+            );
+            // FMPy adds rows at the events (the zero crossings, t = 1.234 s, before and after
+            // each); keep the first row at each 10 ms grid instant.
+            let mut theirs: Vec<Option<f64>> = vec![None; ours.len()];
+            for l in std::fs::read_to_string(&csv).unwrap().lines() {
+                let (t, x) = l.split_once(',').unwrap();
+                let (t, x): (f64, f64) = (t.parse().unwrap(), x.parse().unwrap());
+                let k = (t / 0.01).round();
+                if (t - k * 0.01).abs() < 1e-9 && (k as usize) < theirs.len() {
+                    theirs[k as usize].get_or_insert(x);
+                }
+            }
+            let mut worst = 0.0f64;
+            for (k, (x, y)) in theirs.iter().zip(&ours).enumerate() {
+                let x =
+                    x.unwrap_or_else(|| panic!("FMI {v} {mode}: fmpy has no row at {k} x 10 ms"));
+                worst = worst.max((x - y).abs());
+            }
+            eprintln!("FMI {v} {mode}: max |x_fmpy - x_kairos| = {worst:e}");
+            assert!(
+                worst <= tol,
+                "FMI {v} {mode}: max |x_fmpy − x_kairos| = {worst:e}"
+            );
+            // The response is not trivially zero: it starts at 1 and oscillates.
+            assert!(ours.iter().any(|x| *x < -0.1), "FMI {v} {mode}");
+        }
+    }
+}
