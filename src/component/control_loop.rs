@@ -354,10 +354,10 @@ impl LoopRt {
         self.fmu.as_deref()
     }
 
-    /// The FMU plant's failure, if any, naming the loop.
-    pub fn fmu_failure(&self) -> Option<String> {
+    /// The FMU plant's failure, if any, with the loop's name.
+    pub fn fmu_failure(&self) -> Option<(String, crate::fmu::FmuFailure)> {
         let f = self.fmu.as_ref()?.failure()?;
-        Some(format!("loop '{}': FMU plant: {f}", self.name))
+        Some((self.name.clone(), f))
     }
 
     /// An FMU plant's advance to `t` (seconds from the SimTime), split at reference switches.

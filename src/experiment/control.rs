@@ -749,7 +749,8 @@ fn prepare_pbasc(
     for (j, t) in e.reference.iter().enumerate() {
         let key = format!("{base}.reference.{j}");
         let tr = part::<Trajectory>(l, &key, t)?;
-        tr.validate().map_err(|m| src.error_key(&key, m))?;
+        tr.validate()
+            .map_err(|m| src.error_key(&key, m.to_string()))?;
         reference.push(tr);
     }
     if reference.is_empty() {
@@ -804,7 +805,8 @@ fn prepare_pbasc(
     }
     let q_y = match &cost.q_y {
         Some(rows) => {
-            let m = matrix(rows).map_err(|msg| src.error_key(&format!("{ok}.q_y"), msg))?;
+            let m =
+                matrix(rows).map_err(|msg| src.error_key(&format!("{ok}.q_y"), msg.to_string()))?;
             require(
                 &src,
                 m.nrows() == n && m.ncols() == n,
@@ -892,15 +894,29 @@ fn part<T: serde::de::DeserializeOwned>(
     })
 }
 
-/// A row-major matrix from rows of equal length; the message says what is wrong.
-fn matrix(rows: &Rows) -> Result<DMatrix<f64>, String> {
+/// Rows of a matrix that are not all of one length ([`matrix`]).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "row {row} has {len} entries but row 1 has {cols}: every row of a matrix has the same length"
+)]
+pub struct RaggedRows {
+    /// The first row (from 1) whose length differs from the first row's.
+    pub row: usize,
+    /// Its length.
+    pub len: usize,
+    /// The first row's length.
+    pub cols: usize,
+}
+
+/// A row-major matrix from rows of equal length; the error says which row differs.
+fn matrix(rows: &Rows) -> Result<DMatrix<f64>, RaggedRows> {
     let cols = rows.first().map_or(0, Vec::len);
     if let Some((i, r)) = rows.iter().enumerate().find(|(_, r)| r.len() != cols) {
-        return Err(format!(
-            "row {} has {} entries but row 1 has {cols}: every row of a matrix has the same length",
-            i + 1,
-            r.len()
-        ));
+        return Err(RaggedRows {
+            row: i + 1,
+            len: r.len(),
+            cols,
+        });
     }
     Ok(DMatrix::from_fn(rows.len(), cols, |i, j| rows[i][j]))
 }
@@ -1043,7 +1059,7 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
                 return Err(src.error_key(&pk, "expected an lti plant"));
             };
             let m = |key: &str, rows: &Rows| {
-                matrix(rows).map_err(|msg| src.error_key(&format!("{pk}.{key}"), msg))
+                matrix(rows).map_err(|msg| src.error_key(&format!("{pk}.{key}"), msg.to_string()))
             };
             let am = m("a", a)?;
             let bm = m("b", b)?;
@@ -1101,7 +1117,7 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
                     "disturbance changes",
                 );
                 let cov = matrix(covariance)
-                    .map_err(|msg| src.error_key(&format!("{dk}.covariance"), msg))?;
+                    .map_err(|msg| src.error_key(&format!("{dk}.covariance"), msg.to_string()))?;
                 require(
                     &src,
                     cov.nrows() == p && cov.ncols() == p,
@@ -1173,7 +1189,10 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
             let ok = format!("{base}.cost");
             let w = |key: &str, rows: &Option<Rows>| {
                 rows.as_ref()
-                    .map(|r| matrix(r).map_err(|msg| src.error_key(&format!("{ok}.{key}"), msg)))
+                    .map(|r| {
+                        matrix(r)
+                            .map_err(|msg| src.error_key(&format!("{ok}.{key}"), msg.to_string()))
+                    })
                     .transpose()
             };
             let qc = QuadraticCost::new(
@@ -1390,7 +1409,7 @@ fn build_law(
 ) -> Result<Option<Box<dyn ControlLaw>>, ScenarioError> {
     let src = l.source();
     let mat = |k: &str, rows: &Rows| {
-        matrix(rows).map_err(|msg| src.error_key(&format!("{key}.{k}"), msg))
+        matrix(rows).map_err(|msg| src.error_key(&format!("{key}.{k}"), msg.to_string()))
     };
     let shape = |k: &str, mm: &DMatrix<f64>, r: usize, c: usize, what: &str| {
         require(
@@ -1554,7 +1573,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         let mut forms = vec![cost.clone()];
         forms.extend((0..q).map(|j| QuadraticCost::output_error(sys, j)));
         let plant = LtiPlant::new(sys.clone(), x0.clone(), &forms)
-            .map_err(|e| RunError::Simulation(e.to_string()))?;
+            .map_err(|e| RunError::Simulation(e.into()))?;
         let law = match build_law(
             l,
             &format!("loops.{i}.controller"),
@@ -1567,7 +1586,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
             None => external_law(l, i, &lp.name, opts)?,
         };
         let trigger =
-            Trigger::new(lp.sampler.rule()).map_err(|e| RunError::Simulation(e.to_string()))?;
+            Trigger::new(lp.sampler.rule()).map_err(|e| RunError::Simulation(e.into()))?;
         columns.extend(LoopRt::trace_columns(
             &lp.name,
             sys.states(),
@@ -1612,7 +1631,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
             ..
         } = &lp.plant
         {
-            let cov = matrix(covariance).map_err(RunError::Simulation)?;
+            let cov = matrix(covariance).map_err(|e| RunError::Simulation(e.into()))?;
             rt = rt.with_disturbance(Disturbance::new(
                 *period,
                 psd_sqrt(&cov),
@@ -1643,8 +1662,12 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         cpus.push(match s.nodes.get(nm) {
             Some(sec) => {
                 let (cfg, roles) = sec.kernel_config(nm, &loop_nodes);
-                let kernel = NodeKernel::new(&cfg, &streams)
-                    .map_err(|e| RunError::Simulation(format!("nodes.{nm}: {e}")))?;
+                let kernel = NodeKernel::new(&cfg, &streams).map_err(|e| {
+                    RunError::Simulation(super::SimulationError::Node {
+                        node: nm.clone(),
+                        source: e,
+                    })
+                })?;
                 Some(CpuNode::new(NodeCpu::new(kernel), roles))
             }
             None => None,
@@ -1668,7 +1691,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         }));
         debug_assert_eq!(id, node_component(i as u32));
     }
-    let sim = |e: crate::kernel::ScheduleError| RunError::Simulation(e.to_string());
+    let sim = |e: crate::kernel::ScheduleError| RunError::Simulation(e.into());
     k.schedule_at(SimTime::ZERO, logger, Msg::Timer(0))
         .map_err(sim)?;
     if !s.analysis.warmup.is_zero() {
@@ -1698,8 +1721,11 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
     let stats = k.stats();
     let mut w = k.into_world();
     w.advance_all(end);
-    if let Some(e) = w.loops.iter().find_map(|lp| lp.fmu_failure()) {
-        return Err(RunError::Simulation(e));
+    if let Some((loop_name, failure)) = w.loops.iter().find_map(|lp| lp.fmu_failure()) {
+        return Err(RunError::Simulation(super::SimulationError::FmuFailed {
+            loop_name,
+            failure,
+        }));
     }
     let t_s = s.simulation.duration.as_secs_f64();
     // The window of the costs: [warmup, T].
@@ -1845,9 +1871,7 @@ fn run_pbasc(
         },
     ) = (&lp.plant, &lp.controller)
     else {
-        return Err(RunError::Simulation(
-            "a pbasc loop needs a urdf plant and the pbasc controller".into(),
-        ));
+        return Err(RunError::Simulation(super::SimulationError::PbascLoop));
     };
     let seed = opts.seed.unwrap_or(s.simulation.seed);
     let streams = StreamFactory::new(seed, opts.run_index);

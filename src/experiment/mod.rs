@@ -96,7 +96,7 @@ pub enum RunError {
     Interrupted,
     /// The simulation failed (exit code 1): divergence, a handler error.
     #[error("simulation failed: {0}")]
-    Simulation(String),
+    Simulation(#[from] SimulationError),
     /// A caller-supplied law ([`RunOptions::controllers`]) failed, or returned a non-finite
     /// control, at `time`: the run stopped there (exit code 1; nothing is returned).
     #[error("simulation failed: loop '{loop_name}': its controller failed at t = {time}: {source}")]
@@ -116,6 +116,82 @@ pub enum RunError {
     /// code 1; the partial directory is removed).
     #[error("{0}")]
     Output(#[from] crate::output::OutputError),
+}
+
+/// Why a simulation failed ([`RunError::Simulation`]).
+#[derive(Debug, thiserror::Error)]
+pub enum SimulationError {
+    /// An event could not be scheduled.
+    #[error("{0}")]
+    Schedule(#[from] crate::kernel::ScheduleError),
+    /// The 802.11b network could not be built or run.
+    #[error("{0}")]
+    Network(#[from] crate::net::wifi::WifiConfigError),
+    /// A linear plant could not be built.
+    #[error("{0}")]
+    Lti(#[from] crate::lti::LtiError),
+    /// A controller, trigger or scattering transform could not be built.
+    #[error("{0}")]
+    Control(#[from] crate::control::ControlError),
+    /// A matrix of the scenario does not have the shape its use needs.
+    #[error("{0}")]
+    Matrix(#[from] crate::scenario::MatrixError),
+    /// A matrix given as rows of unequal length.
+    #[error("{0}")]
+    RaggedRows(#[from] control::RaggedRows),
+    /// A node's kernel could not be built.
+    #[error("nodes.{node}: {source}")]
+    Node {
+        /// The node's name.
+        node: String,
+        /// Why.
+        source: crate::node::NodeConfigError,
+    },
+    /// The plant's integration failed at the end of the run.
+    #[error("plant: {0}")]
+    Plant(crate::ode::OdeError),
+    /// A component's integration failed during the run.
+    #[error("component '{component}': {source}")]
+    ComponentOde {
+        /// The component's name.
+        component: String,
+        /// Why.
+        source: crate::ode::OdeError,
+    },
+    /// A component's handler failed during the run.
+    #[error("component '{component}' at t = {time}: {source}")]
+    Handler {
+        /// The component's name.
+        component: String,
+        /// The simulated time of the failing event.
+        time: SimTime,
+        /// The handler's error, as the kernel reports it ([`crate::kernel::SimError`]).
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    /// An FMU plant could not be instantiated or initialized.
+    #[error("FMU plant of loop '{loop_name}' ({}): {source}", .path.display())]
+    Fmu {
+        /// The loop's name.
+        loop_name: String,
+        /// The FMU file.
+        path: std::path::PathBuf,
+        /// Why.
+        source: crate::fmu::FmuError,
+    },
+    /// An FMU plant failed during the run.
+    #[error("loop '{loop_name}': FMU plant: {failure}")]
+    FmuFailed {
+        /// The loop's name.
+        loop_name: String,
+        /// When and why.
+        failure: crate::fmu::FmuFailure,
+    },
+    /// `frames.pcap` could not be streamed.
+    #[error("frames.pcap: {0}")]
+    Pcap(std::io::Error),
+    /// A `kind = "control"` loop run as `pbasc` lacks the urdf plant or the pbasc controller.
+    #[error("a pbasc loop needs a urdf plant and the pbasc controller")]
+    PbascLoop,
 }
 
 /// A validated scenario.
@@ -503,7 +579,7 @@ pub fn network_files(
         out.push("packets.csv", files::packets_csv(packets));
     }
     if let Some(frames) = logs.frames.filter(|_| l.outputs.pcap) {
-        let bad = |e: std::io::Error| RunError::Simulation(format!("frames.pcap: {e}"));
+        let bad = |e: std::io::Error| RunError::Simulation(SimulationError::Pcap(e));
         match stream_dir {
             Some(dir) => {
                 let mut st = crate::output::FileStream::create(&dir.join("frames.pcap"))?;
@@ -659,11 +735,15 @@ fn sim_failure(e: crate::kernel::SimError) -> RunError {
         }
         Err(source) => crate::kernel::SimError { source, ..e },
     };
-    match e.source.downcast_ref::<crate::ode::OdeError>() {
-        Some(ode) => RunError::Simulation(format!("component '{}': {ode}", e.component)),
-        None => RunError::Simulation(format!(
-            "component '{}' at t = {}: {}",
-            e.component, e.time, e.source
-        )),
-    }
+    RunError::Simulation(match e.source.downcast::<crate::ode::OdeError>() {
+        Ok(ode) => SimulationError::ComponentOde {
+            component: e.component,
+            source: *ode,
+        },
+        Err(source) => SimulationError::Handler {
+            component: e.component,
+            time: e.time,
+            source,
+        },
+    })
 }

@@ -67,7 +67,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
     let seed = opts.seed.unwrap_or(s.simulation.seed);
     let streams = StreamFactory::new(seed, opts.run_index);
     let mut net = run_network_only(cfg, &streams, s.simulation.duration)
-        .map_err(|e| RunError::Simulation(e.to_string()))?;
+        .map_err(|e| RunError::Simulation(e.into()))?;
     net.set_warmup(SimTime::ZERO + s.analysis.warmup);
     let end = SimTime::ZERO + s.simulation.duration;
     let mut summary = crate::output::network::summary_json(net.statistics(end).as_ref());

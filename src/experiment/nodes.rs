@@ -359,11 +359,17 @@ pub fn add_timers(
     }
 }
 
-fn make(cfg: Option<NodeKernelConfig>, streams: &StreamFactory) -> Result<Option<NodeCpu>, String> {
+fn make(
+    cfg: Option<NodeKernelConfig>,
+    streams: &StreamFactory,
+) -> Result<Option<NodeCpu>, super::SimulationError> {
     cfg.map(|cfg| {
         NodeKernel::new(&cfg, streams)
             .map(NodeCpu::new)
-            .map_err(|e| format!("nodes.{}: {e}", cfg.name))
+            .map_err(|source| super::SimulationError::Node {
+                node: cfg.name.clone(),
+                source,
+            })
     })
     .transpose()
 }
@@ -374,7 +380,7 @@ pub fn build_plant(
     s: &NodesSection,
     node: &str,
     streams: &StreamFactory,
-) -> Result<Option<NodeCpu>, String> {
+) -> Result<Option<NodeCpu>, super::SimulationError> {
     make(s.plant.as_ref().map(|p| p.kernel_config(node)), streams)
 }
 
@@ -383,7 +389,7 @@ pub fn build_controller(
     s: &NodesSection,
     node: &str,
     streams: &StreamFactory,
-) -> Result<Option<NodeCpu>, String> {
+) -> Result<Option<NodeCpu>, super::SimulationError> {
     make(
         s.controller.as_ref().map(|c| c.kernel_config(node)),
         streams,

@@ -202,13 +202,13 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         reference_m: s.controller.reference_m,
     }));
     k.schedule_at(SimTime::ZERO, sensor, Msg::Timer(0))
-        .map_err(|e| RunError::Simulation(e.to_string()))?;
+        .map_err(|e| RunError::Simulation(e.into()))?;
     let end = SimTime::ZERO + s.simulation.duration;
     super::drive_with(&mut k, end, opts)?;
     let stats = k.stats();
     let mut w = k.into_world();
     w.advance(end)
-        .map_err(|e| RunError::Simulation(format!("plant: {e}")))?;
+        .map_err(|e| RunError::Simulation(super::SimulationError::Plant(e)))?;
     let x_final = w.plant.state()[0];
     let rms = (w.samples.iter().map(|r| r.x_m * r.x_m).sum::<f64>()
         / w.samples.len().max(1) as f64)

@@ -170,7 +170,7 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
     )?;
     for (j, t) in s.trajectory.iter().enumerate() {
         t.validate()
-            .map_err(|m| src.error_key(&format!("trajectory.{j}"), m))?;
+            .map_err(|m| src.error_key(&format!("trajectory.{j}"), m.to_string()))?;
     }
     let (lambda, k_c) = check_arm(
         &src,
@@ -296,7 +296,7 @@ pub(crate) fn check_arm(
     let lambda = p
         .lambda
         .diagonal(n)
-        .map_err(|m| src.error_key(keys.lambda, m))?;
+        .map_err(|m| src.error_key(keys.lambda, m.to_string()))?;
     require(
         src,
         lambda.iter().all(|x| *x > 0.0 && x.is_finite()),
@@ -309,7 +309,10 @@ pub(crate) fn check_arm(
         keys.b,
         "the wave impedance b must be > 0",
     )?;
-    let k_c = p.k_c.diagonal(n).map_err(|m| src.error_key(keys.k_c, m))?;
+    let k_c = p
+        .k_c
+        .diagonal(n)
+        .map_err(|m| src.error_key(keys.k_c, m.to_string()))?;
     require(
         src,
         k_c.iter().all(|x| *x > 0.0 && x.is_finite()),
@@ -726,7 +729,7 @@ pub(crate) fn simulate(
     traced: &dyn Fn(usize) -> bool,
     columns: Option<Vec<String>>,
 ) -> Result<Simulated, RunError> {
-    let sim = |e: String| RunError::Simulation(e);
+    let sim = |e: super::SimulationError| RunError::Simulation(e);
     let layout = setup.layout;
     let n = setup.chain.dof();
     let simulation = setup.simulation;
@@ -737,7 +740,7 @@ pub(crate) fn simulate(
     let qd0 = setup
         .qd0
         .map_or(DVector::zeros(n), DVector::from_column_slice);
-    let scat = Scattering::new(setup.b).map_err(|e| RunError::Simulation(e.to_string()))?;
+    let scat = Scattering::new(setup.b).map_err(|e| RunError::Simulation(e.into()))?;
     let mut x0 = DVector::zeros(3 * n + 3);
     x0.rows_mut(0, n).copy_from(&q0);
     x0.rows_mut(n, n).copy_from(&qd0);
@@ -817,7 +820,7 @@ pub(crate) fn simulate(
         let mut ctrls = Vec::with_capacity(served.len());
         for &i in served {
             let ctrl = NetworkedController::new(setup.b, setup.k_c.clone(), setup.lambda.clone())
-                .map_err(|e| sim(e.to_string()))?;
+                .map_err(|e| sim(e.into()))?;
             ctrls.push((layout.loops[i], ctrl));
         }
         k.add(Box::new(ControllerNode::new(
@@ -830,14 +833,14 @@ pub(crate) fn simulate(
     for (i, id) in plant_ids.iter().enumerate() {
         let first = SimDuration::from_nanos(setup.stagger.as_nanos() * i as u64);
         k.schedule_at(SimTime::ZERO + first, *id, Msg::Timer(TIMER_SAMPLE))
-            .map_err(|e| sim(e.to_string()))?;
+            .map_err(|e| sim(e.into()))?;
     }
     super::drive_with(&mut k, end, opts)?;
     let stats = k.stats();
     let mut world = k.into_world();
     world
         .finish(end)
-        .map_err(|e| RunError::Simulation(format!("plant: {e}")))?;
+        .map_err(|e| RunError::Simulation(super::SimulationError::Plant(e)))?;
     Ok(Simulated {
         world,
         stats,
@@ -863,7 +866,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         .as_ref()
         .map_or(SimDuration::ZERO, |ls| ls.start_stagger);
     let end = SimTime::ZERO + s.simulation.duration;
-    let sim = |e: String| RunError::Simulation(e);
+    let sim = |e: super::SimulationError| RunError::Simulation(e);
     let setup = ArmSetup {
         chain: &p.chain,
         lambda: &p.lambda,

@@ -175,7 +175,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         max_drift = max_drift.max((t + v - e_ref).abs());
         trace.push(SimTime::from_secs_f64(ts), &row);
     })
-    .map_err(|e| RunError::Simulation(format!("plant: {e}")))?;
+    .map_err(|e| RunError::Simulation(super::SimulationError::Plant(e)))?;
     let ode = seg.stats();
     let summary = serde_json::json!({
         "kind": "plant",

@@ -103,7 +103,7 @@ pub fn check(
             )?;
             let pm = p
                 .to_matrix(n)
-                .map_err(|m| src.error_key(&format!("{key}.p"), m))?;
+                .map_err(|m| src.error_key(&format!("{key}.p"), m.to_string()))?;
             require(
                 src,
                 p.is_positive_definite(n),
@@ -198,7 +198,7 @@ pub fn policy(
     section: &SamplingSection,
     n: usize,
     lambda: &DVector<f64>,
-) -> Result<(Box<dyn SamplingPolicy>, serde_json::Value), String> {
+) -> Result<(Box<dyn SamplingPolicy>, serde_json::Value), super::SimulationError> {
     match section {
         SamplingSection::GammaD {
             t_min,
@@ -218,8 +218,7 @@ pub fn policy(
                     rho: *rho,
                     comparison: *comparison,
                 },
-            )
-            .map_err(|e| e.to_string())?;
+            )?;
             let info = serde_json::json!({
                 "policy": "gamma_d",
                 "rho_0_per_s": g.rho_0(),
@@ -231,7 +230,7 @@ pub fn policy(
             Ok((Box::new(g), info))
         }
         SamplingSection::Fsp { period } => Ok((
-            Box::new(Fsp::new(*period).map_err(|e| e.to_string())?),
+            Box::new(Fsp::new(*period)?),
             serde_json::json!({ "policy": "fsp", "period_s": period.as_secs_f64() }),
         )),
     }

@@ -8,7 +8,7 @@
 //! 2 = Discard, 3 = Error, 4 = Fatal. Warning is accepted; anything above it is an error.
 
 use std::ffi::{CString, c_char, c_int, c_uint, c_void};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use libloading::Library;
 
@@ -41,6 +41,104 @@ impl Mode {
             Mode::CoSimulation => "co_simulation",
         }
     }
+}
+
+/// Why an FMU binary could not be loaded ([`Binary::load`]).
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    /// The shared library does not load.
+    #[error("the binary {} does not load: {source}", .path.display())]
+    DoesNotLoad {
+        /// The library.
+        path: PathBuf,
+        /// The loader's error.
+        source: libloading::Error,
+    },
+    /// A function the mode needs is not exported (the first missing one).
+    #[error(
+        "the binary {} does not export `{name}`, which {} needs",
+        .path.display(),
+        .mode.name()
+    )]
+    MissingSymbol {
+        /// The library.
+        path: PathBuf,
+        /// The C name of the function.
+        name: &'static str,
+        /// The mode that needs it.
+        mode: Mode,
+    },
+    /// `fmi2GetVersion` / `fmi3GetVersion` disagrees with `modelDescription.xml`.
+    #[error(
+        "the binary {} reports FMI version `{got}`; modelDescription.xml declares {declared}",
+        .path.display()
+    )]
+    Version {
+        /// The library.
+        path: PathBuf,
+        /// What the binary reports (at most 32 characters).
+        got: String,
+        /// The major version declared: "2" or "3".
+        declared: &'static str,
+    },
+}
+
+/// An FMI status above Warning.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Status {
+    /// 2.
+    Discard,
+    /// 3.
+    Error,
+    /// 4.
+    Fatal,
+    /// Not a status of the standard.
+    Unknown(c_int),
+}
+
+impl std::fmt::Display for Status {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Status::Discard => f.write_str("Discard"),
+            Status::Error => f.write_str("Error"),
+            Status::Fatal => f.write_str("Fatal"),
+            Status::Unknown(s) => write!(f, "the unknown status {s}"),
+        }
+    }
+}
+
+/// Why a call into an FMU instance failed.
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum CallError {
+    /// A function returned a status above Warning.
+    #[error("{function} returned {status}")]
+    Status {
+        /// The C name of the function.
+        function: &'static str,
+        /// What it returned.
+        status: Status,
+    },
+    /// The instantiate function returned a null instance.
+    #[error("the FMU's instantiate function returned no instance")]
+    NoInstance,
+    /// A Model Exchange call on a Co-Simulation instance.
+    #[error("not a Model Exchange instance")]
+    NotModelExchange,
+    /// A Co-Simulation call on a Model Exchange instance.
+    #[error("not a Co-Simulation instance")]
+    NotCoSimulation,
+    /// The event-mode iteration still asked for new discrete states after the last round.
+    #[error("the event iteration did not converge in {rounds} rounds")]
+    EventIteration {
+        /// [`super::MAX_EVENT_ITERATIONS`].
+        rounds: usize,
+    },
+    /// `fmi3DoStep` stopped before the end of the step (kairos allows no early return).
+    #[error("fmi3DoStep returned early at t = {last} s, which kairos did not allow")]
+    EarlyReturn {
+        /// The time it stopped at (s).
+        last: f64,
+    },
 }
 
 type Comp = *mut c_void;
@@ -103,13 +201,13 @@ macro_rules! api {
         }
         impl $table {
             /// Every symbol of the table; the first missing one is the error.
-            fn load(lib: &Library) -> Result<$table, String> {
+            fn load(lib: &Library) -> Result<$table, &'static str> {
                 Ok($table {
                     $($field: unsafe {
                         *lib.get::<unsafe extern "C" fn($($arg),*) $(-> $ret)?>(
                             concat!($sym, "\0").as_bytes(),
                         )
-                        .map_err(|_| $sym.to_string())?
+                        .map_err(|_| $sym)?
                     },)*
                 })
             }
@@ -199,16 +297,16 @@ impl Binary {
     /// Loads the shared library at `path` and looks up every function `mode` needs for an FMU
     /// of `version`. Errors: the library does not load, or the name of the first missing
     /// function.
-    pub fn load(path: &Path, version: FmiVersion, mode: Mode) -> Result<Binary, String> {
+    pub fn load(path: &Path, version: FmiVersion, mode: Mode) -> Result<Binary, LoadError> {
         // SAFETY: loading an FMU runs its initialisers; running the FMU is the point.
-        let lib = unsafe { Library::new(path) }
-            .map_err(|e| format!("the binary {} does not load: {e}", path.display()))?;
-        let missing = |s: String| {
-            format!(
-                "the binary {} does not export `{s}`, which {} needs",
-                path.display(),
-                mode.name()
-            )
+        let lib = unsafe { Library::new(path) }.map_err(|source| LoadError::DoesNotLoad {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let missing = |name: &'static str| LoadError::MissingSymbol {
+            path: path.to_path_buf(),
+            name,
+            mode,
         };
         let tables = match version {
             FmiVersion::V2 => {
@@ -239,11 +337,11 @@ impl Binary {
         };
         let got = b.version_string();
         if !got.starts_with(want) {
-            return Err(format!(
-                "the binary {} reports FMI version `{got}`; modelDescription.xml declares {}",
-                path.display(),
-                &want[..1]
-            ));
+            return Err(LoadError::Version {
+                path: path.to_path_buf(),
+                got,
+                declared: &want[..1],
+            });
         }
         Ok(b)
     }
@@ -294,14 +392,15 @@ impl std::fmt::Debug for Instance {
     }
 }
 
-fn status(name: &str, s: St) -> Result<(), String> {
-    match s {
-        0 | 1 => Ok(()),
-        2 => Err(format!("{name} returned Discard")),
-        3 => Err(format!("{name} returned Error")),
-        4 => Err(format!("{name} returned Fatal")),
-        _ => Err(format!("{name} returned the unknown status {s}")),
-    }
+fn status(function: &'static str, s: St) -> Result<(), CallError> {
+    let status = match s {
+        0 | 1 => return Ok(()),
+        2 => Status::Discard,
+        3 => Status::Error,
+        4 => Status::Fatal,
+        _ => Status::Unknown(s),
+    };
+    Err(CallError::Status { function, status })
 }
 
 fn cstr(s: &str) -> CString {
@@ -316,7 +415,7 @@ impl Instance {
         name: &str,
         token: &str,
         resources: &Path,
-    ) -> Result<Instance, String> {
+    ) -> Result<Instance, CallError> {
         let callbacks = Box::new(Fmi2Callbacks {
             logger: fmi2_logger,
             allocate: calloc,
@@ -380,7 +479,7 @@ impl Instance {
             }
         };
         if raw.is_null() {
-            return Err("the FMU's instantiate function returned no instance".into());
+            return Err(CallError::NoInstance);
         }
         Ok(Instance {
             bin,
@@ -398,7 +497,7 @@ impl Instance {
         t0: f64,
         tolerance: Option<f64>,
         start: &[(u32, f64)],
-    ) -> Result<EventResult, String> {
+    ) -> Result<EventResult, CallError> {
         let (vrs, vals): (Vec<u32>, Vec<f64>) = start.iter().copied().unzip();
         match &self.bin.tables {
             Tables::V2(c, ..) => {
@@ -442,7 +541,7 @@ impl Instance {
     }
 
     /// Sets real (Float64) variables.
-    pub fn set_real(&self, vrs: &[u32], vals: &[f64]) -> Result<(), String> {
+    pub fn set_real(&self, vrs: &[u32], vals: &[f64]) -> Result<(), CallError> {
         debug_assert_eq!(vrs.len(), vals.len());
         if vrs.is_empty() {
             return Ok(());
@@ -458,7 +557,7 @@ impl Instance {
     }
 
     /// Reads real (Float64) variables into `out` (one entry per reference).
-    pub fn get_real(&self, vrs: &[u32], out: &mut [f64]) -> Result<(), String> {
+    pub fn get_real(&self, vrs: &[u32], out: &mut [f64]) -> Result<(), CallError> {
         debug_assert_eq!(vrs.len(), out.len());
         if vrs.is_empty() {
             return Ok(());
@@ -480,7 +579,7 @@ impl Instance {
     }
 
     /// Model Exchange: sets the time.
-    pub fn set_time(&self, t: f64) -> Result<(), String> {
+    pub fn set_time(&self, t: f64) -> Result<(), CallError> {
         match &self.bin.tables {
             Tables::V2(_, Some(m), _) => {
                 status("fmi2SetTime", unsafe { (m.set_time)(self.raw, t) })
@@ -488,12 +587,12 @@ impl Instance {
             Tables::V3(_, Some(m), _) => {
                 status("fmi3SetTime", unsafe { (m.set_time)(self.raw, t) })
             }
-            _ => Err("not a Model Exchange instance".into()),
+            _ => Err(CallError::NotModelExchange),
         }
     }
 
     /// Model Exchange: sets the continuous states.
-    pub fn set_states(&self, x: &[f64]) -> Result<(), String> {
+    pub fn set_states(&self, x: &[f64]) -> Result<(), CallError> {
         match &self.bin.tables {
             Tables::V2(_, Some(m), _) => status("fmi2SetContinuousStates", unsafe {
                 (m.set_states)(self.raw, x.as_ptr(), x.len())
@@ -501,12 +600,12 @@ impl Instance {
             Tables::V3(_, Some(m), _) => status("fmi3SetContinuousStates", unsafe {
                 (m.set_states)(self.raw, x.as_ptr(), x.len())
             }),
-            _ => Err("not a Model Exchange instance".into()),
+            _ => Err(CallError::NotModelExchange),
         }
     }
 
     /// Model Exchange: reads the continuous states.
-    pub fn get_states(&self, x: &mut [f64]) -> Result<(), String> {
+    pub fn get_states(&self, x: &mut [f64]) -> Result<(), CallError> {
         match &self.bin.tables {
             Tables::V2(_, Some(m), _) => status("fmi2GetContinuousStates", unsafe {
                 (m.get_states)(self.raw, x.as_mut_ptr(), x.len())
@@ -514,12 +613,12 @@ impl Instance {
             Tables::V3(_, Some(m), _) => status("fmi3GetContinuousStates", unsafe {
                 (m.get_states)(self.raw, x.as_mut_ptr(), x.len())
             }),
-            _ => Err("not a Model Exchange instance".into()),
+            _ => Err(CallError::NotModelExchange),
         }
     }
 
     /// Model Exchange: the state derivatives at the time and states set.
-    pub fn get_derivatives(&self, dx: &mut [f64]) -> Result<(), String> {
+    pub fn get_derivatives(&self, dx: &mut [f64]) -> Result<(), CallError> {
         match &self.bin.tables {
             Tables::V2(_, Some(m), _) => status("fmi2GetDerivatives", unsafe {
                 (m.get_derivatives)(self.raw, dx.as_mut_ptr(), dx.len())
@@ -527,12 +626,12 @@ impl Instance {
             Tables::V3(_, Some(m), _) => status("fmi3GetContinuousStateDerivatives", unsafe {
                 (m.get_derivatives)(self.raw, dx.as_mut_ptr(), dx.len())
             }),
-            _ => Err("not a Model Exchange instance".into()),
+            _ => Err(CallError::NotModelExchange),
         }
     }
 
     /// Model Exchange: the event indicators at the time and states set.
-    pub fn get_indicators(&self, z: &mut [f64]) -> Result<(), String> {
+    pub fn get_indicators(&self, z: &mut [f64]) -> Result<(), CallError> {
         if z.is_empty() {
             return Ok(());
         }
@@ -543,12 +642,12 @@ impl Instance {
             Tables::V3(_, Some(m), _) => status("fmi3GetEventIndicators", unsafe {
                 (m.get_indicators)(self.raw, z.as_mut_ptr(), z.len())
             }),
-            _ => Err("not a Model Exchange instance".into()),
+            _ => Err(CallError::NotModelExchange),
         }
     }
 
     /// Model Exchange: an accepted step; `(enter event mode, terminate)`.
-    pub fn completed_step(&self) -> Result<(bool, bool), String> {
+    pub fn completed_step(&self) -> Result<(bool, bool), CallError> {
         match &self.bin.tables {
             Tables::V2(_, Some(m), _) => {
                 let (mut e, mut t) = (0, 0);
@@ -564,12 +663,12 @@ impl Instance {
                 })?;
                 Ok((e, t))
             }
-            _ => Err("not a Model Exchange instance".into()),
+            _ => Err(CallError::NotModelExchange),
         }
     }
 
     /// Model Exchange: enters event mode.
-    pub fn enter_event_mode(&self) -> Result<(), String> {
+    pub fn enter_event_mode(&self) -> Result<(), CallError> {
         match &self.bin.tables {
             Tables::V2(_, Some(m), _) => status("fmi2EnterEventMode", unsafe {
                 (m.enter_event_mode)(self.raw)
@@ -577,13 +676,13 @@ impl Instance {
             Tables::V3(_, Some(m), _) => status("fmi3EnterEventMode", unsafe {
                 (m.enter_event_mode)(self.raw)
             }),
-            _ => Err("not a Model Exchange instance".into()),
+            _ => Err(CallError::NotModelExchange),
         }
     }
 
     /// Model Exchange, in event mode: new discrete states until none is needed (at most
     /// [`super::MAX_EVENT_ITERATIONS`] rounds).
-    pub fn event_iteration(&self) -> Result<EventResult, String> {
+    pub fn event_iteration(&self) -> Result<EventResult, CallError> {
         let mut r = EventResult::default();
         for _ in 0..super::MAX_EVENT_ITERATIONS {
             let (needed, terminate, values, next) = match &self.bin.tables {
@@ -616,7 +715,7 @@ impl Instance {
                     })?;
                     (needed, term, val, def.then_some(next))
                 }
-                _ => return Err("not a Model Exchange instance".into()),
+                _ => return Err(CallError::NotModelExchange),
             };
             r.terminate |= terminate;
             r.values_changed |= values;
@@ -625,14 +724,13 @@ impl Instance {
                 return Ok(r);
             }
         }
-        Err(format!(
-            "the event iteration did not converge in {} rounds",
-            super::MAX_EVENT_ITERATIONS
-        ))
+        Err(CallError::EventIteration {
+            rounds: super::MAX_EVENT_ITERATIONS,
+        })
     }
 
     /// Model Exchange: enters continuous-time mode.
-    pub fn enter_continuous(&self) -> Result<(), String> {
+    pub fn enter_continuous(&self) -> Result<(), CallError> {
         match &self.bin.tables {
             Tables::V2(_, Some(m), _) => status("fmi2EnterContinuousTimeMode", unsafe {
                 (m.enter_continuous)(self.raw)
@@ -640,13 +738,13 @@ impl Instance {
             Tables::V3(_, Some(m), _) => status("fmi3EnterContinuousTimeMode", unsafe {
                 (m.enter_continuous)(self.raw)
             }),
-            _ => Err("not a Model Exchange instance".into()),
+            _ => Err(CallError::NotModelExchange),
         }
     }
 
     /// Co-Simulation: one communication step from `t` of length `h`; true if the FMU asks
     /// to terminate.
-    pub fn do_step(&self, t: f64, h: f64) -> Result<bool, String> {
+    pub fn do_step(&self, t: f64, h: f64) -> Result<bool, CallError> {
         match &self.bin.tables {
             Tables::V2(_, _, Some(c)) => {
                 status("fmi2DoStep", unsafe { (c.do_step)(self.raw, t, h, 1) })?;
@@ -661,13 +759,11 @@ impl Instance {
                     )
                 })?;
                 if early {
-                    return Err(format!(
-                        "fmi3DoStep returned early at t = {last} s, which kairos did not allow"
-                    ));
+                    return Err(CallError::EarlyReturn { last });
                 }
                 Ok(term)
             }
-            _ => Err("not a Co-Simulation instance".into()),
+            _ => Err(CallError::NotCoSimulation),
         }
     }
 }

@@ -14,7 +14,7 @@
 
 use crate::ode::dopri5::*;
 
-use super::FmuPlant;
+use super::{FmuError, FmuPlant};
 
 /// Buffers of the integrator (no allocation per step).
 pub(super) struct Work {
@@ -53,7 +53,7 @@ pub(super) fn rhs(
     dz: &mut [f64],
     u: &[f64],
     r: &[f64],
-) -> Result<(), String> {
+) -> Result<(), FmuError> {
     let n = p.n;
     p.stats.rhs_calls += 1;
     p.inst.set_time(t)?;
@@ -63,9 +63,7 @@ pub(super) fn rhs(
     FmuPlant::integrand(&p.w, &z[..n], &p.me.y, u, r, &mut p.me.f);
     dz[n..].copy_from_slice(&p.me.f);
     if !dz.iter().all(|v| v.is_finite()) {
-        return Err(format!(
-            "the derivatives or outputs are not finite at t = {t} s"
-        ));
+        return Err(FmuError::NotFinite { t });
     }
     Ok(())
 }
@@ -89,14 +87,14 @@ fn crossed(a: &[f64], b: &[f64]) -> bool {
 
 /// Event mode at (t, z): the event iteration, the states read back if they changed, the
 /// next time event; back to continuous time.
-fn event(p: &mut FmuPlant, t: f64) -> Result<(), String> {
+fn event(p: &mut FmuPlant, t: f64) -> Result<(), FmuError> {
     let n = p.n;
     p.inst.set_time(t)?;
     p.inst.set_states(&p.me.z[..n])?;
     p.inst.enter_event_mode()?;
     let ev = p.inst.event_iteration()?;
     if ev.terminate {
-        return Err("the FMU asked to terminate".into());
+        return Err(FmuError::Terminated);
     }
     p.inst.enter_continuous()?;
     if ev.values_changed {
@@ -110,14 +108,14 @@ fn event(p: &mut FmuPlant, t: f64) -> Result<(), String> {
 }
 
 /// The first stage and the indicators at (t, z).
-fn restart(p: &mut FmuPlant, t: f64, u: &[f64], r: &[f64]) -> Result<(), String> {
+fn restart(p: &mut FmuPlant, t: f64, u: &[f64], r: &[f64]) -> Result<(), FmuError> {
     let z = std::mem::take(&mut p.me.z);
     let mut k1 = std::mem::take(&mut p.me.k[0]);
     let res = rhs(p, t, &z, &mut k1, u, r);
     p.me.z = z;
     p.me.k[0] = k1;
     res?;
-    p.inst.get_indicators(&mut p.me.ind)
+    Ok(p.inst.get_indicators(&mut p.me.ind)?)
 }
 
 /// Advances to `t1` (see the module doc).
@@ -128,7 +126,7 @@ pub(super) fn advance(
     r: &[f64],
     acc: &mut [f64],
     iae: &mut [f64],
-) -> Result<(), String> {
+) -> Result<(), FmuError> {
     let (n, q) = (p.n, p.q);
     p.me.z[..n].copy_from_slice(&p.x);
     p.me.z[n..n + 1 + q].copy_from_slice(acc);
@@ -158,7 +156,7 @@ pub(super) fn advance(
 }
 
 /// Integrates from `t` to `tb` with no time event between, handling state and step events.
-fn integrate(p: &mut FmuPlant, t: &mut f64, tb: f64, u: &[f64], r: &[f64]) -> Result<(), String> {
+fn integrate(p: &mut FmuPlant, t: &mut f64, tb: f64, u: &[f64], r: &[f64]) -> Result<(), FmuError> {
     let (n, q) = (p.n, p.q);
     let d = n + 1 + 2 * q;
     let controlled = n + 1 + q;
@@ -172,13 +170,13 @@ fn integrate(p: &mut FmuPlant, t: &mut f64, tb: f64, u: &[f64], r: &[f64]) -> Re
         loop {
             attempts += 1;
             if attempts > super::MAX_STEPS {
-                return Err(format!("too many integration steps before t = {tb} s"));
+                return Err(FmuError::TooManySteps { t: tb });
             }
             let rem = tb - *t;
             let last = h * STRETCH >= rem;
             let (hs, t_new) = if last { (rem, tb) } else { (h, *t + h) };
             if hs < H_MIN_REL * t.abs().max(1.0) && !last {
-                return Err(format!("the step size fell to {hs:e} s at t = {t} s"));
+                return Err(FmuError::StepTooSmall { h: hs, t: *t });
             }
             for (s, (c, a)) in [
                 (C2, &[A21][..]),
@@ -225,7 +223,7 @@ fn integrate(p: &mut FmuPlant, t: &mut f64, tb: f64, u: &[f64], r: &[f64]) -> Re
             }
             let err = (sum / controlled as f64).sqrt();
             if !err.is_finite() {
-                return Err(format!("the error estimate is not finite at t = {t} s"));
+                return Err(FmuError::ErrorEstimate { t: *t });
             }
             let fac = if err == 0.0 {
                 FAC_MAX
@@ -296,7 +294,7 @@ fn integrate(p: &mut FmuPlant, t: &mut f64, tb: f64, u: &[f64], r: &[f64]) -> Re
             *t = t_new;
             let (enter, term) = p.inst.completed_step()?;
             if term {
-                return Err("the FMU asked to terminate".into());
+                return Err(FmuError::Terminated);
             }
             if enter {
                 p.stats.step_events += 1;

@@ -55,6 +55,57 @@ pub const DEFAULT_CS_STEP: SimDuration = SimDuration::from_nanos(1_000_000);
 /// Model Exchange: the most step attempts within one advance.
 pub const MAX_STEPS: u64 = 10_000_000;
 
+/// Why a running FMU plant failed.
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum FmuError {
+    /// A call into the instance failed.
+    #[error("{0}")]
+    Call(#[from] ffi::CallError),
+    /// The FMU set its terminate flag at initialization.
+    #[error("the FMU asked to terminate at initialization")]
+    TerminatedAtInit,
+    /// The FMU set its terminate flag while running.
+    #[error("the FMU asked to terminate")]
+    Terminated,
+    /// Model Exchange: a right-hand side with a NaN or infinite entry.
+    #[error("the derivatives or outputs are not finite at t = {t} s")]
+    NotFinite {
+        /// The time (s).
+        t: f64,
+    },
+    /// Model Exchange: [`MAX_STEPS`] step attempts within one advance.
+    #[error("too many integration steps before t = {t} s")]
+    TooManySteps {
+        /// The end of the advance (s).
+        t: f64,
+    },
+    /// Model Exchange: the adaptive step became negligible.
+    #[error("the step size fell to {h:e} s at t = {t} s")]
+    StepTooSmall {
+        /// The step (s).
+        h: f64,
+        /// The time (s).
+        t: f64,
+    },
+    /// Model Exchange: the local error estimate is NaN or infinite.
+    #[error("the error estimate is not finite at t = {t} s")]
+    ErrorEstimate {
+        /// The time (s).
+        t: f64,
+    },
+}
+
+/// The first failure of a running FMU plant ([`FmuPlant::failure`]): the plant's time then
+/// and why.
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("at t = {time} s: {source}")]
+pub struct FmuFailure {
+    /// The plant's time when it failed (s).
+    pub time: f64,
+    /// Why.
+    pub source: FmuError,
+}
+
 /// `[loops.plant] kind = "fmu"`.
 #[derive(Debug, Clone, PartialEq, serde::Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
@@ -157,16 +208,11 @@ pub fn check(l: &Loaded, key: &str, spec: &FmuSpec) -> Result<Checked, ScenarioE
 type Opened = (Checked, Option<(archive::Extracted, Rc<ffi::Binary>)>);
 
 /// [`check`], and with `keep` the extracted FMU with its binary loaded.
-fn open(
-    l: &Loaded,
-    key: &str,
-    spec: &FmuSpec,
-    keep: bool,
-) -> Result<Opened, ScenarioError> {
+fn open(l: &Loaded, key: &str, spec: &FmuSpec, keep: bool) -> Result<Opened, ScenarioError> {
     let src = l.source();
     let pk = format!("{key}.path");
     let path = l.dir.join(&spec.path);
-    let mut ar = archive::Archive::open(&path).map_err(|m| src.error_key(&pk, m))?;
+    let mut ar = archive::Archive::open(&path).map_err(|m| src.error_key(&pk, m.to_string()))?;
     let md = md::parse(&ar.model_description)
         .map_err(|m| src.error_key(&pk, format!("FMU {}: {m}", path.display())))?;
     let mode = match spec.mode {
@@ -404,7 +450,7 @@ pub struct FmuPlant {
     next_event: Option<f64>,
     me: me::Work,
     stats: FmuStats,
-    failed: RefCell<Option<String>>,
+    failed: RefCell<Option<FmuFailure>>,
 }
 
 impl std::fmt::Debug for FmuPlant {
@@ -430,15 +476,16 @@ impl FmuPlant {
     ) -> Result<FmuPlant, crate::experiment::RunError> {
         let (c, files) = open(l, key, spec, true)?;
         let (files, bin) = files.expect("open keeps the files when asked");
-        let sim = |m: String| {
-            crate::experiment::RunError::Simulation(format!(
-                "FMU plant of loop '{name}' ({}): {m}",
-                c.path.display()
-            ))
+        let sim = |m: FmuError| {
+            crate::experiment::RunError::Simulation(crate::experiment::SimulationError::Fmu {
+                loop_name: name.to_string(),
+                path: c.path.clone(),
+                source: m,
+            })
         };
         let rtol = spec.tolerance.unwrap_or(DEFAULT_TOLERANCE);
-        let mut inst =
-            ffi::Instance::new(bin, name, &c.md.token, &files.resources()).map_err(sim)?;
+        let mut inst = ffi::Instance::new(bin, name, &c.md.token, &files.resources())
+            .map_err(|e| sim(e.into()))?;
         let m = c.inputs.len();
         let zeros = vec![0.0; m];
         let mut start = c.start.clone();
@@ -449,9 +496,11 @@ impl FmuPlant {
             }
         }
         let tol = (c.mode == Mode::ModelExchange).then_some(rtol);
-        let ev = inst.initialize(0.0, tol, &start).map_err(sim)?;
+        let ev = inst
+            .initialize(0.0, tol, &start)
+            .map_err(|e| sim(e.into()))?;
         if ev.terminate {
-            return Err(sim("the FMU asked to terminate at initialization".into()));
+            return Err(sim(FmuError::TerminatedAtInit));
         }
         let n = c.states();
         let u_set: Vec<f64> = c
@@ -481,11 +530,11 @@ impl FmuPlant {
             stats: FmuStats::default(),
             failed: RefCell::new(None),
         };
-        p.read_states().map_err(sim)?;
+        p.read_states().map_err(|e| sim(e.into()))?;
         Ok(p)
     }
 
-    fn read_states(&mut self) -> Result<(), String> {
+    fn read_states(&mut self) -> Result<(), ffi::CallError> {
         match self.mode {
             Mode::ModelExchange => self.inst.get_states(&mut self.x),
             Mode::CoSimulation => self.inst.get_real(&self.state_vrs, &mut self.x),
@@ -513,18 +562,21 @@ impl FmuPlant {
     }
 
     /// The first failure, if any: after it the plant stays where it was.
-    pub fn failure(&self) -> Option<String> {
+    pub fn failure(&self) -> Option<FmuFailure> {
         self.failed.borrow().clone()
     }
 
-    fn fail(&self, m: String) {
+    fn fail(&self, source: FmuError) {
         let mut f = self.failed.borrow_mut();
         if f.is_none() {
-            *f = Some(format!("at t = {} s: {m}", self.t));
+            *f = Some(FmuFailure {
+                time: self.t,
+                source,
+            });
         }
     }
 
-    fn set_inputs(&self, u: &[f64]) -> Result<(), String> {
+    fn set_inputs(&self, u: &[f64]) -> Result<(), ffi::CallError> {
         let mut set = self.u_set.borrow_mut();
         if !crate::ode::same_bits(u, &set) {
             self.inst.set_real(&self.inputs, u)?;
@@ -548,7 +600,7 @@ impl FmuPlant {
             self.inst.get_real(&self.outputs, &mut y)
         })();
         if let Err(m) = r {
-            self.fail(m);
+            self.fail(m.into());
             y.fill(f64::NAN);
         }
         y
@@ -588,10 +640,13 @@ impl FmuPlant {
         if self.failed.borrow().is_some() || t1 <= self.t {
             return;
         }
-        let res = self.set_inputs(u).and_then(|()| match self.mode {
-            Mode::ModelExchange => me::advance(self, t1, u, r, acc, iae),
-            Mode::CoSimulation => self.advance_cs(t1, u, r, acc, iae),
-        });
+        let res = self
+            .set_inputs(u)
+            .map_err(FmuError::from)
+            .and_then(|()| match self.mode {
+                Mode::ModelExchange => me::advance(self, t1, u, r, acc, iae),
+                Mode::CoSimulation => self.advance_cs(t1, u, r, acc, iae),
+            });
         if let Err(m) = res {
             self.fail(m);
         }
@@ -607,7 +662,7 @@ impl FmuPlant {
         r: &[f64],
         acc: &mut [f64],
         iae: &mut [f64],
-    ) -> Result<(), String> {
+    ) -> Result<(), FmuError> {
         let q = self.q;
         let t0 = self.t;
         let total = t1 - t0;
@@ -628,7 +683,7 @@ impl FmuPlant {
             let tm = ta + (tb - ta) / 2.0;
             for (from, to, f) in [(ta, tm, &mut fm), (tm, tb, &mut f1)] {
                 if self.inst.do_step(from, to - from)? {
-                    return Err("the FMU asked to terminate".into());
+                    return Err(FmuError::Terminated);
                 }
                 self.stats.do_steps += 1;
                 self.t = to;
@@ -658,14 +713,14 @@ impl FmuPlant {
         dz: &mut [f64],
         u: &[f64],
         r: &[f64],
-    ) -> Result<(), String> {
+    ) -> Result<(), FmuError> {
         self.set_inputs(u)?;
         me::rhs(self, t, z, dz, u, r)
     }
 
     /// Model Exchange, for tests and benchmarks: the derivatives at state `x` and time `t`
     /// with inputs `u`.
-    pub fn derivatives(&mut self, t: f64, x: &[f64], u: &[f64]) -> Result<Vec<f64>, String> {
+    pub fn derivatives(&mut self, t: f64, x: &[f64], u: &[f64]) -> Result<Vec<f64>, FmuError> {
         self.set_inputs(u)?;
         self.inst.set_time(t)?;
         self.inst.set_states(x)?;

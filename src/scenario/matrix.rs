@@ -10,6 +10,28 @@
 use nalgebra::{DMatrix, DVector};
 use std::fmt;
 
+/// Why a [`MatrixSpec`] does not give the matrix asked for.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum MatrixError {
+    /// A diagonal list of the wrong length.
+    #[error("diagonal has {got} entries, expected {n}")]
+    DiagonalLength {
+        /// The entries given.
+        got: usize,
+        /// The size asked for.
+        n: usize,
+    },
+    /// A list of rows that is not n x n.
+    #[error("expected {n} rows of {n} numbers")]
+    Shape {
+        /// The size asked for.
+        n: usize,
+    },
+    /// A full matrix with a non-zero off-diagonal entry where a diagonal one is needed.
+    #[error("must be diagonal")]
+    NotDiagonal,
+}
+
 /// A square matrix as written in a scenario.
 #[derive(Debug, Clone, PartialEq)]
 pub enum MatrixSpec {
@@ -23,18 +45,18 @@ pub enum MatrixSpec {
 
 impl MatrixSpec {
     /// The n x n matrix, or a message saying why the shape does not fit.
-    pub fn to_matrix(&self, n: usize) -> Result<DMatrix<f64>, String> {
+    pub fn to_matrix(&self, n: usize) -> Result<DMatrix<f64>, MatrixError> {
         match self {
             MatrixSpec::Scalar(s) => Ok(DMatrix::identity(n, n) * *s),
             MatrixSpec::Diagonal(d) => {
                 if d.len() != n {
-                    return Err(format!("diagonal has {} entries, expected {n}", d.len()));
+                    return Err(MatrixError::DiagonalLength { got: d.len(), n });
                 }
                 Ok(DMatrix::from_diagonal(&DVector::from_column_slice(d)))
             }
             MatrixSpec::Full(rows) => {
                 if rows.len() != n || rows.iter().any(|r| r.len() != n) {
-                    return Err(format!("expected {n} rows of {n} numbers"));
+                    return Err(MatrixError::Shape { n });
                 }
                 Ok(DMatrix::from_fn(n, n, |i, j| rows[i][j]))
             }
@@ -43,12 +65,12 @@ impl MatrixSpec {
 
     /// The diagonal, if the matrix is diagonal (scalar or list, or a full matrix with zero
     /// off-diagonal entries).
-    pub fn diagonal(&self, n: usize) -> Result<DVector<f64>, String> {
+    pub fn diagonal(&self, n: usize) -> Result<DVector<f64>, MatrixError> {
         let m = self.to_matrix(n)?;
         for i in 0..n {
             for j in 0..n {
                 if i != j && m[(i, j)] != 0.0 {
-                    return Err("must be diagonal".into());
+                    return Err(MatrixError::NotDiagonal);
                 }
             }
         }

@@ -14,7 +14,7 @@ pub mod outputs;
 use std::path::{Path, PathBuf};
 
 pub use diag::{ScenarioError, Source};
-pub use matrix::MatrixSpec;
+pub use matrix::{MatrixError, MatrixSpec};
 
 use crate::ode::Method;
 use crate::time::SimDuration;
