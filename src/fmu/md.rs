@@ -55,24 +55,110 @@ pub struct ModelDescription {
     pub event_indicators: usize,
 }
 
-fn attr(e: &BytesStart<'_>, name: &str) -> Result<Option<String>, String> {
+/// Why `modelDescription.xml` cannot be used ([`parse`]). Every message starts with the
+/// file's name.
+#[derive(Debug, thiserror::Error)]
+pub enum MdError {
+    /// The XML does not parse.
+    #[error("modelDescription.xml is not valid XML: {0}")]
+    Xml(quick_xml::Error),
+    /// An attribute does not parse.
+    #[error("modelDescription.xml: a bad attribute: {0}")]
+    Attribute(quick_xml::events::attributes::AttrError),
+    /// An attribute's value has a bad escape.
+    #[error("modelDescription.xml: attribute `{name}`: {source}")]
+    Escape {
+        /// The attribute.
+        name: String,
+        /// Why.
+        source: quick_xml::Error,
+    },
+    /// A numeric attribute is not a number.
+    #[error("modelDescription.xml: {what} `{value}` is not a valid number")]
+    Number {
+        /// The attribute.
+        what: &'static str,
+        /// Its value.
+        value: String,
+    },
+    /// An `fmiVersion` other than 2.x or 3.x.
+    #[error("modelDescription.xml declares fmiVersion = `{0}`; kairos reads FMI 2.0 and 3.0")]
+    Version(String),
+    /// The root element is not `<fmiModelDescription>`.
+    #[error("modelDescription.xml: the root element is <{0}>, not <fmiModelDescription>")]
+    Root(String),
+    /// No root element at all.
+    #[error("modelDescription.xml has no <fmiModelDescription> element")]
+    NoRoot,
+    /// `<ModelExchange>` or `<CoSimulation>` without a `modelIdentifier`.
+    #[error("modelDescription.xml: <{0}> has no modelIdentifier")]
+    NoModelIdentifier(String),
+    /// A `modelIdentifier` that is not a plain file name.
+    #[error("modelDescription.xml: modelIdentifier `{0}` is not a plain file name")]
+    BadModelIdentifier(String),
+    /// Neither interface offered.
+    #[error("modelDescription.xml offers neither <ModelExchange> nor <CoSimulation>")]
+    NoInterface,
+    /// FMI 2: a `Derivatives/Unknown` without `index`.
+    #[error("modelDescription.xml: a Derivatives/Unknown has no index")]
+    NoDerivativeIndex,
+    /// FMI 3: a `ContinuousStateDerivative` without `valueReference`.
+    #[error("modelDescription.xml: a ContinuousStateDerivative has no valueReference")]
+    NoDerivativeReference,
+    /// A variable without `name`.
+    #[error("modelDescription.xml: a variable has no name")]
+    NoName,
+    /// A variable without `valueReference`.
+    #[error("modelDescription.xml: variable `{0}` has no valueReference")]
+    NoValueReference(String),
+    /// A state derivative without `derivative`.
+    #[error(
+        "modelDescription.xml: `{0}` is listed as a state derivative but has no `derivative` attribute"
+    )]
+    NoDerivativeAttribute(String),
+    /// FMI 2: a `derivative` index past the variables.
+    #[error(
+        "modelDescription.xml: `{name}` is the derivative of variable {index}, which does not exist"
+    )]
+    NoSuchState {
+        /// The derivative's name.
+        name: String,
+        /// The 1-based index it gives.
+        index: u32,
+    },
+    /// FMI 2: a `Derivatives` index past the variables.
+    #[error("modelDescription.xml: Derivatives lists variable {0}, which does not exist")]
+    NoSuchDerivative(usize),
+    /// FMI 3: a `ContinuousStateDerivative` reference no variable has.
+    #[error(
+        "modelDescription.xml: ContinuousStateDerivative names value reference {0}, which no variable has"
+    )]
+    NoSuchReference(u32),
+}
+
+fn attr(e: &BytesStart<'_>, name: &str) -> Result<Option<String>, MdError> {
     for a in e.attributes() {
-        let a = a.map_err(|err| format!("modelDescription.xml: a bad attribute: {err}"))?;
+        let a = a.map_err(MdError::Attribute)?;
         if a.key.local_name().as_ref() == name.as_bytes() {
-            let v = a
-                .unescape_value()
-                .map_err(|err| format!("modelDescription.xml: attribute `{name}`: {err}"))?;
+            let v = a.unescape_value().map_err(|source| MdError::Escape {
+                name: name.to_string(),
+                source,
+            })?;
             return Ok(Some(v.into_owned()));
         }
     }
     Ok(None)
 }
 
-fn number<T: std::str::FromStr>(v: Option<String>, what: &str) -> Result<Option<T>, String> {
+fn number<T: std::str::FromStr>(
+    v: Option<String>,
+    what: &'static str,
+) -> Result<Option<T>, MdError> {
     v.map(|s| {
-        s.trim()
-            .parse::<T>()
-            .map_err(|_| format!("modelDescription.xml: {what} `{s}` is not a valid number"))
+        s.trim().parse::<T>().map_err(|_| MdError::Number {
+            what,
+            value: s.clone(),
+        })
     })
     .transpose()
 }
@@ -98,7 +184,7 @@ const FMI3_TYPES: &[&str] = &[
 
 /// Parses `xml`. Errors: not XML, no `fmiModelDescription` root, an `fmiVersion` other than
 /// 2.x or 3.x, neither interface offered, a variable without a name or value reference.
-pub fn parse(xml: &str) -> Result<ModelDescription, String> {
+pub fn parse(xml: &str) -> Result<ModelDescription, MdError> {
     let mut r = quick_xml::Reader::from_str(xml);
     let mut md: Option<ModelDescription> = None;
     // Element names from the root down to the current element.
@@ -109,9 +195,7 @@ pub fn parse(xml: &str) -> Result<ModelDescription, String> {
     let mut derivative_vrs: Vec<u32> = Vec::new();
     let mut fmi3_indicators = 0usize;
     loop {
-        let ev = r
-            .read_event()
-            .map_err(|e| format!("modelDescription.xml is not valid XML: {e}"))?;
+        let ev = r.read_event().map_err(MdError::Xml)?;
         let (e, empty) = match &ev {
             Event::Start(e) => (e, false),
             Event::Empty(e) => (e, true),
@@ -132,9 +216,7 @@ pub fn parse(xml: &str) -> Result<ModelDescription, String> {
                 } else if v.starts_with("3.") {
                     FmiVersion::V3
                 } else {
-                    return Err(format!(
-                        "modelDescription.xml declares fmiVersion = `{v}`; kairos reads FMI 2.0 and 3.0"
-                    ));
+                    return Err(MdError::Version(v));
                 };
                 let token = match version {
                     FmiVersion::V2 => attr(e, "guid")?,
@@ -161,25 +243,20 @@ pub fn parse(xml: &str) -> Result<ModelDescription, String> {
                 });
             }
             (0, other) => {
-                return Err(format!(
-                    "modelDescription.xml: the root element is <{other}>, not <fmiModelDescription>"
-                ));
+                return Err(MdError::Root(other.to_string()));
             }
             _ => {
                 let Some(m) = md.as_mut() else { continue };
                 match (parent, name.as_str()) {
                     (Some("fmiModelDescription"), "ModelExchange" | "CoSimulation") => {
-                        let id = attr(e, "modelIdentifier")?.ok_or_else(|| {
-                            format!("modelDescription.xml: <{name}> has no modelIdentifier")
-                        })?;
+                        let id = attr(e, "modelIdentifier")?
+                            .ok_or_else(|| MdError::NoModelIdentifier(name.clone()))?;
                         if id.is_empty()
                             || !id
                                 .chars()
                                 .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
                         {
-                            return Err(format!(
-                                "modelDescription.xml: modelIdentifier `{id}` is not a plain file name"
-                            ));
+                            return Err(MdError::BadModelIdentifier(id));
                         }
                         if name == "ModelExchange" {
                             m.model_exchange = Some(id);
@@ -204,16 +281,13 @@ pub fn parse(xml: &str) -> Result<ModelDescription, String> {
                         m.variables.push(v);
                     }
                     (Some("Derivatives"), "Unknown") if m.version == FmiVersion::V2 => {
-                        let i = number(attr(e, "index")?, "index")?.ok_or(
-                            "modelDescription.xml: a Derivatives/Unknown has no index".to_string(),
-                        )?;
+                        let i = number(attr(e, "index")?, "index")?
+                            .ok_or(MdError::NoDerivativeIndex)?;
                         derivative_indices.push(i);
                     }
                     (Some("ModelStructure"), "ContinuousStateDerivative") => {
-                        let vr = number(attr(e, "valueReference")?, "valueReference")?.ok_or(
-                            "modelDescription.xml: a ContinuousStateDerivative has no valueReference"
-                                .to_string(),
-                        )?;
+                        let vr = number(attr(e, "valueReference")?, "valueReference")?
+                            .ok_or(MdError::NoDerivativeReference)?;
                         derivative_vrs.push(vr);
                     }
                     (Some("ModelStructure"), "EventIndicator") => fmi3_indicators += 1,
@@ -225,29 +299,22 @@ pub fn parse(xml: &str) -> Result<ModelDescription, String> {
             path.push(name);
         }
     }
-    let mut m = md.ok_or("modelDescription.xml has no <fmiModelDescription> element")?;
+    let mut m = md.ok_or(MdError::NoRoot)?;
     if m.model_exchange.is_none() && m.co_simulation.is_none() {
-        return Err(
-            "modelDescription.xml offers neither <ModelExchange> nor <CoSimulation>".into(),
-        );
+        return Err(MdError::NoInterface);
     }
-    let state_of = |d: &Variable| -> Result<u32, String> {
-        let s = d.derivative.ok_or_else(|| {
-            format!(
-                "modelDescription.xml: `{}` is listed as a state derivative but has no `derivative` attribute",
-                d.name
-            )
-        })?;
+    let state_of = |d: &Variable| -> Result<u32, MdError> {
+        let s = d
+            .derivative
+            .ok_or_else(|| MdError::NoDerivativeAttribute(d.name.clone()))?;
         match m.version {
             FmiVersion::V2 => m
                 .variables
                 .get((s as usize).wrapping_sub(1))
                 .map(|v| v.vr)
-                .ok_or_else(|| {
-                    format!(
-                        "modelDescription.xml: `{}` is the derivative of variable {s}, which does not exist",
-                        d.name
-                    )
+                .ok_or_else(|| MdError::NoSuchState {
+                    name: d.name.clone(),
+                    index: s,
                 }),
             FmiVersion::V3 => Ok(s),
         }
@@ -256,22 +323,21 @@ pub fn parse(xml: &str) -> Result<ModelDescription, String> {
     match m.version {
         FmiVersion::V2 => {
             for i in &derivative_indices {
-                let d = m.variables.get(i.wrapping_sub(1)).ok_or_else(|| {
-                    format!(
-                        "modelDescription.xml: Derivatives lists variable {i}, which does not exist"
-                    )
-                })?;
+                let d = m
+                    .variables
+                    .get(i.wrapping_sub(1))
+                    .ok_or(MdError::NoSuchDerivative(*i))?;
                 states.push(state_of(d)?);
             }
         }
         FmiVersion::V3 => {
             m.event_indicators = fmi3_indicators;
             for vr in &derivative_vrs {
-                let d = m.variables.iter().find(|v| v.vr == *vr).ok_or_else(|| {
-                    format!(
-                        "modelDescription.xml: ContinuousStateDerivative names value reference {vr}, which no variable has"
-                    )
-                })?;
+                let d = m
+                    .variables
+                    .iter()
+                    .find(|v| v.vr == *vr)
+                    .ok_or(MdError::NoSuchReference(*vr))?;
                 states.push(state_of(d)?);
             }
         }
@@ -280,10 +346,10 @@ pub fn parse(xml: &str) -> Result<ModelDescription, String> {
     Ok(m)
 }
 
-fn variable(e: &BytesStart<'_>, kind: String) -> Result<Variable, String> {
-    let name = attr(e, "name")?.ok_or("modelDescription.xml: a variable has no name")?;
+fn variable(e: &BytesStart<'_>, kind: String) -> Result<Variable, MdError> {
+    let name = attr(e, "name")?.ok_or(MdError::NoName)?;
     let vr = number(attr(e, "valueReference")?, "valueReference")?
-        .ok_or_else(|| format!("modelDescription.xml: variable `{name}` has no valueReference"))?;
+        .ok_or_else(|| MdError::NoValueReference(name.clone()))?;
     Ok(Variable {
         name,
         vr,
