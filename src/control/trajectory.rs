@@ -143,9 +143,56 @@ enum TrajectoryRaw {
     },
 }
 
+/// Why a trajectory is invalid ([`Trajectory::validate`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TrajectoryError {
+    /// A NaN or infinite parameter.
+    #[error("trajectory {what} must be finite, got {value}")]
+    NotFinite {
+        /// The parameter.
+        what: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// A sine of period zero.
+    #[error("sine trajectory period must be non-zero")]
+    SinePeriod,
+    /// A piecewise-linear trajectory without knots.
+    #[error("piecewise-linear trajectory needs at least one knot")]
+    NoKnots,
+    /// Two knots out of order, or at one instant.
+    #[error(
+        "piecewise-linear knots must have strictly increasing instants ({before} then {after})"
+    )]
+    KnotOrder {
+        /// The earlier knot's instant.
+        before: SimDuration,
+        /// The next knot's instant.
+        after: SimDuration,
+    },
+    /// A square wave whose half period is not a whole number of nanoseconds.
+    #[error(
+        "square trajectory period must be a positive, even number of nanoseconds (so that the half period is exact), got {period}"
+    )]
+    SquarePeriod {
+        /// The period.
+        period: SimDuration,
+    },
+}
+
+/// An invalid trajectory of one joint ([`JointTrajectories::validate`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("joint {joint}: {source}")]
+pub struct JointTrajectoryError {
+    /// The joint (from 0).
+    pub joint: usize,
+    /// Why.
+    pub source: TrajectoryError,
+}
+
 impl TryFrom<TrajectoryRaw> for Trajectory {
-    type Error = String;
-    fn try_from(raw: TrajectoryRaw) -> Result<Self, String> {
+    type Error = TrajectoryError;
+    fn try_from(raw: TrajectoryRaw) -> Result<Self, TrajectoryError> {
         let t = match raw {
             TrajectoryRaw::Constant { value } => Trajectory::Constant { value },
             TrajectoryRaw::Sine {
@@ -179,12 +226,12 @@ impl TryFrom<TrajectoryRaw> for Trajectory {
 impl Trajectory {
     /// Checks the invariants (finite values, non-zero period, strictly increasing knots).
     /// Deserialisation calls this; call it yourself for trajectories built in code.
-    pub fn validate(&self) -> Result<(), String> {
-        let finite = |x: f64, what: &str| {
+    pub fn validate(&self) -> Result<(), TrajectoryError> {
+        let finite = |x: f64, what: &'static str| {
             if x.is_finite() {
                 Ok(())
             } else {
-                Err(format!("trajectory {what} must be finite, got {x}"))
+                Err(TrajectoryError::NotFinite { what, value: x })
             }
         };
         match self {
@@ -199,7 +246,7 @@ impl Trajectory {
                 finite(*offset, "offset")?;
                 finite(*phase_rad, "phase_rad")?;
                 if period.is_zero() {
-                    return Err("sine trajectory period must be non-zero".into());
+                    return Err(TrajectoryError::SinePeriod);
                 }
                 Ok(())
             }
@@ -209,17 +256,17 @@ impl Trajectory {
             }
             Trajectory::PiecewiseLinear { knots } => {
                 if knots.is_empty() {
-                    return Err("piecewise-linear trajectory needs at least one knot".into());
+                    return Err(TrajectoryError::NoKnots);
                 }
                 for k in knots {
                     finite(k.value, "knot value")?;
                 }
                 for w in knots.windows(2) {
                     if w[1].at <= w[0].at {
-                        return Err(format!(
-                            "piecewise-linear knots must have strictly increasing instants ({} then {})",
-                            w[0].at, w[1].at
-                        ));
+                        return Err(TrajectoryError::KnotOrder {
+                            before: w[0].at,
+                            after: w[1].at,
+                        });
                     }
                 }
                 Ok(())
@@ -232,10 +279,7 @@ impl Trajectory {
                 finite(*amplitude, "amplitude")?;
                 finite(*offset, "offset")?;
                 if period.is_zero() || period.as_nanos() % 2 != 0 {
-                    return Err(format!(
-                        "square trajectory period must be a positive, even number of nanoseconds \
-                         (so that the half period is exact), got {period}"
-                    ));
+                    return Err(TrajectoryError::SquarePeriod { period: *period });
                 }
                 Ok(())
             }
@@ -406,9 +450,10 @@ impl JointTrajectories {
         self.0.is_empty()
     }
     /// Validates every trajectory.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), JointTrajectoryError> {
         for (j, t) in self.0.iter().enumerate() {
-            t.validate().map_err(|e| format!("joint {j}: {e}"))?;
+            t.validate()
+                .map_err(|source| JointTrajectoryError { joint: j, source })?;
         }
         Ok(())
     }

@@ -35,33 +35,55 @@ impl Body {
         Self::new(0.0, Vector3::zeros(), Matrix3::zeros())
     }
 
-    pub(crate) fn validate(&self) -> Result<(), String> {
+    pub(crate) fn validate(&self) -> Result<(), BodyError> {
         if !(self.mass.is_finite() && self.mass >= 0.0) {
-            return Err(format!(
-                "mass {} kg is not finite and non-negative",
-                self.mass
-            ));
+            return Err(BodyError::Mass { mass: self.mass });
         }
         if !self.com.iter().all(|c| c.is_finite()) {
-            return Err("centre of mass is not finite".into());
+            return Err(BodyError::ComNotFinite);
         }
         let i = &self.inertia;
         if !i.iter().all(|c| c.is_finite()) {
-            return Err("inertia tensor is not finite".into());
+            return Err(BodyError::InertiaNotFinite);
         }
         let scale = i.abs().max().max(f64::MIN_POSITIVE);
         if (i - i.transpose()).abs().max() > 1e-9 * scale {
-            return Err("inertia tensor is not symmetric".into());
+            return Err(BodyError::NotSymmetric);
         }
         let eig = i.symmetric_eigenvalues();
         if eig.min() < -1e-9 * scale {
-            return Err(format!(
-                "inertia tensor is not positive semi-definite (eigenvalue {:e} kg m^2)",
-                eig.min()
-            ));
+            return Err(BodyError::NotPsd {
+                eigenvalue: eig.min(),
+            });
         }
         Ok(())
     }
+}
+
+/// Why a body's mass properties are not physical ([`BuildError::InvalidBody`]).
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum BodyError {
+    /// A negative or non-finite mass.
+    #[error("mass {mass} kg is not finite and non-negative")]
+    Mass {
+        /// The mass (kg).
+        mass: f64,
+    },
+    /// A non-finite centre of mass.
+    #[error("centre of mass is not finite")]
+    ComNotFinite,
+    /// A non-finite inertia tensor.
+    #[error("inertia tensor is not finite")]
+    InertiaNotFinite,
+    /// An inertia tensor that is not symmetric (relative tolerance 1e-9).
+    #[error("inertia tensor is not symmetric")]
+    NotSymmetric,
+    /// An inertia tensor with a negative eigenvalue (relative tolerance 1e-9).
+    #[error("inertia tensor is not positive semi-definite (eigenvalue {eigenvalue:e} kg m^2)")]
+    NotPsd {
+        /// The smallest eigenvalue (kg m²).
+        eigenvalue: f64,
+    },
 }
 
 /// The type of a movable joint. Fixed joints are merged away when the chain is built.
@@ -186,7 +208,7 @@ pub enum BuildError {
         /// Joint (or fixed attachment) carrying the body.
         joint: String,
         /// What is wrong.
-        reason: String,
+        reason: BodyError,
     },
     /// A joint parameter is not finite or negative.
     #[error("joint `{joint}`: {what}; the chain was not built")]

@@ -55,12 +55,14 @@ mod rnea;
 pub mod spatial;
 pub mod urdf;
 
-pub use chain::{Body, BuildError, Chain, ChainBuilder, JointKind, JointLimit, Workspace};
+pub use chain::{
+    Body, BodyError, BuildError, Chain, ChainBuilder, JointKind, JointLimit, Workspace,
+};
 pub use crba::{
     SingularMassMatrix, cholesky_factor_in_place, cholesky_solve_factored, cholesky_solve_in_place,
 };
 pub(crate) use crba::{dense_cholesky_factor, dense_cholesky_solve, dense_cholesky_solve_in_place};
-pub use urdf::UrdfError;
+pub use urdf::{InertialError, UrdfError};
 
 use nalgebra::DVector;
 

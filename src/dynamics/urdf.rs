@@ -18,9 +18,56 @@ use std::path::Path;
 use nalgebra::{Isometry3, Matrix3, Translation3, Unit, UnitQuaternion, Vector3};
 use thiserror::Error;
 
-use super::chain::{Body, BuildError, Chain, ChainBuilder, JointKind, JointLimit};
+use super::chain::{Body, BodyError, BuildError, Chain, ChainBuilder, JointKind, JointLimit};
 use super::spatial::{RigidInertia, Xform};
 use crate::scenario::limits::{MAX_URDF_BYTES, MAX_URDF_DEPTH};
+
+/// Why a link's `<inertial>` is not physical ([`UrdfError::InvalidInertial`]). The principal
+/// moments `a <= b <= c` are in kg m².
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum InertialError {
+    /// A non-finite `<origin>`.
+    #[error("inertial origin is not finite")]
+    OriginNotFinite,
+    /// A non-finite mass or inertia entry.
+    #[error("mass or inertia is not finite")]
+    NotFinite,
+    /// A non-zero inertia with a mass that is not positive.
+    #[error(
+        "mass {mass} kg with a non-zero inertia tensor: a rotational inertia needs a positive mass"
+    )]
+    InertiaWithoutMass {
+        /// The mass (kg).
+        mass: f64,
+    },
+    /// A principal moment that is not positive.
+    #[error(
+        "inertia tensor is not positive definite (principal moments {a:e}, {b:e}, {c:e} kg m^2)"
+    )]
+    NotPositiveDefinite {
+        /// The smallest principal moment.
+        a: f64,
+        /// The middle one.
+        b: f64,
+        /// The largest.
+        c: f64,
+    },
+    /// The two smaller principal moments sum to less than the largest.
+    #[error(
+        "inertia tensor violates the triangle inequality: principal moments {a:e} + {b:e} < {c:e} kg m^2 (ixx + iyy >= izz and cyclic must hold for any real body)"
+    )]
+    TriangleInequality {
+        /// The smallest principal moment.
+        a: f64,
+        /// The middle one.
+        b: f64,
+        /// The largest.
+        c: f64,
+    },
+    /// The body built from it is rejected ([`crate::dynamics::chain::Body`]).
+    #[error("{0}")]
+    Body(#[from] BodyError),
+}
 
 /// Why a URDF robot description could not be turned into a [`Chain`]. Every variant names
 /// the file (or `<string>`) and, where there is one, the offending joint or link. In every
@@ -184,7 +231,7 @@ pub enum UrdfError {
         /// Link name.
         link: String,
         /// What is wrong.
-        reason: String,
+        reason: InertialError,
     },
     /// A non-finite or negative `<dynamics>` value, or a non-finite origin.
     #[error("joint `{joint}` in `{file}`: {what}; no robot was loaded")]
@@ -195,6 +242,16 @@ pub enum UrdfError {
         joint: String,
         /// What is wrong.
         what: String,
+    },
+    /// The body a joint carries has non-physical mass properties.
+    #[error("joint `{joint}` in `{file}`: {reason}; no robot was loaded")]
+    InvalidBody {
+        /// File path.
+        file: String,
+        /// Joint name.
+        joint: String,
+        /// What is wrong.
+        reason: BodyError,
     },
     /// The description has no movable joint.
     #[error(
@@ -328,13 +385,13 @@ fn finite_pose(p: &urdf_rs::Pose) -> bool {
 
 fn link_inertia(link: &urdf_rs::Link, file: &str) -> Result<RigidInertia, UrdfError> {
     let i = &link.inertial;
-    let err = |reason: String| UrdfError::InvalidInertial {
+    let err = |reason: InertialError| UrdfError::InvalidInertial {
         file: file.to_string(),
         link: link.name.clone(),
         reason,
     };
     if !finite_pose(&i.origin) {
-        return Err(err("inertial origin is not finite".into()));
+        return Err(err(InertialError::OriginNotFinite));
     }
     let t = &i.inertia;
     let local = Matrix3::new(
@@ -348,7 +405,7 @@ fn link_inertia(link: &urdf_rs::Link, file: &str) -> Result<RigidInertia, UrdfEr
         frame.translation.vector,
         r * local * r.transpose(),
     );
-    body.validate().map_err(err)?;
+    body.validate().map_err(|e| err(e.into()))?;
     Ok(RigidInertia::from_com(body.mass, &body.com, &body.inertia))
 }
 
@@ -358,34 +415,25 @@ fn link_inertia(link: &urdf_rs::Link, file: &str) -> Result<RigidInertia, UrdfEr
 /// two: `I_zz = ∫(x² + y²) dm <= I_xx + I_yy = ∫(x² + y² + 2z²) dm`, and cyclic; checked on the
 /// principal moments, which implies it in every frame). A non-zero inertia needs a positive mass.
 /// Tolerances are relative, 1e-9 of the largest moment, for values rounded in the file.
-fn physical_inertia(mass: f64, i: &Matrix3<f64>) -> Result<(), String> {
+fn physical_inertia(mass: f64, i: &Matrix3<f64>) -> Result<(), InertialError> {
     if !(mass.is_finite() && i.iter().all(|v| v.is_finite())) {
-        return Err("mass or inertia is not finite".into());
+        return Err(InertialError::NotFinite);
     }
     if i.iter().all(|&v| v == 0.0) {
         return Ok(());
     }
     if mass <= 0.0 {
-        return Err(format!(
-            "mass {mass} kg with a non-zero inertia tensor: a rotational inertia needs a \
-             positive mass"
-        ));
+        return Err(InertialError::InertiaWithoutMass { mass });
     }
     let mut eig: Vec<f64> = i.symmetric_eigenvalues().iter().copied().collect();
     eig.sort_by(f64::total_cmp);
     let (a, b, c) = (eig[0], eig[1], eig[2]);
     let tol = 1e-9 * c.abs();
     if a <= tol {
-        return Err(format!(
-            "inertia tensor is not positive definite (principal moments {a:e}, {b:e}, {c:e} \
-             kg m^2)"
-        ));
+        return Err(InertialError::NotPositiveDefinite { a, b, c });
     }
     if a + b < c - tol {
-        return Err(format!(
-            "inertia tensor violates the triangle inequality: principal moments {a:e} + {b:e} \
-             < {c:e} kg m^2 (ixx + iyy >= izz and cyclic must hold for any real body)"
-        ));
+        return Err(InertialError::TriangleInequality { a, b, c });
     }
     Ok(())
 }
@@ -689,14 +737,15 @@ fn load(xml: &str, file: &str) -> Result<Chain, UrdfError> {
     builder.build().map_err(|e| match e {
         BuildError::NoJoints => UrdfError::NoMovableJoint { file: f() },
         BuildError::MasslessSubtree(joint) => UrdfError::MasslessSubtree { file: f(), joint },
-        BuildError::InvalidParameter { joint, what }
-        | BuildError::InvalidBody {
-            joint,
-            reason: what,
-        } => UrdfError::InvalidJoint {
+        BuildError::InvalidParameter { joint, what } => UrdfError::InvalidJoint {
             file: f(),
             joint,
             what,
+        },
+        BuildError::InvalidBody { joint, reason } => UrdfError::InvalidBody {
+            file: f(),
+            joint,
+            reason,
         },
         BuildError::DuplicateName(name) => UrdfError::Duplicate {
             file: f(),
@@ -734,7 +783,7 @@ mod tests {
         match Chain::from_urdf_str(xml) {
             Err(UrdfError::InvalidInertial { link, reason, .. }) => {
                 assert_eq!(link, "arm");
-                reason
+                reason.to_string()
             }
             other => panic!("expected an inertial error, got {other:?}"),
         }
