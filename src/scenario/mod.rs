@@ -190,31 +190,34 @@ pub fn load(path: &Path, overrides: &[String]) -> Result<Loaded, ScenarioError> 
 /// twice: from the metadata before reading, and by reading at most `limit + 1` bytes (a file
 /// that grows meanwhile, or a file system that reports no size). `what` names the kind of file
 /// in the message ("scenario", "URDF"). No flag lifts the limit (`docs/limits.md`).
-pub fn read_input_file(path: &Path, limit: u64, what: &str) -> Result<String, String> {
+pub fn read_input_file(
+    path: &Path,
+    limit: u64,
+    what: &'static str,
+) -> Result<String, InputFileError> {
     use std::io::Read;
-    let not_regular = || {
-        format!(
-            "`{}` is not a regular file (a directory, device, FIFO or socket); a {what} \
-             file must be a regular file",
-            path.display()
-        )
+    let not_regular = || InputFileError::NotRegular {
+        path: path.to_path_buf(),
+        what,
     };
-    let too_large = |size: String| {
-        format!(
-            "`{}` is {size}, above the limit of {limit} bytes ({} MiB) for a {what} file \
-             (a hard limit, docs/limits.md)",
-            path.display(),
-            limit / (1024 * 1024)
-        )
+    let too_large = |size: FileSize| InputFileError::TooLarge {
+        path: path.to_path_buf(),
+        size,
+        limit,
+        what,
     };
-    let meta = std::fs::metadata(path).map_err(|e| format!("`{}`: {e}", path.display()))?;
+    let io = |source| InputFileError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let meta = std::fs::metadata(path).map_err(io)?;
     if !meta.is_file() {
         return Err(not_regular());
     }
     if meta.len() > limit {
-        return Err(too_large(format!("{} bytes", meta.len())));
+        return Err(too_large(FileSize::Bytes(meta.len())));
     }
-    let file = std::fs::File::open(path).map_err(|e| format!("`{}`: {e}", path.display()))?;
+    let file = std::fs::File::open(path).map_err(io)?;
     // The path may have been replaced between the two calls: check what was opened.
     if !file.metadata().is_ok_and(|m| m.is_file()) {
         return Err(not_regular());
@@ -222,17 +225,105 @@ pub fn read_input_file(path: &Path, limit: u64, what: &str) -> Result<String, St
     let mut bytes = Vec::with_capacity(usize::try_from(meta.len()).unwrap_or(0));
     file.take(limit.saturating_add(1))
         .read_to_end(&mut bytes)
-        .map_err(|e| format!("`{}`: {e}", path.display()))?;
+        .map_err(io)?;
     if bytes.len() as u64 > limit {
-        return Err(too_large(format!("more than {limit} bytes")));
+        return Err(too_large(FileSize::MoreThan(limit)));
     }
-    String::from_utf8(bytes).map_err(|e| {
-        format!(
-            "`{}` is not UTF-8 text (invalid byte at offset {})",
-            path.display(),
-            e.utf8_error().valid_up_to()
-        )
+    String::from_utf8(bytes).map_err(|e| InputFileError::NotUtf8 {
+        path: path.to_path_buf(),
+        offset: e.utf8_error().valid_up_to(),
     })
+}
+
+/// The size of a file above its limit ([`InputFileError::TooLarge`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FileSize {
+    /// As its metadata gives it.
+    Bytes(u64),
+    /// Found while reading: more than this many bytes.
+    MoreThan(u64),
+}
+
+impl std::fmt::Display for FileSize {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            FileSize::Bytes(n) => write!(f, "{n} bytes"),
+            FileSize::MoreThan(n) => write!(f, "more than {n} bytes"),
+        }
+    }
+}
+
+/// Why a text input file cannot be read ([`read_input_file`]); `what` names the kind of file.
+#[derive(Debug, thiserror::Error)]
+pub enum InputFileError {
+    /// A directory, device, FIFO or socket.
+    #[error(
+        "`{}` is not a regular file (a directory, device, FIFO or socket); a {what} file must be a regular file",
+        .path.display()
+    )]
+    NotRegular {
+        /// The path.
+        path: PathBuf,
+        /// The kind of file ("scenario", "URDF").
+        what: &'static str,
+    },
+    /// Above the size limit.
+    #[error(
+        "`{}` is {size}, above the limit of {limit} bytes ({} MiB) for a {what} file (a hard limit, docs/limits.md)",
+        .path.display(),
+        .limit / (1024 * 1024)
+    )]
+    TooLarge {
+        /// The path.
+        path: PathBuf,
+        /// Its size.
+        size: FileSize,
+        /// The limit (bytes).
+        limit: u64,
+        /// The kind of file.
+        what: &'static str,
+    },
+    /// The metadata, the open or the read failed.
+    #[error("`{}`: {source}", .path.display())]
+    Io {
+        /// The path.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// Not UTF-8.
+    #[error("`{}` is not UTF-8 text (invalid byte at offset {offset})", .path.display())]
+    NotUtf8 {
+        /// The path.
+        path: PathBuf,
+        /// The offset of the first invalid byte.
+        offset: usize,
+    },
+}
+
+/// Why a `--set dotted.key=value` override cannot be applied ([`apply_override`]).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum OverrideError {
+    /// No `=`.
+    #[error("expected dotted.key=value")]
+    NoEquals,
+    /// Nothing before the `=`.
+    #[error("empty key")]
+    EmptyKey,
+    /// A part of the key that indexes an array is not a number.
+    #[error("`{0}`: an index into an array is a number")]
+    NotAnIndex(String),
+    /// An index past the array's end.
+    #[error("index {index} is out of range (the array has {len} elements)")]
+    OutOfRange {
+        /// The index.
+        index: usize,
+        /// The array's length.
+        len: usize,
+    },
+    /// A part of the key under a value that is neither a table nor an array.
+    #[error("`{0}`: the key before it is not a table or an array")]
+    NotContainer(String),
 }
 
 /// [`load`] of a text already in memory, as if read from `path` (which names the file in
@@ -409,11 +500,11 @@ pub fn check_finite(
 }
 
 /// Applies one `dotted.key=value` override to a TOML table, creating tables on the way.
-pub fn apply_override(doc: &mut toml::Table, spec: &str) -> Result<(), String> {
-    let (key, value) = spec.split_once('=').ok_or("expected dotted.key=value")?;
+pub fn apply_override(doc: &mut toml::Table, spec: &str) -> Result<(), OverrideError> {
+    let (key, value) = spec.split_once('=').ok_or(OverrideError::NoEquals)?;
     let key = key.trim();
     if key.is_empty() {
-        return Err("empty key".into());
+        return Err(OverrideError::EmptyKey);
     }
     let value = value.trim();
     let parsed: toml::Value = toml::from_str::<toml::Table>(&format!("v = {value}"))
@@ -444,11 +535,11 @@ pub fn apply_override(doc: &mut toml::Table, spec: &str) -> Result<(), String> {
             toml::Value::Array(a) => {
                 let i: usize = p
                     .parse()
-                    .map_err(|_| format!("`{p}`: an index into an array is a number"))?;
+                    .map_err(|_| OverrideError::NotAnIndex(p.to_string()))?;
                 let len = a.len();
-                let slot = a.get_mut(i).ok_or(format!(
-                    "index {i} is out of range (the array has {len} elements)"
-                ))?;
+                let slot = a
+                    .get_mut(i)
+                    .ok_or(OverrideError::OutOfRange { index: i, len })?;
                 if last {
                     *slot = parsed;
                     return Ok(());
@@ -456,9 +547,7 @@ pub fn apply_override(doc: &mut toml::Table, spec: &str) -> Result<(), String> {
                 slot
             }
             _ => {
-                return Err(format!(
-                    "`{p}`: the key before it is not a table or an array"
-                ));
+                return Err(OverrideError::NotContainer(p.to_string()));
             }
         };
     }
