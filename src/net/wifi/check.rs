@@ -16,10 +16,98 @@
 //!    packet whose ACK is outstanding).
 //! 6. Delay breakdown: for every finished packet the parts add up to its delay exactly.
 
-use super::network::WifiNetwork;
-use super::stats::conservation;
-use crate::net::NodeId;
+use super::log::Breakdown;
+use super::network::{BackoffDraw, WifiNetwork};
+use super::stats::{Conservation, conservation};
+use crate::net::{FrameKind, NodeId, PacketId};
 use crate::time::{SimDuration, SimTime};
+
+/// The first invariant a run violates ([`check_invariants`]), numbered as in the module doc.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum Violation {
+    /// 1: a frame of zero or negative airtime.
+    #[error("frame {0}: non-positive airtime")]
+    Airtime(usize),
+    /// 1: a frame that starts before the one logged before it.
+    #[error("frame {0}: log not ordered by start")]
+    Order(usize),
+    /// 2: a frame received by a node out of its range.
+    #[error("frame {0}: received by a node that does not hear it")]
+    Unheard(usize),
+    /// 2: a decoded frame overlapped at its receiver by another it hears.
+    #[error(
+        "frame {frame} ({kind:?} {tx}->{rx}) decoded at {rx} but frame {other} overlaps it there"
+    )]
+    Overlap {
+        /// The decoded frame.
+        frame: usize,
+        /// Its kind.
+        kind: FrameKind,
+        /// Its transmitter.
+        tx: NodeId,
+        /// Its receiver.
+        rx: NodeId,
+        /// The overlapping frame.
+        other: usize,
+    },
+    /// 3: a transmission after less than DIFS of idle medium.
+    #[error(
+        "frame {frame} ({kind:?} from {tx}) starts at {start} after {idle} of idle medium (frame {other} sensed until {sensed_until}); DIFS is {difs}"
+    )]
+    Difs {
+        /// The frame.
+        frame: usize,
+        /// Its kind.
+        kind: FrameKind,
+        /// Its transmitter.
+        tx: NodeId,
+        /// Its start.
+        start: SimTime,
+        /// The idle time before it.
+        idle: SimDuration,
+        /// The frame sensed last before it.
+        other: usize,
+        /// When that frame stopped being sensed.
+        sensed_until: SimTime,
+        /// DIFS.
+        difs: SimDuration,
+    },
+    /// 4: a backoff draw outside [0, CW], or a CW that is not one of the standard's.
+    #[error(
+        "backoff draw {} slots from CW {} at node {} at {} is outside [0, CW]",
+        .0.slots,
+        .0.cw,
+        .0.node,
+        .0.at
+    )]
+    Backoff(BackoffDraw),
+    /// 5: the outcome counts do not add up.
+    #[error("conservation fails: {0:?}")]
+    Conservation(Conservation),
+    /// 5: a node whose queue does not hold its unfinished packets.
+    #[error("node {node}: {pending} unfinished packets but {queued} queued")]
+    Queue {
+        /// The node.
+        node: NodeId,
+        /// Its unfinished packets.
+        pending: usize,
+        /// Its queued packets.
+        queued: usize,
+    },
+    /// 6: a delay breakdown that does not add up to the delay.
+    #[error(
+        "packet {packet}: breakdown {breakdown:?} sums to {} but the delay is {delay}",
+        .breakdown.total()
+    )]
+    Breakdown {
+        /// The packet.
+        packet: PacketId,
+        /// Its breakdown.
+        breakdown: Breakdown,
+        /// Its delay.
+        delay: SimDuration,
+    },
+}
 
 /// What the checker looked at.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -37,7 +125,7 @@ pub struct CheckReport {
 }
 
 /// Checks invariants 1-6; the error says which and where.
-pub fn check_invariants(net: &WifiNetwork) -> Result<CheckReport, String> {
+pub fn check_invariants(net: &WifiNetwork) -> Result<CheckReport, Violation> {
     let frames = net.frame_log();
     let meta = net.frame_meta();
     let geo = net.geometry();
@@ -51,10 +139,10 @@ pub fn check_invariants(net: &WifiNetwork) -> Result<CheckReport, String> {
     // 1.
     for (k, f) in frames.iter().enumerate() {
         if f.end <= f.start {
-            return Err(format!("frame {k}: non-positive airtime"));
+            return Err(Violation::Airtime(k));
         }
         if k > 0 && frames[k - 1].start > f.start {
-            return Err(format!("frame {k}: log not ordered by start"));
+            return Err(Violation::Order(k));
         }
     }
     let max_air = frames
@@ -103,9 +191,7 @@ pub fn check_invariants(net: &WifiNetwork) -> Result<CheckReport, String> {
         {
             rep.successful_frames += 1;
             let Some((s, e)) = arrival(k, r) else {
-                return Err(format!(
-                    "frame {k}: received by a node that does not hear it"
-                ));
+                return Err(Violation::Unheard(k));
             };
             let lo = SimTime::from_nanos(
                 s.as_nanos()
@@ -119,10 +205,13 @@ pub fn check_invariants(net: &WifiNetwork) -> Result<CheckReport, String> {
                     && gs < e
                     && ge > s
                 {
-                    return Err(format!(
-                        "frame {k} ({:?} {}->{r}) decoded at {r} but frame {g} overlaps it there",
-                        f.kind, f.tx
-                    ));
+                    return Err(Violation::Overlap {
+                        frame: k,
+                        kind: f.kind,
+                        tx: f.tx,
+                        rx: r,
+                        other: g,
+                    });
                 }
             }
         }
@@ -142,13 +231,16 @@ pub fn check_invariants(net: &WifiNetwork) -> Result<CheckReport, String> {
                     && gs < s
                     && ge + difs > s
                 {
-                    return Err(format!(
-                        "frame {k} ({:?} from {}) starts at {s} after {} of idle medium (frame {g} \
-                         sensed until {ge}); DIFS is {difs}",
-                        f.kind,
-                        f.tx,
-                        s.saturating_since(ge)
-                    ));
+                    return Err(Violation::Difs {
+                        frame: k,
+                        kind: f.kind,
+                        tx: f.tx,
+                        start: s,
+                        idle: s.saturating_since(ge),
+                        other: g,
+                        sensed_until: ge,
+                        difs,
+                    });
                 }
             }
         }
@@ -159,16 +251,13 @@ pub fn check_invariants(net: &WifiNetwork) -> Result<CheckReport, String> {
         rep.draws += 1;
         let cw_ok = (d.cw + 1).is_power_of_two() && d.cw >= mac.cw_min && d.cw <= mac.cw_max;
         if !cw_ok || d.slots > d.cw {
-            return Err(format!(
-                "backoff draw {} slots from CW {} at node {} at {} is outside [0, CW]",
-                d.slots, d.cw, d.node, d.at
-            ));
+            return Err(Violation::Backoff(*d));
         }
     }
     // 5.
     let c = conservation(net, None);
     if !c.holds() {
-        return Err(format!("conservation fails: {c:?}"));
+        return Err(Violation::Conservation(c));
     }
     let mut unfinished = vec![0usize; net.node_count()];
     for p in net.packets() {
@@ -182,9 +271,11 @@ pub fn check_invariants(net: &WifiNetwork) -> Result<CheckReport, String> {
         let pending = unfinished[n as usize];
         let q = net.queued(n);
         if pending > q || q > pending + 1 {
-            return Err(format!(
-                "node {n}: {pending} unfinished packets but {q} queued"
-            ));
+            return Err(Violation::Queue {
+                node: n,
+                pending,
+                queued: q,
+            });
         }
     }
     // 6.
@@ -192,13 +283,11 @@ pub fn check_invariants(net: &WifiNetwork) -> Result<CheckReport, String> {
         if let (Some(_), Some(d)) = (p.outcome, p.delay()) {
             rep.packets += 1;
             if p.breakdown.total() != d {
-                return Err(format!(
-                    "packet {}: breakdown {:?} sums to {} but the delay is {}",
-                    p.id,
-                    p.breakdown,
-                    p.breakdown.total(),
-                    d
-                ));
+                return Err(Violation::Breakdown {
+                    packet: p.id,
+                    breakdown: p.breakdown,
+                    delay: d,
+                });
             }
         }
     }

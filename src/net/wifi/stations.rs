@@ -244,8 +244,83 @@ fn position(p: &Placement, k: u32, count: u32, rng: &mut impl Rng) -> [f64; 3] {
 }
 
 /// The checks of one template, as `(key under network.stations.<i>, message)`.
-fn check(t: &StationTemplate, before: usize) -> Result<(), (String, String)> {
-    let e = |k: &str, m: String| Err((k.to_string(), m));
+/// What is wrong with a station template ([`StationError`]); [`StationProblem::key`] is the
+/// key of the template it is at.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StationProblem {
+    /// A name that is empty, too long or has other characters.
+    #[error("`{0}`: a template name is 1 to 64 letters, digits, `_`, `-` or `.`")]
+    BadName(String),
+    /// `count = 0`.
+    #[error("must be at least 1")]
+    ZeroCount,
+    /// More than [`MAX_STATIONS`] stations with those of the templates before.
+    #[error(
+        "{count} stations here after {before} before: above the limit of {MAX_STATIONS} stations (a hard limit, docs/limits.md)"
+    )]
+    TooMany {
+        /// This template's count.
+        count: u32,
+        /// The nodes and stations before it.
+        before: usize,
+    },
+    /// A circle's radius that is not a positive number.
+    #[error("must be a positive number of metres")]
+    Radius,
+    /// A non-finite coordinate; the key of the placement's field.
+    #[error("must be finite")]
+    NotFinite(&'static str),
+    /// A grid of zero columns.
+    #[error("must be at least 1")]
+    ZeroColumns,
+    /// A random box whose `max_m` is below its `min_m` in a coordinate.
+    #[error("coordinate {coordinate} is below min_m's ({max} < {min})")]
+    MaxBelowMin {
+        /// The coordinate (from 1).
+        coordinate: usize,
+        /// `max_m`'s.
+        max: f64,
+        /// `min_m`'s.
+        min: f64,
+    },
+    /// A station named as a node.
+    #[error("station `{0}` collides with a node of the same name")]
+    NodeCollision(String),
+    /// A station's traffic source named as another traffic source.
+    #[error("station `{0}`'s traffic source collides with a traffic source of the same name")]
+    TrafficCollision(String),
+}
+
+impl StationProblem {
+    /// The key, in the template, of what is wrong.
+    pub fn key(&self) -> &'static str {
+        match self {
+            StationProblem::BadName(_)
+            | StationProblem::NodeCollision(_)
+            | StationProblem::TrafficCollision(_) => "name",
+            StationProblem::ZeroCount | StationProblem::TooMany { .. } => "count",
+            StationProblem::Radius => "placement.radius_m",
+            StationProblem::NotFinite(k) => k,
+            StationProblem::ZeroColumns => "placement.columns",
+            StationProblem::MaxBelowMin { .. } => "placement.max_m",
+        }
+    }
+}
+
+/// Why the station templates cannot be expanded ([`WifiConfig`]'s `TryFrom`). Shown as
+/// `at network.stations.<i>.<key>: <problem>` ([`KEY_PREFIX`]): deserialisation keeps only the
+/// message, and the scenario layer moves it to that key.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{KEY_PREFIX}{station}.{}: {problem}", .problem.key())]
+pub struct StationError {
+    /// The template (from 0).
+    pub station: usize,
+    /// What is wrong.
+    pub problem: StationProblem,
+}
+
+fn check(t: &StationTemplate, before: usize) -> Result<(), StationProblem> {
+    let e = Err;
     if t.name.is_empty()
         || t.name.len() > 64
         || !t
@@ -253,46 +328,33 @@ fn check(t: &StationTemplate, before: usize) -> Result<(), (String, String)> {
             .chars()
             .all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c))
     {
-        return e(
-            "name",
-            format!(
-                "`{}`: a template name is 1 to 64 letters, digits, `_`, `-` or `.`",
-                t.name
-            ),
-        );
+        return e(StationProblem::BadName(t.name.clone()));
     }
     if t.count == 0 {
-        return e("count", "must be at least 1".into());
+        return e(StationProblem::ZeroCount);
     }
     if before + t.count as usize > MAX_STATIONS {
-        return e(
-            "count",
-            format!(
-                "{} stations here after {before} before: above the limit of {MAX_STATIONS} \
-                 stations (a hard limit, docs/limits.md)",
-                t.count
-            ),
-        );
+        return e(StationProblem::TooMany {
+            count: t.count,
+            before,
+        });
     }
     let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
     match &t.placement {
         Placement::Circle { radius_m, center_m } => {
             if !(radius_m.is_finite() && *radius_m > 0.0) {
-                return e(
-                    "placement.radius_m",
-                    "must be a positive number of metres".into(),
-                );
+                return e(StationProblem::Radius);
             }
             if !finite(center_m) {
-                return e("placement.center_m", "must be finite".into());
+                return e(StationProblem::NotFinite("placement.center_m"));
             }
         }
         Placement::Line { start_m, spacing_m } => {
             if !finite(start_m) {
-                return e("placement.start_m", "must be finite".into());
+                return e(StationProblem::NotFinite("placement.start_m"));
             }
             if !finite(&spacing_m.vector()) {
-                return e("placement.spacing_m", "must be finite".into());
+                return e(StationProblem::NotFinite("placement.spacing_m"));
             }
         }
         Placement::Grid {
@@ -301,33 +363,29 @@ fn check(t: &StationTemplate, before: usize) -> Result<(), (String, String)> {
             columns,
         } => {
             if *columns == 0 {
-                return e("placement.columns", "must be at least 1".into());
+                return e(StationProblem::ZeroColumns);
             }
             if !finite(origin_m) {
-                return e("placement.origin_m", "must be finite".into());
+                return e(StationProblem::NotFinite("placement.origin_m"));
             }
             let s = match *spacing_m {
                 GridSpacing::Pair(p) => p,
                 GridSpacing::Same(d) => [d, d],
             };
             if !finite(&s) {
-                return e("placement.spacing_m", "must be finite".into());
+                return e(StationProblem::NotFinite("placement.spacing_m"));
             }
         }
         Placement::Random { min_m, max_m, .. } => {
             if !finite(min_m) || !finite(max_m) {
-                return e("placement.min_m", "must be finite".into());
+                return e(StationProblem::NotFinite("placement.min_m"));
             }
             if let Some(i) = (0..3).find(|&i| max_m[i] < min_m[i]) {
-                return e(
-                    "placement.max_m",
-                    format!(
-                        "coordinate {} is below min_m's ({} < {})",
-                        i + 1,
-                        max_m[i],
-                        min_m[i]
-                    ),
-                );
+                return e(StationProblem::MaxBelowMin {
+                    coordinate: i + 1,
+                    max: max_m[i],
+                    min: min_m[i],
+                });
             }
         }
     }
@@ -340,14 +398,17 @@ fn check(t: &StationTemplate, before: usize) -> Result<(), (String, String)> {
 pub const KEY_PREFIX: &str = "at network.stations.";
 
 impl TryFrom<WifiConfigInput> for WifiConfig {
-    type Error = String;
+    type Error = StationError;
 
-    fn try_from(w: WifiConfigInput) -> Result<WifiConfig, String> {
+    fn try_from(w: WifiConfigInput) -> Result<WifiConfig, StationError> {
         let mut nodes = w.nodes;
         let mut traffic = w.traffic;
         for (i, t) in w.stations.iter().enumerate() {
-            let at = |k: &str, m: String| format!("{KEY_PREFIX}{i}.{k}: {m}");
-            check(t, nodes.len()).map_err(|(k, m)| at(&k, m))?;
+            let at = |problem| StationError {
+                station: i,
+                problem,
+            };
+            check(t, nodes.len()).map_err(at)?;
             let mut rng = match t.placement {
                 Placement::Random { seed, .. } => StreamFactory::new(seed, 0)
                     .stream(&format!("net.stations.{}.placement", t.name)),
@@ -356,21 +417,12 @@ impl TryFrom<WifiConfigInput> for WifiConfig {
             for k in 0..t.count {
                 let name = format!("{}{k}", t.name);
                 if nodes.iter().any(|n| n.name == name) {
-                    return Err(at(
-                        "name",
-                        format!("station `{name}` collides with a node of the same name"),
-                    ));
+                    return Err(at(StationProblem::NodeCollision(name)));
                 }
                 let pos = position(&t.placement, k, t.count, &mut rng);
                 if let Some(tr) = &t.traffic {
                     if traffic.iter().any(|s| s.name == name) {
-                        return Err(at(
-                            "name",
-                            format!(
-                                "station `{name}`'s traffic source collides with a traffic \
-                                 source of the same name"
-                            ),
-                        ));
+                        return Err(at(StationProblem::TrafficCollision(name)));
                     }
                     traffic.push(TrafficConfig {
                         name: name.clone(),
@@ -412,9 +464,10 @@ impl TryFrom<WifiConfigInput> for WifiConfig {
 mod tests {
     use super::*;
 
+    // A test helper: a TOML error and a station error, both as the message the tests read.
     fn expand(text: &str) -> Result<WifiConfig, String> {
         let input: WifiConfigInput = toml::from_str(text).map_err(|e| e.to_string())?;
-        WifiConfig::try_from(input)
+        WifiConfig::try_from(input).map_err(|e| e.to_string())
     }
 
     #[test]
