@@ -59,10 +59,10 @@ pub use aggregate::aggregate;
 pub use exec::{flatten_metrics, fmt_eta, fmt_rate};
 pub use merge::{merge, merge_staged};
 pub use plan::{
-    Axis, AxisMeta, HARD_MAX_POINTS, HARD_MAX_RUNS, MAX_POINTS, MAX_RUNS, Meta, Plan, SweepTable,
-    parse_grid_arg, parse_sweep_table, plan, sweep_id,
+    Axis, AxisMeta, GridArgError, GridKeyError, HARD_MAX_POINTS, HARD_MAX_RUNS, MAX_POINTS,
+    MAX_RUNS, Meta, Plan, SweepTable, parse_grid_arg, parse_sweep_table, plan, sweep_id,
 };
-pub use seeds::{FORMAT, SeedMode, Shard, point_key, run_index};
+pub use seeds::{FORMAT, SeedMode, Shard, ShardError, point_key, run_index};
 pub use store::{MAX_ROW_BYTES, Rows, with_checksum};
 
 /// What `kairos sweep` needs.

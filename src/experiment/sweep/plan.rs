@@ -166,14 +166,53 @@ fn parse_value(s: &str) -> toml::Value {
         .unwrap_or_else(|| toml::Value::String(s.to_string()))
 }
 
+/// Why a grid key is not one ([`parse_grid_arg`], `[sweep.grid]`).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum GridKeyError {
+    /// Empty, or with an empty part.
+    #[error("`{0}` is not a dotted scenario key")]
+    NotDotted(String),
+    /// A key of the `[sweep]` table itself.
+    #[error("a grid key cannot be inside [sweep]")]
+    InSweep,
+}
+
+/// Why a `--grid` argument is not one ([`parse_grid_arg`]).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum GridArgError {
+    /// No `=`.
+    #[error("--grid {arg}: expected key=v1,v2,...")]
+    NoEquals {
+        /// The argument.
+        arg: String,
+    },
+    /// The key is not a grid key.
+    #[error("--grid {arg}: {source}")]
+    Key {
+        /// The argument.
+        arg: String,
+        /// Why.
+        source: GridKeyError,
+    },
+    /// No value after the `=`.
+    #[error("--grid {arg}: no values")]
+    NoValues {
+        /// The argument.
+        arg: String,
+    },
+}
+
 /// Parses `--grid key=v1,v2,...` (values as TOML; commas inside `{}`, `[]` or quotes do not
 /// split).
-pub fn parse_grid_arg(s: &str) -> Result<Axis, String> {
+pub fn parse_grid_arg(s: &str) -> Result<Axis, GridArgError> {
     let (key, values) = s
         .split_once('=')
-        .ok_or_else(|| format!("--grid {s}: expected key=v1,v2,..."))?;
+        .ok_or_else(|| GridArgError::NoEquals { arg: s.to_string() })?;
     let key = key.trim();
-    check_key(key).map_err(|m| format!("--grid {s}: {m}"))?;
+    check_key(key).map_err(|source| GridArgError::Key {
+        arg: s.to_string(),
+        source,
+    })?;
     let values: Vec<toml::Value> = split_top_level(values)
         .iter()
         .map(|v| v.trim())
@@ -181,7 +220,7 @@ pub fn parse_grid_arg(s: &str) -> Result<Axis, String> {
         .map(parse_value)
         .collect();
     if values.is_empty() {
-        return Err(format!("--grid {s}: no values"));
+        return Err(GridArgError::NoValues { arg: s.to_string() });
     }
     Ok(Axis {
         key: key.to_string(),
@@ -189,12 +228,12 @@ pub fn parse_grid_arg(s: &str) -> Result<Axis, String> {
     })
 }
 
-fn check_key(key: &str) -> Result<(), String> {
+fn check_key(key: &str) -> Result<(), GridKeyError> {
     if key.is_empty() || key.split('.').any(str::is_empty) {
-        return Err(format!("`{key}` is not a dotted scenario key"));
+        return Err(GridKeyError::NotDotted(key.to_string()));
     }
     if key == "sweep" || key.starts_with("sweep.") {
-        return Err("a grid key cannot be inside [sweep]".into());
+        return Err(GridKeyError::InSweep);
     }
     Ok(())
 }
@@ -300,7 +339,7 @@ fn collect_grid(
         };
         match v {
             toml::Value::Array(a) => {
-                check_key(&key).map_err(|m| src.error_key("sweep.grid", m))?;
+                check_key(&key).map_err(|m| src.error_key("sweep.grid", m.to_string()))?;
                 if a.is_empty() {
                     return Err(src.error_key("sweep.grid", format!("`{key}` has no values")));
                 }
@@ -353,7 +392,7 @@ pub fn plan(opts: &SweepOptions) -> Result<Plan, SweepError> {
         table.grid.into_iter().map(|a| (a.key, a.values)).collect();
     let mut seen = std::collections::BTreeSet::new();
     for g in &opts.grid {
-        let a = parse_grid_arg(g).map_err(SweepError::Input)?;
+        let a = parse_grid_arg(g).map_err(|e| SweepError::Input(e.to_string()))?;
         if !seen.insert(a.key.clone()) {
             return Err(SweepError::Input(format!(
                 "--grid {}: the key is given twice",

@@ -26,22 +26,86 @@ pub struct Shard {
     pub count: u64,
 }
 
+/// Why `--shard` or the scheduler's environment gives no shard ([`Shard::parse`],
+/// [`Shard::from_env`]).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ShardError {
+    /// `--shard` without a `/`.
+    #[error("--shard {0}: expected I/N, e.g. 0/4")]
+    NoSlash(String),
+    /// `--shard` with an I that is not a number.
+    #[error("--shard {0}: I is not a number")]
+    BadIndex(String),
+    /// `--shard` with an N that is not a number.
+    #[error("--shard {0}: N is not a number")]
+    BadCount(String),
+    /// `--shard I/N` with I >= N or N = 0.
+    #[error("--shard {0}: need 0 <= I < N")]
+    OutOfRange(String),
+    /// An environment variable that is not a non-negative integer.
+    #[error("{name}={value} is not a non-negative integer")]
+    NotANumber {
+        /// The variable.
+        name: String,
+        /// Its value.
+        value: String,
+    },
+    /// `SLURM_ARRAY_TASK_ID` without `SLURM_ARRAY_TASK_COUNT`.
+    #[error("SLURM_ARRAY_TASK_ID is set but SLURM_ARRAY_TASK_COUNT is not")]
+    SlurmNoCount,
+    /// `SLURM_ARRAY_TASK_ID` not on the array's grid.
+    #[error("SLURM_ARRAY_TASK_ID={id} is not in the array {min}+{step}k")]
+    SlurmNotInArray {
+        /// `SLURM_ARRAY_TASK_ID`.
+        id: u64,
+        /// `SLURM_ARRAY_TASK_MIN` (0 if unset).
+        min: u64,
+        /// `SLURM_ARRAY_TASK_STEP` (1 if unset).
+        step: u64,
+    },
+    /// `SLURM_ARRAY_TASK_ID` beyond the array's count.
+    #[error(
+        "SLURM_ARRAY_TASK_ID={id} gives shard {shard}, not below SLURM_ARRAY_TASK_COUNT={count}"
+    )]
+    SlurmOutOfRange {
+        /// `SLURM_ARRAY_TASK_ID`.
+        id: u64,
+        /// The shard it gives.
+        shard: u64,
+        /// `SLURM_ARRAY_TASK_COUNT`.
+        count: u64,
+    },
+    /// `JOB_COMPLETION_INDEX` without `KAIROS_SHARD_COUNT`.
+    #[error(
+        "JOB_COMPLETION_INDEX is set (Kubernetes Indexed Job): set KAIROS_SHARD_COUNT to the Job's `completions`, or pass --shard I/N"
+    )]
+    IndexedJobNoCount,
+    /// `JOB_COMPLETION_INDEX` not below `KAIROS_SHARD_COUNT`.
+    #[error("JOB_COMPLETION_INDEX={index} is not below KAIROS_SHARD_COUNT={count}")]
+    IndexedJobOutOfRange {
+        /// `JOB_COMPLETION_INDEX`.
+        index: u64,
+        /// `KAIROS_SHARD_COUNT`.
+        count: u64,
+    },
+}
+
 impl Shard {
     /// Parses `I/N` with `0 <= I < N`.
-    pub fn parse(s: &str) -> Result<Shard, String> {
+    pub fn parse(s: &str) -> Result<Shard, ShardError> {
         let (i, n) = s
             .split_once('/')
-            .ok_or_else(|| format!("--shard {s}: expected I/N, e.g. 0/4"))?;
+            .ok_or_else(|| ShardError::NoSlash(s.to_string()))?;
         let index: u64 = i
             .trim()
             .parse()
-            .map_err(|_| format!("--shard {s}: I is not a number"))?;
+            .map_err(|_| ShardError::BadIndex(s.to_string()))?;
         let count: u64 = n
             .trim()
             .parse()
-            .map_err(|_| format!("--shard {s}: N is not a number"))?;
+            .map_err(|_| ShardError::BadCount(s.to_string()))?;
         if count == 0 || index >= count {
-            return Err(format!("--shard {s}: need 0 <= I < N"));
+            return Err(ShardError::OutOfRange(s.to_string()));
         }
         Ok(Shard { index, count })
     }
@@ -53,8 +117,8 @@ impl Shard {
     /// Returns the shard and the variable it came from.
     pub fn from_env(
         get: impl Fn(&str) -> Option<String>,
-    ) -> Result<Option<(Shard, &'static str)>, String> {
-        let num = |name: &str| -> Result<Option<u64>, String> {
+    ) -> Result<Option<(Shard, &'static str)>, ShardError> {
+        let num = |name: &str| -> Result<Option<u64>, ShardError> {
             match get(name) {
                 None => Ok(None),
                 Some(v) if v.trim().is_empty() => Ok(None),
@@ -62,36 +126,34 @@ impl Shard {
                     .trim()
                     .parse()
                     .map(Some)
-                    .map_err(|_| format!("{name}={v} is not a non-negative integer")),
+                    .map_err(|_| ShardError::NotANumber {
+                        name: name.to_string(),
+                        value: v,
+                    }),
             }
         };
         if let Some(id) = num("SLURM_ARRAY_TASK_ID")? {
-            let count = num("SLURM_ARRAY_TASK_COUNT")?
-                .ok_or("SLURM_ARRAY_TASK_ID is set but SLURM_ARRAY_TASK_COUNT is not")?;
+            let count = num("SLURM_ARRAY_TASK_COUNT")?.ok_or(ShardError::SlurmNoCount)?;
             let min = num("SLURM_ARRAY_TASK_MIN")?.unwrap_or(0);
             let step = num("SLURM_ARRAY_TASK_STEP")?.unwrap_or(1).max(1);
             let rel = id
                 .checked_sub(min)
                 .filter(|r| r % step == 0)
                 .map(|r| r / step)
-                .ok_or_else(|| {
-                    format!("SLURM_ARRAY_TASK_ID={id} is not in the array {min}+{step}k")
-                })?;
+                .ok_or(ShardError::SlurmNotInArray { id, min, step })?;
             if count == 0 || rel >= count {
-                return Err(format!(
-                    "SLURM_ARRAY_TASK_ID={id} gives shard {rel}, not below SLURM_ARRAY_TASK_COUNT={count}"
-                ));
+                return Err(ShardError::SlurmOutOfRange {
+                    id,
+                    shard: rel,
+                    count,
+                });
             }
             return Ok(Some((Shard { index: rel, count }, "SLURM_ARRAY_TASK_ID")));
         }
         if let Some(index) = num("JOB_COMPLETION_INDEX")? {
-            let count = num("KAIROS_SHARD_COUNT")?.ok_or(
-                "JOB_COMPLETION_INDEX is set (Kubernetes Indexed Job): set KAIROS_SHARD_COUNT to the Job's `completions`, or pass --shard I/N",
-            )?;
+            let count = num("KAIROS_SHARD_COUNT")?.ok_or(ShardError::IndexedJobNoCount)?;
             if count == 0 || index >= count {
-                return Err(format!(
-                    "JOB_COMPLETION_INDEX={index} is not below KAIROS_SHARD_COUNT={count}"
-                ));
+                return Err(ShardError::IndexedJobOutOfRange { index, count });
             }
             return Ok(Some((Shard { index, count }, "JOB_COMPLETION_INDEX")));
         }

@@ -31,19 +31,38 @@ pub fn with_checksum(body: &str) -> String {
     format!("{open}{CHECKSUM_PREFIX}{sum}\"}}")
 }
 
+/// Why a `runs.jsonl` line fails its checksum ([`verify_checksum`]).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ChecksumError {
+    /// The line does not end in a checksum.
+    #[error("it has no `sha256` checksum at its end (docs/sweeps.md)")]
+    Missing,
+    /// The checksum is not the line's.
+    #[error(
+        "its sha256 {got} does not match the SHA-256 of the rest of the line ({want}): the line was altered"
+    )]
+    Mismatch {
+        /// The checksum written.
+        got: String,
+        /// The SHA-256 of the rest of the line.
+        want: String,
+    },
+}
+
 /// Checks the checksum of a `runs.jsonl` line ([`with_checksum`]).
-fn verify_checksum(line: &str) -> Result<(), String> {
+fn verify_checksum(line: &str) -> Result<(), ChecksumError> {
     let Some(i) = line.rfind(CHECKSUM_PREFIX) else {
-        return Err("it has no `sha256` checksum at its end (docs/sweeps.md)".into());
+        return Err(ChecksumError::Missing);
     };
     let got = &line[i + CHECKSUM_PREFIX.len()..];
     let got = got.strip_suffix("\"}").unwrap_or(got);
     let body = format!("{}}}", &line[..i]);
     let want = sha256_hex(body.as_bytes());
     if got != want {
-        return Err(format!(
-            "its sha256 {got} does not match the SHA-256 of the rest of the line ({want}): the line was altered"
-        ));
+        return Err(ChecksumError::Mismatch {
+            got: got.to_string(),
+            want,
+        });
     }
     Ok(())
 }
@@ -65,7 +84,7 @@ enum RowError {
     /// Not a row (a torn write, when it is the last line).
     Bad(String),
     /// A whole row whose checksum does not match: refused wherever it is.
-    Checksum(String),
+    Checksum(ChecksumError),
 }
 
 impl From<String> for RowError {
