@@ -446,9 +446,9 @@ fn write(
     plot_format: String,
 ) -> PyResult<Outcome> {
     let r = py.allow_threads(|| {
-        let l = load(&path, text, &sets).map_err(|e| (2, e.to_string()))?;
+        let l = load(&path, text, &sets).map_err(|e| e.to_string())?;
         let fmt = plots.then(|| kairos::output::plot::Format::parse(&plot_format));
-        experiment::write_run_dir(&l, Path::new(&out), force, &files, fmt)
+        experiment::write_run_dir(&l, Path::new(&out), force, &files, fmt).map_err(|e| e.to_string())
     });
     match r {
         Ok(p) => Ok((
@@ -459,7 +459,7 @@ fn write(
                 .into_any()
                 .unbind(),
         )),
-        Err((_, m)) => simulation_error(py, m),
+        Err(m) => simulation_error(py, m),
     }
 }
 

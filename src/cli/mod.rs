@@ -5,7 +5,9 @@
 //! without `--force`, that `--force` may not replace (`docs/outputs.md`) or that cannot be
 //! created, e.g. under a regular file or without permission; `kairos plot` of a directory with
 //! nothing to plot); 1 simulation failure or an I/O error while writing (divergence, disk full).
+//! The code is decided from the error alone, in [`exit::exit_code`].
 
+pub mod exit;
 pub mod sweep;
 
 use std::io::IsTerminal;
@@ -13,10 +15,11 @@ use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
 
-use crate::experiment::{self, RunError, RunOptions};
+use crate::experiment::{self, RunOptions};
 use crate::output::OutputDir;
 use crate::output::safety::Guard;
 use crate::scenario;
+use exit::{Failure, fail};
 
 /// kairos: a deterministic discrete-event co-simulator for networked control systems.
 #[derive(Parser, Debug)]
@@ -139,7 +142,7 @@ pub fn main() -> i32 {
         } => {
             let loaded = match load(&scenario, &set, allow_large) {
                 Ok(l) => l,
-                Err(e) => return fail(2, &e),
+                Err(e) => return fail(e),
             };
             let out = out.unwrap_or_else(|| {
                 PathBuf::from("out").join(
@@ -151,12 +154,12 @@ pub fn main() -> i32 {
             });
             // Validate before touching the file system.
             if let Err(e) = experiment::check(&loaded) {
-                return fail(2, &e);
+                return fail(e);
             }
             let guard = Guard::for_scenario(&loaded.path, &loaded.dir, &loaded.text);
             let mut dir = match OutputDir::create(&out, force, &guard) {
                 Ok(d) => d,
-                Err(e) => return fail(e.exit_code(), &e),
+                Err(e) => return fail(e),
             };
             let opts = RunOptions {
                 seed,
@@ -171,26 +174,25 @@ pub fn main() -> i32 {
             };
             let result = match experiment::run(&loaded, &opts) {
                 Ok(r) => r,
-                Err(RunError::Scenario(e)) => return fail(2, &e),
-                Err(e) => return fail(1, &e),
+                Err(e) => return fail(e),
             };
             for (name, _) in &result.streamed {
                 dir.adopt(name);
             }
             for (name, bytes) in &result.files {
                 if let Err(e) = dir.write(name, bytes) {
-                    return fail(e.exit_code(), &e);
+                    return fail(e);
                 }
             }
             let plots = !no_plots && loaded.outputs.plots;
             if plots {
                 let fmt = crate::output::plot::Format::parse(&plot_format);
                 if let Err(e) = experiment::draw_plots(dir.tmp_path(), fmt) {
-                    return fail(1, &format!("drawing plots: {e}"));
+                    return fail(Failure::DrawPlots(e));
                 }
             }
             if let Err(e) = crate::output::report::write_report(dir.tmp_path(), plots) {
-                return fail(1, &format!("writing the report: {e}"));
+                return fail(e);
             }
             match dir.commit() {
                 Ok(p) => {
@@ -200,7 +202,7 @@ pub fn main() -> i32 {
                     }
                     0
                 }
-                Err(e) => fail(e.exit_code(), &e),
+                Err(e) => fail(e),
             }
         }
         Command::Check {
@@ -212,7 +214,7 @@ pub fn main() -> i32 {
                 println!("{}: ok", scenario.display());
                 0
             }
-            Err(e) => fail(2, &e),
+            Err(e) => fail(e),
         },
         Command::Explain {
             scenario,
@@ -223,7 +225,7 @@ pub fn main() -> i32 {
                 print!("{}", r.resolved_toml);
                 0
             }
-            Err(e) => fail(2, &e),
+            Err(e) => fail(e),
         },
         Command::Schema => {
             print!("{}", experiment::json_schema());
@@ -241,7 +243,7 @@ pub fn main() -> i32 {
             let fmt = crate::output::plot::Format::parse(&format);
             if !compare.is_empty() {
                 let Some(out) = out else {
-                    return fail(2, &"kairos plot --compare needs --out DIR");
+                    return fail(Failure::Usage("kairos plot --compare needs --out DIR"));
                 };
                 return match crate::output::plot_compare::compare(&compare, &out, force, fmt) {
                     Ok(files) => {
@@ -250,26 +252,19 @@ pub fn main() -> i32 {
                         }
                         0
                     }
-                    Err(e) => fail(e.code, &e.message),
+                    Err(e) => fail(e),
                 };
             }
             let Some(dir) = dir else {
-                return fail(2, &"kairos plot: give DIR, or --compare DIR... --out DIR");
+                return fail(Failure::Usage(
+                    "kairos plot: give DIR, or --compare DIR... --out DIR",
+                ));
             };
             if !dir.is_dir() {
-                return fail(
-                    2,
-                    &format!("{}: not a run or sweep directory", dir.display()),
-                );
+                return fail(Failure::NotADirectory(dir));
             }
             match experiment::draw_plots(&dir, fmt) {
-                Ok(files) if files.is_empty() => fail(
-                    2,
-                    &format!(
-                        "{}: nothing to plot (no trace.csv, loops.csv, packets.csv, summary.json network figures, schedules or runs.jsonl)",
-                        dir.display()
-                    ),
-                ),
+                Ok(files) if files.is_empty() => fail(Failure::NothingToPlot(dir)),
                 Ok(files) => {
                     for f in files {
                         println!("{}", dir.join(f).display());
@@ -280,12 +275,12 @@ pub fn main() -> i32 {
                     if !shard {
                         match crate::output::report::write_report(&dir, true) {
                             Ok(f) => println!("{}", dir.join(f).display()),
-                            Err(e) => return fail(1, &format!("writing the report: {e}")),
+                            Err(e) => return fail(e),
                         }
                     }
                     0
                 }
-                Err(e) => fail(1, &e),
+                Err(e) => fail(Failure::Redraw(e)),
             }
         }
     }
@@ -301,9 +296,4 @@ fn load(
         l.allow_large = allow_large;
         l
     })
-}
-
-fn fail(code: i32, e: &dyn std::fmt::Display) -> i32 {
-    eprintln!("{e}");
-    code
 }

@@ -8,6 +8,7 @@
 use std::io::IsTerminal;
 use std::path::PathBuf;
 
+use super::exit::{Failure, fail};
 use crate::experiment::sweep::{self as sw, Shard, SweepOptions, SweepReport};
 use crate::output::plot::Format;
 
@@ -83,17 +84,16 @@ pub struct MergeArgs {
 
 /// Draws the plots (unless `no_plots`) and writes `report.html` of an aggregated sweep (a shard
 /// has no aggregates: neither).
-fn plots(report: &SweepReport, no_plots: bool, format: &str) -> Result<(), String> {
+fn plots(report: &SweepReport, no_plots: bool, format: &str) -> Result<(), Failure> {
     if !report.aggregated {
         return Ok(());
     }
     if !no_plots {
         crate::output::plot_sweep::draw_sweep(&report.dir, Format::parse(format))
-            .map_err(|e| format!("drawing plots: {e}"))?;
+            .map_err(Failure::DrawPlots)?;
     }
-    crate::output::report::write_report(&report.dir, !no_plots)
-        .map(|_| ())
-        .map_err(|e| format!("writing the report: {e}"))
+    crate::output::report::write_report(&report.dir, !no_plots)?;
+    Ok(())
 }
 
 /// `kairos sweep`; returns the exit code.
@@ -101,7 +101,7 @@ pub fn sweep(a: SweepArgs) -> i32 {
     let shard = match &a.shard {
         Some(s) => match Shard::parse(s) {
             Ok(s) => Some(s),
-            Err(e) => return fail(2, &e),
+            Err(e) => return fail(e),
         },
         None => match Shard::from_env(|k| std::env::var(k).ok()) {
             Ok(Some((s, var))) => {
@@ -111,7 +111,7 @@ pub fn sweep(a: SweepArgs) -> i32 {
                 Some(s)
             }
             Ok(None) => None,
-            Err(e) => return fail(2, &e),
+            Err(e) => return fail(e),
         },
     };
     let opts = SweepOptions {
@@ -129,19 +129,19 @@ pub fn sweep(a: SweepArgs) -> i32 {
     };
     let (mut report, staged) = match sw::sweep_staged(&opts) {
         Ok(r) => r,
-        Err(e) => return fail(e.exit_code(), &e),
+        Err(e) => return fail(e),
     };
     // `[outputs] plots = false` in the scenario turns the sweep's plots off too (the scenario
     // was read and checked by the sweep: a failure to read it again changes nothing here).
     let plots_off =
         crate::scenario::load(&opts.scenario, &opts.set).is_ok_and(|l| !l.outputs.plots);
     if let Err(e) = plots(&report, a.no_plots || plots_off, &a.plot_format) {
-        return fail(1, &e);
+        return fail(e);
     }
     if let Some(dir) = staged {
         match dir.commit() {
             Ok(p) => report.dir = p,
-            Err(e) => return fail(e.exit_code(), &e),
+            Err(e) => return fail(e),
         }
     }
     if !a.quiet {
@@ -165,14 +165,14 @@ pub fn sweep(a: SweepArgs) -> i32 {
 pub fn merge(a: MergeArgs) -> i32 {
     let (mut report, dir) = match sw::merge_staged(&a.dirs, &a.out, a.force) {
         Ok(r) => r,
-        Err(e) => return fail(e.exit_code(), &e),
+        Err(e) => return fail(e),
     };
     if let Err(e) = plots(&report, a.no_plots, &a.plot_format) {
-        return fail(1, &e);
+        return fail(e);
     }
     match dir.commit() {
         Ok(p) => report.dir = p,
-        Err(e) => return fail(e.exit_code(), &e),
+        Err(e) => return fail(e),
     }
     if !a.quiet {
         eprintln!(
@@ -184,9 +184,4 @@ pub fn merge(a: MergeArgs) -> i32 {
         eprintln!("wrote {}", report.dir.display());
     }
     0
-}
-
-fn fail(code: i32, e: &dyn std::fmt::Display) -> i32 {
-    eprintln!("{e}");
-    code
 }

@@ -194,6 +194,20 @@ pub enum SimulationError {
     PbascLoop,
 }
 
+/// Why [`write_run_dir`] failed; the messages are those of `kairos run`.
+#[derive(Debug, thiserror::Error)]
+pub enum WriteRunError {
+    /// The directory could not be created, written or committed.
+    #[error("{0}")]
+    Output(#[from] crate::output::OutputError),
+    /// A plot could not be drawn.
+    #[error("drawing plots: {0}")]
+    Plots(crate::output::chart::PlotError),
+    /// `report.html` could not be written.
+    #[error("writing the report: {0}")]
+    Report(#[from] crate::output::report::ReportError),
+}
+
 /// A validated scenario.
 #[derive(Debug, Clone)]
 pub struct Checked {
@@ -642,7 +656,7 @@ pub fn stream_trace(
 pub fn draw_plots(
     dir: &std::path::Path,
     fmt: crate::output::plot::Format,
-) -> Result<Vec<String>, String> {
+) -> Result<Vec<String>, crate::output::chart::PlotError> {
     crate::output::plot::draw_run(dir, fmt, &schedule_tasks(dir))
 }
 
@@ -693,30 +707,27 @@ pub fn schedule_tasks(
 /// Writes a run's files (all held in memory, as a library run returns them) into the
 /// directory `out` the way `kairos run` does: atomically, under the data-safety rules of
 /// `--force` (`docs/outputs.md`), with the plots drawn when `plots` is given and
-/// `[outputs] plots` is on, and `report.html` last. Returns the directory written, or the exit code the CLI would give
-/// and the message.
+/// `[outputs] plots` is on, and `report.html` last. Returns the directory written.
 pub fn write_run_dir(
     l: &Loaded,
     out: &std::path::Path,
     force: bool,
     files: &[(String, Vec<u8>)],
     plots: Option<crate::output::plot::Format>,
-) -> Result<std::path::PathBuf, (i32, String)> {
+) -> Result<std::path::PathBuf, WriteRunError> {
     use crate::output::OutputDir;
     use crate::output::safety::Guard;
     let guard = Guard::for_scenario(&l.path, &l.dir, &l.text);
-    let err = |e: crate::output::OutputError| (e.exit_code(), e.to_string());
-    let mut dir = OutputDir::create(out, force, &guard).map_err(err)?;
+    let mut dir = OutputDir::create(out, force, &guard)?;
     for (name, bytes) in files {
-        dir.write(name, bytes).map_err(err)?;
+        dir.write(name, bytes)?;
     }
     let fmt = plots.filter(|_| l.outputs.plots);
     if let Some(fmt) = fmt {
-        draw_plots(dir.tmp_path(), fmt).map_err(|e| (1, format!("drawing plots: {e}")))?;
+        draw_plots(dir.tmp_path(), fmt).map_err(WriteRunError::Plots)?;
     }
-    crate::output::report::write_report(dir.tmp_path(), fmt.is_some())
-        .map_err(|e| (1, format!("writing the report: {e}")))?;
-    dir.commit().map_err(err)
+    crate::output::report::write_report(dir.tmp_path(), fmt.is_some())?;
+    Ok(dir.commit()?)
 }
 
 /// The [`RunError`] of a failed kernel run: the component, then one time (see

@@ -67,12 +67,13 @@ pub enum OutputError {
 }
 
 impl OutputError {
-    /// The process exit code: 2 for a directory that exists, may not be replaced or cannot be
-    /// created (found before anything runs), 1 for an I/O error while writing.
-    pub fn exit_code(&self) -> i32 {
+    /// True for a directory that exists, may not be replaced or cannot be created (found
+    /// before anything runs: bad input, the CLI's exit code 2); false for an I/O error while
+    /// writing (exit code 1).
+    pub fn is_input(&self) -> bool {
         match self {
-            OutputError::Exists(_) | OutputError::Refused(_) | OutputError::Create { .. } => 2,
-            OutputError::Io { .. } => 1,
+            OutputError::Exists(_) | OutputError::Refused(_) | OutputError::Create { .. } => true,
+            OutputError::Io { .. } => false,
         }
     }
 }

@@ -7,6 +7,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use super::chart::PlotError;
 use super::chart::{Chart, Columns, Series, write_chart};
 
 pub use super::chart::Format;
@@ -18,16 +19,19 @@ pub fn draw_run(
     dir: &Path,
     fmt: Format,
     nodes: &BTreeMap<String, super::plot_schedule::NodeTasks>,
-) -> Result<Vec<String>, String> {
+) -> Result<Vec<String>, PlotError> {
     if !dir.is_dir() {
-        return Err(format!("{} is not a run directory", dir.display()));
+        return Err(PlotError::NotARunDir(dir.to_path_buf()));
     }
     if dir.join("runs.jsonl").exists() {
         return super::plot_sweep::draw_sweep(dir, fmt);
     }
     let mut written = Vec::new();
     let summary: serde_json::Value = match std::fs::read(dir.join("summary.json")) {
-        Ok(b) => serde_json::from_slice(&b).map_err(|e| format!("summary.json: {e}"))?,
+        Ok(b) => serde_json::from_slice(&b).map_err(|source| PlotError::Json {
+            path: "summary.json".into(),
+            source,
+        })?,
         Err(_) => serde_json::Value::Null,
     };
     let kind = summary.get("kind").and_then(|k| k.as_str()).unwrap_or("");

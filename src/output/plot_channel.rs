@@ -18,6 +18,7 @@ use std::path::Path;
 
 use plotters::style::RGBColor;
 
+use super::chart::PlotError;
 use super::chart::rows::{Block, Height, RowChart, Swatch, window_label, window_of};
 use super::chart::{Format, title_for};
 use crate::net::FrameKind;
@@ -183,7 +184,7 @@ pub fn draw_channel(
     dir: &Path,
     fmt: Format,
     summary: &serde_json::Value,
-) -> Result<Vec<String>, String> {
+) -> Result<Vec<String>, PlotError> {
     let Ok(bytes) = std::fs::read(dir.join("frames.pcap")) else {
         return Ok(Vec::new());
     };

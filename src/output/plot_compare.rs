@@ -21,23 +21,108 @@
 
 use std::path::{Path, PathBuf};
 
+use super::chart::PlotError;
 use super::chart::{
     Chart, Columns, Format, Series, cdf_axes, description, write_chart, write_chart_with,
 };
 use super::safety::Guard;
 use super::{OutputDir, json_bytes, sha256_hex};
 
-/// A failed comparison: the exit code (2 bad input or refused output, 1 I/O) and the message.
-#[derive(Debug)]
-pub struct CompareError {
-    /// Process exit code.
-    pub code: i32,
-    /// What went wrong.
-    pub message: String,
+/// Why a comparison failed. [`CompareError::is_input`] tells bad input (nothing was written)
+/// from a failure while drawing or writing.
+#[derive(Debug, thiserror::Error)]
+pub enum CompareError {
+    /// Fewer than two directories.
+    #[error("--compare needs at least two run directories")]
+    TooFew,
+    /// An input is not a directory.
+    #[error("{}: not a directory", .0.display())]
+    NotADirectory(PathBuf),
+    /// An input is a sweep directory.
+    #[error("{}: a sweep directory; --compare overlays run directories (kairos run)", .0.display())]
+    SweepDirectory(PathBuf),
+    /// An input has no `summary.json`.
+    #[error("{}: not a kairos run directory (no summary.json)", .0.display())]
+    NoSummary(PathBuf),
+    /// An input's `summary.json` is not valid JSON.
+    #[error("{}: {source}", .path.display())]
+    BadSummary {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: serde_json::Error,
+    },
+    /// An input's `summary.json` has no `kind`.
+    #[error("{}: summary.json has no `kind`", .0.display())]
+    NoKind(PathBuf),
+    /// An input's `trace.csv` or `samples.csv` cannot be read.
+    #[error("{0}")]
+    Unreadable(PlotError),
+    /// The inputs are runs of different kinds.
+    #[error(
+        "--compare overlays runs of one kind: {} is kind = \"{first_kind}\", {} is kind = \"{other_kind}\"",
+        .first.display(),
+        .other.display()
+    )]
+    MixedKinds {
+        /// The first input.
+        first: PathBuf,
+        /// Its kind.
+        first_kind: String,
+        /// The first input of another kind.
+        other: PathBuf,
+        /// That kind.
+        other_kind: String,
+    },
+    /// `--out` is an input directory or an ancestor of one.
+    #[error("{0}")]
+    Refused(#[from] super::safety::Refused),
+    /// `--out` is inside an input directory.
+    #[error(
+        "refusing to write {} inside {}: it is an input directory of --compare, which kairos never writes into (nothing was touched)",
+        .out.display(),
+        .input.display()
+    )]
+    InsideInput {
+        /// `--out`.
+        out: PathBuf,
+        /// The input it is inside.
+        input: PathBuf,
+    },
+    /// The runs share none of the files compared.
+    #[error(
+        "nothing to compare: the {kind} runs have no trace.csv, samples.csv or packets.csv in common"
+    )]
+    NothingInCommon {
+        /// Their kind.
+        kind: String,
+    },
+    /// The output directory could not be created, written or committed.
+    #[error("{0}")]
+    Output(#[from] super::OutputError),
+    /// A figure could not be drawn.
+    #[error("{0}")]
+    Draw(PlotError),
+    /// A figure just written could not be read back for the manifest.
+    #[error("{file}: {source}")]
+    ReadBack {
+        /// The figure's file name.
+        file: String,
+        /// Why.
+        source: std::io::Error,
+    },
 }
 
-fn bad(message: String) -> CompareError {
-    CompareError { code: 2, message }
+impl CompareError {
+    /// Bad input or an output that may not be written, found before anything was drawn
+    /// (the CLI's exit code 2); false for a failure while drawing or writing.
+    pub fn is_input(&self) -> bool {
+        match self {
+            CompareError::Output(e) => e.is_input(),
+            CompareError::Draw(_) | CompareError::ReadBack { .. } => false,
+            _ => true,
+        }
+    }
 }
 
 /// One input run.
@@ -53,32 +138,25 @@ struct Run {
 impl Run {
     fn read(dir: &Path) -> Result<Run, CompareError> {
         if !dir.is_dir() {
-            return Err(bad(format!("{}: not a directory", dir.display())));
+            return Err(CompareError::NotADirectory(dir.to_path_buf()));
         }
         if dir.join("runs.jsonl").exists() {
-            return Err(bad(format!(
-                "{}: a sweep directory; --compare overlays run directories (kairos run)",
-                dir.display()
-            )));
+            return Err(CompareError::SweepDirectory(dir.to_path_buf()));
         }
-        let bytes = std::fs::read(dir.join("summary.json")).map_err(|_| {
-            bad(format!(
-                "{}: not a kairos run directory (no summary.json)",
-                dir.display()
-            ))
-        })?;
-        let summary: serde_json::Value = serde_json::from_slice(&bytes)
-            .map_err(|e| bad(format!("{}: {e}", dir.join("summary.json").display())))?;
+        let bytes = std::fs::read(dir.join("summary.json"))
+            .map_err(|_| CompareError::NoSummary(dir.to_path_buf()))?;
+        let summary: serde_json::Value =
+            serde_json::from_slice(&bytes).map_err(|source| CompareError::BadSummary {
+                path: dir.join("summary.json"),
+                source,
+            })?;
         let kind = summary["kind"].as_str().unwrap_or("").to_string();
         if kind.is_empty() {
-            return Err(bad(format!(
-                "{}: summary.json has no `kind`",
-                dir.display()
-            )));
+            return Err(CompareError::NoKind(dir.to_path_buf()));
         }
         let name = description(dir).unwrap_or_else(|| dir_name(dir));
-        let trace = Columns::read(&dir.join("trace.csv")).map_err(bad)?;
-        let samples = Columns::read(&dir.join("samples.csv")).map_err(bad)?;
+        let trace = Columns::read(&dir.join("trace.csv")).map_err(CompareError::Unreadable)?;
+        let samples = Columns::read(&dir.join("samples.csv")).map_err(CompareError::Unreadable)?;
         Ok(Run {
             dir: dir.to_path_buf(),
             name,
@@ -105,7 +183,7 @@ fn check_out(out: &Path, inputs: &[PathBuf]) -> Result<Guard, CompareError> {
     for d in inputs {
         guard.add(d, "an input directory of --compare");
     }
-    guard.check(out).map_err(|r| bad(r.0))?;
+    guard.check(out)?;
     // The nearest existing ancestor of `out`, canonical: `out` would be created under it.
     let mut probe = out.to_path_buf();
     let anchor = loop {
@@ -122,11 +200,10 @@ fn check_out(out: &Path, inputs: &[PathBuf]) -> Result<Guard, CompareError> {
             if let Ok(c) = std::fs::canonicalize(d)
                 && anchor.starts_with(&c)
             {
-                return Err(bad(format!(
-                    "refusing to write {} inside {}: it is an input directory of --compare, which kairos never writes into (nothing was touched)",
-                    out.display(),
-                    d.display()
-                )));
+                return Err(CompareError::InsideInput {
+                    out: out.to_path_buf(),
+                    input: d.to_path_buf(),
+                });
             }
         }
     }
@@ -141,20 +218,19 @@ pub fn compare(
     fmt: Format,
 ) -> Result<Vec<String>, CompareError> {
     if dirs.len() < 2 {
-        return Err(bad("--compare needs at least two run directories".into()));
+        return Err(CompareError::TooFew);
     }
     let mut runs = Vec::with_capacity(dirs.len());
     for d in dirs {
         runs.push(Run::read(d)?);
     }
     if let Some(other) = runs.iter().find(|r| r.kind != runs[0].kind) {
-        return Err(bad(format!(
-            "--compare overlays runs of one kind: {} is kind = \"{}\", {} is kind = \"{}\"",
-            runs[0].dir.display(),
-            runs[0].kind,
-            other.dir.display(),
-            other.kind
-        )));
+        return Err(CompareError::MixedKinds {
+            first: runs[0].dir.clone(),
+            first_kind: runs[0].kind.clone(),
+            other: other.dir.clone(),
+            other_kind: other.kind.clone(),
+        });
     }
     // Two runs with the same description are told apart by their directory.
     let names: Vec<String> = runs.iter().map(|r| r.name.clone()).collect();
@@ -164,21 +240,20 @@ pub fn compare(
         }
     }
     let guard = check_out(out, dirs)?;
-    let mut od = OutputDir::create(out, force, &guard).map_err(|e| CompareError {
-        code: e.exit_code(),
-        message: e.to_string(),
-    })?;
-    let io = |message: String| CompareError { code: 1, message };
-    let files = draw(&runs, od.tmp_path(), fmt).map_err(io)?;
+    let mut od = OutputDir::create(out, force, &guard)?;
+    let files = draw(&runs, od.tmp_path(), fmt).map_err(CompareError::Draw)?;
     if files.is_empty() {
-        return Err(bad(format!(
-            "nothing to compare: the {} runs have no trace.csv, samples.csv or packets.csv in common",
-            runs[0].kind
-        )));
+        return Err(CompareError::NothingInCommon {
+            kind: runs[0].kind.clone(),
+        });
     }
     let mut hashes = serde_json::Map::new();
     for f in &files {
-        let bytes = std::fs::read(od.tmp_path().join(f)).map_err(|e| io(format!("{f}: {e}")))?;
+        let bytes =
+            std::fs::read(od.tmp_path().join(f)).map_err(|source| CompareError::ReadBack {
+                file: f.clone(),
+                source,
+            })?;
         hashes.insert(f.clone(), sha256_hex(&bytes).into());
         od.adopt(f);
     }
@@ -193,12 +268,8 @@ pub fn compare(
         "compare": { "kind": runs[0].kind, "runs": inputs },
         "files_sha256": hashes,
     });
-    od.write("manifest.json", &json_bytes(&manifest))
-        .map_err(|e| io(e.to_string()))?;
-    od.commit().map_err(|e| CompareError {
-        code: e.exit_code(),
-        message: e.to_string(),
-    })?;
+    od.write("manifest.json", &json_bytes(&manifest))?;
+    od.commit()?;
     Ok(files)
 }
 
@@ -223,7 +294,7 @@ fn title(what: &str) -> String {
     format!("{what}\ncomparison of runs")
 }
 
-fn draw(runs: &[Run], dir: &Path, fmt: Format) -> Result<Vec<String>, String> {
+fn draw(runs: &[Run], dir: &Path, fmt: Format) -> Result<Vec<String>, PlotError> {
     let mut out = Vec::new();
     let kind = runs[0].kind.as_str();
     match kind {

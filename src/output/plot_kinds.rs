@@ -7,6 +7,7 @@
 
 use std::path::Path;
 
+use super::chart::PlotError;
 use super::chart::{
     Axes, Chart, Columns, Format, Marks, Series, cdf_axes, title_for, write_chart, write_chart_with,
 };
@@ -36,7 +37,7 @@ pub fn draw_trace(
     kind: &str,
     trace: &Columns,
     summary: &serde_json::Value,
-) -> Result<Vec<String>, String> {
+) -> Result<Vec<String>, PlotError> {
     let mut out = Vec::new();
     match kind {
         "pbasc" => {
@@ -155,7 +156,7 @@ fn draw_control(
     fmt: Format,
     trace: &Columns,
     summary: &serde_json::Value,
-) -> Result<Vec<String>, String> {
+) -> Result<Vec<String>, PlotError> {
     let mut out = Vec::new();
     let names: Vec<String> = summary["loops"]
         .as_array()
@@ -291,7 +292,7 @@ pub fn draw_network(
     dir: &Path,
     fmt: Format,
     summary: &serde_json::Value,
-) -> Result<Vec<String>, String> {
+) -> Result<Vec<String>, PlotError> {
     let mut out = Vec::new();
     let Some(pk) = Columns::read(&dir.join("packets.csv"))? else {
         return Ok(out);
@@ -404,7 +405,7 @@ pub fn delay_cdf(pk: &Columns, names: &[String], prefix: &str) -> Option<(Vec<Se
 
 /// `loops.svg` for multi-loop PBASC runs (`loops.csv`): each loop's mean and maximum
 /// |y - y_da| of every joint whose reference moves, against the loop number.
-pub fn draw_loops(dir: &Path, fmt: Format) -> Result<Vec<String>, String> {
+pub fn draw_loops(dir: &Path, fmt: Format) -> Result<Vec<String>, PlotError> {
     let Some(lc) = Columns::read(&dir.join("loops.csv"))? else {
         return Ok(Vec::new());
     };

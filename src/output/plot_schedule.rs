@@ -20,6 +20,7 @@ use std::path::Path;
 
 use plotters::style::RGBColor;
 
+use super::chart::PlotError;
 use super::chart::rows::{
     Block, Height, Mark, Place, RowChart, Shape, Swatch, window_label, window_of,
 };
@@ -321,9 +322,12 @@ pub fn draw_schedules(
     dir: &Path,
     fmt: Format,
     nodes: &BTreeMap<String, NodeTasks>,
-) -> Result<Vec<String>, String> {
+) -> Result<Vec<String>, PlotError> {
     let mut csvs: Vec<String> = std::fs::read_dir(dir)
-        .map_err(|e| format!("{}: {e}", dir.display()))?
+        .map_err(|source| PlotError::Io {
+            path: dir.to_path_buf(),
+            source,
+        })?
         .filter_map(|e| e.ok())
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .filter(|n| n.starts_with("schedule_") && n.ends_with(".csv"))

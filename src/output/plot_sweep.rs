@@ -22,6 +22,7 @@ use std::path::Path;
 
 use serde_json::Value;
 
+use super::chart::PlotError;
 use super::chart::{Axes, Band, Chart, Format, Marks, Series, description, write_chart_with};
 use crate::time::SimDuration;
 
@@ -500,16 +501,14 @@ pub fn chosen_metrics(meta: &Value, kind: &str, present: &[&str]) -> Vec<String>
 }
 
 /// Draws the sweep plots of `dir` (which holds `runs.jsonl`); returns the files written.
-pub fn draw_sweep(dir: &Path, fmt: Format) -> Result<Vec<String>, String> {
-    let read = |name: &str| -> Result<Value, String> {
+pub fn draw_sweep(dir: &Path, fmt: Format) -> Result<Vec<String>, PlotError> {
+    let read = |name: &str| -> Result<Value, PlotError> {
         let p = dir.join(name);
-        let b = std::fs::read(&p).map_err(|e| {
-            format!(
-                "{}: {e} (a shard directory has no aggregates: run `kairos merge` first)",
-                p.display()
-            )
+        let b = std::fs::read(&p).map_err(|source| PlotError::NoAggregates {
+            path: p.clone(),
+            source,
         })?;
-        serde_json::from_slice(&b).map_err(|e| format!("{}: {e}", p.display()))
+        serde_json::from_slice(&b).map_err(|source| PlotError::Json { path: p, source })
     };
     let meta = read("sweep.json")?;
     let agg = read("aggregate.json")?;
@@ -519,7 +518,10 @@ pub fn draw_sweep(dir: &Path, fmt: Format) -> Result<Vec<String>, String> {
     if figs.is_empty() {
         return Ok(Vec::new());
     }
-    std::fs::create_dir_all(dir.join("plots")).map_err(|e| format!("plots/: {e}"))?;
+    std::fs::create_dir_all(dir.join("plots")).map_err(|source| PlotError::Io {
+        path: "plots/".into(),
+        source,
+    })?;
     let mut written = Vec::new();
     for f in figs {
         written.push(write_chart_with(

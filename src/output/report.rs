@@ -424,16 +424,26 @@ pub fn report(dir: &Path, plots_drawn: bool) -> String {
     }
 }
 
+/// Why `report.html` could not be written ([`write_report`]).
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// Renaming the finished file into place failed: reported by the file's name.
+    #[error("{}: {}", REPORT, .0.source)]
+    Rename(super::safety::WriteError),
+    /// Writing the temporary file failed: reported by its path.
+    #[error("{0}")]
+    Write(super::safety::WriteError),
+}
+
 /// Writes `report.html` into `dir` ([`report`]), atomically ([`super::safety::write_atomic`]);
 /// returns the file name.
-pub fn write_report(dir: &Path, plots_drawn: bool) -> Result<String, String> {
+pub fn write_report(dir: &Path, plots_drawn: bool) -> Result<String, ReportError> {
     let html = report(dir, plots_drawn);
     super::safety::write_atomic(dir, REPORT, html.as_bytes()).map_err(|e| {
-        // The rename is reported by the file's name, the temporary file by its path.
         if e.path == dir.join(REPORT) {
-            format!("{REPORT}: {}", e.source)
+            ReportError::Rename(e)
         } else {
-            e.to_string()
+            ReportError::Write(e)
         }
     })?;
     Ok(REPORT.to_string())

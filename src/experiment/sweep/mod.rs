@@ -103,16 +103,6 @@ pub enum SweepError {
     Io(String),
 }
 
-impl SweepError {
-    /// The process exit code (2 input, 1 I/O).
-    pub fn exit_code(&self) -> i32 {
-        match self {
-            SweepError::Input(_) => 2,
-            SweepError::Io(_) => 1,
-        }
-    }
-}
-
 impl From<ScenarioError> for SweepError {
     fn from(e: ScenarioError) -> Self {
         SweepError::Input(e.to_string())
@@ -121,9 +111,10 @@ impl From<ScenarioError> for SweepError {
 
 impl From<OutputError> for SweepError {
     fn from(e: OutputError) -> Self {
-        match e.exit_code() {
-            2 => SweepError::Input(e.to_string()),
-            _ => SweepError::Io(e.to_string()),
+        if e.is_input() {
+            SweepError::Input(e.to_string())
+        } else {
+            SweepError::Io(e.to_string())
         }
     }
 }

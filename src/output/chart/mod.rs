@@ -13,7 +13,7 @@
 pub mod rows;
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Once;
 
 use plotters::prelude::*;
@@ -359,6 +359,63 @@ fn drawn_points(s: &Series, px: &dyn Fn(&Point) -> (i32, i32)) -> Vec<Point> {
     out
 }
 
+/// Why a figure could not be drawn, or an input it is drawn from could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    /// The drawing backend failed. Kept as the backend's message: the drawing functions are
+    /// generic over the backend, and each backend has its own error type (SVG: an I/O error,
+    /// PNG: the bitmap encoder's).
+    #[error("{0}")]
+    Draw(String),
+    /// A CSV input could not be opened or a record of it read.
+    #[error("{}: {source}", .path.display())]
+    Csv {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: csv::Error,
+    },
+    /// The header line of a CSV input could not be read.
+    #[error("{0}")]
+    CsvHeader(csv::Error),
+    /// A JSON input is not valid JSON.
+    #[error("{}: {source}", .path.display())]
+    Json {
+        /// The file (as named in the message: relative to the run directory, or in full).
+        path: PathBuf,
+        /// Why.
+        source: serde_json::Error,
+    },
+    /// A file or directory could not be read or created.
+    #[error("{}: {source}", .path.display())]
+    Io {
+        /// The file or directory.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A sweep's aggregate file is missing or unreadable (a shard holds none).
+    #[error(
+        "{}: {source} (a shard directory has no aggregates: run `kairos merge` first)",
+        .path.display()
+    )]
+    NoAggregates {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The directory to draw is not a directory.
+    #[error("{} is not a run directory", .0.display())]
+    NotARunDir(PathBuf),
+}
+
+impl<E: std::error::Error + Send + Sync> From<DrawingAreaErrorKind<E>> for PlotError {
+    fn from(e: DrawingAreaErrorKind<E>) -> Self {
+        PlotError::Draw(e.to_string())
+    }
+}
+
 /// Width in pixels of the legend column for `labels` (DejaVu Sans 13 px: about 7.5 px a
 /// character, plus the colour sample).
 fn legend_width(labels: &[&str]) -> u32 {
@@ -372,11 +429,11 @@ pub(crate) fn draw_titles<DB: DrawingBackend>(
     area: &DrawingArea<DB, plotters::coord::Shift>,
     title: &str,
     subtitle: Option<&str>,
-) -> Result<(), String>
+) -> Result<(), PlotError>
 where
     DB::ErrorType: 'static,
 {
-    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| PlotError::from(e);
     let (w, _) = area.dim_in_pixel();
     let centre = plotters::style::text_anchor::Pos::new(
         plotters::style::text_anchor::HPos::Center,
@@ -410,11 +467,11 @@ fn draw_chart<DB: DrawingBackend>(
     bands: &[Band],
     axes: &Axes,
     png: bool,
-) -> Result<(), String>
+) -> Result<(), PlotError>
 where
     DB::ErrorType: 'static,
 {
-    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| PlotError::from(e);
     root.fill(&WHITE).map_err(e)?;
     let ((x0, x1), (y0, y1)) = bounds(&c.series, bands, axes);
     let legend = c.series.len() > 1;
@@ -593,7 +650,12 @@ where
 }
 
 /// Writes `chart` to `dir/name.{svg,png}`; returns the file name.
-pub fn write_chart(dir: &Path, name: &str, fmt: Format, chart: &Chart) -> Result<String, String> {
+pub fn write_chart(
+    dir: &Path,
+    name: &str,
+    fmt: Format,
+    chart: &Chart,
+) -> Result<String, PlotError> {
     write_chart_with(dir, name, fmt, chart, &[], &Axes::default())
 }
 
@@ -604,7 +666,7 @@ pub fn write_chart_with_bands(
     fmt: Format,
     chart: &Chart,
     bands: &[Band],
-) -> Result<String, String> {
+) -> Result<String, PlotError> {
     write_chart_with(dir, name, fmt, chart, bands, &Axes::default())
 }
 
@@ -616,7 +678,7 @@ pub fn write_chart_with(
     chart: &Chart,
     bands: &[Band],
     axes: &Axes,
-) -> Result<String, String> {
+) -> Result<String, PlotError> {
     register_font();
     let file = format!("{name}.{}", fmt.ext());
     let path = dir.join(&file);
@@ -674,15 +736,17 @@ pub struct Columns {
 
 impl Columns {
     /// Reads `path`; `None` if it does not exist.
-    pub fn read(path: &Path) -> Result<Option<Columns>, String> {
+    pub fn read(path: &Path) -> Result<Option<Columns>, PlotError> {
         if !path.exists() {
             return Ok(None);
         }
-        let mut rdr =
-            csv::Reader::from_path(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let mut rdr = csv::Reader::from_path(path).map_err(|source| PlotError::Csv {
+            path: path.to_path_buf(),
+            source,
+        })?;
         let headers: Vec<String> = rdr
             .headers()
-            .map_err(|e| e.to_string())?
+            .map_err(PlotError::CsvHeader)?
             .iter()
             .map(str::to_string)
             .collect();
@@ -691,7 +755,10 @@ impl Columns {
         let mut text: BTreeMap<String, Vec<String>> =
             headers.iter().map(|h| (h.clone(), Vec::new())).collect();
         for rec in rdr.records() {
-            let rec = rec.map_err(|e| format!("{}: {e}", path.display()))?;
+            let rec = rec.map_err(|source| PlotError::Csv {
+                path: path.to_path_buf(),
+                source,
+            })?;
             for (h, v) in headers.iter().zip(rec.iter()) {
                 cols.get_mut(h)
                     .expect("header")

@@ -14,7 +14,7 @@ use std::path::Path;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use super::{Format, TickFormat};
+use super::{Format, PlotError, TickFormat};
 
 /// How tall a block is drawn within its row.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -114,7 +114,7 @@ pub struct RowChart {
 const ROW_PX: u32 = 56;
 
 /// Writes `chart` as `<stem>.svg` or `<stem>.png` in `dir`; returns the file name.
-pub fn write(dir: &Path, stem: &str, fmt: Format, chart: &RowChart) -> Result<String, String> {
+pub fn write(dir: &Path, stem: &str, fmt: Format, chart: &RowChart) -> Result<String, PlotError> {
     let (file, png) = match fmt {
         Format::Svg => (format!("{stem}.svg"), false),
         Format::Png => (format!("{stem}.png"), true),
@@ -180,11 +180,11 @@ fn draw_shape<DB: DrawingBackend>(
     shape: Shape,
     color: RGBColor,
     (x, y): (i32, i32),
-) -> Result<(), String>
+) -> Result<(), PlotError>
 where
     DB::ErrorType: 'static,
 {
-    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| PlotError::from(e);
     if shape == Shape::Cross {
         for (a, b) in [((-5, -5), (5, 5)), ((-5, 5), (5, -5))] {
             area.draw(&PathElement::new(
@@ -206,12 +206,12 @@ fn draw<DB: DrawingBackend>(
     root: DrawingArea<DB, plotters::coord::Shift>,
     c: &RowChart,
     layout: &Layout,
-) -> Result<(), String>
+) -> Result<(), PlotError>
 where
     DB::ErrorType: 'static,
 {
     super::register_font();
-    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| PlotError::from(e);
     root.fill(&WHITE).map_err(e)?;
     let (w, _) = root.dim_in_pixel();
     let (title, subtitle) = match c.title.split_once('\n') {
