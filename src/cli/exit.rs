@@ -85,3 +85,43 @@ pub fn fail(f: impl Into<Failure>) -> i32 {
     eprintln!("{f}");
     exit_code(&f)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bad_input_exits_2_and_failures_while_running_or_writing_exit_1() {
+        let io = || std::io::Error::other("disk full");
+        let path = || PathBuf::from("out");
+        assert_eq!(exit_code(&Failure::Usage("kairos plot: give DIR")), 2);
+        assert_eq!(exit_code(&Failure::NothingToPlot(path())), 2);
+        assert_eq!(exit_code(&OutputError::Exists(path()).into()), 2);
+        let write = OutputError::Io {
+            path: path(),
+            source: io(),
+        };
+        assert_eq!(exit_code(&write.into()), 1);
+        assert_eq!(exit_code(&SweepError::Input("bad grid".into()).into()), 2);
+        assert_eq!(exit_code(&SweepError::Io("disk full".into()).into()), 1);
+        assert_eq!(exit_code(&ShardError::NoSlash("3".into()).into()), 2);
+        assert_eq!(exit_code(&RunError::Interrupted.into()), 1);
+        assert_eq!(
+            exit_code(&Failure::DrawPlots(PlotError::Draw("x".into()))),
+            1
+        );
+        assert_eq!(exit_code(&CompareError::TooFew.into()), 2);
+        assert_eq!(
+            exit_code(&CompareError::Draw(PlotError::Draw("x".into())).into()),
+            1
+        );
+    }
+
+    #[test]
+    fn messages_keep_their_prefixes() {
+        let f = Failure::DrawPlots(PlotError::NotARunDir(PathBuf::from("d")));
+        assert_eq!(f.to_string(), "drawing plots: d is not a run directory");
+        let f = Failure::Redraw(PlotError::NotARunDir(PathBuf::from("d")));
+        assert_eq!(f.to_string(), "d is not a run directory");
+    }
+}
