@@ -53,7 +53,7 @@ q_y = [[1.0]]
 
 fn run(l: &scenario::Loaded) -> serde_json::Value {
     let r = experiment::run(
-        l,
+        &experiment::prepare(l).expect("valid"),
         &RunOptions {
             outputs: false,
             ..Default::default()

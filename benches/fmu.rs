@@ -174,7 +174,7 @@ fn bench(c: &mut Criterion) {
         g.bench_function(name, |b| {
             b.iter(|| {
                 let r = experiment::run(
-                    &l,
+                    &experiment::prepare(&l).expect("valid"),
                     &RunOptions {
                         outputs: false,
                         ..Default::default()

@@ -19,7 +19,7 @@ fn run_once(path: &Path, dir: Option<&Path>) {
 fn run_set(path: &Path, dir: Option<&Path>, sets: &[String]) -> serde_json::Value {
     let l = scenario::load(path, sets).expect("bundled scenario loads");
     let r = experiment::run(
-        &l,
+        &experiment::prepare(&l).expect("bundled scenario is valid"),
         &RunOptions {
             outputs: dir.is_some(),
             // As `kairos run`: the large files go straight into the directory.

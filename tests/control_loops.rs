@@ -1152,6 +1152,7 @@ fn bad_pbasc_loops_exit_2_at_the_key() {
 fn a_run_cut_into_slices_gives_the_same_summary_and_files() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/dc_servo_wifi.toml");
     let l = kairos::scenario::load(&path, &[]).unwrap();
+    let l = kairos::experiment::prepare(&l).unwrap();
     let run = |sliced: bool| {
         let opts = kairos::experiment::RunOptions {
             outputs: true,

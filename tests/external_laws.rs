@@ -47,9 +47,10 @@ fn run_with(
     controllers: ExternalLaws,
 ) -> Result<(serde_json::Value, BTreeMap<String, Vec<u8>>), RunError> {
     let l = kairos::scenario::load_str(path, text, &[]).unwrap_or_else(|e| panic!("{e}"));
-    experiment::check(&l).unwrap_or_else(|e| panic!("a python loop is valid: {e}"));
+    let prepared =
+        experiment::prepare(&l).unwrap_or_else(|e| panic!("a python loop is valid: {e}"));
     let r = experiment::run(
-        &l,
+        &prepared,
         &RunOptions {
             outputs: true,
             controllers,

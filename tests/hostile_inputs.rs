@@ -467,24 +467,24 @@ fn allow_large_lifts_soft_limits_only() {
     for set in ["simulation.log_period=\"1 ns\"", "sampling.period=\"1 ns\""] {
         let mut l = load_str(&osc, text.clone(), &[set.to_string()]).unwrap();
         assert!(
-            kairos::experiment::check(&l).is_err(),
+            kairos::experiment::prepare(&l).is_err(),
             "{set}: refused by default"
         );
         l.allow_large = true;
-        kairos::experiment::check(&l).unwrap_or_else(|e| panic!("{set} with allow_large: {e}"));
+        kairos::experiment::prepare(&l).unwrap_or_else(|e| panic!("{set} with allow_large: {e}"));
     }
     let g = root().join("scenarios/pbasc_ideal.toml");
     let text = std::fs::read_to_string(&g).unwrap();
     let set = ["sampling.t_max=\"100000 s\"".to_string()];
     let mut l = load_str(&g, text.clone(), &set).unwrap();
-    assert!(kairos::experiment::check(&l).is_err());
+    assert!(kairos::experiment::prepare(&l).is_err());
     l.allow_large = true;
-    kairos::experiment::check(&l).unwrap_or_else(|e| panic!("{e}"));
+    kairos::experiment::prepare(&l).unwrap_or_else(|e| panic!("{e}"));
     // Hard limits stay.
     let drift = format!("{text}\n[nodes.plant]\nclock = {{ drift_ppb = 2000000 }}\n");
     let mut l = load_str(&g, drift, &[]).unwrap();
     l.allow_large = true;
-    let e = kairos::experiment::check(&l).unwrap_err();
+    let e = kairos::experiment::prepare(&l).unwrap_err();
     assert_eq!(e.key.as_deref(), Some("nodes.plant.clock.drift_ppb"), "{e}");
 }
 

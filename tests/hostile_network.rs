@@ -211,7 +211,7 @@ fn check_in_process(text: &str, allow_large: bool) -> Result<(), String> {
     let mut l =
         kairos::scenario::load_str(&path, text.to_string(), &[]).map_err(|e| e.to_string())?;
     l.allow_large = allow_large;
-    kairos::experiment::check(&l)
+    kairos::experiment::prepare(&l)
         .map(|_| ())
         .map_err(|e| e.to_string())
 }
@@ -265,7 +265,7 @@ fn bundled_network_scenarios_are_well_inside_the_limits() {
         let path = root.join("scenarios").join(format!("{name}.toml"));
         let text = std::fs::read_to_string(&path).unwrap();
         let l = kairos::scenario::load_str(&path, text, &sets).unwrap();
-        kairos::experiment::check(&l).unwrap_or_else(|e| panic!("{name}: {e}"));
+        kairos::experiment::prepare(&l).unwrap_or_else(|e| panic!("{name}: {e}"));
         // Ten times the duration still passes: the limits are not close.
         let long = kairos::scenario::load_str(
             &path,
@@ -277,7 +277,7 @@ fn bundled_network_scenarios_are_well_inside_the_limits() {
             .concat(),
         )
         .unwrap();
-        kairos::experiment::check(&long).unwrap_or_else(|e| panic!("{name} x10: {e}"));
+        kairos::experiment::prepare(&long).unwrap_or_else(|e| panic!("{name} x10: {e}"));
     }
 }
 

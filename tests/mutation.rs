@@ -1,7 +1,7 @@
 //! Mutation property test of parse + validate: byte flips, truncations, deleted keys and
 //! swapped value types applied to every bundled scenario (`scenarios/*.toml`), fed in-process
 //! through `kairos::scenario::load_str` (what `load` does after reading the file) and
-//! `kairos::experiment::check`.
+//! `kairos::experiment::prepare`.
 //!
 //! Property: never a panic, and every error is located (line and column) or at least names a
 //! key, unless it is an I/O error (a URDF that cannot be read).
@@ -109,7 +109,7 @@ fn mutate(text: &str, rng: &mut ChaCha8Rng) -> String {
 fn probe(path: &Path, text: &str) -> Result<(), String> {
     let r = std::panic::catch_unwind(|| {
         kairos::scenario::load_str(path, text.to_string(), &[])
-            .and_then(|l| kairos::experiment::check(&l).map(|_| ()))
+            .and_then(|l| kairos::experiment::prepare(&l).map(|_| ()))
     });
     match r {
         Err(p) => Err(format!(

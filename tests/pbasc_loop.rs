@@ -19,7 +19,7 @@ pub fn run(path: &Path, set: &[&str]) -> (serde_json::Value, Vec<(String, Vec<u8
     let set: Vec<String> = set.iter().map(|s| s.to_string()).collect();
     let l = scenario::load(path, &set).unwrap_or_else(|e| panic!("{e}"));
     let r = experiment::run(
-        &l,
+        &experiment::prepare(&l).unwrap_or_else(|e| panic!("{e}")),
         &RunOptions {
             outputs: true,
             ..Default::default()

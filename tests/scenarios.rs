@@ -39,7 +39,7 @@ pub fn run_text(
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
     let l = kairos::scenario::load_str(path, text, &sets).unwrap_or_else(|e| panic!("{e}"));
     let r = kairos::experiment::run(
-        &l,
+        &kairos::experiment::prepare(&l).unwrap_or_else(|e| panic!("{e}")),
         &kairos::experiment::RunOptions {
             outputs: true,
             ..Default::default()
@@ -316,7 +316,7 @@ fn an_unwritable_stream_directory_fails_the_run_with_its_path() {
     let l = kairos::scenario::load(&path, &[]).unwrap();
     let missing = tempfile::tempdir().unwrap().path().join("no/such/dir");
     let err = kairos::experiment::run(
-        &l,
+        &kairos::experiment::prepare(&l).unwrap(),
         &kairos::experiment::RunOptions {
             outputs: true,
             stream_dir: Some(missing.clone()),

@@ -12,7 +12,7 @@ fuzz_target!(|data: &[u8]| {
     };
     let path = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/fuzz.toml"));
     let r = kairos::scenario::load_str(path, text.to_string(), &[])
-        .and_then(|l| kairos::experiment::check(&l).map(|_| ()));
+        .and_then(|l| kairos::experiment::prepare(&l).map(|_| ()));
     if let Err(e) = r {
         assert!(
             e.location.is_some() || e.key.is_some(),

@@ -301,8 +301,8 @@ fn check(
 ) -> PyResult<Outcome> {
     let r = py.allow_threads(|| -> Result<String, ScenarioError> {
         let l = load(&path, text, &sets)?;
-        let c = experiment::check(&l)?;
-        let v: toml::Value = toml::from_str(&c.resolved_toml).map_err(|e| ScenarioError {
+        let c = experiment::prepare(&l)?;
+        let v: toml::Value = toml::from_str(c.resolved_toml()).map_err(|e| ScenarioError {
             file: PathBuf::from(&path),
             location: None,
             key: None,
@@ -343,7 +343,7 @@ fn run(
         let _done = DoneOnDrop(done);
         let go = move || {
             let l = load(&path, text, &sets)?;
-            experiment::check(&l)?;
+            let prepared = experiment::prepare(&l)?;
             let opts = RunOptions {
                 seed,
                 outputs: true,
@@ -351,7 +351,7 @@ fn run(
                 controllers: laws,
                 ..Default::default()
             };
-            experiment::run(&l, &opts)
+            experiment::run(&prepared, &opts)
         };
         if python_laws {
             // A Python thread state for this thread for the whole run, so that each call of a

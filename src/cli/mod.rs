@@ -149,10 +149,11 @@ pub fn main() -> i32 {
                         .unwrap_or_else(|| "run".into()),
                 )
             });
-            // Validate before touching the file system.
-            if let Err(e) = experiment::check(&loaded) {
-                return fail(2, &e);
-            }
+            // Validate (once, for the run too) before touching the file system.
+            let resolved = match experiment::prepare(&loaded) {
+                Ok(r) => r,
+                Err(e) => return fail(2, &e),
+            };
             let guard = Guard::for_scenario(&loaded.path, &loaded.dir, &loaded.text);
             let mut dir = match OutputDir::create(&out, force, &guard) {
                 Ok(d) => d,
@@ -169,7 +170,7 @@ pub fn main() -> i32 {
                 cancel: None,
                 controllers: Default::default(),
             };
-            let result = match experiment::run(&loaded, &opts) {
+            let result = match experiment::run(&resolved, &opts) {
                 Ok(r) => r,
                 Err(RunError::Scenario(e)) => return fail(2, &e),
                 Err(e) => return fail(1, &e),
@@ -207,7 +208,7 @@ pub fn main() -> i32 {
             scenario,
             set,
             allow_large,
-        } => match load(&scenario, &set, allow_large).and_then(|l| experiment::check(&l)) {
+        } => match load(&scenario, &set, allow_large).and_then(|l| experiment::prepare(&l)) {
             Ok(_) => {
                 println!("{}: ok", scenario.display());
                 0
@@ -218,9 +219,9 @@ pub fn main() -> i32 {
             scenario,
             set,
             allow_large,
-        } => match load(&scenario, &set, allow_large).and_then(|l| experiment::check(&l)) {
+        } => match load(&scenario, &set, allow_large).and_then(|l| experiment::prepare(&l)) {
             Ok(r) => {
-                print!("{}", r.resolved_toml);
+                print!("{}", r.resolved_toml());
                 0
             }
             Err(e) => fail(2, &e),

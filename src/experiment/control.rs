@@ -17,7 +17,7 @@ use super::network_section::NetworkSection;
 use super::nodes::{ControllerTask, SamplerTask};
 use super::pbasc::{ArmSetup, Simulated};
 use super::sampling::SamplingSection;
-use super::{RunError, RunFiles, RunOptions, RunResult, finish_files, to_toml};
+use super::{Outcome, RunError, RunFiles, RunOptions};
 use crate::component::control_loop::{
     CPU_TAG, ControlWorld, CpuNode, Disturbance, Law, Logger, LoopAddr, LoopRt, MeasurementNoise,
     Node, OnMissing, TaskRole, WARMUP_TAG, check_tag, node_component,
@@ -613,7 +613,7 @@ pub struct ResolvedLoop {
 
 /// The resolved scenario.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct Resolved {
+pub struct ResolvedScenario {
     /// `[simulation]`.
     pub simulation: Simulation,
     /// `[network]`.
@@ -634,7 +634,7 @@ pub struct Resolved {
 /// A checked scenario with its built parts' matrices.
 pub struct Prepared {
     /// The resolved scenario.
-    pub s: Resolved,
+    pub s: ResolvedScenario,
     /// Per loop: the plant system, x0 and the cost weights.
     pub plants: Vec<(Lti, DVector<f64>, QuadraticCost)>,
     /// Network node names in node-id order (the loop endpoints).
@@ -1273,7 +1273,7 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
     }
     check_nodes(l, &s, &loops, &nodes)?;
     Ok(Prepared {
-        s: Resolved {
+        s: ResolvedScenario {
             simulation: s.simulation,
             network,
             loops,
@@ -1490,7 +1490,7 @@ fn build_law(
 
 /// Every name in [`RunOptions::controllers`] is a loop of the scenario whose controller is
 /// `kind = "python"`.
-fn check_controllers(s: &Resolved, opts: &RunOptions) -> Result<(), RunError> {
+fn check_controllers(s: &ResolvedScenario, opts: &RunOptions) -> Result<(), RunError> {
     for name in opts.controllers.names() {
         match s.loops.iter().find(|lp| lp.name == name) {
             None => {
@@ -1530,17 +1530,11 @@ fn external_law(l: &Loaded, i: usize, name: &str, opts: &RunOptions) -> Result<L
     }
 }
 
-/// The resolved scenario as TOML.
-pub fn resolved_toml(l: &Loaded) -> Result<String, ScenarioError> {
-    to_toml(l, &prepare(l)?.s)
-}
-
 /// Runs once.
-pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
-    let p = prepare(l)?;
+pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunError> {
     check_controllers(&p.s, opts)?;
     if let Some(pb) = &p.pbasc {
-        return run_pbasc(l, &p, pb, opts);
+        return run_pbasc(l, p, pb, opts);
     }
     let s = &p.s;
     let seed = opts.seed.unwrap_or(s.simulation.seed);
@@ -1789,7 +1783,6 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
             format!("control: {shown}")
         }
     };
-    let resolved = to_toml(l, s)?;
     let mut out = RunFiles::default();
     if opts.outputs {
         out.push_trace("trace.csv".to_string(), &mut w.trace)?;
@@ -1804,12 +1797,11 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         }
         super::network_files(l, w.host.net.logs(), opts.stream_dir.as_deref(), &mut out)?;
     }
-    let out = finish_files(l, &resolved, seed, &summary, out);
-    Ok(RunResult {
+    Ok(Outcome {
         summary,
-        files: out.files,
-        streamed: out.streamed,
         headline,
+        seed,
+        files: out,
     })
 }
 
@@ -1835,7 +1827,7 @@ fn run_pbasc(
     p: &Prepared,
     pb: &PbascLoop,
     opts: &RunOptions,
-) -> Result<RunResult, RunError> {
+) -> Result<Outcome, RunError> {
     let s = &p.s;
     let lp = &s.loops[0];
     let (
@@ -1959,7 +1951,6 @@ fn run_pbasc(
             "FAILED"
         }
     );
-    let resolved = to_toml(l, s)?;
     let mut out = RunFiles::default();
     if opts.outputs {
         let name = lp.name.clone();
@@ -1970,12 +1961,11 @@ fn run_pbasc(
         }
         super::network_files(l, w.host.net.logs(), opts.stream_dir.as_deref(), &mut out)?;
     }
-    let out = finish_files(l, &resolved, seed, &summary, out);
-    Ok(RunResult {
+    Ok(Outcome {
         summary,
-        files: out.files,
-        streamed: out.streamed,
         headline,
+        seed,
+        files: out,
     })
 }
 

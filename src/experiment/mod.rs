@@ -1,8 +1,9 @@
 //! Runs: check a scenario, run it once, collect its files and summary.
 //!
-//! [`check`] validates without running (what `kairos check` and `kairos explain` call) and
-//! returns the resolved scenario; [`run`] runs once and returns the output files as bytes, in
-//! memory, so that the caller writes them atomically and sweeps can keep only summaries.
+//! [`prepare`] validates without running (what `kairos check` and `kairos explain` call) and
+//! returns the [`Resolved`] scenario; [`run`] runs a resolved scenario once and returns the
+//! output files as bytes, in memory, so that the caller writes them atomically and sweeps can
+//! keep only summaries.
 
 pub mod control;
 pub mod loops;
@@ -118,15 +119,6 @@ pub enum RunError {
     Output(#[from] crate::output::OutputError),
 }
 
-/// A validated scenario.
-#[derive(Debug, Clone)]
-pub struct Checked {
-    /// The kind.
-    pub kind: Kind,
-    /// The resolved scenario as TOML, every default filled in.
-    pub resolved_toml: String,
-}
-
 /// The result of one run.
 #[derive(Debug, Clone)]
 pub struct RunResult {
@@ -141,27 +133,118 @@ pub struct RunResult {
     pub headline: String,
 }
 
-/// Parses and validates; nothing runs.
-pub fn check(l: &Loaded) -> Result<Checked, ScenarioError> {
-    check_here(l).map_err(|e| l.relocate(e))
+/// What a kind's run returns: the summary, the console line, the seed it ran with and the
+/// files it collected. [`run`] adds the standard files ([`finish_files`]) to make the
+/// [`RunResult`].
+#[derive(Debug)]
+pub struct Outcome {
+    /// `summary.json` content.
+    pub summary: serde_json::Value,
+    /// A one-line human summary for the terminal.
+    pub headline: String,
+    /// The master seed of the run (`--seed`, else `simulation.seed`).
+    pub seed: u64,
+    /// The kind's own files, in memory or streamed.
+    pub files: RunFiles,
 }
 
-fn check_here(l: &Loaded) -> Result<Checked, ScenarioError> {
-    let resolved_toml = match l.kind {
-        Kind::Oscillator => oscillator::check(l)?.resolved_toml()?,
-        Kind::Pbasc => to_toml(l, &pbasc::prepare(l)?.s)?,
-        Kind::Plant => to_toml(l, &plant::prepare(l)?.0)?,
-        Kind::Network => to_toml(l, &network::check(l)?)?,
-        Kind::Control => control::resolved_toml(l)?,
+/// A scenario parsed and validated once, with what every run of it shares (robots read from
+/// their URDF files, matrices built, the resolved TOML): the stage between
+/// [`crate::scenario::load`] and [`run`]. `kairos run` prepares once and runs once; a sweep
+/// prepares each grid point once and runs all its replications from it.
+pub struct Resolved {
+    loaded: Loaded,
+    resolved_toml: String,
+    scenario: Prepared,
+}
+
+/// The validated scenario of each kind, as its `run` takes it.
+pub enum Prepared {
+    /// `kind = "oscillator"`.
+    Oscillator(oscillator::OscillatorScenario),
+    /// `kind = "plant"`: the scenario and its robot.
+    Plant(plant::Prepared),
+    /// `kind = "network"`.
+    Network(network::NetworkScenario),
+    /// `kind = "pbasc"`: the scenario, its robot and the loop's gains.
+    Pbasc(pbasc::Prepared),
+    /// `kind = "control"`: the resolved loops and their built plants.
+    Control(control::Prepared),
+}
+
+impl Resolved {
+    /// The kind.
+    pub fn kind(&self) -> Kind {
+        self.loaded.kind
+    }
+    /// The scenario as loaded (its text, directory, `[outputs]`).
+    pub fn loaded(&self) -> &Loaded {
+        &self.loaded
+    }
+    /// The resolved scenario as TOML, every default filled in (what `kairos explain` prints
+    /// and each run writes as `scenario.resolved.toml`).
+    pub fn resolved_toml(&self) -> &str {
+        &self.resolved_toml
+    }
+    /// The validated scenario of its kind.
+    pub fn prepared(&self) -> &Prepared {
+        &self.scenario
+    }
+}
+
+impl std::fmt::Debug for Resolved {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Resolved")
+            .field("kind", &self.loaded.kind)
+            .field("path", &self.loaded.path)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Parses and validates once (URDF files read, FMUs checked); nothing runs. What `kairos
+/// check` and `kairos explain` call, and what [`run`] takes.
+pub fn prepare(l: &Loaded) -> Result<Resolved, ScenarioError> {
+    prepare_here(l).map_err(|e| l.relocate(e))
+}
+
+fn prepare_here(l: &Loaded) -> Result<Resolved, ScenarioError> {
+    let (scenario, resolved_toml) = match l.kind {
+        Kind::Oscillator => {
+            let s = oscillator::prepare(l)?;
+            let t = s.resolved_toml()?;
+            (Prepared::Oscillator(s), t)
+        }
+        Kind::Pbasc => {
+            let p = pbasc::prepare(l)?;
+            let t = to_toml(l, &p.s)?;
+            (Prepared::Pbasc(p), t)
+        }
+        Kind::Plant => {
+            let p = plant::prepare(l)?;
+            let t = to_toml(l, &p.s)?;
+            (Prepared::Plant(p), t)
+        }
+        Kind::Network => {
+            let s = network::prepare(l)?;
+            let t = to_toml(l, &s)?;
+            (Prepared::Network(s), t)
+        }
+        Kind::Control => {
+            let p = control::prepare(l)?;
+            let t = to_toml(l, &p.s)?;
+            (Prepared::Control(p), t)
+        }
     };
-    Ok(Checked {
-        kind: l.kind,
+    Ok(Resolved {
+        loaded: l.clone(),
         resolved_toml,
+        scenario,
     })
 }
 
-/// Runs once.
-pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
+/// Runs a prepared scenario once: simulates, then adds the standard files to the kind's.
+pub fn run(r: &Resolved, opts: &RunOptions) -> Result<RunResult, RunError> {
+    let l = &r.loaded;
     if l.kind != Kind::Control
         && let Some(name) = opts.controllers.names().next()
     {
@@ -171,16 +254,23 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
             format!("{:?}", l.kind).to_lowercase()
         )));
     }
-    let r = match l.kind {
-        Kind::Oscillator => oscillator::run(l, opts),
-        Kind::Pbasc => pbasc::run(l, opts),
-        Kind::Plant => plant::run(l, opts),
-        Kind::Network => network::run(l, opts),
-        Kind::Control => control::run(l, opts),
-    };
-    r.map_err(|e| match e {
+    let o = match &r.scenario {
+        Prepared::Oscillator(s) => oscillator::run(l, s, opts),
+        Prepared::Pbasc(p) => pbasc::run(l, p, opts),
+        Prepared::Plant(p) => plant::run(l, p, opts),
+        Prepared::Network(s) => network::run(l, s, opts),
+        Prepared::Control(p) => control::run(l, p, opts),
+    }
+    .map_err(|e| match e {
         RunError::Scenario(e) => RunError::Scenario(l.relocate(e)),
         other => other,
+    })?;
+    let out = finish_files(l, &r.resolved_toml, o.seed, &o.summary, o.files);
+    Ok(RunResult {
+        summary: o.summary,
+        files: out.files,
+        streamed: out.streamed,
+        headline: o.headline,
     })
 }
 

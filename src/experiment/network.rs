@@ -2,7 +2,7 @@
 //! for MAC timing studies. Outputs `packets.csv`, `frames.pcap` and the channel statistics.
 
 use super::network_section::NetworkSection;
-use super::{RunError, RunFiles, RunOptions, RunResult, finish_files, to_toml};
+use super::{Outcome, RunError, RunFiles, RunOptions};
 use crate::net::Network;
 use crate::net::wifi::run_network_only;
 use crate::rng::StreamFactory;
@@ -32,7 +32,7 @@ pub struct NetworkScenario {
 }
 
 /// Parses and validates.
-pub fn check(l: &Loaded) -> Result<NetworkScenario, ScenarioError> {
+pub fn prepare(l: &Loaded) -> Result<NetworkScenario, ScenarioError> {
     let s: NetworkScenario = l
         .typed()
         .map_err(|e| super::network_section::locate_network_error(l, e))?;
@@ -59,8 +59,7 @@ pub fn check(l: &Loaded) -> Result<NetworkScenario, ScenarioError> {
 }
 
 /// Runs once.
-pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
-    let s = check(l)?;
+pub fn run(l: &Loaded, s: &NetworkScenario, opts: &RunOptions) -> Result<Outcome, RunError> {
     let NetworkSection::Wifi80211b(cfg) = &s.network else {
         unreachable!("checked above")
     };
@@ -80,17 +79,15 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         );
     }
     let headline = network_headline(&summary, net.logs().frames.map_or(0, |f| f.len()));
-    let resolved = to_toml(l, &s)?;
-    let mut out = RunFiles::default();
+    let mut files = RunFiles::default();
     if opts.outputs {
-        super::network_files(l, net.logs(), opts.stream_dir.as_deref(), &mut out)?;
+        super::network_files(l, net.logs(), opts.stream_dir.as_deref(), &mut files)?;
     }
-    let out = finish_files(l, &resolved, seed, &summary, out);
-    Ok(RunResult {
+    Ok(Outcome {
         summary,
-        files: out.files,
-        streamed: out.streamed,
         headline,
+        seed,
+        files,
     })
 }
 

@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 use nalgebra::DVector;
 
 use super::network_section::NetworkSection;
-use super::{RunError, RunFiles, RunOptions, RunResult, finish_files, to_toml};
+use super::{Outcome, RunError, RunFiles, RunOptions};
 use crate::component::oscillator::{Controller, MassSpring, OscWorld, Sensor};
 use crate::component::{Msg, NetDriver, NetHost};
 use crate::kernel::{Kernel, TieOrder};
@@ -103,7 +103,7 @@ impl OscillatorScenario {
 }
 
 /// Parses and validates.
-pub fn check(l: &Loaded) -> Result<OscillatorScenario, ScenarioError> {
+pub fn prepare(l: &Loaded) -> Result<OscillatorScenario, ScenarioError> {
     let s: OscillatorScenario = l
         .typed()
         .map_err(|e| super::network_section::locate_network_error(l, e))?;
@@ -155,8 +155,7 @@ pub fn check(l: &Loaded) -> Result<OscillatorScenario, ScenarioError> {
 }
 
 /// Runs once.
-pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
-    let s = check(l)?;
+pub fn run(l: &Loaded, s: &OscillatorScenario, opts: &RunOptions) -> Result<Outcome, RunError> {
     let seed = opts.seed.unwrap_or(s.simulation.seed);
     let streams = StreamFactory::new(seed, opts.run_index);
     let net = s.network.build(l, &node_names(), &streams)?;
@@ -232,16 +231,14 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         x_final,
         rms
     );
-    let resolved = to_toml(l, &s)?;
-    let mut out = RunFiles::default();
+    let mut files = RunFiles::default();
     if opts.outputs {
-        out.push_trace("trace.csv".to_string(), &mut w.trace)?;
+        files.push_trace("trace.csv".to_string(), &mut w.trace)?;
     }
-    let out = finish_files(l, &resolved, seed, &summary, out);
-    Ok(RunResult {
+    Ok(Outcome {
         summary,
-        files: out.files,
-        streamed: out.streamed,
         headline,
+        seed,
+        files,
     })
 }

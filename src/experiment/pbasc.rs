@@ -10,7 +10,7 @@ use nalgebra::DVector;
 use super::loops::{Layout, LoopsSection, TraceSelection, expand_network};
 use super::network_section::NetworkSection;
 use super::nodes::NodesSection;
-use super::{RunError, RunFiles, RunOptions, RunResult, finish_files, to_toml};
+use super::{Outcome, RunError, RunFiles, RunOptions};
 use crate::component::pbasc::{
     ArmLoop, ControllerNode, LoopState, PbascWorld, PlantNode, Reference, TIMER_SAMPLE,
 };
@@ -669,7 +669,6 @@ fn loops_csv(w: &PbascWorld, layout: &Layout, policies: &[serde_json::Value]) ->
     out.into_bytes()
 }
 
-/// Runs once.
 /// One PBASC loop's parts as [`simulate`] runs them (every loop of a run has the same).
 pub(crate) struct ArmSetup<'a> {
     /// The robot H_p.
@@ -845,8 +844,8 @@ pub(crate) fn simulate(
     })
 }
 
-pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
-    let p = prepare(l)?;
+/// Runs once.
+pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunError> {
     let s = &p.s;
     let n = p.chain.dof();
     let seed = opts.seed.unwrap_or(s.simulation.seed);
@@ -1022,7 +1021,6 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
             .collect();
         summary["nodes"] = serde_json::Value::Object(nodes);
     }
-    let resolved = to_toml(l, s)?;
     let mut out = RunFiles::default();
     if opts.outputs {
         for (i, lp) in w.loops.iter_mut().enumerate() {
@@ -1060,12 +1058,11 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
             );
         }
     }
-    let out = finish_files(l, &resolved, seed, &summary, out);
-    Ok(RunResult {
+    Ok(Outcome {
         summary,
-        files: out.files,
-        streamed: out.streamed,
         headline,
+        seed,
+        files: out,
     })
 }
 

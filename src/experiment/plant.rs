@@ -7,7 +7,7 @@ use std::path::PathBuf;
 
 use nalgebra::DVector;
 
-use super::{RunError, RunFiles, RunOptions, RunResult, finish_files, to_toml};
+use super::{Outcome, RunError, RunFiles, RunOptions};
 use crate::dynamics::Chain;
 use crate::ode::{OdeSystem, Segmented};
 use crate::output::Trace;
@@ -91,8 +91,16 @@ fn vec_or_zero(v: &Option<Vec<f64>>, n: usize) -> DVector<f64> {
     v.clone().map_or(DVector::zeros(n), DVector::from_vec)
 }
 
+/// A validated plant-only scenario with its robot loaded.
+pub struct Prepared {
+    /// The file, resolved.
+    pub s: PlantScenario,
+    /// The robot.
+    pub chain: Chain,
+}
+
 /// Parses and validates; returns the scenario and its robot.
-pub fn prepare(l: &Loaded) -> Result<(PlantScenario, Chain), ScenarioError> {
+pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
     let s: PlantScenario = l.typed()?;
     let src = l.source();
     check_simulation(&src, &s.simulation)?;
@@ -120,12 +128,12 @@ pub fn prepare(l: &Loaded) -> Result<(PlantScenario, Chain), ScenarioError> {
             )?;
         }
     }
-    Ok((s, chain))
+    Ok(Prepared { s, chain })
 }
 
 /// Runs once.
-pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
-    let (s, chain) = prepare(l)?;
+pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunError> {
+    let (s, chain) = (&p.s, &p.chain);
     let n = chain.dof();
     let q0 = vec_or_zero(&s.plant.q0, n);
     let qd0 = vec_or_zero(&s.plant.qd0, n);
@@ -192,17 +200,14 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         "plant: {n} joints, {} s, max |energy drift| = {max_drift:.3e} J",
         s.simulation.duration.as_secs_f64()
     );
-    let resolved = to_toml(l, &s)?;
-    let mut out = RunFiles::default();
+    let mut files = RunFiles::default();
     if opts.outputs {
-        out.push_trace("trace.csv".to_string(), &mut trace)?;
+        files.push_trace("trace.csv".to_string(), &mut trace)?;
     }
-    let seed = opts.seed.unwrap_or(s.simulation.seed);
-    let out = finish_files(l, &resolved, seed, &summary, out);
-    Ok(RunResult {
+    Ok(Outcome {
         summary,
-        files: out.files,
-        streamed: out.streamed,
         headline,
+        seed: opts.seed.unwrap_or(s.simulation.seed),
+        files,
     })
 }

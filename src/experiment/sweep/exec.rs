@@ -74,7 +74,7 @@ fn run_one(
     k: u64,
     sim_progress: Option<std::sync::Arc<std::sync::atomic::AtomicU64>>,
 ) -> String {
-    let (l, seed) = &plan.points[g as usize];
+    let (resolved, seed) = &plan.points[g as usize];
     let r = plan.meta.run_index(g, k);
     let opts = RunOptions {
         seed: Some(*seed),
@@ -87,7 +87,7 @@ fn run_one(
         cancel: None,
         controllers: Default::default(),
     };
-    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(l, &opts)));
+    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(resolved, &opts)));
     let mut m = Map::new();
     m.insert("point".into(), g.into());
     m.insert("replication".into(), k.into());

@@ -9,7 +9,7 @@ use serde_json::{Map, Value, json};
 
 use super::seeds::{FORMAT, SeedMode, Shard, point_key, run_index};
 use super::{SweepError, SweepOptions};
-use crate::experiment::check;
+use crate::experiment::{Resolved, prepare};
 use crate::output::safety::Guard;
 use crate::output::sha256_hex;
 use crate::scenario::{self, Loaded, ScenarioError};
@@ -321,14 +321,15 @@ fn collect_grid(
     Ok(())
 }
 
-/// A validated sweep: every grid point loaded and checked.
+/// A validated sweep: every grid point loaded and prepared (validated once, for all its
+/// replications).
 pub struct Plan {
     /// What goes to `sweep.json`.
     pub meta: Meta,
     /// The resolved base scenario.
     pub resolved_toml: String,
-    /// One loaded scenario per grid point, and its master seed.
-    pub points: Vec<(Loaded, u64)>,
+    /// One prepared scenario per grid point, and its master seed.
+    pub points: Vec<(Resolved, u64)>,
     /// Worker threads.
     pub jobs: usize,
     /// Directories `--force` never replaces (from the base scenario).
@@ -347,7 +348,7 @@ fn toml_to_json(v: &toml::Value) -> Value {
 pub fn plan(opts: &SweepOptions) -> Result<Plan, SweepError> {
     let mut base = scenario::load(&opts.scenario, &opts.set)?;
     base.allow_large = opts.allow_large;
-    let resolved_toml = check(&base)?.resolved_toml;
+    let resolved_toml = prepare(&base)?.resolved_toml().to_string();
     let table = parse_sweep_table(&base)?;
     let mut axes: BTreeMap<String, Vec<toml::Value>> =
         table.grid.into_iter().map(|a| (a.key, a.values)).collect();
@@ -430,8 +431,8 @@ pub fn plan(opts: &SweepOptions) -> Result<Plan, SweepError> {
             |e: String| SweepError::Input(format!("grid point {g} ({}): {e}", desc.join(", ")));
         let mut l = scenario::load(&opts.scenario, &set).map_err(|e| wrap(e.to_string()))?;
         l.allow_large = opts.allow_large;
-        let resolved = check(&l).map_err(|e| wrap(e.to_string()))?.resolved_toml;
-        let table = toml::from_str::<toml::Table>(&resolved).ok();
+        let resolved = prepare(&l).map_err(|e| wrap(e.to_string()))?;
+        let table = toml::from_str::<toml::Table>(resolved.resolved_toml()).ok();
         if let Some(i) = table.as_ref().and_then(python_loop) {
             // Its law would be a Python function, which a sweep has no way to be given.
             let e = l.source().error_key(
@@ -452,7 +453,7 @@ pub fn plan(opts: &SweepOptions) -> Result<Plan, SweepError> {
                 .and_then(|d| crate::time::SimDuration::parse(d).ok())
                 .map_or(1, |d| d.as_nanos().max(1)),
         );
-        points.push((l, seed));
+        points.push((resolved, seed));
     }
     let guard = Guard::for_scenario(&base.path, &base.dir, &base.text);
     Ok(Plan {
