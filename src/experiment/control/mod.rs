@@ -1,0 +1,23 @@
+//! `kind = "control"`: loops composed of parts in TOML (`docs/control-loops.md`), run by
+//! [`crate::component::control_loop`].
+//!
+//! Each `[[loops]]` entry names its parts by `kind`; the parts are read in two stages so that
+//! every error is located at its key: the tables are first taken as TOML, then each is read as
+//! the part its `kind` names, and an error in a part is placed at `loops.<i>.<part>.<field>`.
+
+mod check;
+mod law;
+mod pbasc;
+mod run;
+mod spec;
+
+pub use check::{PbascLoop, Prepared, ResolvedLoop, ResolvedScenario, prepare};
+pub use run::run;
+pub use spec::*;
+
+/// The largest number of loops (flows 0 .. 2K stay below the traffic sources' default flows,
+/// 1000 + i).
+pub const MAX_LOOPS: usize = 500;
+
+/// A matrix written row by row: `[[1.0, 0.0], [0.0, 1.0]]`.
+pub type Rows = Vec<Vec<f64>>;

@@ -1,0 +1,401 @@
+//! A loop of `urdf` plant, `gamma_d` or `periodic` sampler and `pbasc` controller: checked
+//! here, run on the PBASC engine ([`crate::experiment::pbasc::simulate`]).
+
+use nalgebra::DMatrix;
+
+use crate::component::pbasc::{LoopAddress, LoopState};
+use crate::control::packet::{HoldConfig, MissingReply};
+use crate::control::trajectory::Trajectory;
+use crate::experiment::loops::Layout;
+use crate::experiment::pbasc::{ArmSetup, Simulated};
+use crate::experiment::{Outcome, RunError, RunFiles, RunOptions};
+use crate::rng::StreamFactory;
+use crate::scenario::{Loaded, ScenarioError, require};
+use crate::time::{SimDuration, SimTime};
+
+use super::check::{PbascLoop, Prepared, matrix, part};
+use super::spec::{
+    ControllerSpec, CostSpec, HoldSpec, LoopEntry, OnMissingSpec, PlantSpec, SamplerSpec,
+};
+
+/// A loop's references, cost weights and hold, as resolved.
+type LoopRest = (Vec<Trajectory>, CostSpec, HoldSpec);
+
+/// Checks a loop of urdf plant, `gamma_d` or `periodic` sampler and `pbasc` controller (any
+/// other combination with one of these parts is an error at the part that does not fit);
+/// returns its parts and the loop's references, cost and hold.
+pub(super) fn prepare_pbasc(
+    l: &Loaded,
+    base: &str,
+    e: &LoopEntry,
+    plant: &PlantSpec,
+    sampler: &SamplerSpec,
+    controller: &ControllerSpec,
+) -> Result<(PbascLoop, LoopRest), ScenarioError> {
+    let src = l.source();
+    let (pk, sk, ck) = (
+        format!("{base}.plant"),
+        format!("{base}.sampler"),
+        format!("{base}.controller"),
+    );
+    let ControllerSpec::Pbasc {
+        k_c,
+        lambda_per_s,
+        b,
+        bias,
+        reply_timing,
+        energy,
+    } = controller
+    else {
+        let what = match (plant, sampler) {
+            (PlantSpec::Urdf { .. }, _) => "a urdf plant",
+            _ => "the gamma_d sampler",
+        };
+        return Err(src.error_key(
+            &format!("{ck}.kind"),
+            format!(
+                "{what} runs with the pbasc controller for now (Γ_d and the wave channel act on a \
+                 robot's joints; other controllers on a URDF robot are not available yet, \
+                 docs/control-loops.md)"
+            ),
+        ));
+    };
+    let PlantSpec::Urdf {
+        urdf,
+        q0,
+        qd0,
+        gravity_m_per_s2,
+    } = plant
+    else {
+        return Err(src.error_key(
+            &ck,
+            "the pbasc controller needs a plant that Γ_d and the wave channel can act on: a \
+             `urdf` plant (torque input, y = q); this plant is `lti`",
+        ));
+    };
+    let Some(section) = sampler.pbasc_section() else {
+        return Err(src.error_key(
+            &format!("{sk}.kind"),
+            "the pbasc controller samples with `gamma_d` (Γ_d, (11)-(16)) or `periodic` (the \
+             paper's FSP)",
+        ));
+    };
+    if sampler.noise().is_some() {
+        return Err(src.error_key(
+            &format!("{sk}.noise"),
+            "measurement noise is not available on a pbasc loop yet",
+        ));
+    }
+    let chain =
+        crate::experiment::load_robot_at(l, &format!("{pk}.urdf"), urdf, *gravity_m_per_s2)?;
+    let n = chain.dof();
+    require(
+        &src,
+        n > 0,
+        &format!("{pk}.urdf"),
+        "the robot has no movable joint",
+    )?;
+    require(
+        &src,
+        e.reference.is_empty() || e.reference.len() == n,
+        &format!("{base}.reference"),
+        format!(
+            "{} references given; the robot has {n} joints (one [[loops.reference]] per joint, in \
+             order, or none for 0)",
+            e.reference.len()
+        ),
+    )?;
+    let mut reference = Vec::with_capacity(n);
+    for (j, t) in e.reference.iter().enumerate() {
+        let key = format!("{base}.reference.{j}");
+        let tr = part::<Trajectory>(l, &key, t)?;
+        tr.validate().map_err(|m| src.error_key(&key, m))?;
+        reference.push(tr);
+    }
+    if reference.is_empty() {
+        reference = vec![Trajectory::Constant { value: 0.0 }; n];
+    }
+    let keys = [
+        format!("{pk}.q0"),
+        format!("{pk}.qd0"),
+        format!("{ck}.lambda_per_s"),
+        format!("{ck}.b"),
+        format!("{ck}.k_c"),
+        format!("{ck}.bias"),
+        format!("{ck}.energy"),
+    ];
+    let (lambda, k_c) = crate::experiment::pbasc::check_arm(
+        &src,
+        n,
+        &crate::experiment::pbasc::ArmKeys {
+            q0: &keys[0],
+            qd0: &keys[1],
+            lambda: &keys[2],
+            b: &keys[3],
+            k_c: &keys[4],
+            bias: &keys[5],
+            energy: &keys[6],
+        },
+        crate::experiment::pbasc::ArmParams {
+            q0,
+            qd0,
+            lambda: lambda_per_s,
+            b: *b,
+            k_c,
+            bias,
+            energy,
+        },
+    )?;
+    crate::experiment::sampling::check(&src, &sk, &section, n, &lambda)?;
+    crate::experiment::sampling::check_limits(&src, &sk, &section, l.allow_large)?;
+    // The cost: only Q_y (e = r − y) on a robot for now.
+    let ok = format!("{base}.cost");
+    let cost: CostSpec = match &e.cost {
+        Some(t) => part(l, &ok, t)?,
+        None => CostSpec::default(),
+    };
+    for (key, given) in [("q_x", cost.q_x.is_some()), ("r", cost.r.is_some())] {
+        require(
+            &src,
+            !given,
+            &format!("{ok}.{key}"),
+            "not available on a urdf plant yet: its cost weighs the tracking error only (q_y)",
+        )?;
+    }
+    let q_y = match &cost.q_y {
+        Some(rows) => {
+            let m = matrix(rows).map_err(|msg| src.error_key(&format!("{ok}.q_y"), msg))?;
+            require(
+                &src,
+                m.nrows() == n && m.ncols() == n,
+                &format!("{ok}.q_y"),
+                format!(
+                    "is {}x{}; expected {n}x{n} (one row per joint)",
+                    m.nrows(),
+                    m.ncols()
+                ),
+            )?;
+            crate::lti::check_psd("q_y", &m)
+                .map_err(|e| src.error_key(&format!("{ok}.q_y"), e.to_string()))?;
+            m
+        }
+        None => DMatrix::zeros(n, n),
+    };
+    // The hold: PBASC's VPH (24); `on_missing` is A6 (default "zero": a null packet).
+    let hk = format!("{base}.hold");
+    let given = e.hold.as_ref();
+    let hold_kind = match given.and_then(|t| t.get("kind")) {
+        Some(v) => v.as_str().unwrap_or_default().to_string(),
+        None => "vph".to_string(),
+    };
+    require(
+        &src,
+        hold_kind == "vph",
+        &format!("{hk}.kind"),
+        format!(
+            "`{hold_kind}`: a pbasc loop holds with `vph`, the passive hold of (24) (its default)"
+        ),
+    )?;
+    let on_missing = match given {
+        Some(t) if t.contains_key("on_missing") => {
+            let mut t = t.clone();
+            t.remove("kind");
+            part::<HoldSpec>(l, &hk, &t)?.on_missing
+        }
+        _ => OnMissingSpec::Zero,
+    };
+    let packets = HoldConfig {
+        reply_timing: *reply_timing,
+        missing_reply: match on_missing {
+            OnMissingSpec::Zero => MissingReply::Zero,
+            OnMissingSpec::Hold => MissingReply::HoldLast,
+        },
+    };
+    let hold = HoldSpec {
+        kind: hold_kind,
+        on_missing,
+    };
+    Ok((
+        PbascLoop {
+            chain,
+            lambda,
+            k_c,
+            section,
+            packets,
+            q_y,
+        },
+        (reference, cost, hold),
+    ))
+}
+
+/// Trace columns of a PBASC loop named `name` with `n` joints: PBASC's trace
+/// (`docs/pbasc.md`) with y_d as the reference r: per joint `y`, `r`, `y_da`, `e` (y − r),
+/// `s`, then `t_i`, `T_i`.
+pub(super) fn pbasc_columns(name: &str, n: usize) -> Vec<String> {
+    let mut c = Vec::with_capacity(5 * n + 2);
+    for j in 1..=n {
+        for v in ["y", "r", "y_da", "e", "s"] {
+            c.push(format!("{name}.{v}{j}"));
+        }
+    }
+    c.push(format!("{name}.t_i"));
+    c.push(format!("{name}.T_i"));
+    c
+}
+
+/// Runs the scenario's PBASC loop on the PBASC engine ([`crate::experiment::pbasc::simulate`]): the same
+/// loop as `kind = "pbasc"` with the same nodes and network gives the same run.
+pub(super) fn run_pbasc(
+    l: &Loaded,
+    p: &Prepared,
+    pb: &PbascLoop,
+    opts: &RunOptions,
+) -> Result<Outcome, RunError> {
+    let s = &p.s;
+    let lp = &s.loops[0];
+    let (
+        PlantSpec::Urdf { q0, qd0, .. },
+        ControllerSpec::Pbasc {
+            b, bias, energy, ..
+        },
+    ) = (&lp.plant, &lp.controller)
+    else {
+        return Err(RunError::Simulation(
+            "a pbasc loop needs a urdf plant and the pbasc controller".into(),
+        ));
+    };
+    let seed = opts.seed.unwrap_or(s.simulation.seed);
+    let streams = StreamFactory::new(seed, opts.run_index);
+    let net = s.network.build(l, &p.nodes, &streams)?;
+    let node_id = |nm: &str| p.nodes.iter().position(|n| n == nm).unwrap_or(0) as u32;
+    let layout = Layout {
+        names: p.nodes.clone(),
+        loops: vec![LoopAddress {
+            index: 0,
+            plant: node_id(&lp.plant_node),
+            controller: node_id(&lp.controller_node),
+            samples_flow: 0,
+            replies_flow: 1,
+        }],
+        controllers: vec![(lp.controller_node.clone(), vec![0])],
+        plant_names: vec![lp.plant_node.clone()],
+    };
+    let n = pb.chain.dof();
+    let no_cpus = crate::experiment::nodes::NodesSection::default();
+    let setup = ArmSetup {
+        chain: &pb.chain,
+        lambda: &pb.lambda,
+        k_c: &pb.k_c,
+        b: *b,
+        trajectory: &lp.reference,
+        q0: q0.as_deref(),
+        qd0: qd0.as_deref(),
+        bias,
+        packets: pb.packets,
+        energy: *energy,
+        simulation: &s.simulation,
+        sampling: vec![&pb.section],
+        stagger: SimDuration::ZERO,
+        layout: &layout,
+        nodes: &no_cpus,
+    };
+    let Simulated {
+        world: mut w,
+        stats,
+        policies,
+    } = crate::experiment::pbasc::simulate(
+        l,
+        &setup,
+        net,
+        &streams,
+        opts,
+        &|_| true,
+        Some(pbasc_columns(&lp.name, n)),
+    )?;
+    let end = SimTime::ZERO + s.simulation.duration;
+    let t_s = s.simulation.duration.as_secs_f64();
+    let st: &LoopState = &w.loops[0];
+    let rx = st.receiver.counters();
+    let c = st.counters;
+    // J = ∫ eᵀ Q_y e dt = Σ_jk Q_y[j, k] ∫ e_j e_k dt, on the log grid.
+    let cost: f64 = (0..n)
+        .flat_map(|j| (0..n).map(move |k| (j, k)))
+        .map(|(j, k)| pb.q_y[(j, k)] * st.grid_eet[j * n + k])
+        .sum();
+    let outputs: Vec<serde_json::Value> = (0..n)
+        .map(|j| {
+            serde_json::json!({
+                "output": j + 1,
+                "iae": st.grid_iae[j],
+                "ise": st.grid_eet[j * n + j],
+            })
+        })
+        .collect();
+    let mut detail = crate::experiment::pbasc::loop_json(st, pb.chain.joint_names());
+    detail.insert("sampling".into(), policies[0].clone());
+    let loop_json = serde_json::json!({
+        "name": lp.name,
+        "checks": c.samples_sent,
+        "samples_sent": c.samples_sent,
+        "samples_received": c.samples_received,
+        "samples_lost": c.samples_lost,
+        "controls_sent": c.replies_sent,
+        "controls_received": c.replies_received,
+        "controls_applied": rx.applied,
+        "controls_stale": rx.dropped_stale,
+        "controls_lost": c.replies_lost,
+        "controls_zeroed": rx.null_packets,
+        "cost": { "integral": cost, "mean": cost / (s.simulation.duration - s.analysis.warmup).as_secs_f64() },
+        "outputs": outputs,
+        "pbasc": serde_json::Value::Object(detail),
+    });
+    let summary = serde_json::json!({
+        "kind": "control",
+        "seed": seed,
+        "duration_s": t_s,
+        "loops": [loop_json],
+        "kernel": { "events": stats.events, "same_time_ties": stats.same_time_ties },
+        "network": crate::output::network::summary_json(w.host.net.statistics(end).as_ref()),
+    });
+    let (worst, worst_err) = (0..n)
+        .map(|j| (j, st.err_yda[j].mean()))
+        .fold((0, f64::NEG_INFINITY), |b, x| if x.1 > b.1 { x } else { b });
+    let e = st.energy.report();
+    let headline = format!(
+        "control: {} (pbasc, {}): joint {} mean |y - y_da| = {:.4} rad, {} samples sent, energy checks {}",
+        lp.name,
+        policies[0]["policy"].as_str().unwrap_or("?"),
+        worst + 1,
+        worst_err,
+        c.samples_sent,
+        if e.holds_22 && e.holds_23 && e.holds_24 {
+            "hold"
+        } else {
+            "FAILED"
+        }
+    );
+    let mut out = RunFiles::default();
+    if opts.outputs {
+        let name = lp.name.clone();
+        let st = &mut w.loops[0];
+        out.push_trace("trace.csv".to_string(), &mut st.trace)?;
+        if l.outputs.samples {
+            out.push(
+                "samples.csv",
+                crate::experiment::pbasc::samples_csv(st, Some(&name)),
+            );
+        }
+        crate::experiment::network_files(
+            l,
+            w.host.net.logs(),
+            opts.stream_dir.as_deref(),
+            &mut out,
+        )?;
+    }
+    Ok(Outcome {
+        summary,
+        headline,
+        seed,
+        files: out,
+    })
+}
