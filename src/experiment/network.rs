@@ -1,8 +1,8 @@
 //! `kind = "network"`: an 802.11b channel alone (nodes, positions, traffic sources, no plant),
 //! for MAC timing studies. Outputs `packets.csv`, `frames.pcap` and the channel statistics.
 
+use super::common::{Outcome, RunError, RunFiles, RunOptions};
 use super::network_section::NetworkSection;
-use super::{Outcome, RunError, RunFiles, RunOptions};
 use crate::net::Network;
 use crate::net::wifi::run_network_only;
 use crate::rng::StreamFactory;
@@ -37,7 +37,7 @@ pub fn prepare(l: &Loaded) -> Result<NetworkScenario, ScenarioError> {
         .typed()
         .map_err(|e| super::network_section::locate_network_error(l, e))?;
     check_simulation(&l.source(), &s.simulation)?;
-    super::check_analysis(l, &s.simulation)?;
+    super::common::check_analysis(l, &s.simulation)?;
     match &s.network {
         NetworkSection::Wifi80211b(c) => {
             let located = |e| super::network_section::wifi_error(l, c, &e);
@@ -81,7 +81,7 @@ pub fn run(l: &Loaded, s: &NetworkScenario, opts: &RunOptions) -> Result<Outcome
     let headline = network_headline(&summary, net.logs().frames.map_or(0, |f| f.len()));
     let mut files = RunFiles::default();
     if opts.outputs {
-        super::network_files(l, net.logs(), opts.stream_dir.as_deref(), &mut files)?;
+        super::common::network_files(l, net.logs(), opts.stream_dir.as_deref(), &mut files)?;
     }
     Ok(Outcome {
         summary,

@@ -7,8 +7,8 @@ use std::collections::BTreeMap;
 
 use nalgebra::DVector;
 
+use super::common::{Outcome, RunError, RunFiles, RunOptions};
 use super::network_section::NetworkSection;
-use super::{Outcome, RunError, RunFiles, RunOptions};
 use crate::component::oscillator::{Controller, MassSpring, OscWorld, Sensor};
 use crate::component::{Msg, NetDriver, NetHost};
 use crate::kernel::{Kernel, TieOrder};
@@ -109,7 +109,7 @@ pub fn prepare(l: &Loaded) -> Result<OscillatorScenario, ScenarioError> {
         .map_err(|e| super::network_section::locate_network_error(l, e))?;
     let src = l.source();
     check_simulation(&src, &s.simulation)?;
-    super::check_analysis(l, &s.simulation)?;
+    super::common::check_analysis(l, &s.simulation)?;
     let p = &s.plant;
     require(
         &src,
@@ -141,7 +141,7 @@ pub fn prepare(l: &Loaded) -> Result<OscillatorScenario, ScenarioError> {
         "sampling.period",
         "must be a positive duration",
     )?;
-    super::limits_log_grid(l, &s.simulation, 1)?;
+    super::common::limits_log_grid(l, &s.simulation, 1)?;
     crate::scenario::limits::check_timer_duration(&src, "sampling.period", s.sampling.period)?;
     let mut budget = crate::scenario::limits::TimerBudget::default();
     budget.add(
@@ -173,7 +173,7 @@ pub fn run(l: &Loaded, s: &OscillatorScenario, opts: &RunOptions) -> Result<Outc
     );
     let order = opts.shuffle_ties.map_or(TieOrder::Fifo, TieOrder::Shuffled);
     let mut trace = Trace::new(vec!["x_m".into(), "v_m_per_s".into(), "u_n".into()]);
-    super::stream_trace(l, &mut trace, opts, "trace.csv")?;
+    super::common::stream_trace(l, &mut trace, opts, "trace.csv")?;
     // Component ids are assigned in order: 0 network driver, 1 plant, 2 controller.
     let world = OscWorld {
         plant,
@@ -203,7 +203,7 @@ pub fn run(l: &Loaded, s: &OscillatorScenario, opts: &RunOptions) -> Result<Outc
     k.schedule_at(SimTime::ZERO, sensor, Msg::Timer(0))
         .map_err(|e| RunError::Simulation(e.to_string()))?;
     let end = SimTime::ZERO + s.simulation.duration;
-    super::drive_with(&mut k, end, opts)?;
+    super::common::drive_with(&mut k, end, opts)?;
     let stats = k.stats();
     let mut w = k.into_world();
     w.advance(end)

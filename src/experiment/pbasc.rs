@@ -7,10 +7,10 @@ use std::path::PathBuf;
 
 use nalgebra::DVector;
 
+use super::common::{Outcome, RunError, RunFiles, RunOptions};
 use super::loops::{Layout, LoopsSection, TraceSelection, expand_network};
 use super::network_section::NetworkSection;
 use super::nodes::NodesSection;
-use super::{Outcome, RunError, RunFiles, RunOptions};
 use crate::component::pbasc::{
     ArmLoop, ControllerNode, LoopState, PbascWorld, PlantNode, Reference, TIMER_SAMPLE,
 };
@@ -155,8 +155,8 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
         .map_err(|e| super::network_section::locate_network_error(l, e))?;
     let src = l.source();
     check_simulation(&src, &s.simulation)?;
-    super::check_analysis(l, &s.simulation)?;
-    let chain = super::load_robot(l, &s.plant.urdf, s.plant.gravity_m_per_s2)?;
+    super::common::check_analysis(l, &s.simulation)?;
+    let chain = super::common::load_robot(l, &s.plant.urdf, s.plant.gravity_m_per_s2)?;
     let n = chain.dof();
     require(&src, n > 0, "plant.urdf", "the robot has no movable joint")?;
     require(
@@ -360,7 +360,7 @@ fn check_limits(l: &Loaded, s: &PbascScenario, layout: &Layout) -> Result<(), Sc
     let big = l.allow_large;
     let d = s.simulation.duration;
     let k = layout.loops.len();
-    super::limits_log_grid(l, &s.simulation, k as u64)?;
+    super::common::limits_log_grid(l, &s.simulation, k as u64)?;
     super::sampling::check_limits(&src, "sampling", &s.sampling, big)?;
     let overrides = s
         .loops
@@ -771,10 +771,10 @@ pub(crate) fn simulate(
         }
         lp.warmup_s = l.analysis.warmup.as_secs_f64();
         // The error statistics come from the log grid either way; its text only if written.
-        let record = super::trace_on(l, opts) && traced(i);
+        let record = super::common::trace_on(l, opts) && traced(i);
         lp.trace.set_recording(record);
         if record {
-            super::stream_trace(l, &mut lp.trace, opts, &trace_file_name(i))?;
+            super::common::stream_trace(l, &mut lp.trace, opts, &trace_file_name(i))?;
             lp.trace.reserve_rows(usize::try_from(rows).unwrap_or(0));
         }
         lp.plant_cpu = super::nodes::build_plant(setup.nodes, plant_name, streams).map_err(sim)?;
@@ -831,7 +831,7 @@ pub(crate) fn simulate(
         k.schedule_at(SimTime::ZERO + first, *id, Msg::Timer(TIMER_SAMPLE))
             .map_err(|e| sim(e.to_string()))?;
     }
-    super::drive_with(&mut k, end, opts)?;
+    super::common::drive_with(&mut k, end, opts)?;
     let stats = k.stats();
     let mut world = k.into_world();
     world
@@ -1038,7 +1038,7 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
         if s.loops.is_some() {
             out.push("loops.csv", loops_csv(&w, &layout, &loop_policy_info));
         }
-        super::network_files(l, w.host.net.logs(), opts.stream_dir.as_deref(), &mut out)?;
+        super::common::network_files(l, w.host.net.logs(), opts.stream_dir.as_deref(), &mut out)?;
         let plant_cpus = w
             .loops
             .iter()

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 
 use nalgebra::DVector;
 
-use super::{Outcome, RunError, RunFiles, RunOptions};
+use super::common::{Outcome, RunError, RunFiles, RunOptions};
 use crate::dynamics::Chain;
 use crate::ode::{OdeSystem, Segmented};
 use crate::output::Trace;
@@ -104,9 +104,9 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
     let s: PlantScenario = l.typed()?;
     let src = l.source();
     check_simulation(&src, &s.simulation)?;
-    super::check_analysis(l, &s.simulation)?;
-    super::limits_log_grid(l, &s.simulation, 1)?;
-    let chain = super::load_robot(l, &s.plant.urdf, s.plant.gravity_m_per_s2)?;
+    super::common::check_analysis(l, &s.simulation)?;
+    super::common::limits_log_grid(l, &s.simulation, 1)?;
+    let chain = super::common::load_robot(l, &s.plant.urdf, s.plant.gravity_m_per_s2)?;
     let n = chain.dof();
     for (key, v) in [
         ("plant.q0", &s.plant.q0),
@@ -161,7 +161,7 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
         "total_energy_j".into(),
     ]);
     let mut trace = Trace::new(cols);
-    super::stream_trace(l, &mut trace, opts, "trace.csv")?;
+    super::common::stream_trace(l, &mut trace, opts, "trace.csv")?;
     let mut seg = Segmented::new(
         sys,
         x0,

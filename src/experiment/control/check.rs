@@ -27,7 +27,7 @@ use super::spec::{
     ControlNodeSection, ControlScenario, ControllerSpec, CostSpec, DisturbanceSpec, HoldSpec,
     PlantSpec, SamplerSpec,
 };
-use super::{MAX_LOOPS, Rows};
+use super::spec::{MAX_LOOPS, Rows};
 
 /// One loop, every part read and every default filled in (what `kairos explain` prints).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -172,7 +172,7 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
         .map_err(|e| crate::experiment::network_section::locate_network_error(l, e))?;
     let src = l.source();
     check_simulation(&src, &s.simulation)?;
-    crate::experiment::check_analysis(l, &s.simulation)?;
+    crate::experiment::common::check_analysis(l, &s.simulation)?;
     require(
         &src,
         !s.loops.is_empty(),
@@ -476,7 +476,7 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
         samples_rows,
         "one row per sampler check, summed over the loops",
     )?;
-    crate::experiment::limits_log_grid(l, &s.simulation, s.loops.len() as u64)?;
+    crate::experiment::common::limits_log_grid(l, &s.simulation, s.loops.len() as u64)?;
     let network = order_network(&s.network, &nodes);
     if let NetworkSection::Wifi80211b(c) = &network {
         for (i, nm) in nodes.iter().enumerate() {

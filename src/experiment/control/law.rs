@@ -6,7 +6,7 @@ use nalgebra::DMatrix;
 use crate::component::control_loop::Law;
 use crate::control::law::{ControlLaw, DiscreteLti, StateFeedback};
 use crate::control::pid::{Pid, PidParams};
-use crate::experiment::{RunError, RunOptions};
+use crate::experiment::common::{RunError, RunOptions};
 use crate::scenario::{Loaded, ScenarioError, require};
 
 use super::Rows;

@@ -14,10 +14,3 @@ mod spec;
 pub use check::{PbascLoop, Prepared, ResolvedLoop, ResolvedScenario, prepare};
 pub use run::run;
 pub use spec::*;
-
-/// The largest number of loops (flows 0 .. 2K stay below the traffic sources' default flows,
-/// 1000 + i).
-pub const MAX_LOOPS: usize = 500;
-
-/// A matrix written row by row: `[[1.0, 0.0], [0.0, 1.0]]`.
-pub type Rows = Vec<Vec<f64>>;

@@ -6,9 +6,9 @@ use nalgebra::DMatrix;
 use crate::component::pbasc::{LoopAddress, LoopState};
 use crate::control::packet::{HoldConfig, MissingReply};
 use crate::control::trajectory::Trajectory;
+use crate::experiment::common::{Outcome, RunError, RunFiles, RunOptions};
 use crate::experiment::loops::Layout;
 use crate::experiment::pbasc::{ArmSetup, Simulated};
-use crate::experiment::{Outcome, RunError, RunFiles, RunOptions};
 use crate::rng::StreamFactory;
 use crate::scenario::{Loaded, ScenarioError, require};
 use crate::time::{SimDuration, SimTime};
@@ -86,8 +86,12 @@ pub(super) fn prepare_pbasc(
             "measurement noise is not available on a pbasc loop yet",
         ));
     }
-    let chain =
-        crate::experiment::load_robot_at(l, &format!("{pk}.urdf"), urdf, *gravity_m_per_s2)?;
+    let chain = crate::experiment::common::load_robot_at(
+        l,
+        &format!("{pk}.urdf"),
+        urdf,
+        *gravity_m_per_s2,
+    )?;
     let n = chain.dof();
     require(
         &src,
@@ -243,8 +247,9 @@ pub(super) fn pbasc_columns(name: &str, n: usize) -> Vec<String> {
     c
 }
 
-/// Runs the scenario's PBASC loop on the PBASC engine ([`crate::experiment::pbasc::simulate`]): the same
-/// loop as `kind = "pbasc"` with the same nodes and network gives the same run.
+/// Runs the scenario's PBASC loop on the PBASC engine
+/// ([`crate::experiment::pbasc::simulate`]): the same loop as `kind = "pbasc"` with the same
+/// nodes and network gives the same run.
 pub(super) fn run_pbasc(
     l: &Loaded,
     p: &Prepared,
@@ -385,7 +390,7 @@ pub(super) fn run_pbasc(
                 crate::experiment::pbasc::samples_csv(st, Some(&name)),
             );
         }
-        crate::experiment::network_files(
+        crate::experiment::common::network_files(
             l,
             w.host.net.logs(),
             opts.stream_dir.as_deref(),

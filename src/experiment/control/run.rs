@@ -10,7 +10,7 @@ use crate::component::control_loop::{
 use crate::component::cpu::NodeCpu;
 use crate::component::{Msg, NetDriver, NetHost};
 use crate::control::sampling_rule::Trigger;
-use crate::experiment::{Outcome, RunError, RunFiles, RunOptions};
+use crate::experiment::common::{Outcome, RunError, RunFiles, RunOptions};
 use crate::kernel::{ComponentId, Kernel, TieOrder};
 use crate::lti::{LtiPlant, QuadraticCost};
 use crate::node::NodeKernel;
@@ -116,8 +116,8 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
         loops.push(rt);
     }
     let mut trace = Trace::new(columns);
-    trace.set_recording(crate::experiment::trace_on(l, opts));
-    crate::experiment::stream_trace(l, &mut trace, opts, "trace.csv")?;
+    trace.set_recording(crate::experiment::common::trace_on(l, opts));
+    crate::experiment::common::stream_trace(l, &mut trace, opts, "trace.csv")?;
     let n_endpoints = p.nodes.len();
     // Nodes after the endpoints (a disturbance station) have no component: the driver finds
     // no entry for them and their outcomes are only counted by the model.
@@ -182,7 +182,7 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
                 .map_err(sim)?;
         }
     }
-    crate::experiment::drive_with(&mut k, end, opts)?;
+    crate::experiment::common::drive_with(&mut k, end, opts)?;
     let stats = k.stats();
     let mut w = k.into_world();
     w.advance_all(end);
@@ -289,7 +289,7 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
                 c.cpu.schedule_csv().into_bytes(),
             );
         }
-        crate::experiment::network_files(
+        crate::experiment::common::network_files(
             l,
             w.host.net.logs(),
             opts.stream_dir.as_deref(),

@@ -22,7 +22,13 @@ use crate::node::{ClockConfig, NodeKernelConfig, SchedulerConfig, SegmentConfig,
 use crate::scenario::{MatrixSpec, Simulation};
 use crate::time::SimDuration;
 
-use super::Rows;
+
+/// The largest number of loops (flows 0 .. 2K stay below the traffic sources' default flows,
+/// 1000 + i).
+pub const MAX_LOOPS: usize = 500;
+
+/// A matrix written row by row: `[[1.0, 0.0], [0.0, 1.0]]`.
+pub type Rows = Vec<Vec<f64>>;
 
 /// The whole file of a `kind = "control"` scenario, as read.
 #[derive(Debug, Clone, PartialEq, serde::Deserialize, serde::Serialize, schemars::JsonSchema)]
