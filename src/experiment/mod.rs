@@ -32,18 +32,19 @@ pub struct Resolved {
     scenario: Prepared,
 }
 
-/// The validated scenario of each kind, as its `run` takes it.
+/// The validated scenario of each kind, as its `run` takes it (boxed: the kinds differ much
+/// in size).
 pub enum Prepared {
     /// `kind = "oscillator"`.
-    Oscillator(oscillator::OscillatorScenario),
+    Oscillator(Box<oscillator::OscillatorScenario>),
     /// `kind = "plant"`: the scenario and its robot.
-    Plant(plant::Prepared),
+    Plant(Box<plant::Prepared>),
     /// `kind = "network"`.
-    Network(network::NetworkScenario),
+    Network(Box<network::NetworkScenario>),
     /// `kind = "pbasc"`: the scenario, its robot and the loop's gains.
-    Pbasc(pbasc::Prepared),
+    Pbasc(Box<pbasc::Prepared>),
     /// `kind = "control"`: the resolved loops and their built plants.
-    Control(control::Prepared),
+    Control(Box<control::Prepared>),
 }
 
 impl Resolved {
@@ -86,27 +87,27 @@ fn prepare_here(l: &Loaded) -> Result<Resolved, ScenarioError> {
         Kind::Oscillator => {
             let s = oscillator::prepare(l)?;
             let t = s.resolved_toml()?;
-            (Prepared::Oscillator(s), t)
+            (Prepared::Oscillator(Box::new(s)), t)
         }
         Kind::Pbasc => {
             let p = pbasc::prepare(l)?;
             let t = to_toml(l, &p.s)?;
-            (Prepared::Pbasc(p), t)
+            (Prepared::Pbasc(Box::new(p)), t)
         }
         Kind::Plant => {
             let p = plant::prepare(l)?;
             let t = to_toml(l, &p.s)?;
-            (Prepared::Plant(p), t)
+            (Prepared::Plant(Box::new(p)), t)
         }
         Kind::Network => {
             let s = network::prepare(l)?;
             let t = to_toml(l, &s)?;
-            (Prepared::Network(s), t)
+            (Prepared::Network(Box::new(s)), t)
         }
         Kind::Control => {
             let p = control::prepare(l)?;
             let t = to_toml(l, &p.s)?;
-            (Prepared::Control(p), t)
+            (Prepared::Control(Box::new(p)), t)
         }
     };
     Ok(Resolved {
