@@ -22,7 +22,6 @@ use crate::node::{ClockConfig, NodeKernelConfig, SchedulerConfig, SegmentConfig,
 use crate::scenario::{MatrixSpec, Simulation};
 use crate::time::SimDuration;
 
-
 /// The largest number of loops (flows 0 .. 2K stay below the traffic sources' default flows,
 /// 1000 + i).
 pub const MAX_LOOPS: usize = 500;
