@@ -1,6 +1,6 @@
 //! The plan of a sweep: the grid (the `[sweep]` table and `--grid` arguments), its grid points in
 //! canonical order ([`Meta::point_grid`]), the size limits, and every point's scenario loaded
-//! and checked before anything runs ([`plan()`]). [`Meta`] is what `sweep.json` holds, and
+//! and prepared before anything runs ([`plan()`]; its replications run from it). [`Meta`] is what `sweep.json` holds, and
 //! [`sweep_id`] the hash that tells one sweep from another.
 
 use std::collections::BTreeMap;
@@ -344,7 +344,7 @@ fn toml_to_json(v: &toml::Value) -> Value {
     serde_json::to_value(v).unwrap_or(Value::Null)
 }
 
-/// Loads the scenario and every grid point and checks them all (nothing runs).
+/// Loads the scenario and every grid point and prepares them all (nothing runs).
 pub fn plan(opts: &SweepOptions) -> Result<Plan, SweepError> {
     let mut base = scenario::load(&opts.scenario, &opts.set)?;
     base.allow_large = opts.allow_large;
