@@ -152,10 +152,11 @@ pub fn main() -> i32 {
                         .unwrap_or_else(|| "run".into()),
                 )
             });
-            // Validate before touching the file system.
-            if let Err(e) = experiment::check(&loaded) {
-                return fail(e);
-            }
+            // Validate (once, for the run too) before touching the file system.
+            let resolved = match experiment::prepare(&loaded) {
+                Ok(r) => r,
+                Err(e) => return fail(e),
+            };
             let guard = Guard::for_scenario(&loaded.path, &loaded.dir, &loaded.text);
             let mut dir = match OutputDir::create(&out, force, &guard) {
                 Ok(d) => d,
@@ -172,7 +173,7 @@ pub fn main() -> i32 {
                 cancel: None,
                 controllers: Default::default(),
             };
-            let result = match experiment::run(&loaded, &opts) {
+            let result = match experiment::run(&resolved, &opts) {
                 Ok(r) => r,
                 Err(e) => return fail(e),
             };
@@ -209,7 +210,7 @@ pub fn main() -> i32 {
             scenario,
             set,
             allow_large,
-        } => match load(&scenario, &set, allow_large).and_then(|l| experiment::check(&l)) {
+        } => match load(&scenario, &set, allow_large).and_then(|l| experiment::prepare(&l)) {
             Ok(_) => {
                 println!("{}: ok", scenario.display());
                 0
@@ -220,9 +221,9 @@ pub fn main() -> i32 {
             scenario,
             set,
             allow_large,
-        } => match load(&scenario, &set, allow_large).and_then(|l| experiment::check(&l)) {
+        } => match load(&scenario, &set, allow_large).and_then(|l| experiment::prepare(&l)) {
             Ok(r) => {
-                print!("{}", r.resolved_toml);
+                print!("{}", r.resolved_toml());
                 0
             }
             Err(e) => fail(e),

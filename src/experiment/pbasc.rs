@@ -7,10 +7,10 @@ use std::path::PathBuf;
 
 use nalgebra::DVector;
 
+use super::common::{Outcome, RunError, RunFiles, RunOptions};
 use super::loops::{Layout, LoopsSection, TraceSelection, expand_network};
 use super::network_section::NetworkSection;
 use super::nodes::NodesSection;
-use super::{RunError, RunFiles, RunOptions, RunResult, finish_files, to_toml};
 use crate::component::pbasc::{
     ArmLoop, ControllerNode, LoopState, PbascWorld, PlantNode, Reference, TIMER_SAMPLE,
 };
@@ -155,8 +155,8 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
         .map_err(|e| super::network_section::locate_network_error(l, e))?;
     let src = l.source();
     check_simulation(&src, &s.simulation)?;
-    super::check_analysis(l, &s.simulation)?;
-    let chain = super::load_robot(l, &s.plant.urdf, s.plant.gravity_m_per_s2)?;
+    super::common::check_analysis(l, &s.simulation)?;
+    let chain = super::common::load_robot(l, &s.plant.urdf, s.plant.gravity_m_per_s2)?;
     let n = chain.dof();
     require(&src, n > 0, "plant.urdf", "the robot has no movable joint")?;
     require(
@@ -363,7 +363,7 @@ fn check_limits(l: &Loaded, s: &PbascScenario, layout: &Layout) -> Result<(), Sc
     let big = l.allow_large;
     let d = s.simulation.duration;
     let k = layout.loops.len();
-    super::limits_log_grid(l, &s.simulation, k as u64)?;
+    super::common::limits_log_grid(l, &s.simulation, k as u64)?;
     super::sampling::check_limits(&src, "sampling", &s.sampling, big)?;
     let overrides = s
         .loops
@@ -672,7 +672,6 @@ fn loops_csv(w: &PbascWorld, layout: &Layout, policies: &[serde_json::Value]) ->
     out.into_bytes()
 }
 
-/// Runs once.
 /// One PBASC loop's parts as [`simulate`] runs them (every loop of a run has the same).
 pub(crate) struct ArmSetup<'a> {
     /// The robot H_p.
@@ -775,10 +774,10 @@ pub(crate) fn simulate(
         }
         lp.warmup_s = l.analysis.warmup.as_secs_f64();
         // The error statistics come from the log grid either way; its text only if written.
-        let record = super::trace_on(l, opts) && traced(i);
+        let record = super::common::trace_on(l, opts) && traced(i);
         lp.trace.set_recording(record);
         if record {
-            super::stream_trace(l, &mut lp.trace, opts, &trace_file_name(i))?;
+            super::common::stream_trace(l, &mut lp.trace, opts, &trace_file_name(i))?;
             lp.trace.reserve_rows(usize::try_from(rows).unwrap_or(0));
         }
         lp.plant_cpu = super::nodes::build_plant(setup.nodes, plant_name, streams).map_err(sim)?;
@@ -835,7 +834,7 @@ pub(crate) fn simulate(
         k.schedule_at(SimTime::ZERO + first, *id, Msg::Timer(TIMER_SAMPLE))
             .map_err(|e| sim(e.into()))?;
     }
-    super::drive_with(&mut k, end, opts)?;
+    super::common::drive_with(&mut k, end, opts)?;
     let stats = k.stats();
     let mut world = k.into_world();
     world
@@ -848,8 +847,8 @@ pub(crate) fn simulate(
     })
 }
 
-pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
-    let p = prepare(l)?;
+/// Runs once.
+pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunError> {
     let s = &p.s;
     let n = p.chain.dof();
     let seed = opts.seed.unwrap_or(s.simulation.seed);
@@ -1025,7 +1024,6 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
             .collect();
         summary["nodes"] = serde_json::Value::Object(nodes);
     }
-    let resolved = to_toml(l, s)?;
     let mut out = RunFiles::default();
     if opts.outputs {
         for (i, lp) in w.loops.iter_mut().enumerate() {
@@ -1043,7 +1041,7 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
         if s.loops.is_some() {
             out.push("loops.csv", loops_csv(&w, &layout, &loop_policy_info));
         }
-        super::network_files(l, w.host.net.logs(), opts.stream_dir.as_deref(), &mut out)?;
+        super::common::network_files(l, w.host.net.logs(), opts.stream_dir.as_deref(), &mut out)?;
         let plant_cpus = w
             .loops
             .iter()
@@ -1063,12 +1061,11 @@ pub fn run(l: &Loaded, opts: &RunOptions) -> Result<RunResult, RunError> {
             );
         }
     }
-    let out = finish_files(l, &resolved, seed, &summary, out);
-    Ok(RunResult {
+    Ok(Outcome {
         summary,
-        files: out.files,
-        streamed: out.streamed,
         headline,
+        seed,
+        files: out,
     })
 }
 
