@@ -1,0 +1,231 @@
+//! One run of a `kind = "pbasc"` scenario: assembly, simulation and its report.
+
+use super::*;
+
+/// Runs once.
+pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunError> {
+    let s = &p.s;
+    let n = p.chain.dof();
+    let seed = opts.seed.unwrap_or(s.simulation.seed);
+    let streams = StreamFactory::new(seed, opts.run_index);
+    let layout = Layout::of(s.loops.as_ref());
+    let net = expand_network(&s.network, &layout).build(l, &layout.names, &streams)?;
+    let all_traced = s
+        .loops
+        .as_ref()
+        .is_some_and(|ls| ls.traces == TraceSelection::All);
+    let traced = |i: usize| i == 0 || all_traced;
+    let stagger = s
+        .loops
+        .as_ref()
+        .map_or(SimDuration::ZERO, |ls| ls.start_stagger);
+    let end = SimTime::ZERO + s.simulation.duration;
+    let sim = |e: crate::experiment::SimulationError| RunError::Simulation(e);
+    let setup = ArmSetup {
+        chain: &p.chain,
+        lambda: &p.lambda,
+        k_c: &p.k_c,
+        b: s.wave.b,
+        trajectory: &s.trajectory,
+        q0: s.plant.q0.as_deref(),
+        qd0: s.plant.qd0.as_deref(),
+        bias: &s.controller.bias,
+        packets: s.packets,
+        energy: s.energy,
+        simulation: &s.simulation,
+        sampling: (0..layout.loops.len())
+            .map(|i| {
+                s.loops
+                    .as_ref()
+                    .map_or(&s.sampling, |ls| ls.sampling_of(i, &s.sampling))
+            })
+            .collect(),
+        stagger,
+        layout: &layout,
+        nodes: &s.nodes,
+    };
+    let (_, policy_info) =
+        crate::experiment::sampling::policy(&s.sampling, n, &p.lambda).map_err(sim)?;
+    let Simulated {
+        world: mut w,
+        stats: kstats,
+        policies: loop_policy_info,
+    } = simulate(l, &setup, net, &streams, opts, &traced, None)?;
+    let names = p.chain.joint_names();
+    let focus = if n >= 2 { 1 } else { 0 };
+    let network = crate::output::network::summary_json(w.host.net.statistics(end).as_ref());
+    let mut summary = serde_json::json!({
+        "kind": "pbasc",
+        "seed": seed,
+        "duration_s": s.simulation.duration.as_secs_f64(),
+        "sampling": policy_info,
+        "kernel": { "events": kstats.events, "same_time_ties": kstats.same_time_ties },
+        "network": network,
+    });
+    let all_hold = w.loops.iter().all(energy_holds);
+    let headline = match &s.loops {
+        None => {
+            let lp = &w.loops[0];
+            if let serde_json::Value::Object(m) = &mut summary {
+                m.extend(loop_json(lp, names));
+            }
+            format!(
+                "pbasc ({}): joint {} mean |y - y_da| = {:.4} rad, {} samples sent, energy checks {}",
+                summary["sampling"]["policy"].as_str().unwrap_or("?"),
+                focus + 1,
+                mean_err(lp, focus),
+                lp.counters.samples_sent,
+                if all_hold { "hold" } else { "FAILED" }
+            )
+        }
+        Some(ls) => {
+            let errs: Vec<f64> = w.loops.iter().map(|lp| mean_err(lp, focus)).collect();
+            let (worst, worst_err) =
+                errs.iter()
+                    .copied()
+                    .enumerate()
+                    .fold(
+                        (0, f64::NEG_INFINITY),
+                        |b, (i, e)| if e > b.1 { (i, e) } else { b },
+                    );
+            let mean_over = errs.iter().sum::<f64>() / errs.len() as f64;
+            let best = errs.iter().copied().fold(f64::INFINITY, f64::min);
+            let sum = |f: fn(&LoopState) -> u64| w.loops.iter().map(f).sum::<u64>();
+            let per_loop: Vec<serde_json::Value> = w
+                .loops
+                .iter()
+                .enumerate()
+                .map(|(i, lp)| {
+                    let a = layout.loops[i];
+                    let mut m = loop_json(lp, names);
+                    m.insert("loop".into(), (i + 1).into());
+                    m.insert(
+                        "plant".into(),
+                        layout.names[a.plant as usize].clone().into(),
+                    );
+                    m.insert(
+                        "controller".into(),
+                        layout.names[a.controller as usize].clone().into(),
+                    );
+                    m.insert("sampling".into(), loop_policy_info[i].clone());
+                    m.insert("plant_node_id".into(), a.plant.into());
+                    m.insert("controller_node_id".into(), a.controller.into());
+                    serde_json::Value::Object(m)
+                })
+                .collect();
+            let holding = w.loops.iter().filter(|lp| energy_holds(lp)).count();
+            summary["loops"] = serde_json::json!({
+                "count": ls.count,
+                "controller": ls.controller,
+                "start_stagger_s": ls.start_stagger.as_secs_f64(),
+                "focus_joint": focus + 1,
+                "tracking_error_vs_yda_rad": {
+                    "mean_over_loops": mean_over,
+                    "best_loop_mean": best,
+                    "worst_loop_mean": worst_err,
+                    "worst_loop": worst + 1,
+                },
+                "samples_sent": sum(|l| l.counters.samples_sent),
+                "samples_received": sum(|l| l.counters.samples_received),
+                "samples_lost": sum(|l| l.counters.samples_lost),
+                "replies_sent": sum(|l| l.counters.replies_sent),
+                "replies_received": sum(|l| l.counters.replies_received),
+                "replies_lost": sum(|l| l.counters.replies_lost),
+                "null_packets": sum(|l| l.receiver.counters().null_packets),
+                "mean_sampling_interval_s":
+                    w.loops.iter().map(mean_interval).sum::<f64>() / w.loops.len() as f64,
+                "energy_holding_loops": holding,
+            });
+            summary["per_loop"] = serde_json::Value::Array(per_loop);
+            summary["energy"] = serde_json::json!({ "all_hold": all_hold });
+            let busy = summary["network"]["total"]["channel_busy_fraction"].as_f64();
+            format!(
+                "pbasc x {} loops ({}): joint {} mean |y - y_da| = {:.4} rad over loops (worst loop {}: {:.4}), {} samples sent{}, energy checks {}",
+                ls.count,
+                {
+                    // The policies in order of first use: "gamma_d", or "fsp / gamma_d".
+                    let mut names: Vec<&str> = Vec::new();
+                    for p in loop_policy_info.iter().filter_map(|p| p["policy"].as_str()) {
+                        if !names.contains(&p) {
+                            names.push(p);
+                        }
+                    }
+                    names.join(" / ")
+                },
+                focus + 1,
+                mean_over,
+                worst + 1,
+                worst_err,
+                summary["loops"]["samples_sent"],
+                busy.map_or(String::new(), |b| format!(
+                    ", channel busy {:.1} %",
+                    100.0 * b
+                )),
+                if all_hold { "hold" } else { "FAILED" }
+            )
+        }
+    };
+    // The node CPUs; nothing is added for a run without `[nodes]` tables.
+    let cpus: Vec<&crate::component::cpu::NodeCpu> = w
+        .loops
+        .iter()
+        .map(|lp| &lp.plant_cpu)
+        .chain(w.controller_cpus.iter())
+        .flatten()
+        .collect();
+    if !cpus.is_empty() {
+        let nodes: serde_json::Map<String, serde_json::Value> = cpus
+            .iter()
+            .map(|c| (c.name().to_string(), c.summary_json()))
+            .collect();
+        summary["nodes"] = serde_json::Value::Object(nodes);
+    }
+    let mut out = RunFiles::default();
+    if opts.outputs {
+        for (i, lp) in w.loops.iter_mut().enumerate() {
+            if !traced(i) {
+                continue;
+            }
+            out.push_trace(trace_file_name(i), &mut lp.trace)?;
+            if l.outputs.samples {
+                out.push(
+                    format!("samples{}.csv", loop_file_suffix(i)),
+                    samples_csv(lp, None),
+                );
+            }
+        }
+        if s.loops.is_some() {
+            out.push("loops.csv", loops_csv(&w, &layout, &loop_policy_info));
+        }
+        crate::experiment::common::network_files(
+            l,
+            w.host.net.logs(),
+            opts.stream_dir.as_deref(),
+            &mut out,
+        )?;
+        let plant_cpus = w
+            .loops
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| traced(*i))
+            .filter_map(|(_, lp)| lp.plant_cpu.as_ref());
+        let ctrl_cpus = w
+            .controller_cpus
+            .iter()
+            .zip(&layout.controllers)
+            .filter(|(_, (_, served))| served.iter().any(|&i| traced(i)))
+            .filter_map(|(c, _)| c.as_ref());
+        for c in plant_cpus.chain(ctrl_cpus) {
+            out.push(
+                format!("schedule_{}.csv", c.name()),
+                c.schedule_csv().into_bytes(),
+            );
+        }
+    }
+    Ok(Outcome {
+        summary,
+        headline,
+        seed,
+        files: out,
+    })
+}

@@ -1,0 +1,180 @@
+//! The PBASC engine: builds the loops of a setup on a network and runs them to the end (used
+//! by `kind = "pbasc"` and by PBASC loops of `kind = "control"`).
+
+use super::*;
+
+/// One PBASC loop's parts as [`simulate`] runs them (every loop of a run has the same).
+pub(crate) struct ArmSetup<'a> {
+    /// The robot H_p.
+    pub chain: &'a Chain,
+    /// Λ diagonal (H_lc, (32)).
+    pub lambda: &'a DVector<f64>,
+    /// K_c diagonal (27).
+    pub k_c: &'a DVector<f64>,
+    /// The wave impedance b (18), (20).
+    pub b: f64,
+    /// y_d per joint.
+    pub trajectory: &'a [Trajectory],
+    /// q(0) (default y_d(0)) and q̇(0) (default 0).
+    pub q0: Option<&'a [f64]>,
+    /// q̇(0).
+    pub qd0: Option<&'a [f64]>,
+    /// r_c(t) (27).
+    pub bias: &'a BiasSchedule,
+    /// A5/A6 options.
+    pub packets: HoldConfig,
+    /// Tolerance of the energy checks.
+    pub energy: EnergyTolerance,
+    /// Duration, integrator, log grid.
+    pub simulation: &'a Simulation,
+    /// The sampling section of each loop, by loop index.
+    pub sampling: Vec<&'a SamplingSection>,
+    /// Loop k (0-based) takes its first sample at k × `stagger`.
+    pub stagger: SimDuration,
+    /// Node names, addresses and controller nodes.
+    pub layout: &'a Layout,
+    /// Node CPUs.
+    pub nodes: &'a NodesSection,
+}
+
+/// A finished PBASC simulation: the world closed at the end instant.
+pub(crate) struct Simulated {
+    /// Loops, network, CPUs.
+    pub world: PbascWorld,
+    /// The kernel's counters.
+    pub stats: crate::kernel::RunStats,
+    /// The sampling policy of each loop as `summary.json` shows it.
+    pub policies: Vec<serde_json::Value>,
+}
+
+/// Builds the loops of `setup` on `net` and runs them to the end. Loop `i` records its trace
+/// when `traced(i)` and files are written; `columns` renames the trace's columns (same
+/// count, same order) for a kind that names them its own way.
+pub(crate) fn simulate(
+    l: &Loaded,
+    setup: &ArmSetup<'_>,
+    net: Box<dyn crate::net::Network>,
+    streams: &StreamFactory,
+    opts: &RunOptions,
+    traced: &dyn Fn(usize) -> bool,
+    columns: Option<Vec<String>>,
+) -> Result<Simulated, RunError> {
+    let sim = |e: crate::experiment::SimulationError| RunError::Simulation(e);
+    let layout = setup.layout;
+    let n = setup.chain.dof();
+    let simulation = setup.simulation;
+    let end = SimTime::ZERO + simulation.duration;
+    let traj = JointTrajectories(setup.trajectory.to_vec());
+    let y0 = traj.sample(0.0);
+    let q0 = setup.q0.map_or(y0.pos.clone(), DVector::from_column_slice);
+    let qd0 = setup
+        .qd0
+        .map_or(DVector::zeros(n), DVector::from_column_slice);
+    let scat = Scattering::new(setup.b).map_err(|e| RunError::Simulation(e.into()))?;
+    let mut x0 = DVector::zeros(3 * n + 3);
+    x0.rows_mut(0, n).copy_from(&q0);
+    x0.rows_mut(n, n).copy_from(&qd0);
+    let rows = simulation.duration.as_nanos() / simulation.log_period.as_nanos().max(1) + 1;
+    let mut loops = Vec::with_capacity(layout.loops.len());
+    for (i, plant_name) in layout.plant_names.iter().enumerate() {
+        let sys = ArmLoop::new(
+            setup.chain.clone(),
+            traj.clone(),
+            setup.lambda.clone(),
+            scat,
+        );
+        let plant = Segmented::new(
+            sys,
+            x0.clone(),
+            simulation.integrator.clone(),
+            Some(simulation.log_period),
+        );
+        let reference = Reference {
+            traj: traj.clone(),
+            bias: setup.bias.clone(),
+            lambda: setup.lambda.clone(),
+        };
+        let mut lp = LoopState::new(
+            plant,
+            reference,
+            PlantReceiver::new(n, setup.packets),
+            EnergyMonitor::new(n, setup.energy),
+        );
+        if let Some(c) = &columns {
+            lp.trace = crate::output::Trace::new(c.clone());
+        }
+        lp.warmup_s = l.analysis.warmup.as_secs_f64();
+        // The error statistics come from the log grid either way; its text only if written.
+        let record = crate::experiment::common::trace_on(l, opts) && traced(i);
+        lp.trace.set_recording(record);
+        if record {
+            crate::experiment::common::stream_trace(l, &mut lp.trace, opts, &trace_file_name(i))?;
+            lp.trace.reserve_rows(usize::try_from(rows).unwrap_or(0));
+        }
+        lp.plant_cpu =
+            crate::experiment::nodes::build_plant(setup.nodes, plant_name, streams).map_err(sim)?;
+        loops.push(lp);
+    }
+    // Component ids: 0 network driver, 1..=K the plant nodes, then the controller nodes.
+    let k_loops = layout.loops.len();
+    let mut endpoints = vec![None; layout.names.len()];
+    for (i, a) in layout.loops.iter().enumerate() {
+        endpoints[a.plant as usize] = Some(ComponentId((1 + i) as u32));
+    }
+    for (c, (_, served)) in layout.controllers.iter().enumerate() {
+        let node = layout.loops[served[0]].controller;
+        endpoints[node as usize] = Some(ComponentId((1 + k_loops + c) as u32));
+    }
+    let host = NetHost::new(net, ComponentId(0), endpoints);
+    let mut world = PbascWorld::new(loops, host, layout.controllers.len());
+    for (c, (name, _)) in layout.controllers.iter().enumerate() {
+        world.controller_cpus[c] =
+            crate::experiment::nodes::build_controller(setup.nodes, name, streams).map_err(sim)?;
+    }
+    let order = opts.shuffle_ties.map_or(TieOrder::Fifo, TieOrder::Shuffled);
+    let mut k: Kernel<Msg, PbascWorld> = Kernel::new(world, order);
+    k.add(Box::new(NetDriver));
+    let mut policies = Vec::with_capacity(k_loops);
+    let mut plant_ids = Vec::with_capacity(k_loops);
+    for (i, a) in layout.loops.iter().enumerate() {
+        let (pol, info) =
+            crate::experiment::sampling::policy(setup.sampling[i], n, setup.lambda).map_err(sim)?;
+        policies.push(info);
+        plant_ids.push(k.add(Box::new(PlantNode::new(
+            *a,
+            layout.plant_names[i].clone(),
+            pol,
+            end,
+        ))));
+    }
+    for (c, (name, served)) in layout.controllers.iter().enumerate() {
+        let mut ctrls = Vec::with_capacity(served.len());
+        for &i in served {
+            let ctrl = NetworkedController::new(setup.b, setup.k_c.clone(), setup.lambda.clone())
+                .map_err(|e| sim(e.into()))?;
+            ctrls.push((layout.loops[i], ctrl));
+        }
+        k.add(Box::new(ControllerNode::new(
+            name.clone(),
+            c,
+            ctrls,
+            setup.bias.clone(),
+        )));
+    }
+    for (i, id) in plant_ids.iter().enumerate() {
+        let first = SimDuration::from_nanos(setup.stagger.as_nanos() * i as u64);
+        k.schedule_at(SimTime::ZERO + first, *id, Msg::Timer(TIMER_SAMPLE))
+            .map_err(|e| sim(e.into()))?;
+    }
+    crate::experiment::common::drive_with(&mut k, end, opts)?;
+    let stats = k.stats();
+    let mut world = k.into_world();
+    world
+        .finish(end)
+        .map_err(|e| RunError::Simulation(crate::experiment::SimulationError::Plant(e)))?;
+    Ok(Simulated {
+        world,
+        stats,
+        policies,
+    })
+}
