@@ -220,11 +220,11 @@ impl NodeCpu {
         s
     }
 
-    /// `{ "tasks": { <task>: {...} }, "clock": {...} }` for `summary.json` (see
-    /// `docs/outputs.md`; durations in seconds, `null` when there is no sample).
-    pub fn summary_json(&self) -> serde_json::Value {
-        let mut tasks = serde_json::Map::new();
+    /// The node's figures for `summary.json` (`docs/outputs.md`: durations in seconds, `None`
+    /// when there is no sample), as typed records that the run serialises.
+    pub fn statistics(&self) -> CpuStats {
         let s = |ns: u64| ns as f64 / 1e9;
+        let mut tasks = std::collections::BTreeMap::new();
         for t in 0..self.kernel.task_count() as TaskId {
             let (Some(name), Some(st)) = (self.kernel.task_name(t), self.kernel.stats(t)) else {
                 continue;
@@ -232,29 +232,81 @@ impl NodeCpu {
             let io = self.io[t as usize];
             tasks.insert(
                 name.to_string(),
-                serde_json::json!({
-                    "jobs": st.released,
-                    "jobs_finished": st.finished,
-                    "deadline_misses": st.misses,
-                    "jobs_aborted": st.aborted,
-                    "releases_skipped": st.skipped,
-                    "overruns": st.overruns,
-                    "response_time_mean_s": st.response_mean_ns().map(|x| x / 1e9),
-                    "response_time_max_s": (st.finished > 0).then(|| s(st.response_max_ns)),
-                    "start_latency_mean_s": st.start_latency_mean_ns().map(|x| x / 1e9),
-                    "start_latency_max_s": (st.started > 0).then(|| s(st.start_latency_max_ns)),
-                    "io_latency_mean_s": io.mean_s(),
-                    "io_latency_max_s": io.max_s(),
-                    "io_latency_samples": io.count,
-                }),
+                TaskFigures {
+                    jobs: st.released,
+                    jobs_finished: st.finished,
+                    deadline_misses: st.misses,
+                    jobs_aborted: st.aborted,
+                    releases_skipped: st.skipped,
+                    overruns: st.overruns,
+                    response_time_mean_s: st.response_mean_ns().map(|x| x / 1e9),
+                    response_time_max_s: (st.finished > 0).then(|| s(st.response_max_ns)),
+                    start_latency_mean_s: st.start_latency_mean_ns().map(|x| x / 1e9),
+                    start_latency_max_s: (st.started > 0).then(|| s(st.start_latency_max_ns)),
+                    io_latency_mean_s: io.mean_s(),
+                    io_latency_max_s: io.max_s(),
+                    io_latency_samples: io.count,
+                },
             );
         }
         let c = self.kernel.clock();
-        serde_json::json!({
-            "clock": { "offset_ns": c.offset_ns(), "drift_ppb": c.drift_ppb() },
-            "tasks": tasks,
-        })
+        CpuStats {
+            clock: ClockFigures {
+                offset_ns: c.offset_ns(),
+                drift_ppb: c.drift_ppb(),
+            },
+            tasks,
+        }
     }
+}
+
+/// A node CPU's figures in `summary.json` (`nodes.<node>`): its clock and each task's.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct CpuStats {
+    /// The local clock.
+    pub clock: ClockFigures,
+    /// By task name.
+    pub tasks: std::collections::BTreeMap<String, TaskFigures>,
+}
+
+/// A node's local clock (`docs/node-kernels.md`).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct ClockFigures {
+    /// Offset in ns.
+    pub offset_ns: i64,
+    /// Drift in parts per billion.
+    pub drift_ppb: i64,
+}
+
+/// One task's job counts and latencies; durations in seconds, `None` without a sample.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct TaskFigures {
+    /// Jobs released.
+    pub jobs: u64,
+    /// Jobs finished.
+    pub jobs_finished: u64,
+    /// Deadline misses (each late job counts once).
+    pub deadline_misses: u64,
+    /// Jobs killed at their deadline (`abort`).
+    pub jobs_aborted: u64,
+    /// Releases dropped (`skip_next`).
+    pub releases_skipped: u64,
+    /// Releases that found an unfinished job of the same task (whatever the policy).
+    pub overruns: u64,
+    /// Mean response time (finish − release) of the finished jobs.
+    pub response_time_mean_s: Option<f64>,
+    /// Largest response time.
+    pub response_time_max_s: Option<f64>,
+    /// Mean start latency (first dispatch − release).
+    pub start_latency_mean_s: Option<f64>,
+    /// Largest start latency.
+    pub start_latency_max_s: Option<f64>,
+    /// Mean input-to-output latency.
+    pub io_latency_mean_s: Option<f64>,
+    /// Largest input-to-output latency.
+    pub io_latency_max_s: Option<f64>,
+    /// Jobs with an input-output latency.
+    pub io_latency_samples: u64,
 }
 
 /// A name as a CSV field (RFC 4180 quoting when it holds a comma, quote or line break).

@@ -255,7 +255,12 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
         .cpus
         .iter()
         .flatten()
-        .map(|c| (c.cpu.name().to_string(), c.cpu.summary_json()))
+        .map(|c| {
+            (
+                c.cpu.name().to_string(),
+                serde_json::to_value(c.cpu.statistics()).unwrap_or_default(),
+            )
+        })
         .collect();
     if !cpu_nodes.is_empty() {
         summary["nodes"] = serde_json::Value::Object(cpu_nodes);

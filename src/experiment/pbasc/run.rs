@@ -176,7 +176,12 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
     if !cpus.is_empty() {
         let nodes: serde_json::Map<String, serde_json::Value> = cpus
             .iter()
-            .map(|c| (c.name().to_string(), c.summary_json()))
+            .map(|c| {
+                (
+                    c.name().to_string(),
+                    serde_json::to_value(c.statistics()).unwrap_or_default(),
+                )
+            })
             .collect();
         summary["nodes"] = serde_json::Value::Object(nodes);
     }
