@@ -10,7 +10,9 @@ mod law;
 mod pbasc;
 mod run;
 mod spec;
+mod summary;
 
 pub use check::{PbascLoop, Prepared, RaggedRows, ResolvedLoop, ResolvedScenario, prepare};
 pub use run::run;
 pub use spec::*;
+pub use summary::{ControlSummary, CostFigures, KernelFigures, LoopFigures, OutputFigures};

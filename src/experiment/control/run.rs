@@ -23,6 +23,7 @@ use super::check::{Prepared, loop_nodes, matrix};
 use super::law::{build_law, check_controllers, external_law};
 use super::pbasc::run_pbasc;
 use super::spec::{DisturbanceSpec, OnMissingSpec, PlantSpec, SamplerSpec};
+use super::summary::{ControlSummary, CostFigures, KernelFigures, LoopFigures, OutputFigures};
 
 /// Runs once.
 pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunError> {
@@ -198,7 +199,7 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
     let t_s = s.simulation.duration.as_secs_f64();
     // The window of the costs: [warmup, T].
     let window_s = (s.simulation.duration - s.analysis.warmup).as_secs_f64();
-    let loops_json: Vec<serde_json::Value> = w
+    let loops: Vec<LoopFigures> = w
         .loops
         .iter()
         .enumerate()
@@ -209,62 +210,53 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
                 None => (vec![0.0; lp.integrals.len()], vec![0.0; lp.iae.len()]),
             };
             let integral = lp.integrals[0] - j0[0];
-            let outputs: Vec<serde_json::Value> = (0..lp.iae.len())
-                .map(|j| {
-                    serde_json::json!({
-                        "output": j + 1,
-                        "iae": lp.iae[j] - iae0[j],
-                        "ise": lp.integrals[1 + j] - j0[1 + j],
+            LoopFigures {
+                name: lp.name.clone(),
+                checks: c.checks,
+                samples_sent: c.samples_sent,
+                samples_received: c.samples_received,
+                samples_lost: c.samples_lost,
+                controls_sent: c.controls_sent,
+                controls_received: c.controls_received,
+                controls_applied: c.controls_applied,
+                controls_stale: c.controls_stale,
+                controls_lost: c.controls_lost,
+                controls_zeroed: c.zeroed,
+                cost: CostFigures {
+                    integral,
+                    mean: integral / window_s,
+                },
+                outputs: (0..lp.iae.len())
+                    .map(|j| OutputFigures {
+                        output: j + 1,
+                        iae: lp.iae[j] - iae0[j],
+                        ise: lp.integrals[1 + j] - j0[1 + j],
                     })
-                })
-                .collect();
-            let mut entry = serde_json::json!({
-                "name": lp.name,
-                "checks": c.checks,
-                "samples_sent": c.samples_sent,
-                "samples_received": c.samples_received,
-                "samples_lost": c.samples_lost,
-                "controls_sent": c.controls_sent,
-                "controls_received": c.controls_received,
-                "controls_applied": c.controls_applied,
-                "controls_stale": c.controls_stale,
-                "controls_lost": c.controls_lost,
-                "controls_zeroed": c.zeroed,
-                "cost": { "integral": integral, "mean": integral / window_s },
-                "outputs": outputs,
-                "matrix_exponentials": lp.plant.exponentials(),
-            });
-            if let Some(f) = lp.fmu() {
-                entry["fmu"] = crate::fmu::summary_json(f);
+                    .collect(),
+                matrix_exponentials: lp.plant.exponentials(),
+                fmu: lp.fmu().map(crate::fmu::summary_json),
             }
-            entry
         })
         .collect();
-    let mut summary = serde_json::json!({
-        "kind": "control",
-        "seed": seed,
-        "duration_s": t_s,
-        "loops": loops_json,
-        "kernel": { "events": stats.events, "same_time_ties": stats.same_time_ties },
-        "network": crate::output::network::summary_json(w.host.net.statistics(end).as_ref()),
-    });
-    if !s.analysis.warmup.is_zero() {
-        summary["warmup_s"] = s.analysis.warmup.as_secs_f64().into();
-    }
-    let cpu_nodes: serde_json::Map<String, serde_json::Value> = w
-        .cpus
-        .iter()
-        .flatten()
-        .map(|c| {
-            (
-                c.cpu.name().to_string(),
-                serde_json::to_value(c.cpu.statistics()).unwrap_or_default(),
-            )
-        })
-        .collect();
-    if !cpu_nodes.is_empty() {
-        summary["nodes"] = serde_json::Value::Object(cpu_nodes);
-    }
+    let summary = ControlSummary {
+        kind: "control",
+        seed,
+        duration_s: t_s,
+        warmup_s: (!s.analysis.warmup.is_zero()).then(|| s.analysis.warmup.as_secs_f64()),
+        loops,
+        kernel: KernelFigures {
+            events: stats.events,
+            same_time_ties: stats.same_time_ties,
+        },
+        network: crate::output::network::summary_json(w.host.net.statistics(end).as_ref()),
+        nodes: w
+            .cpus
+            .iter()
+            .flatten()
+            .map(|c| (c.cpu.name().to_string(), c.cpu.statistics()))
+            .collect(),
+    };
+    let summary = serde_json::to_value(summary).unwrap_or_default();
     let headline = {
         let parts: Vec<String> = w
             .loops
