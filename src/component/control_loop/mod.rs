@@ -60,8 +60,8 @@ pub enum OnMissing {
     Zero,
 }
 
-/// Per-loop counters (the `loops` entries of `summary.json`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+/// Per-loop counters (the `loops` entries of `summary.json`, `zeroed` as `controls_zeroed`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct LoopCounters {
     /// Sampler checks (every `period`).
     pub checks: u64,
@@ -82,6 +82,7 @@ pub struct LoopCounters {
     /// Controls the network dropped.
     pub controls_lost: u64,
     /// Checks at which `on_missing = "zero"` set u to zero.
+    #[serde(rename = "controls_zeroed")]
     pub zeroed: u64,
 }
 

@@ -212,16 +212,7 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
             let integral = lp.integrals[0] - j0[0];
             LoopFigures {
                 name: lp.name.clone(),
-                checks: c.checks,
-                samples_sent: c.samples_sent,
-                samples_received: c.samples_received,
-                samples_lost: c.samples_lost,
-                controls_sent: c.controls_sent,
-                controls_received: c.controls_received,
-                controls_applied: c.controls_applied,
-                controls_stale: c.controls_stale,
-                controls_lost: c.controls_lost,
-                controls_zeroed: c.zeroed,
+                counters: c,
                 cost: CostFigures {
                     integral,
                     mean: integral / window_s,

@@ -5,6 +5,7 @@ use std::collections::BTreeMap;
 
 use serde::Serialize;
 
+use crate::component::control_loop::LoopCounters;
 use crate::component::cpu::CpuStats;
 
 /// The whole `summary.json` of a control run (keys sorted on output, as every summary's).
@@ -44,26 +45,9 @@ pub struct KernelFigures {
 pub struct LoopFigures {
     /// The loop's name.
     pub name: String,
-    /// Sampler checks (every `period`).
-    pub checks: u64,
-    /// Samples sent.
-    pub samples_sent: u64,
-    /// Samples that reached the controller.
-    pub samples_received: u64,
-    /// Samples the network dropped.
-    pub samples_lost: u64,
-    /// Controls sent.
-    pub controls_sent: u64,
-    /// Controls that reached the plant.
-    pub controls_received: u64,
-    /// Controls applied by the hold (received and newer than the one applied).
-    pub controls_applied: u64,
-    /// Controls that arrived after a newer one had been applied (ignored).
-    pub controls_stale: u64,
-    /// Controls the network dropped.
-    pub controls_lost: u64,
-    /// Checks at which `on_missing = "zero"` set u to zero.
-    pub controls_zeroed: u64,
+    /// Its counts: checks, samples and controls sent, received, lost, applied, stale, zeroed.
+    #[serde(flatten)]
+    pub counters: LoopCounters,
     /// The quadratic cost over the window [warmup, T].
     pub cost: CostFigures,
     /// Per output: IAE and ISE over the window.
