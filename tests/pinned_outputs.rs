@@ -144,6 +144,7 @@ macro_rules! pinned {
 }
 
 pinned!(
+    arm_pid_wifi,
     dc_servo_pid,
     dc_servo_wifi,
     fsp_ideal,

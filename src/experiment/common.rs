@@ -176,6 +176,14 @@ pub enum SimulationError {
         /// When and why.
         failure: crate::fmu::FmuFailure,
     },
+    /// A URDF robot plant's integration failed during the run.
+    #[error("loop '{loop_name}': robot plant: {source}")]
+    RobotFailed {
+        /// The loop's name.
+        loop_name: String,
+        /// Why.
+        source: crate::ode::OdeError,
+    },
     /// `frames.pcap` could not be streamed.
     #[error("frames.pcap: {0}")]
     Pcap(std::io::Error),

@@ -1,5 +1,5 @@
-//! One loop at run time: its plant advanced lazily (exact LTI steps or an FMU), its sampling
-//! rule, law, hold, noise streams and integrals.
+//! One loop at run time: its plant advanced lazily (exact LTI steps, an FMU or a URDF robot),
+//! its sampling rule, law, hold, noise streams and integrals.
 
 use super::*;
 
@@ -57,8 +57,18 @@ pub struct LoopRt {
     pub(super) next_disturbance: SimTime,
     /// Measurement noise added at every read.
     pub(super) noise: Option<MeasurementNoise>,
-    /// An FMU plant in place of `plant` (which then only gives the loop's dimensions).
-    pub(super) fmu: Option<Box<crate::fmu::FmuPlant>>,
+    /// A numerically integrated plant in place of `plant` (which then only gives the loop's
+    /// dimensions).
+    pub(super) integrated: Option<Integrated>,
+}
+
+/// A plant that is integrated numerically instead of by exact LTI steps.
+#[derive(Debug)]
+pub(super) enum Integrated {
+    /// An FMU (`kind = "fmu"`).
+    Fmu(Box<crate::fmu::FmuPlant>),
+    /// A URDF robot (`kind = "urdf"` under any law but `pbasc`).
+    Robot(Box<RobotPlant>),
 }
 
 /// A piecewise-constant Gaussian disturbance: w = S ξ_k over [k T, (k + 1) T), S Sᵀ the
@@ -181,7 +191,7 @@ impl LoopRt {
             disturbance: None,
             next_disturbance: SimTime::MAX,
             noise: None,
-            fmu: None,
+            integrated: None,
             scratch: Scratch {
                 u: DVector::zeros(m),
                 y: DVector::zeros(q),
@@ -206,34 +216,63 @@ impl LoopRt {
 
     /// Makes an FMU the plant.
     pub fn with_fmu(mut self, p: crate::fmu::FmuPlant) -> LoopRt {
-        self.fmu = Some(Box::new(p));
+        self.integrated = Some(Integrated::Fmu(Box::new(p)));
+        self
+    }
+
+    /// Makes a URDF robot the plant.
+    pub fn with_robot(mut self, p: RobotPlant) -> LoopRt {
+        self.integrated = Some(Integrated::Robot(Box::new(p)));
         self
     }
 
     /// The FMU plant, if the plant is one.
     pub fn fmu(&self) -> Option<&crate::fmu::FmuPlant> {
-        self.fmu.as_deref()
+        match &self.integrated {
+            Some(Integrated::Fmu(f)) => Some(f),
+            _ => None,
+        }
+    }
+
+    /// The robot plant, if the plant is one.
+    pub fn robot(&self) -> Option<&RobotPlant> {
+        match &self.integrated {
+            Some(Integrated::Robot(p)) => Some(p),
+            _ => None,
+        }
     }
 
     /// The FMU plant's failure, if any, with the loop's name.
     pub fn fmu_failure(&self) -> Option<(String, crate::fmu::FmuFailure)> {
-        let f = self.fmu.as_ref()?.failure()?;
+        let f = self.fmu()?.failure()?;
         Some((self.name.clone(), f))
     }
 
-    /// An FMU plant's advance to `t` (seconds from the SimTime), split at reference switches.
-    pub(super) fn advance_fmu(&mut self, t: SimTime) {
+    /// The robot plant's integration failure, if any, with the loop's name.
+    pub fn robot_failure(&self) -> Option<(String, crate::ode::OdeError)> {
+        let e = self.robot()?.failure()?.clone();
+        Some((self.name.clone(), e))
+    }
+
+    /// An integrated plant's advance to `t`, split at reference switches (r is held over each
+    /// piece, as for the LTI plants).
+    pub(super) fn advance_integrated(&mut self, t: SimTime) {
         while self.t < t {
             let end = t.min(self.next_switch);
             let r = self.r_at(self.t);
-            let Some(f) = self.fmu.as_mut() else { return };
-            f.advance(
-                end.as_secs_f64(),
-                &self.u,
-                &r,
-                &mut self.integrals,
-                &mut self.iae,
-            );
+            match self.integrated.as_mut() {
+                Some(Integrated::Fmu(f)) => f.advance(
+                    end.as_secs_f64(),
+                    &self.u,
+                    &r,
+                    &mut self.integrals,
+                    &mut self.iae,
+                ),
+                Some(Integrated::Robot(p)) => {
+                    p.advance(end, &self.u, &r, &mut self.integrals, &mut self.iae)
+                }
+                None => return,
+            }
             self.t = end;
             if self.t == self.next_switch {
                 self.next_switch = self.switch_after(self.t);
@@ -281,8 +320,10 @@ impl LoopRt {
 
     /// y = C x + D u now.
     pub fn y(&self) -> DVector<f64> {
-        if let Some(f) = &self.fmu {
-            return DVector::from_vec(f.outputs(&self.u));
+        match &self.integrated {
+            Some(Integrated::Fmu(f)) => return DVector::from_vec(f.outputs(&self.u)),
+            Some(Integrated::Robot(p)) => return DVector::from_column_slice(p.outputs()),
+            None => {}
         }
         self.plant
             .system()
@@ -291,9 +332,10 @@ impl LoopRt {
 
     /// y = C x + D u now, appended to `out`.
     pub(super) fn y_into(&mut self, out: &mut Vec<f64>) {
-        if let Some(f) = &self.fmu {
-            out.extend(f.outputs(&self.u));
-            return;
+        match &self.integrated {
+            Some(Integrated::Fmu(f)) => return out.extend(f.outputs(&self.u)),
+            Some(Integrated::Robot(p)) => return out.extend_from_slice(p.outputs()),
+            None => {}
         }
         let sc = &mut self.scratch;
         for (v, u) in sc.u.as_mut_slice().iter_mut().zip(&self.u) {
@@ -307,8 +349,8 @@ impl LoopRt {
 
     /// Advances the plant to `t` with the held u, w, splitting at reference switches.
     pub fn advance_to(&mut self, t: SimTime) {
-        if self.fmu.is_some() {
-            return self.advance_fmu(t);
+        if self.integrated.is_some() {
+            return self.advance_integrated(t);
         }
         while self.t < t {
             let end = t.min(self.next_switch).min(self.next_disturbance);
@@ -355,8 +397,9 @@ impl LoopRt {
 
     /// The values of a trace row: x, y, r, u.
     pub(super) fn trace_row(&self, row: &mut Vec<f64>) {
-        match &self.fmu {
-            Some(f) => row.extend(f.state()),
+        match &self.integrated {
+            Some(Integrated::Fmu(f)) => row.extend(f.state()),
+            Some(Integrated::Robot(p)) => row.extend_from_slice(p.state()),
             None => row.extend(self.plant.state().iter()),
         }
         row.extend(self.y().iter());

@@ -1,5 +1,6 @@
-//! The loop engine of `kind = "control"`: K loops, each composed of parts (an LTI plant, a
-//! sampling rule, a control law, a hold), on one network (`docs/control-loops.md`).
+//! The loop engine of `kind = "control"`: K loops, each composed of parts (a plant: LTI, FMU
+//! or URDF robot; a sampling rule, a control law, a hold), on one network
+//! (`docs/control-loops.md`).
 //!
 //! Timing without node CPUs: a sample taken at t_k is sent at t_k; the controller computes
 //! when it arrives and sends the control at once; the plant applies the control when it
@@ -27,10 +28,12 @@
 mod logger;
 mod loop_rt;
 mod node;
+mod robot;
 
 pub use logger::*;
 pub use loop_rt::*;
 pub use node::*;
+pub use robot::{RobotPlant, RobotWeights};
 
 use std::collections::{BTreeMap, VecDeque};
 

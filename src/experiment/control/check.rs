@@ -82,6 +82,18 @@ pub struct Prepared {
     pub nodes: Vec<String>,
     /// The PBASC loop of a scenario whose loop is one (then `plants` is empty).
     pub pbasc: Option<PbascLoop>,
+    /// Per entry of `plants`: the robot of a `urdf` plant (its model loaded once here).
+    pub robots: Vec<Option<RobotParts>>,
+}
+
+/// A `urdf` plant under a law other than `pbasc`, as checked: the robot and x(0) = [q0; q̇0].
+pub struct RobotParts {
+    /// The robot.
+    pub chain: Chain,
+    /// q(0) (default: the references at t = 0).
+    pub q0: Vec<f64>,
+    /// q̇(0) (default 0).
+    pub qd0: Vec<f64>,
 }
 
 /// A PBASC loop's checked parts: what [`crate::experiment::pbasc::simulate`] runs.
@@ -205,6 +217,7 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
     let mut loops = Vec::with_capacity(s.loops.len());
     let mut plants = Vec::with_capacity(s.loops.len());
     let mut pbasc: Option<PbascLoop> = None;
+    let mut robots: Vec<Option<RobotParts>> = Vec::with_capacity(s.loops.len());
     let mut nodes: Vec<String> = Vec::new();
     // Where each node was named: `Some(key)` when a loop gave it explicitly.
     let mut origin: Vec<Option<String>> = Vec::new();
@@ -232,7 +245,6 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
         let sampler: SamplerSpec = part(l, &format!("{base}.sampler"), &e.sampler)?;
         let controller: ControllerSpec = part(l, &format!("{base}.controller"), &e.controller)?;
         let on_pbasc = matches!(controller, ControllerSpec::Pbasc { .. })
-            || matches!(plant, PlantSpec::Urdf { .. })
             || matches!(sampler, SamplerSpec::GammaD { .. });
         let (reference, cost, hold) = if on_pbasc {
             require(
@@ -271,10 +283,20 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
             )?;
             // The plant.
             let pk = format!("{base}.plant");
-            // An FMU plant is checked against its FMU; the rest of the loop is checked
-            // against an LTI plant of its shape (zero matrices, never run).
+            // An FMU plant is checked against its FMU, a robot against its URDF; the rest of
+            // the loop is checked against an LTI plant of its shape (zero matrices, never run).
+            let robot = match &plant {
+                PlantSpec::Urdf {
+                    urdf,
+                    q0,
+                    qd0,
+                    gravity_m_per_s2,
+                } => Some(check_robot(l, &pk, urdf, q0, qd0, *gravity_m_per_s2)?),
+                _ => None,
+            };
             let shape = match &plant {
                 PlantSpec::Fmu(f) => Some(crate::fmu::check(l, &pk, f)?.shape()),
+                PlantSpec::Urdf { .. } => robot.as_ref().map(|r| robot_shape(r.chain.dof())),
                 _ => None,
             };
             let PlantSpec::Lti {
@@ -434,6 +456,12 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
             )
             .map_err(|e| lti_error(l, &ok, e))?;
             plants.push((sys, x0, qc));
+            robots.push(robot.map(|mut r| {
+                if r.q0.is_empty() {
+                    r.q0 = reference.iter().map(|t| t.value_at_ns(0)).collect();
+                }
+                r
+            }));
             (reference, cost, hold)
         };
         // Nodes.
@@ -534,7 +562,71 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
         plants,
         nodes,
         pbasc,
+        robots,
     })
+}
+
+/// Loads and checks the robot of a `urdf` plant at `pk` run under a law other than `pbasc`;
+/// `q0` is left empty when not given (the references at t = 0, known later).
+fn check_robot(
+    l: &Loaded,
+    pk: &str,
+    urdf: &std::path::Path,
+    q0: &Option<Vec<f64>>,
+    qd0: &Option<Vec<f64>>,
+    gravity_m_per_s2: Option<[f64; 3]>,
+) -> Result<RobotParts, ScenarioError> {
+    let src = l.source();
+    let chain =
+        crate::experiment::common::load_robot_at(l, &format!("{pk}.urdf"), urdf, gravity_m_per_s2)?;
+    let n = chain.dof();
+    require(
+        &src,
+        n > 0,
+        &format!("{pk}.urdf"),
+        "the robot has no movable joint",
+    )?;
+    for (key, v) in [("q0", q0), ("qd0", qd0)] {
+        if let Some(v) = v {
+            require(
+                &src,
+                v.len() == n,
+                &format!("{pk}.{key}"),
+                format!("{} entries; the robot has {n} joints", v.len()),
+            )?;
+            require(
+                &src,
+                v.iter().all(|x| x.is_finite()),
+                &format!("{pk}.{key}"),
+                "every entry must be finite",
+            )?;
+        }
+    }
+    Ok(RobotParts {
+        chain,
+        q0: q0.clone().unwrap_or_default(),
+        qd0: qd0.clone().unwrap_or_else(|| vec![0.0; n]),
+    })
+}
+
+/// The LTI shape a robot of `n` joints is checked against: 2n states x = [q; q̇], n torque
+/// inputs, y = q (C = [I 0]), so that the laws' and the cost's dimensions are those of the
+/// robot.
+fn robot_shape(n: usize) -> PlantSpec {
+    let z = |r: usize, c: usize| vec![vec![0.0; c]; r];
+    let mut c = z(n, 2 * n);
+    for (j, row) in c.iter_mut().enumerate() {
+        row[j] = 1.0;
+    }
+    PlantSpec::Lti {
+        a: z(2 * n, 2 * n),
+        b: z(2 * n, n),
+        c,
+        d: None,
+        g: None,
+        x0: None,
+        disturbance: None,
+    }
 }
 
 /// Each loop's (name, plant node, controller node), as [`ControlNodeSection::kernel_config`]

@@ -47,17 +47,11 @@ pub(super) fn prepare_pbasc(
         energy,
     } = controller
     else {
-        let what = match (plant, sampler) {
-            (PlantSpec::Urdf { .. }, _) => "a urdf plant",
-            _ => "the gamma_d sampler",
-        };
         return Err(src.error_key(
             &format!("{ck}.kind"),
-            format!(
-                "{what} runs with the pbasc controller for now (Γ_d and the wave channel act on a \
-                 robot's joints; other controllers on a URDF robot are not available yet, \
-                 docs/control-loops.md)"
-            ),
+            "the gamma_d sampler runs with the pbasc controller (Γ_d acts on the wave channel's \
+             sliding variable, (11)-(16)); sample a loop with another controller `periodic`, \
+             `event_triggered` or `send_on_delta` (docs/control-loops.md)",
         ));
     };
     let PlantSpec::Urdf {
@@ -153,7 +147,7 @@ pub(super) fn prepare_pbasc(
     )?;
     crate::experiment::sampling::check(&src, &sk, &section, n, &lambda)?;
     crate::experiment::sampling::check_limits(&src, &sk, &section, l.allow_large)?;
-    // The cost: only Q_y (e = r − y) on a robot for now.
+    // The cost: only Q_y (e = r − y) on a PBASC loop for now.
     let ok = format!("{base}.cost");
     let cost: CostSpec = match &e.cost {
         Some(t) => part(l, &ok, t)?,
@@ -164,7 +158,7 @@ pub(super) fn prepare_pbasc(
             &src,
             !given,
             &format!("{ok}.{key}"),
-            "not available on a urdf plant yet: its cost weighs the tracking error only (q_y)",
+            "not available on a PBASC loop yet: its cost weighs the tracking error only (q_y; a urdf plant under another law takes q_x and r)",
         )?;
     }
     let q_y = match &cost.q_y {

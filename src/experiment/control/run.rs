@@ -5,7 +5,7 @@ use nalgebra::DMatrix;
 
 use crate::component::control_loop::{
     CPU_TAG, ControlWorld, CpuNode, Disturbance, Law, Logger, LoopAddr, LoopRt, MeasurementNoise,
-    Node, OnMissing, WARMUP_TAG, check_tag, node_component,
+    Node, OnMissing, RobotPlant, RobotWeights, WARMUP_TAG, check_tag, node_component,
 };
 use crate::component::cpu::NodeCpu;
 use crate::component::{Msg, NetDriver, NetHost};
@@ -95,6 +95,20 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
             };
             let key = format!("loops.{i}.plant");
             rt = rt.with_fmu(crate::fmu::FmuPlant::new(l, &key, f, &lp.name, weights)?);
+        }
+        if let Some(Some(rb)) = p.robots.get(i) {
+            let weights = RobotWeights {
+                q_x: cost.q_x.clone(),
+                q_y: cost.q_y.clone(),
+                r: cost.r.clone(),
+            };
+            rt = rt.with_robot(RobotPlant::new(
+                rb.chain.clone(),
+                &rb.q0,
+                &rb.qd0,
+                weights,
+                s.simulation.integrator.clone(),
+            ));
         }
         if let PlantSpec::Lti {
             disturbance: Some(DisturbanceSpec::PiecewiseConstantGaussian { period, covariance }),
@@ -194,6 +208,11 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
     if let Some((loop_name, failure)) = w.loops.iter().find_map(|lp| lp.fmu_failure()) {
         return Err(RunError::Simulation(
             crate::experiment::SimulationError::FmuFailed { loop_name, failure },
+        ));
+    }
+    if let Some((loop_name, source)) = w.loops.iter().find_map(|lp| lp.robot_failure()) {
+        return Err(RunError::Simulation(
+            crate::experiment::SimulationError::RobotFailed { loop_name, source },
         ));
     }
     let t_s = s.simulation.duration.as_secs_f64();

@@ -242,8 +242,9 @@ pub enum PlantSpec {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         disturbance: Option<DisturbanceSpec>,
     },
-    /// A URDF robot: torque input, y = q (joint positions), advanced by the scenario's
-    /// integrator (`simulation.integrator`). Runs with the `pbasc` controller.
+    /// A URDF robot: torque input, y = q (joint positions), state [q; q̇], advanced by the
+    /// scenario's integrator (`simulation.integrator`); with the `pbasc` controller a PBASC
+    /// loop, with any other law an ordinary loop (`docs/control-loops.md`).
     Urdf {
         /// URDF file, relative to the scenario file.
         urdf: PathBuf,
