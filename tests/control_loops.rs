@@ -11,13 +11,16 @@ use std::path::Path;
 use crate::guard::expect_input_error;
 
 /// Runs a control scenario given as text in process; returns (summary, files).
-fn run(text: &str) -> (serde_json::Value, BTreeMap<String, Vec<u8>>) {
+pub(crate) fn run(text: &str) -> (serde_json::Value, BTreeMap<String, Vec<u8>>) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/control_test.toml");
     crate::scenarios::run_text(&path, text.to_string(), &[])
 }
 
 /// A CSV file as (header, rows of strings).
-fn csv(files: &BTreeMap<String, Vec<u8>>, name: &str) -> (Vec<String>, Vec<Vec<String>>) {
+pub(crate) fn csv(
+    files: &BTreeMap<String, Vec<u8>>,
+    name: &str,
+) -> (Vec<String>, Vec<Vec<String>>) {
     let text = String::from_utf8(files[name].clone()).unwrap();
     let mut lines = text.lines();
     let header = lines
@@ -33,7 +36,7 @@ fn csv(files: &BTreeMap<String, Vec<u8>>, name: &str) -> (Vec<String>, Vec<Vec<S
 }
 
 /// The column `name` of a numeric CSV, parsed.
-fn column(files: &BTreeMap<String, Vec<u8>>, file: &str, name: &str) -> Vec<f64> {
+pub(crate) fn column(files: &BTreeMap<String, Vec<u8>>, file: &str, name: &str) -> Vec<f64> {
     let (h, rows) = csv(files, file);
     let i = h
         .iter()
@@ -42,19 +45,19 @@ fn column(files: &BTreeMap<String, Vec<u8>>, file: &str, name: &str) -> Vec<f64>
     rows.iter().map(|r| r[i].parse().unwrap()).collect()
 }
 
-fn close(a: f64, b: f64, rel: f64, scale: f64) -> bool {
+pub(crate) fn close(a: f64, b: f64, rel: f64, scale: f64) -> bool {
     (a - b).abs() <= rel * b.abs().max(scale)
 }
 
 /// The double integrator x1' = x2, x2' = u: over `s` seconds with u held,
 /// x1 += x2 s + u s²/2, x2 += u s (the closed-form e^{As} and ∫e^{Aσ}dσ B).
-fn di_step(x: [f64; 2], u: f64, s: f64) -> [f64; 2] {
+pub(crate) fn di_step(x: [f64; 2], u: f64, s: f64) -> [f64; 2] {
     [x[0] + x[1] * s + u * s * s / 2.0, x[1] + u * s]
 }
 
 /// ∫_0^s (q1 x1² + q2 x2² + r u²) dσ along [`di_step`] by 4-point Gauss-Legendre, exact for
 /// the polynomial of degree 4 the integrand is.
-fn di_cost(x: [f64; 2], u: f64, s: f64, q: [f64; 2], r: f64) -> f64 {
+pub(crate) fn di_cost(x: [f64; 2], u: f64, s: f64, q: [f64; 2], r: f64) -> f64 {
     let a = (3.0 / 7.0 - 2.0 / 7.0 * (6.0f64 / 5.0).sqrt()).sqrt();
     let b = (3.0 / 7.0 + 2.0 / 7.0 * (6.0f64 / 5.0).sqrt()).sqrt();
     let wa = (18.0 + 30f64.sqrt()) / 36.0;
@@ -91,7 +94,7 @@ fn di_delayed(
 /// sampler task's read segment) and the control applied `delay_ns` after the read; the states
 /// are returned at the grid instants k h ≤ T (the trace's rows when log_period = h).
 #[allow(clippy::too_many_arguments)]
-fn di_timeline(
+pub(crate) fn di_timeline(
     k: [f64; 2],
     x0: [f64; 2],
     h_ns: u64,
@@ -135,7 +138,7 @@ fn di_timeline(
     (states, cost)
 }
 
-fn di_scenario(delay: &str, k: [f64; 2]) -> String {
+pub(crate) fn di_scenario(delay: &str, k: [f64; 2]) -> String {
     format!(
         r#"
 [simulation]

@@ -2,6 +2,7 @@
 mod bad_scenarios;
 mod compare;
 mod control_loops;
+mod control_node_clocks;
 mod control_robot;
 mod control_timing;
 mod data_safety;

@@ -32,6 +32,9 @@ pub struct LoopRt {
     pub period: SimDuration,
     /// Index of the next check.
     pub k: u64,
+    /// The plant node's local-clock reading at the first check (0 without a CPU): check k is
+    /// at local instant `local0 + k period`.
+    pub(super) local0: i128,
     /// The control law.
     pub law: Law,
     /// Whether the law is told the actual interval between the samples it computes from
@@ -180,6 +183,7 @@ impl LoopRt {
             trigger,
             period,
             k: 0,
+            local0: 0,
             law,
             actual_interval,
             last_computed: None,

@@ -41,7 +41,7 @@ use nalgebra::{DMatrix, DVector};
 use rand_distr::{Distribution, StandardNormal};
 
 use super::cpu::NodeCpu;
-use super::pbasc::{ACTION_COMPUTE, ACTION_READ, ACTION_SEND};
+use super::pbasc::{ACTION_COMPUTE, ACTION_READ, ACTION_SEND, NET_RX};
 use super::{HasNet, Msg, NetHost, arm};
 use crate::control::law::{ControlLaw, ExternalLaw, ExternalLawError};
 use crate::control::sampling_rule::Trigger;

@@ -56,6 +56,8 @@ pub struct CpuNode {
     pub(super) queued: Vec<VecDeque<Work>>,
     /// Work of each live job.
     pub(super) jobs: BTreeMap<(TaskId, JobId), Work>,
+    /// Packets delivered to the node and waiting for its `net_rx` handler, in arrival order.
+    pub(super) rx: VecDeque<Payload>,
 }
 
 impl CpuNode {
@@ -66,7 +68,13 @@ impl CpuNode {
             queued: vec![VecDeque::new(); roles.len()],
             roles,
             jobs: BTreeMap::new(),
+            rx: VecDeque::new(),
         }
+    }
+
+    /// Whether the node has the receive interrupt handler `net_rx`.
+    pub(super) fn has_net_rx(&self) -> bool {
+        self.cpu.kernel.handler_count() > NET_RX as usize
     }
 
     pub(super) fn task_of(&self, role: TaskRole) -> Option<TaskId> {
@@ -200,6 +208,24 @@ pub(super) fn send_control(w: &mut ControlWorld, i: usize, seq: u64, u: Vec<f64>
     w.payloads.insert(id, Payload::Control { lp: i, seq, u });
 }
 
+/// The hold of loop `i` takes the control `u` answering sample `seq` at `now` (the plant is
+/// advanced to `now` first): applied if newer than the one applied, else counted stale.
+pub(super) fn apply_control(w: &mut ControlWorld, i: usize, seq: u64, u: Vec<f64>, now: SimTime) {
+    let lp = &mut w.loops[i];
+    lp.advance_to(now);
+    if seq > lp.seq_applied {
+        lp.u.copy_from_slice(&u);
+        lp.seq_applied = seq;
+        lp.counters.controls_applied += 1;
+        if let Some(rec) = lp.samples.get_mut(seq as usize - 1) {
+            rec.applied = Some(now);
+        }
+    } else {
+        lp.counters.controls_stale += 1;
+    }
+    w.give(u);
+}
+
 impl Node {
     /// Releases a job of `role`'s task carrying `work` on this node's CPU, if it has that task;
     /// gives `work` back otherwise.
@@ -232,7 +258,7 @@ impl Node {
             return Ok(());
         };
         let mut sent = false;
-        let mut failed = None;
+        let mut failed: Option<Box<dyn std::error::Error + Send + Sync>> = None;
         while failed.is_none() {
             let evs = cn.cpu.take_events(now);
             if evs.is_empty() {
@@ -286,7 +312,7 @@ impl Node {
                             ) => match compute(w, i, at, &y, now) {
                                 Ok(u) => Some(Work::Control { seq, u }),
                                 Err(e) => {
-                                    failed = Some(e);
+                                    failed = Some(e.into());
                                     break;
                                 }
                             },
@@ -313,6 +339,26 @@ impl Node {
                     NodeEvent::JobFinished { task, job, .. } => {
                         cn.jobs.remove(&(task, job));
                     }
+                    NodeEvent::HandlerDone {
+                        handler: NET_RX, ..
+                    } => match cn.rx.pop_front() {
+                        // The sample reaches the software: its controller job is released.
+                        Some(Payload::Sample { lp: i, seq, at, y }) => {
+                            let Some(task) = cn.task_of(TaskRole::Controller(i)) else {
+                                w.give(y);
+                                continue;
+                            };
+                            cn.queued[task as usize].push_back(Work::Sample { seq, at, y });
+                            if let Err(e) = cn.cpu.kernel.release(now, task) {
+                                failed = Some(e.into());
+                                break;
+                            }
+                        }
+                        Some(Payload::Control { lp: i, seq, u }) => {
+                            apply_control(w, i, seq, u, now);
+                        }
+                        None => {}
+                    },
                     _ => {}
                 }
             }
@@ -321,7 +367,7 @@ impl Node {
         if let Some(e) = failed {
             // The run stops here: the CPU goes back into the world as it is.
             ctx.world().cpus[id] = Some(cn);
-            return Err(e.into());
+            return Err(e);
         }
         let r = cn.cpu.rearm(ctx, CPU_TAG);
         ctx.world().cpus[id] = Some(cn);
@@ -358,29 +404,61 @@ impl Component<Msg, ControlWorld> for Node {
                         arm(ctx)?;
                     }
                 }
-                let lp = &mut ctx.world().loops[i];
+                let w = ctx.world();
+                let clock = w
+                    .cpus
+                    .get(self.id as usize)
+                    .and_then(Option::as_ref)
+                    .map(|cn| cn.cpu.kernel.clock());
+                let lp = &mut w.loops[i];
+                if lp.k == 0 {
+                    lp.local0 = clock.map_or(0, |c| c.local_at(now));
+                }
                 lp.k += 1;
-                // k * period from integers: the grid never drifts. Checks happen at t < T: a
-                // sample at the end instant could change nothing in the run.
+                // k * period from integers: the grid never drifts. With a CPU the grid is the
+                // node's local clock's: check k at the local instant L(first check) + k period,
+                // at the first simulated nanosecond the clock shows it (never before now).
+                // Checks happen at t < T: a sample at the end instant could change nothing.
                 let end = self.end;
-                if let Some(next) = lp
-                    .period
-                    .checked_mul(lp.k)
-                    .map(|d| SimTime::ZERO + d)
-                    .filter(|t| *t < end)
-                {
+                let next = lp.period.checked_mul(lp.k).and_then(|d| match clock {
+                    None => Some(SimTime::ZERO + d),
+                    Some(c) => c
+                        .sim_at(lp.local0 + d.as_nanos() as i128)
+                        .map(|t| t.max(now)),
+                });
+                if let Some(next) = next.filter(|t| *t < end) {
                     ctx.schedule_at(next, ctx.me(), Msg::Timer(tag))?;
                 }
             }
             Msg::Net(NetEvent::Delivered { id, .. }) => {
                 let w = ctx.world();
-                match w.payloads.remove(&id) {
-                    Some(Payload::Sample { lp: i, seq, at, y }) => {
-                        let lp = &mut w.loops[i];
+                let payload = w.payloads.remove(&id);
+                // Receipt by the network interface is counted at delivery.
+                match &payload {
+                    Some(Payload::Sample { lp: i, seq, .. }) => {
+                        let lp = &mut w.loops[*i];
                         lp.counters.samples_received += 1;
-                        if let Some(rec) = lp.samples.get_mut(seq as usize - 1) {
+                        if let Some(rec) = lp.samples.get_mut(*seq as usize - 1) {
                             rec.received = Some(now);
                         }
+                    }
+                    Some(Payload::Control { lp: i, .. }) => {
+                        w.loops[*i].counters.controls_received += 1;
+                    }
+                    None => {}
+                }
+                // A node with `net_rx`: the software gets the packet when the handler ends.
+                if payload.is_some()
+                    && let Some(cn) = w.cpus.get_mut(self.id as usize).and_then(Option::as_mut)
+                    && cn.has_net_rx()
+                {
+                    cn.rx.extend(payload);
+                    cn.cpu.kernel.interrupt(now, NET_RX)?;
+                    self.drive_cpu(ctx)?;
+                    return Ok(());
+                }
+                match payload {
+                    Some(Payload::Sample { lp: i, seq, at, y }) => {
                         let work = Work::Sample { seq, at, y };
                         if let Some(Work::Sample { seq, at, y }) =
                             self.release(ctx, TaskRole::Controller(i), work)?
@@ -394,20 +472,7 @@ impl Component<Msg, ControlWorld> for Node {
                         }
                     }
                     Some(Payload::Control { lp: i, seq, u }) => {
-                        let lp = &mut w.loops[i];
-                        lp.advance_to(now);
-                        lp.counters.controls_received += 1;
-                        if seq > lp.seq_applied {
-                            lp.u.copy_from_slice(&u);
-                            lp.seq_applied = seq;
-                            lp.counters.controls_applied += 1;
-                            if let Some(rec) = lp.samples.get_mut(seq as usize - 1) {
-                                rec.applied = Some(now);
-                            }
-                        } else {
-                            lp.counters.controls_stale += 1;
-                        }
-                        w.give(u);
+                        apply_control(ctx.world(), i, seq, u, now);
                     }
                     None => {}
                 }

@@ -18,7 +18,10 @@ use crate::control::trigger::{Comparison, RhoSpec};
 use crate::experiment::network_section::NetworkSection;
 use crate::experiment::nodes::{ControllerTask, SamplerTask};
 use crate::experiment::sampling::SamplingSection;
-use crate::node::{ClockConfig, NodeKernelConfig, SchedulerConfig, SegmentConfig, TaskConfig};
+use crate::node::{
+    ClockConfig, ExecTime, InterruptConfig, NodeKernelConfig, SchedulerConfig, SegmentConfig,
+    TaskConfig,
+};
 use crate::scenario::{MatrixSpec, Simulation};
 use crate::time::SimDuration;
 
@@ -68,6 +71,16 @@ pub struct ControlNodeSection {
     /// Context-switch overhead per dispatch (default 0).
     #[serde(default)]
     pub context_switch: SimDuration,
+    /// The node's local clock (default ideal): its sampler checks and periodic background
+    /// releases fire by it.
+    #[serde(default, skip_serializing_if = "is_ideal_clock")]
+    pub clock: ClockConfig,
+    /// The receive interrupt handler `net_rx` (absent: packets reach the software on
+    /// delivery): a delivered sample releases its controller job, a delivered control is
+    /// applied, when the handler ends.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(with = "ExecTime")]
+    pub net_rx: Option<ExecTime>,
     /// The sampler task of each loop whose plant is on this node.
     #[serde(default)]
     pub sampler: SamplerTask,
@@ -77,6 +90,10 @@ pub struct ControlNodeSection {
     /// Background tasks (their segments' `action` is ignored).
     #[serde(default)]
     pub background: Vec<TaskConfig>,
+}
+
+fn is_ideal_clock(c: &ClockConfig) -> bool {
+    *c == ClockConfig::default()
 }
 
 impl ControlNodeSection {
@@ -133,9 +150,17 @@ impl ControlNodeSection {
                 name: node.to_string(),
                 scheduler: self.scheduler,
                 context_switch: self.context_switch,
-                clock: ClockConfig::default(),
+                clock: self.clock,
                 tasks,
-                interrupts: Vec::new(),
+                interrupts: self
+                    .net_rx
+                    .iter()
+                    .map(|e| InterruptConfig {
+                        name: "net_rx".into(),
+                        exec: e.clone(),
+                        action: 0,
+                    })
+                    .collect(),
             },
             roles,
         )
