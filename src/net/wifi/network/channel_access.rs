@@ -13,36 +13,7 @@ impl WifiNetwork {
     /// settles before it mutates).
     #[inline(always)]
     pub(super) fn settle(&mut self, i: usize, now: SimTime) {
-        let ifs = self.ifs;
-        let st = &mut self.stations[i];
-        let Some(a) = st.acct.as_mut() else { return };
-        if a.done || now <= a.since {
-            a.since = a.since.max(now);
-            return;
-        }
-        let since = a.since;
-        let d = now - since;
-        let b = &mut self.packets[a.pkt as usize].breakdown;
-        if st.ex != Exchange::Idle {
-            a.attempt += d;
-        } else if st.response.is_some()
-            || st.ca.phys_busy > 0
-            || st.ca.tx_busy
-            || st.ca.nav_until > since
-        {
-            b.frozen += d;
-        } else {
-            let e = st.ca.defer_end(&ifs);
-            if now <= e {
-                b.ifs += d;
-            } else if since >= e {
-                b.backoff += d;
-            } else {
-                b.ifs += e - since;
-                b.backoff += now - e;
-            }
-        }
-        a.since = now;
+        settle_station(&mut self.stations[i], &mut self.packets, &self.ifs, now);
     }
 
     // ----- channel access --------------------------------------------------------------------
@@ -125,4 +96,43 @@ impl WifiNetwork {
             self.start_attempt(i, now);
         }
     }
+}
+
+/// [`WifiNetwork::settle`] on one station, with the packet log borrowed apart (so that a
+/// handler can keep its borrow of the station).
+#[inline(always)]
+pub(super) fn settle_station(
+    st: &mut Station,
+    packets: &mut [PacketRecord],
+    ifs: &Ifs,
+    now: SimTime,
+) {
+    let Some(a) = st.acct.as_mut() else { return };
+    if a.done || now <= a.since {
+        a.since = a.since.max(now);
+        return;
+    }
+    let since = a.since;
+    let d = now - since;
+    let b = &mut packets[a.pkt as usize].breakdown;
+    if st.ex != Exchange::Idle {
+        a.attempt += d;
+    } else if st.response.is_some()
+        || st.ca.phys_busy > 0
+        || st.ca.tx_busy
+        || st.ca.nav_until > since
+    {
+        b.frozen += d;
+    } else {
+        let e = st.ca.defer_end(ifs);
+        if now <= e {
+            b.ifs += d;
+        } else if since >= e {
+            b.backoff += d;
+        } else {
+            b.ifs += e - since;
+            b.backoff += now - e;
+        }
+    }
+    a.since = now;
 }

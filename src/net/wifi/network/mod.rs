@@ -23,7 +23,7 @@ use super::config::WifiConfigError;
 use super::config::{CollisionRx, DstName, Fidelity, QueuePolicy, TrafficKind, WifiConfig};
 use super::exchange::{Exchange, Response};
 use super::log::{Outcome, PacketRecord};
-use super::medium::{ArrivalOrder, Geometry, Lock};
+use super::medium::{Arrival, ArrivalOrder, Geometry, Lock};
 use super::phy::{self, Phy, Rate, sizes};
 use super::traffic::Source;
 use super::txop::{RetryCounter, Txop};
@@ -257,6 +257,9 @@ pub struct WifiNetwork {
     /// Per-link frame error probabilities that differ from `loss.per_attempt`, by
     /// (transmitter, receiver): only the configured links are stored.
     link_loss: HashMap<(u32, u32), f64>,
+    /// No link can lose a frame (`loss.per_attempt` zero, no per-link entry): the per-attempt
+    /// loss model never draws.
+    lossless: bool,
     stations: Vec<Station>,
     rngs: Vec<StationRngs>,
     sources: Vec<Source>,
@@ -306,6 +309,7 @@ impl WifiNetwork {
         };
         let geo = Geometry::new(cfg);
         let link_loss = loss::link_table(cfg);
+        let lossless = link_loss.is_empty() && cfg.loss.per_attempt <= 0.0;
         let stations = cfg
             .nodes
             .iter()
@@ -348,6 +352,7 @@ impl WifiNetwork {
             ifs,
             geo,
             link_loss,
+            lossless,
             stations,
             rngs,
             sources: Vec::new(),

@@ -4,6 +4,16 @@
 
 use super::*;
 
+/// What a frame's correct reception does at the stations it is not addressed to, fixed for
+/// the frame's whole walk of arrivals.
+#[derive(Clone, Copy)]
+pub(super) struct Others {
+    /// The frame's receiver (`None`: broadcast, which every station receives).
+    rx: Option<u32>,
+    /// The NAV it sets at the others (Duration field, standard mode only).
+    nav: Option<SimDuration>,
+}
+
 impl WifiNetwork {
     // ----- transmissions ---------------------------------------------------------------------
 
@@ -230,28 +240,58 @@ impl WifiNetwork {
         }
     }
 
-    pub(super) fn on_arrivals(&mut self, slot: u32, mut now: SimTime) {
+    pub(super) fn on_arrivals(&mut self, slot: u32, now: SimTime) {
+        // One walk per representation of the order, so that the step does not match on it.
+        let order = self.arrivals[slot as usize].order.clone();
+        match &order {
+            ArrivalOrder::AllAtOnce { from, .. } => {
+                let from = *from;
+                self.walk_arrivals(slot, now, |k| {
+                    let j = if k < from { k } else { k + 1 };
+                    (j, SimDuration::ZERO, k)
+                })
+            }
+            ArrivalOrder::List(l) => self.walk_arrivals(slot, now, |k| l[k as usize]),
+        }
+    }
+
+    /// Walks the arrivals of `slot` from its position while each is the next event: `get(k)`
+    /// is the k-th element of its order.
+    #[inline(always)]
+    fn walk_arrivals(&mut self, slot: u32, mut now: SimTime, get: impl Fn(u32) -> Arrival) {
         // The key of the next other event: computed once, then lowered by whatever the
         // handlers schedule (`fresh`). Cancellations only make the bound conservative: the
         // walk then yields to the agenda one arrival early, which changes no order.
         let mut bound = self.next_packed();
         self.fresh = u128::MAX;
+        // The first key beyond the run's limit (`run`: stop at `t > limit`, or at
+        // `t == limit` when the limit is exclusive); keys never have sequence number 0.
+        let (limit, inclusive) = self.limit;
+        let limit_key = (limit.as_nanos() as u128 + inclusive as u128) << 64;
         // The walk's state in locals (the handlers may add slots, never touch this one);
         // the position is written back only when the walk yields.
         let a = &self.arrivals[slot as usize];
         let (tx, m, start, end, cca, base_seq) =
             (a.tx, a.order.len(), a.start, a.end, a.cca, a.base_seq);
-        let order = a.order.clone();
+        let f = &self.frames[tx as usize];
+        let from = f.tx;
+        // What a correct reception does at a station the frame is not for (`receive`): set
+        // the NAV from a unicast frame's Duration field (10.3.2.4).
+        let others = Others {
+            rx: f.rx,
+            nav: (self.cfg.fidelity == Fidelity::Standard && f.rx.is_some() && f.duration_us > 0)
+                .then(|| SimDuration::from_micros(f.duration_us as u64)),
+        };
         let mut pos = a.pos;
         loop {
             if pos < m {
-                let j = order.get(pos).0;
+                let j = get(pos).0;
                 pos += 1;
                 self.on_rx_start(j as usize, tx, now);
             } else {
-                let j = order.get(pos - m).0;
+                let j = get(pos - m).0;
                 pos += 1;
-                self.on_rx_end(j as usize, tx, now);
+                self.on_rx_end(j as usize, tx, from, others, now);
             }
             if pos >= 2 * m {
                 // Drop the order now: a computed one is not kept alive by a free slot.
@@ -262,16 +302,15 @@ impl WifiNetwork {
                 return;
             }
             let (t, q) = if pos < m {
-                let (_, d, k) = order.get(pos);
+                let (_, d, k) = get(pos);
                 (start + d + cca, base_seq + 2 * k as u64)
             } else {
-                let (_, d, k) = order.get(pos - m);
+                let (_, d, k) = get(pos - m);
                 (end + d, base_seq + 2 * k as u64 + 1)
             };
-            let beyond = t > self.limit.0 || (!self.limit.1 && t == self.limit.0) || self.yields();
             bound = bound.min(self.fresh);
             self.fresh = u128::MAX;
-            if beyond || bound < pack(t, q) {
+            if pack(t, q) >= bound.min(limit_key) || self.yields() {
                 self.arrivals[slot as usize].pos = pos;
                 self.agenda_push(t, q, Ev::Arrivals { slot });
                 return;
@@ -283,11 +322,13 @@ impl WifiNetwork {
         }
     }
 
+    #[inline(always)]
     pub(super) fn on_rx_start(&mut self, j: usize, tx: u32, now: SimTime) {
-        self.settle(j, now);
+        let ifs = self.ifs;
         let pd = self.cfg.phy.preamble_detection;
         let energy_only = self.cfg.phy.collision_rx == CollisionRx::EnergyOnly;
         let st = &mut self.stations[j];
+        super::channel_access::settle_station(st, &mut self.packets, &ifs, now);
         st.ca.phys_busy += 1;
         if st.ca.tx_busy {
             // Half duplex: a transmitting station does not receive.
@@ -304,33 +345,75 @@ impl WifiNetwork {
                 l.corrupted = true;
             }
         }
-        self.update_access(j, now);
-    }
-
-    pub(super) fn on_rx_end(&mut self, j: usize, tx: u32, now: SimTime) {
-        self.settle(j, now);
-        let from = self.frames[tx as usize].tx;
-        self.stations[j].ca.phys_busy -= 1;
-        let mut ok = false;
-        if let Some(l) = self.stations[j].lock
-            && l.tx == tx
-        {
-            self.stations[j].lock = None;
-            if l.corrupted {
-                self.stations[j].ca.rx_error = true;
-                self.stations[j].stats.rx_errors += 1;
-            } else if self.lost_on_link(from, j) {
-                let st = &mut self.stations[j];
-                st.ca.rx_error = true;
-                st.stats.rx_errors += 1;
-                st.stats.per_attempt_losses += 1;
-            } else {
-                ok = true;
-                self.stations[j].ca.rx_error = false;
+        // `update_access` with the medium busy (a signal arrives): freeze on the transition
+        // to busy, and no NAV end while physically busy; nothing is armed.
+        if !st.ca.was_busy {
+            st.ca.was_busy = true;
+            if st.ca.armed.is_some() {
+                let had_backoff = st.ca.backoff.is_some();
+                st.ca.freeze(now, &ifs);
+                self.grants.clear(j);
+                if !had_backoff && st.frame_waiting() {
+                    // The frame found the medium busy during its DIFS: back off (10.3.4.3).
+                    self.draw_backoff(j, now);
+                }
+            } else if st.ca.rx_error && now >= st.ca.ifs_end(&ifs) {
+                st.ca.rx_error = false;
             }
         }
+        let st = &mut self.stations[j];
+        if st.nav_armed.is_some() {
+            st.nav_armed = None;
+            self.navs.clear(j);
+        }
+    }
+
+    #[inline(always)]
+    pub(super) fn on_rx_end(&mut self, j: usize, tx: u32, from: u32, others: Others, now: SimTime) {
+        let ifs = self.ifs;
+        let st = &mut self.stations[j];
+        super::channel_access::settle_station(st, &mut self.packets, &ifs, now);
+        st.ca.phys_busy -= 1;
+        // The end of the locked frame: `Some(corrupted)`.
+        let locked = match st.lock {
+            Some(l) if l.tx == tx => {
+                st.lock = None;
+                Some(l.corrupted)
+            }
+            _ => None,
+        };
+        let ok = match locked {
+            None => false,
+            Some(true) => {
+                st.ca.rx_error = true;
+                st.stats.rx_errors += 1;
+                false
+            }
+            Some(false) => {
+                let lost = !self.lossless && self.lost_on_link(from, j);
+                let st = &mut self.stations[j];
+                if lost {
+                    st.ca.rx_error = true;
+                    st.stats.rx_errors += 1;
+                    st.stats.per_attempt_losses += 1;
+                } else {
+                    st.ca.rx_error = false;
+                }
+                !lost
+            }
+        };
         if ok {
-            self.receive(j, tx, now);
+            if others.rx.is_none_or(|r| r as usize == j) {
+                self.receive(j, tx, now);
+            } else if let Some(d) = others.nav {
+                let st = &mut self.stations[j];
+                let until = now + d;
+                if until > st.ca.nav_until {
+                    // The NAV end is armed by `update_access` while the medium is physically
+                    // idle.
+                    st.ca.nav_until = until;
+                }
+            }
         }
         self.update_access(j, now);
         let st = &self.stations[j];
