@@ -1,9 +1,10 @@
 //! `WifiNetwork`: the medium, every station and the traffic sources as one sans-IO object.
 //!
 //! It keeps a private agenda (a binary heap keyed by (time, sequence number): equal times run
-//! in scheduling order). Per frame it schedules the end of the transmission and, per node that
-//! hears it, the arrival and the end of arrival of the signal; per station one access deadline
-//! (re-armed, stale entries skipped by generation), one response and one timeout. Backoff is
+//! in scheduling order). Per frame it schedules the end of the transmission; the arrival and
+//! the end of arrival of the signal at every node that hears it are walked beside the agenda
+//! (one record per frame on air, keyed by its next arrival); per station one access deadline
+//! and one NAV end (tables beside the agenda), one response and one timeout. Backoff is
 //! counted arithmetically ([`ChannelAccess`]), never slot by slot.
 //!
 //! The sublayers, as ns-3's wifi module splits them, each in its own file of methods on the
@@ -23,7 +24,7 @@ use super::config::WifiConfigError;
 use super::config::{CollisionRx, DstName, Fidelity, QueuePolicy, TrafficKind, WifiConfig};
 use super::exchange::{Exchange, Response};
 use super::log::{Outcome, PacketRecord};
-use super::medium::{Arrival, ArrivalOrder, Geometry, Lock};
+use super::medium::{ArrivalOrder, Geometry, Lock};
 use super::phy::{self, Phy, Rate, sizes};
 use super::traffic::Source;
 use super::txop::{RetryCounter, Txop};
@@ -40,7 +41,6 @@ use std::collections::{BinaryHeap, HashMap, VecDeque};
 enum Ev {
     Traffic(u32),
     TxEnd { tx: u32 },
-    Arrivals { slot: u32 },
     Respond { node: u32 },
     Timeout { node: u32, generation: u64 },
     ExchangeEnd { tx: u32 },
@@ -134,10 +134,13 @@ impl Deadlines {
 }
 
 /// The arrivals of one frame at the nodes that hear it: first every signal start (sensed
-/// `cca` after arrival), then every signal end, each in order of propagation delay. One agenda
-/// entry walks through them; consecutive arrivals with no other event in between are
-/// processed without touching the agenda. Element k has the sequence number it would have had
-/// as a separate entry, so the order of events is the same as with one entry per arrival.
+/// `cca` after arrival), then every signal end, each in order of propagation delay. The frames
+/// with arrivals to come are kept beside the agenda (`WifiNetwork::walks`), each with the key
+/// of its next arrival, and walked without it: consecutive arrivals with no other event in
+/// between are processed back to back, moving from one frame to another where their arrivals
+/// interleave (colliding frames reach the stations in different orders). Element k has the
+/// sequence number it would have had as a separate agenda entry, so the order of events is
+/// the same as with one entry per arrival.
 #[derive(Clone, Debug)]
 struct Arrivals {
     tx: u32,
@@ -147,6 +150,8 @@ struct Arrivals {
     cca: SimDuration,
     base_seq: u64,
     pos: u32,
+    /// Packed key of the next arrival.
+    key: u128,
 }
 
 /// Per-frame data the frame log does not carry.
@@ -267,6 +272,8 @@ pub struct WifiNetwork {
     grants: Deadlines,
     arrivals: Vec<Arrivals>,
     free_arrivals: Vec<u32>,
+    /// Slots of `arrivals` with arrivals to come (the frames on air: a few).
+    walks: Vec<u32>,
     agenda_pops: u64,
     limit: (SimTime, bool),
     navs: Deadlines,
@@ -360,6 +367,7 @@ impl WifiNetwork {
             grants: Deadlines::new(n),
             arrivals: Vec::new(),
             free_arrivals: Vec::new(),
+            walks: Vec::new(),
             agenda_pops: 0,
             limit: (SimTime::ZERO, false),
             navs: Deadlines::new(n),
@@ -524,12 +532,31 @@ impl WifiNetwork {
         self.agenda.push(Entry { key, ev });
     }
 
-    /// The packed key of the next event (`u128::MAX` if none).
-    fn next_packed(&self) -> u128 {
+    /// The packed key of the next event other than an arrival (`u128::MAX` if none).
+    fn next_other(&self) -> u128 {
         let h = self.agenda.peek().map_or(u128::MAX, |e| e.key);
         let g = self.grants.min().map_or(u128::MAX, |(k, _)| k);
         let v = self.navs.min().map_or(u128::MAX, |(k, _)| k);
         h.min(g).min(v)
+    }
+
+    /// The packed key of the next arrival and the index of its frame in `walks`
+    /// (`(u128::MAX, 0)` if none).
+    #[inline(always)]
+    fn next_arrival(&self) -> (u128, usize) {
+        let mut best = (u128::MAX, 0);
+        for (w, &slot) in self.walks.iter().enumerate() {
+            let k = self.arrivals[slot as usize].key;
+            if k < best.0 {
+                best = (k, w);
+            }
+        }
+        best
+    }
+
+    /// The packed key of the next event (`u128::MAX` if none).
+    fn next_packed(&self) -> u128 {
+        self.next_other().min(self.next_arrival().0)
     }
 
     fn next_key(&self) -> Option<(SimTime, u64)> {
@@ -557,6 +584,8 @@ impl WifiNetwork {
                 self.stations[vi].nav_armed = None;
                 self.settle(vi, t);
                 self.update_access(vi, t);
+            } else if self.next_arrival().0 == pack(t, q) {
+                self.on_arrivals(t);
             } else if let Some(Entry { ev, .. }) = self.agenda.pop() {
                 self.agenda_pops += 1;
                 self.dispatch(t, ev);
@@ -573,7 +602,6 @@ impl WifiNetwork {
         match ev {
             Ev::Traffic(k) => self.on_traffic(k as usize, now),
             Ev::TxEnd { tx } => self.on_tx_end(tx, now),
-            Ev::Arrivals { slot } => self.on_arrivals(slot, now),
             Ev::Respond { node } => self.on_respond(node as usize, now),
             Ev::Timeout { node, generation } => self.on_timeout(node as usize, generation, now),
             Ev::ExchangeEnd { tx } => self.on_exchange_end(tx, now),

@@ -64,6 +64,7 @@ impl WifiNetwork {
                 cca,
                 base_seq,
                 pos: 0,
+                key: 0,
             };
             let slot = match self.free_arrivals.pop() {
                 Some(s) => {
@@ -76,7 +77,10 @@ impl WifiNetwork {
                 }
             };
             let (t, q) = self.arrival_key(slot);
-            self.agenda_push(t, q, Ev::Arrivals { slot });
+            let key = pack(t, q);
+            self.arrivals[slot as usize].key = key;
+            self.walks.push(slot);
+            self.fresh = self.fresh.min(key);
         }
         match self.stations[i].ex {
             Exchange::Broadcast { .. } => self.push(end + max_d, Ev::ExchangeEnd { tx }),
@@ -240,39 +244,58 @@ impl WifiNetwork {
         }
     }
 
-    pub(super) fn on_arrivals(&mut self, slot: u32, now: SimTime) {
-        // One walk per representation of the order, so that the step does not match on it.
-        let order = self.arrivals[slot as usize].order.clone();
-        match &order {
-            ArrivalOrder::AllAtOnce { from, .. } => {
-                let from = *from;
-                self.walk_arrivals(slot, now, |k| {
-                    let j = if k < from { k } else { k + 1 };
-                    (j, SimDuration::ZERO, k)
-                })
-            }
-            ArrivalOrder::List(l) => self.walk_arrivals(slot, now, |k| l[k as usize]),
-        }
-    }
-
-    /// Walks the arrivals of `slot` from its position while each is the next event: `get(k)`
-    /// is the k-th element of its order.
-    #[inline(always)]
-    fn walk_arrivals(&mut self, slot: u32, mut now: SimTime, get: impl Fn(u32) -> Arrival) {
-        // The key of the next other event: computed once, then lowered by whatever the
-        // handlers schedule (`fresh`). Cancellations only make the bound conservative: the
-        // walk then yields to the agenda one arrival early, which changes no order.
-        let mut bound = self.next_packed();
+    /// Processes the next arrival (at `now`, already counted) and every later one that comes
+    /// before any other event, frame after frame in the order of their keys.
+    pub(super) fn on_arrivals(&mut self, mut now: SimTime) {
+        // The key of the next event other than an arrival: computed once, then lowered by
+        // whatever the handlers schedule (`fresh`). Cancellations only make the bound
+        // conservative: the walk then returns to the agenda one arrival early, which changes
+        // no order.
+        let mut bound = self.next_other();
         self.fresh = u128::MAX;
         // The first key beyond the run's limit (`run`: stop at `t > limit`, or at
         // `t == limit` when the limit is exclusive); keys never have sequence number 0.
         let (limit, inclusive) = self.limit;
         let limit_key = (limit.as_nanos() as u128 + inclusive as u128) << 64;
-        // The walk's state in locals (the handlers may add slots, never touch this one);
-        // the position is written back only when the walk yields.
+        let (_, mut w) = self.next_arrival();
+        loop {
+            // The next arrival of any other frame bounds this frame's walk.
+            let mut others_next = u128::MAX;
+            for (v, &s) in self.walks.iter().enumerate() {
+                if v != w {
+                    others_next = others_next.min(self.arrivals[s as usize].key);
+                }
+            }
+            let stop = self.walk_frame(w, now, bound.min(others_next).min(limit_key));
+            bound = bound.min(self.fresh);
+            self.fresh = u128::MAX;
+            if stop {
+                return;
+            }
+            let (k, next) = self.next_arrival();
+            if k >= bound.min(limit_key) || self.yields() {
+                return;
+            }
+            // Another frame's arrival is the next event.
+            now = SimTime::from_nanos((k >> 64) as u64);
+            self.now = now;
+            self.events += 1;
+            w = next;
+        }
+    }
+
+    /// Walks the frame `walks[w]` from its next arrival (at `now`, already counted) while its
+    /// arrivals come before `stop` (a packed key, lowered by what the handlers schedule).
+    /// Returns `true` if the walk must return to the agenda (an outcome waits in
+    /// [`Network::advance_quiet`]).
+    fn walk_frame(&mut self, w: usize, mut now: SimTime, mut stop: u128) -> bool {
+        // The walk's state in locals (the handlers may add frames, never touch this one);
+        // the position is written back only when the walk stops.
+        let slot = self.walks[w];
         let a = &self.arrivals[slot as usize];
         let (tx, m, start, end, cca, base_seq) =
             (a.tx, a.order.len(), a.start, a.end, a.cca, a.base_seq);
+        let order = a.order.clone();
         let f = &self.frames[tx as usize];
         let from = f.tx;
         // What a correct reception does at a station the frame is not for (`receive`): set
@@ -285,11 +308,11 @@ impl WifiNetwork {
         let mut pos = a.pos;
         loop {
             if pos < m {
-                let j = get(pos).0;
+                let j = order.get(pos).0;
                 pos += 1;
                 self.on_rx_start(j as usize, tx, now);
             } else {
-                let j = get(pos - m).0;
+                let j = order.get(pos - m).0;
                 pos += 1;
                 self.on_rx_end(j as usize, tx, from, others, now);
             }
@@ -297,23 +320,27 @@ impl WifiNetwork {
                 // Drop the order now: a computed one is not kept alive by a free slot.
                 let a = &mut self.arrivals[slot as usize];
                 a.pos = pos;
+                a.key = u128::MAX;
                 a.order = ArrivalOrder::AllAtOnce { n: 0, from: 0 };
                 self.free_arrivals.push(slot);
-                return;
+                // The handlers may add frames (at the end), never remove one: `w` is this one.
+                self.walks.swap_remove(w);
+                return self.yields();
             }
             let (t, q) = if pos < m {
-                let (_, d, k) = get(pos);
+                let (_, d, k) = order.get(pos);
                 (start + d + cca, base_seq + 2 * k as u64)
             } else {
-                let (_, d, k) = get(pos - m);
+                let (_, d, k) = order.get(pos - m);
                 (end + d, base_seq + 2 * k as u64 + 1)
             };
-            bound = bound.min(self.fresh);
-            self.fresh = u128::MAX;
-            if pack(t, q) >= bound.min(limit_key) || self.yields() {
-                self.arrivals[slot as usize].pos = pos;
-                self.agenda_push(t, q, Ev::Arrivals { slot });
-                return;
+            let key = pack(t, q);
+            stop = stop.min(self.fresh);
+            if key >= stop || self.yields() {
+                let a = &mut self.arrivals[slot as usize];
+                a.pos = pos;
+                a.key = key;
+                return self.yields();
             }
             // Nothing else comes first: this arrival is the next event.
             now = t;
