@@ -4,6 +4,16 @@
 
 use super::*;
 
+/// What a frame's correct reception does at the stations it is not addressed to, fixed for
+/// the frame's whole walk of arrivals.
+#[derive(Clone, Copy)]
+pub(super) struct Others {
+    /// The frame's receiver (`None`: broadcast, which every station receives).
+    rx: Option<u32>,
+    /// The NAV it sets at the others (Duration field, standard mode only).
+    nav: Option<SimDuration>,
+}
+
 impl WifiNetwork {
     // ----- transmissions ---------------------------------------------------------------------
 
@@ -54,6 +64,7 @@ impl WifiNetwork {
                 cca,
                 base_seq,
                 pos: 0,
+                key: 0,
             };
             let slot = match self.free_arrivals.pop() {
                 Some(s) => {
@@ -66,7 +77,10 @@ impl WifiNetwork {
                 }
             };
             let (t, q) = self.arrival_key(slot);
-            self.agenda_push(t, q, Ev::Arrivals { slot });
+            let key = pack(t, q);
+            self.arrivals[slot as usize].key = key;
+            self.walks.push(slot);
+            self.fresh = self.fresh.min(key);
         }
         match self.stations[i].ex {
             Exchange::Broadcast { .. } => self.push(end + max_d, Ev::ExchangeEnd { tx }),
@@ -230,18 +244,67 @@ impl WifiNetwork {
         }
     }
 
-    pub(super) fn on_arrivals(&mut self, slot: u32, mut now: SimTime) {
-        // The key of the next other event: computed once, then lowered by whatever the
-        // handlers schedule (`fresh`). Cancellations only make the bound conservative: the
-        // walk then yields to the agenda one arrival early, which changes no order.
-        let mut bound = self.next_packed();
+    /// Processes the next arrival (at `now`, already counted) and every later one that comes
+    /// before any other event, frame after frame in the order of their keys.
+    pub(super) fn on_arrivals(&mut self, mut now: SimTime) {
+        // The key of the next event other than an arrival: computed once, then lowered by
+        // whatever the handlers schedule (`fresh`). Cancellations only make the bound
+        // conservative: the walk then returns to the agenda one arrival early, which changes
+        // no order.
+        let mut bound = self.next_other();
         self.fresh = u128::MAX;
-        // The walk's state in locals (the handlers may add slots, never touch this one);
-        // the position is written back only when the walk yields.
+        // The first key beyond the run's limit (`run`: stop at `t > limit`, or at
+        // `t == limit` when the limit is exclusive); keys never have sequence number 0.
+        let (limit, inclusive) = self.limit;
+        let limit_key = (limit.as_nanos() as u128 + inclusive as u128) << 64;
+        let (_, mut w) = self.next_arrival();
+        loop {
+            // The next arrival of any other frame bounds this frame's walk.
+            let mut others_next = u128::MAX;
+            for (v, &s) in self.walks.iter().enumerate() {
+                if v != w {
+                    others_next = others_next.min(self.arrivals[s as usize].key);
+                }
+            }
+            let stop = self.walk_frame(w, now, bound.min(others_next).min(limit_key));
+            bound = bound.min(self.fresh);
+            self.fresh = u128::MAX;
+            if stop {
+                return;
+            }
+            let (k, next) = self.next_arrival();
+            if k >= bound.min(limit_key) || self.yields() {
+                return;
+            }
+            // Another frame's arrival is the next event.
+            now = SimTime::from_nanos((k >> 64) as u64);
+            self.now = now;
+            self.events += 1;
+            w = next;
+        }
+    }
+
+    /// Walks the frame `walks[w]` from its next arrival (at `now`, already counted) while its
+    /// arrivals come before `stop` (a packed key, lowered by what the handlers schedule).
+    /// Returns `true` if the walk must return to the agenda (an outcome waits in
+    /// [`Network::advance_quiet`]).
+    fn walk_frame(&mut self, w: usize, mut now: SimTime, mut stop: u128) -> bool {
+        // The walk's state in locals (the handlers may add frames, never touch this one);
+        // the position is written back only when the walk stops.
+        let slot = self.walks[w];
         let a = &self.arrivals[slot as usize];
         let (tx, m, start, end, cca, base_seq) =
             (a.tx, a.order.len(), a.start, a.end, a.cca, a.base_seq);
         let order = a.order.clone();
+        let f = &self.frames[tx as usize];
+        let from = f.tx;
+        // What a correct reception does at a station the frame is not for (`receive`): set
+        // the NAV from a unicast frame's Duration field (10.3.2.4).
+        let others = Others {
+            rx: f.rx,
+            nav: (self.cfg.fidelity == Fidelity::Standard && f.rx.is_some() && f.duration_us > 0)
+                .then(|| SimDuration::from_micros(f.duration_us as u64)),
+        };
         let mut pos = a.pos;
         loop {
             if pos < m {
@@ -251,15 +314,18 @@ impl WifiNetwork {
             } else {
                 let j = order.get(pos - m).0;
                 pos += 1;
-                self.on_rx_end(j as usize, tx, now);
+                self.on_rx_end(j as usize, tx, from, others, now);
             }
             if pos >= 2 * m {
                 // Drop the order now: a computed one is not kept alive by a free slot.
                 let a = &mut self.arrivals[slot as usize];
                 a.pos = pos;
+                a.key = u128::MAX;
                 a.order = ArrivalOrder::AllAtOnce { n: 0, from: 0 };
                 self.free_arrivals.push(slot);
-                return;
+                // The handlers may add frames (at the end), never remove one: `w` is this one.
+                self.walks.swap_remove(w);
+                return self.yields();
             }
             let (t, q) = if pos < m {
                 let (_, d, k) = order.get(pos);
@@ -268,13 +334,13 @@ impl WifiNetwork {
                 let (_, d, k) = order.get(pos - m);
                 (end + d, base_seq + 2 * k as u64 + 1)
             };
-            let beyond = t > self.limit.0 || (!self.limit.1 && t == self.limit.0) || self.yields();
-            bound = bound.min(self.fresh);
-            self.fresh = u128::MAX;
-            if beyond || bound < pack(t, q) {
-                self.arrivals[slot as usize].pos = pos;
-                self.agenda_push(t, q, Ev::Arrivals { slot });
-                return;
+            let key = pack(t, q);
+            stop = stop.min(self.fresh);
+            if key >= stop || self.yields() {
+                let a = &mut self.arrivals[slot as usize];
+                a.pos = pos;
+                a.key = key;
+                return self.yields();
             }
             // Nothing else comes first: this arrival is the next event.
             now = t;
@@ -283,11 +349,13 @@ impl WifiNetwork {
         }
     }
 
+    #[inline(always)]
     pub(super) fn on_rx_start(&mut self, j: usize, tx: u32, now: SimTime) {
-        self.settle(j, now);
+        let ifs = self.ifs;
         let pd = self.cfg.phy.preamble_detection;
         let energy_only = self.cfg.phy.collision_rx == CollisionRx::EnergyOnly;
         let st = &mut self.stations[j];
+        super::channel_access::settle_station(st, &mut self.packets, &ifs, now);
         st.ca.phys_busy += 1;
         if st.ca.tx_busy {
             // Half duplex: a transmitting station does not receive.
@@ -304,33 +372,75 @@ impl WifiNetwork {
                 l.corrupted = true;
             }
         }
-        self.update_access(j, now);
-    }
-
-    pub(super) fn on_rx_end(&mut self, j: usize, tx: u32, now: SimTime) {
-        self.settle(j, now);
-        let from = self.frames[tx as usize].tx;
-        self.stations[j].ca.phys_busy -= 1;
-        let mut ok = false;
-        if let Some(l) = self.stations[j].lock
-            && l.tx == tx
-        {
-            self.stations[j].lock = None;
-            if l.corrupted {
-                self.stations[j].ca.rx_error = true;
-                self.stations[j].stats.rx_errors += 1;
-            } else if self.lost_on_link(from, j) {
-                let st = &mut self.stations[j];
-                st.ca.rx_error = true;
-                st.stats.rx_errors += 1;
-                st.stats.per_attempt_losses += 1;
-            } else {
-                ok = true;
-                self.stations[j].ca.rx_error = false;
+        // `update_access` with the medium busy (a signal arrives): freeze on the transition
+        // to busy, and no NAV end while physically busy; nothing is armed.
+        if !st.ca.was_busy {
+            st.ca.was_busy = true;
+            if st.ca.armed.is_some() {
+                let had_backoff = st.ca.backoff.is_some();
+                st.ca.freeze(now, &ifs);
+                self.grants.clear(j);
+                if !had_backoff && st.frame_waiting() {
+                    // The frame found the medium busy during its DIFS: back off (10.3.4.3).
+                    self.draw_backoff(j, now);
+                }
+            } else if st.ca.rx_error && now >= st.ca.ifs_end(&ifs) {
+                st.ca.rx_error = false;
             }
         }
+        let st = &mut self.stations[j];
+        if st.nav_armed.is_some() {
+            st.nav_armed = None;
+            self.navs.clear(j);
+        }
+    }
+
+    #[inline(always)]
+    pub(super) fn on_rx_end(&mut self, j: usize, tx: u32, from: u32, others: Others, now: SimTime) {
+        let ifs = self.ifs;
+        let st = &mut self.stations[j];
+        super::channel_access::settle_station(st, &mut self.packets, &ifs, now);
+        st.ca.phys_busy -= 1;
+        // The end of the locked frame: `Some(corrupted)`.
+        let locked = match st.lock {
+            Some(l) if l.tx == tx => {
+                st.lock = None;
+                Some(l.corrupted)
+            }
+            _ => None,
+        };
+        let ok = match locked {
+            None => false,
+            Some(true) => {
+                st.ca.rx_error = true;
+                st.stats.rx_errors += 1;
+                false
+            }
+            Some(false) => {
+                let lost = !self.lossless && self.lost_on_link(from, j);
+                let st = &mut self.stations[j];
+                if lost {
+                    st.ca.rx_error = true;
+                    st.stats.rx_errors += 1;
+                    st.stats.per_attempt_losses += 1;
+                } else {
+                    st.ca.rx_error = false;
+                }
+                !lost
+            }
+        };
         if ok {
-            self.receive(j, tx, now);
+            if others.rx.is_none_or(|r| r as usize == j) {
+                self.receive(j, tx, now);
+            } else if let Some(d) = others.nav {
+                let st = &mut self.stations[j];
+                let until = now + d;
+                if until > st.ca.nav_until {
+                    // The NAV end is armed by `update_access` while the medium is physically
+                    // idle.
+                    st.ca.nav_until = until;
+                }
+            }
         }
         self.update_access(j, now);
         let st = &self.stations[j];
