@@ -309,3 +309,40 @@ def test_to_pandas_equals_the_table_column_by_column():
                 assert col.dtype == t[c].dtype, c
                 assert np.array_equal(col, t[c], equal_nan=t[c].dtype.kind == "f"), c
     assert r.to_pandas("samples")["loop"].tolist() == ["servo"] * len(r.table("samples")["seq"])
+
+
+def test_a_python_law_on_a_urdf_plant_gives_the_discrete_lti_loop():
+    # scenarios/arm_pid_wifi.toml: the 4-DOF arm (a urdf plant: y = q, u = the joint torques)
+    # under its discrete_lti PID; the same law written in Python gives the same run.
+    want = kairos.run(SCEN / "arm_pid_wifi.toml")
+    c = kairos.check(SCEN / "arm_pid_wifi.toml")["loops"][0]["controller"]
+    A, B, C, D = (np.array(c[k], dtype=float) for k in ("a", "b", "c", "d"))
+    text = (SCEN / "arm_pid_wifi.toml").read_text()
+    start = text.index("[loops.controller]")
+    end = text.index("[[loops.reference]]")
+    text = text[:start] + '[loops.controller]\nkind = "python"\n\n' + text[end:]
+    scen = kairos.Scenario.from_toml(text, base_dir=SCEN)
+
+    def fn(t, y, r, state):
+        x = state.get("x", np.zeros(A.shape[0]))
+        e = np.asarray(r, dtype=float) - np.asarray(y, dtype=float)
+        assert e.shape == (4,)
+        u = C @ x + D @ e
+        state["x"] = A @ x + B @ e
+        return u
+
+    got = kairos.run(scen, controllers={"arm": fn})
+    # numpy sums the products in its own order: the controls differ by rounding, and the
+    # integrator's adaptive steps (rtol 1e-8, the default) then differ, so the runs agree to
+    # the integrator's tolerance, not bit for bit.
+    g, w = got.summary["loops"][0], want.summary["loops"][0]
+    for k in ("samples_sent", "samples_received", "controls_sent", "controls_applied"):
+        assert g[k] == w[k], k
+    assert rel_close(g["cost"]["integral"], w["cost"]["integral"], 1e-6), (g["cost"], w["cost"])
+    for go, wo in zip(g["outputs"], w["outputs"]):
+        assert rel_close(go["ise"], wo["ise"], 1e-6) and rel_close(go["iae"], wo["iae"], 1e-6)
+    t, w = got.table("trace"), want.table("trace")
+    assert list(t) == list(w)
+    for name in w:
+        scale = max(1.0, float(np.max(np.abs(w[name]))))
+        assert np.allclose(t[name], w[name], rtol=1e-6, atol=1e-6 * scale), name
