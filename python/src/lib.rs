@@ -480,8 +480,8 @@ fn sweep(
     out: Option<String>,
     force: bool,
 ) -> PyResult<Outcome> {
-    use kairos::experiment::sweep::{SweepError, SweepOptions};
-    let r = py.allow_threads(|| -> Result<(String, String, Option<String>), SweepError> {
+    use kairos::experiment::sweep::SweepOptions;
+    let r = py.allow_threads(|| -> Result<(String, String, Option<String>), SweepFailure> {
         // A directory of our own under the system's temporary directory; nothing else is
         // ever removed.
         let temp = out.is_none().then(|| {
@@ -508,9 +508,9 @@ fn sweep(
             allow_large: false,
         };
         let report = kairos::experiment::sweep::sweep(&opts)?;
-        let read = |name: &str| {
+        let read = |name: &'static str| {
             std::fs::read_to_string(report.dir.join(name))
-                .map_err(|e| SweepError::Input(format!("{name}: {e}")))
+                .map_err(|source| SweepFailure::Read { name, source })
         };
         let (csv, json) = (read("aggregate.csv")?, read("aggregate.json")?);
         if temp.is_some() {
@@ -520,13 +520,53 @@ fn sweep(
     });
     match r {
         Ok(v) => Ok(("ok".into(), v.into_pyobject(py)?.into_any().unbind())),
-        Err(SweepError::Input(m)) => Ok(("scenario".into(), {
+        Err(f) if f.is_input() => Ok(("scenario".into(), {
+            let m = f.to_string();
             let d = pyo3::types::PyDict::new(py);
             d.set_item("message", m.clone())?;
             d.set_item("text", m)?;
             d.into_any().unbind()
         })),
-        Err(e) => simulation_error(py, e.to_string()),
+        Err(f) => simulation_error(py, f.to_string()),
+    }
+}
+
+/// Why [`sweep`] failed: the sweep itself, or reading back one of the aggregate files it wrote.
+enum SweepFailure {
+    /// The sweep stopped.
+    Sweep(kairos::experiment::sweep::SweepError),
+    /// `aggregate.csv` or `aggregate.json` could not be read back.
+    Read {
+        /// The file's name.
+        name: &'static str,
+        /// The error.
+        source: std::io::Error,
+    },
+}
+
+impl SweepFailure {
+    /// Raised as a scenario error (bad input, and a file that cannot be read back) rather
+    /// than a simulation error (the sweep's failures while running or writing).
+    fn is_input(&self) -> bool {
+        match self {
+            SweepFailure::Sweep(e) => e.is_input(),
+            SweepFailure::Read { .. } => true,
+        }
+    }
+}
+
+impl From<kairos::experiment::sweep::SweepError> for SweepFailure {
+    fn from(e: kairos::experiment::sweep::SweepError) -> Self {
+        SweepFailure::Sweep(e)
+    }
+}
+
+impl std::fmt::Display for SweepFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            SweepFailure::Sweep(e) => e.fmt(f),
+            SweepFailure::Read { name, source } => write!(f, "{name}: {source}"),
+        }
     }
 }
 

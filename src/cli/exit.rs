@@ -73,7 +73,7 @@ pub fn exit_code(f: &Failure) -> i32 {
         | Failure::NothingToPlot(_) => INPUT,
         Failure::Run(_) => FAILED,
         Failure::Output(e) => input(e.is_input()),
-        Failure::Sweep(e) => input(matches!(e, SweepError::Input(_))),
+        Failure::Sweep(e) => input(e.is_input()),
         Failure::Compare(e) => input(e.is_input()),
         Failure::DrawPlots(_) | Failure::Redraw(_) | Failure::Report(_) => FAILED,
     }
@@ -89,6 +89,7 @@ pub fn fail(f: impl Into<Failure>) -> i32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::experiment::sweep::{DirError, PlanError, RowsError};
 
     #[test]
     fn bad_input_exits_2_and_failures_while_running_or_writing_exit_1() {
@@ -102,8 +103,34 @@ mod tests {
             source: io(),
         };
         assert_eq!(exit_code(&write.into()), 1);
-        assert_eq!(exit_code(&SweepError::Input("bad grid".into()).into()), 2);
-        assert_eq!(exit_code(&SweepError::Io("disk full".into()).into()), 1);
+        assert_eq!(exit_code(&SweepError::from(PlanError::ZeroRuns).into()), 2);
+        let foreign = DirError::Foreign {
+            dir: path(),
+            holds: "notes.txt".into(),
+            force: false,
+        };
+        assert_eq!(exit_code(&SweepError::from(foreign).into()), 2);
+        let shard = RowsError::NotInShard {
+            path: path(),
+            point: 0,
+            replication: 1,
+        };
+        assert_eq!(exit_code(&SweepError::from(shard).into()), 2);
+        let create = OutputError::Create {
+            path: path(),
+            source: io(),
+        };
+        assert_eq!(exit_code(&SweepError::from(create).into()), 2);
+        let sweep_io = SweepError::Io {
+            path: path(),
+            source: io(),
+        };
+        assert_eq!(exit_code(&sweep_io.into()), 1);
+        let sweep_write = OutputError::Io {
+            path: path(),
+            source: io(),
+        };
+        assert_eq!(exit_code(&SweepError::from(sweep_write).into()), 1);
         assert_eq!(exit_code(&ShardError::NoSlash("3".into()).into()), 2);
         assert_eq!(exit_code(&RunError::Interrupted.into()), 1);
         assert_eq!(

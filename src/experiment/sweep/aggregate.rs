@@ -6,23 +6,40 @@ use std::collections::BTreeMap;
 
 use serde_json::{Map, Value, json};
 
-use super::SweepError;
 use super::plan::Meta;
 use super::stats::Stats;
 use crate::output::{fmt_f64, json_bytes};
+
+/// Why the aggregates cannot be computed.
+#[derive(Debug, thiserror::Error)]
+pub enum AggregateError {
+    /// A row is not JSON (bad input: the rows are checked when read, so it was altered).
+    #[error("runs.jsonl row: {0}")]
+    Row(serde_json::Error),
+    /// `aggregate.csv` could not be formatted.
+    #[error("aggregate.csv: {0}")]
+    Csv(csv::Error),
+}
+
+impl AggregateError {
+    /// True for a row that is not JSON (bad input, exit code 2); false for a failure to
+    /// format `aggregate.csv` (exit code 1).
+    pub fn is_input(&self) -> bool {
+        matches!(self, AggregateError::Row(_))
+    }
+}
 
 /// Per grid point and metric statistics, as `aggregate.csv` and `aggregate.json` bytes, from
 /// the canonical rows (`runs.jsonl` lines by (point, replication), [`super::Rows`]).
 pub fn aggregate(
     meta: &Meta,
     rows: &BTreeMap<(u64, u64), String>,
-) -> Result<(Vec<u8>, Vec<u8>), SweepError> {
+) -> Result<(Vec<u8>, Vec<u8>), AggregateError> {
     // point -> (runs, failed, metric -> values in replication order)
     type PointRuns = (u64, u64, BTreeMap<String, Vec<f64>>);
     let mut per: BTreeMap<u64, PointRuns> = BTreeMap::new();
     for ((g, _), line) in rows {
-        let v: Value = serde_json::from_str(line)
-            .map_err(|e| SweepError::Input(format!("runs.jsonl row: {e}")))?;
+        let v: Value = serde_json::from_str(line).map_err(AggregateError::Row)?;
         let e = per.entry(*g).or_default();
         e.0 += 1;
         if v["status"] == "ok" {
@@ -55,7 +72,7 @@ pub fn aggregate(
         "p90",
         "max",
     ]);
-    let csv_err = |e: csv::Error| SweepError::Io(format!("aggregate.csv: {e}"));
+    let csv_err = AggregateError::Csv;
     w.write_record(&header).map_err(csv_err)?;
     let opt = |x: Option<f64>| x.map(fmt_f64).unwrap_or_default();
     let num = |x: Option<f64>| x.map_or(Value::Null, |x| json!(x));
@@ -118,7 +135,7 @@ pub fn aggregate(
     }
     let csv = w
         .into_inner()
-        .map_err(|e| SweepError::Io(format!("aggregate.csv: {e}")))?;
+        .map_err(|e| AggregateError::Csv(e.into_error().into()))?;
     let doc = json!({
         "sweep_id": meta.sweep_id,
         "grid_keys": keys,

@@ -142,8 +142,15 @@ pub(super) fn run_all(
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(plan.jobs)
         .build()
-        .map_err(|e| SweepError::Io(format!("cannot start {} threads: {e}", plan.jobs)))?;
-    let state = Mutex::new((file, Vec::<((u64, u64), String)>::new(), None::<String>));
+        .map_err(|source| SweepError::Threads {
+            jobs: plan.jobs,
+            source,
+        })?;
+    let state = Mutex::new((
+        file,
+        Vec::<((u64, u64), String)>::new(),
+        None::<std::io::Error>,
+    ));
     let stop = AtomicBool::new(false);
     let progress = SimProgress::new(
         todo.iter()
@@ -177,7 +184,7 @@ pub(super) fn run_all(
                 if st.2.is_none() {
                     let res = st.0.write_all(line.as_bytes()).and_then(|_| st.0.flush());
                     if let Err(e) = res {
-                        st.2 = Some(e.to_string());
+                        st.2 = Some(e);
                         stop.store(true, Ordering::Relaxed);
                     }
                 }

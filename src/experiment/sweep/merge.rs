@@ -10,6 +10,87 @@ use super::{SweepError, SweepReport};
 use crate::output::OutputDir;
 use crate::output::safety::Guard;
 
+/// Why `kairos merge` refuses its input directories (bad input: nothing was written).
+#[derive(Debug, thiserror::Error)]
+pub enum MergeError {
+    /// No directory was given.
+    #[error("merge: no directories given")]
+    NoDirectories,
+    /// An input has no readable `sweep.json`.
+    #[error("{}: not a sweep directory ({source})", .dir.display())]
+    NotASweep {
+        /// The input directory.
+        dir: PathBuf,
+        /// Why its `sweep.json` cannot be read.
+        source: std::io::Error,
+    },
+    /// An input's `sweep.json` does not parse.
+    #[error("{}: {source}", .path.display())]
+    BadMeta {
+        /// The `sweep.json`.
+        path: PathBuf,
+        /// The parse error.
+        source: serde_json::Error,
+    },
+    /// An input is another sweep than the first (sweep id or runs per point).
+    #[error(
+        "{} belongs to a different sweep than {} (sweep_id or runs per point differ)",
+        .dir.display(),
+        .first.display()
+    )]
+    DifferentSweep {
+        /// The input directory.
+        dir: PathBuf,
+        /// The first input directory.
+        first: PathBuf,
+    },
+    /// An input's resolved scenario is not the first's.
+    #[error(
+        "{}: scenario.resolved.toml differs from {}",
+        .dir.display(),
+        .first.display()
+    )]
+    ScenarioDiffers {
+        /// The input directory.
+        dir: PathBuf,
+        /// The first input directory.
+        first: PathBuf,
+    },
+    /// An input's `runs.jsonl` ends with a torn line (its shard was interrupted).
+    #[error(
+        "{} ends with a torn line: that shard was interrupted; rerun its command to resume it, then merge",
+        .path.display()
+    )]
+    Torn {
+        /// The `runs.jsonl`.
+        path: PathBuf,
+    },
+    /// Two inputs hold different rows for one run.
+    #[error(
+        "point {point} replication {replication} differs between directories (nondeterminism or mixed versions)"
+    )]
+    RunDiffers {
+        /// The run's point.
+        point: u64,
+        /// The run's replication.
+        replication: u64,
+    },
+    /// The inputs together miss runs of the sweep.
+    #[error(
+        "merge: {missing} of {total} runs are missing (first: point {point} replication {replication}); a shard is missing or unfinished (rerun its command to resume it)"
+    )]
+    Missing {
+        /// The runs missing.
+        missing: usize,
+        /// The runs of the sweep.
+        total: u64,
+        /// The first missing run's point.
+        point: u64,
+        /// The first missing run's replication.
+        replication: u64,
+    },
+}
+
 /// Merges the directories of the shards of one sweep into `out`: exactly the files a
 /// single-machine sweep writes (plots aside, which the caller draws).
 pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<SweepReport, SweepError> {
@@ -26,34 +107,35 @@ pub fn merge_staged(
     force: bool,
 ) -> Result<(SweepReport, OutputDir), SweepError> {
     if dirs.is_empty() {
-        return Err(SweepError::Input("merge: no directories given".into()));
+        return Err(MergeError::NoDirectories.into());
     }
     let mut meta: Option<Meta> = None;
     let mut resolved: Option<Vec<u8>> = None;
     let mut rows = Rows::new();
     for d in dirs {
         let mp = d.join("sweep.json");
-        let bytes = std::fs::read(&mp).map_err(|e| {
-            SweepError::Input(format!("{}: not a sweep directory ({e})", d.display()))
+        let bytes = std::fs::read(&mp).map_err(|source| MergeError::NotASweep {
+            dir: d.clone(),
+            source,
         })?;
         let m: Meta = serde_json::from_slice(&bytes)
-            .map_err(|e| SweepError::Input(format!("{}: {e}", mp.display())))?;
+            .map_err(|source| MergeError::BadMeta { path: mp, source })?;
         let r = std::fs::read(d.join("scenario.resolved.toml"))
             .map_err(|e| io_err(&d.join("scenario.resolved.toml"), e))?;
         if let Some(first) = &meta {
             if m.sweep_id != first.sweep_id || m.runs_per_point != first.runs_per_point {
-                return Err(SweepError::Input(format!(
-                    "{} belongs to a different sweep than {} (sweep_id or runs per point differ)",
-                    d.display(),
-                    dirs[0].display()
-                )));
+                return Err(MergeError::DifferentSweep {
+                    dir: d.clone(),
+                    first: dirs[0].clone(),
+                }
+                .into());
             }
             if resolved.as_deref() != Some(r.as_slice()) {
-                return Err(SweepError::Input(format!(
-                    "{}: scenario.resolved.toml differs from {}",
-                    d.display(),
-                    dirs[0].display()
-                )));
+                return Err(MergeError::ScenarioDiffers {
+                    dir: d.clone(),
+                    first: dirs[0].clone(),
+                }
+                .into());
             }
         } else {
             meta = Some(m.clone());
@@ -62,18 +144,16 @@ pub fn merge_staged(
         let rp = d.join("runs.jsonl");
         let (got, _, torn) = read_rows(&m, &rp)?;
         if torn {
-            return Err(SweepError::Input(format!(
-                "{} ends with a torn line: that shard was interrupted; rerun its command to resume it, then merge",
-                rp.display()
-            )));
+            return Err(MergeError::Torn { path: rp }.into());
         }
         for (gk, line) in got {
             match rows.get(&gk) {
                 Some(prev) if *prev != line => {
-                    return Err(SweepError::Input(format!(
-                        "point {} replication {} differs between directories (nondeterminism or mixed versions)",
-                        gk.0, gk.1
-                    )));
+                    return Err(MergeError::RunDiffers {
+                        point: gk.0,
+                        replication: gk.1,
+                    }
+                    .into());
                 }
                 _ => {
                     rows.insert(gk, line);
@@ -88,11 +168,13 @@ pub fn merge_staged(
         .filter(|gk| !rows.contains_key(gk))
         .collect();
     if let Some(&(g, k)) = missing.first() {
-        return Err(SweepError::Input(format!(
-            "merge: {} of {} runs are missing (first: point {g} replication {k}); a shard is missing or unfinished (rerun its command to resume it)",
-            missing.len(),
-            meta.total_runs
-        )));
+        return Err(MergeError::Missing {
+            missing: missing.len(),
+            total: meta.total_runs,
+            point: g,
+            replication: k,
+        }
+        .into());
     }
     // Written to a partial that then replaces `out`: a merge is all or nothing, and `--force`
     // replaces only what kairos wrote, never an input directory.

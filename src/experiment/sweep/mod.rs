@@ -51,19 +51,21 @@ use std::path::PathBuf;
 
 use serde_json::Value;
 
-use crate::output::safety;
+use crate::output::safety::{self, Refused, WriteError};
 use crate::output::{OutputDir, OutputError};
 use crate::scenario::{self, Loaded, ScenarioError};
 
-pub use aggregate::aggregate;
+pub use aggregate::{AggregateError, aggregate};
 pub use exec::{flatten_metrics, fmt_eta, fmt_rate};
+pub use merge::MergeError;
 pub use merge::{merge, merge_staged};
 pub use plan::{
     Axis, AxisMeta, GridArgError, GridKeyError, HARD_MAX_POINTS, HARD_MAX_RUNS, MAX_POINTS,
-    MAX_RUNS, Meta, Plan, SweepTable, parse_grid_arg, parse_sweep_table, plan, sweep_id,
+    MAX_RUNS, Meta, Plan, PlanError, SizeLimit, SweepTable, parse_grid_arg, parse_sweep_table,
+    plan, sweep_id,
 };
 pub use seeds::{FORMAT, SeedMode, Shard, ShardError, point_key, run_index};
-pub use store::{MAX_ROW_BYTES, Rows, with_checksum};
+pub use store::{ChecksumError, DirError, MAX_ROW_BYTES, RowFault, Rows, RowsError, with_checksum};
 
 /// What `kairos sweep` needs.
 #[derive(Clone, Debug)]
@@ -92,31 +94,104 @@ pub struct SweepOptions {
     pub allow_large: bool,
 }
 
-/// Why a sweep or a merge stopped.
+/// Why a sweep or a merge stopped. Bad input (exit code 2, [`SweepError::is_input`]) is found
+/// before a run starts or is a directory that holds something else than this sweep; the rest
+/// are I/O failures while running or writing (exit code 1). The messages are the user-facing
+/// text (scenario errors keep their `file:line:column` form).
 #[derive(Debug, thiserror::Error)]
 pub enum SweepError {
-    /// Bad input: scenario, grid, flags, or a directory that holds something else (exit 2).
+    /// The scenario, or `[sweep]` in it, does not load or validate (located; boxed, as in
+    /// [`SweepError::GridPoint`], so that the error stays small).
     #[error("{0}")]
-    Input(String),
-    /// I/O while writing (exit 1).
+    Scenario(Box<ScenarioError>),
+    /// One grid point's scenario does not load or validate.
+    #[error("grid point {point} ({}): {source}", show_grid(.grid))]
+    GridPoint {
+        /// The point's number in canonical order.
+        point: u64,
+        /// The point's grid keys and values, in key order.
+        grid: Vec<(String, toml::Value)>,
+        /// The scenario error of that point (boxed: the variant stays small).
+        source: Box<ScenarioError>,
+    },
+    /// A `--grid` argument does not parse.
     #[error("{0}")]
-    Io(String),
+    GridArg(#[from] GridArgError),
+    /// The plan is refused: flags, sizes.
+    #[error("{0}")]
+    Plan(#[from] PlanError),
+    /// The output directory holds something else than this sweep, or cannot be created.
+    #[error("{0}")]
+    Dir(#[from] DirError),
+    /// `runs.jsonl` is refused (altered, foreign, too large, another shard's).
+    #[error("{0}")]
+    Rows(#[from] RowsError),
+    /// `kairos merge` refuses its input directories.
+    #[error("{0}")]
+    Merge(#[from] MergeError),
+    /// `--force` may not replace the output directory (nothing was touched).
+    #[error("{0}")]
+    Refused(#[from] Refused),
+    /// The output directory could not be resolved, staged or committed.
+    #[error("{0}")]
+    Output(#[from] OutputError),
+    /// Reading or writing a file of the sweep failed.
+    #[error("{}: {source}", .path.display())]
+    Io {
+        /// The file or directory.
+        path: PathBuf,
+        /// The error.
+        source: std::io::Error,
+    },
+    /// A whole file could not be written atomically.
+    #[error("{0}")]
+    Write(#[from] WriteError),
+    /// The thread pool of the runs could not be started.
+    #[error("cannot start {jobs} threads: {source}")]
+    Threads {
+        /// The threads asked for.
+        jobs: usize,
+        /// The error.
+        source: rayon::ThreadPoolBuildError,
+    },
+    /// The aggregates could not be computed.
+    #[error("{0}")]
+    Aggregate(#[from] AggregateError),
+}
+
+impl SweepError {
+    /// True for bad input (exit code 2): the scenario, the grid, the flags, a directory that
+    /// holds something else or cannot be created, a `runs.jsonl` or a merge input that is
+    /// refused; false for a failure while running or writing (exit code 1).
+    pub fn is_input(&self) -> bool {
+        match self {
+            SweepError::Scenario(_)
+            | SweepError::GridPoint { .. }
+            | SweepError::GridArg(_)
+            | SweepError::Plan(_)
+            | SweepError::Dir(_)
+            | SweepError::Rows(_)
+            | SweepError::Merge(_)
+            | SweepError::Refused(_) => true,
+            SweepError::Output(e) => e.is_input(),
+            SweepError::Aggregate(e) => e.is_input(),
+            SweepError::Io { .. } | SweepError::Write(_) | SweepError::Threads { .. } => false,
+        }
+    }
 }
 
 impl From<ScenarioError> for SweepError {
     fn from(e: ScenarioError) -> Self {
-        SweepError::Input(e.to_string())
+        SweepError::Scenario(Box::new(e))
     }
 }
 
-impl From<OutputError> for SweepError {
-    fn from(e: OutputError) -> Self {
-        if e.is_input() {
-            SweepError::Input(e.to_string())
-        } else {
-            SweepError::Io(e.to_string())
-        }
-    }
+/// A grid point's values as `key = value, ...` (the values in TOML form).
+fn show_grid(grid: &[(String, toml::Value)]) -> String {
+    grid.iter()
+        .map(|(k, v)| format!("{k} = {v}"))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// What a sweep or merge did.
@@ -159,9 +234,7 @@ pub fn sweep_staged(opts: &SweepOptions) -> Result<(SweepReport, Option<OutputDi
     let exists = std::fs::symlink_metadata(&target).is_ok();
     if exists {
         // Written into in place (resume) or replaced (--force): never one of these.
-        plan.guard
-            .check(&target)
-            .map_err(|r| SweepError::Input(r.0))?;
+        plan.guard.check(&target)?;
     }
     let mut staged = None;
     let out = if opts.force && exists {
@@ -182,10 +255,12 @@ pub fn sweep_staged(opts: &SweepOptions) -> Result<(SweepReport, Option<OutputDi
         .filter(|&(g, k)| mine(g, k))
         .count() as u64;
     if let Some(&(g, k)) = rows.keys().find(|&&(g, k)| !mine(g, k)) {
-        return Err(SweepError::Input(format!(
-            "{}: point {g} replication {k} is not in this shard",
-            runs_path.display()
-        )));
+        return Err(RowsError::NotInShard {
+            path: runs_path.clone(),
+            point: g,
+            replication: k,
+        }
+        .into());
     }
     let todo: Vec<(u64, u64)> = (0..plan.meta.points)
         .flat_map(|g| (0..plan.meta.runs_per_point).map(move |k| (g, k)))
@@ -248,17 +323,16 @@ fn check_plot_names(
             let hint = scenario::diag::closest(p, &list)
                 .map(|s| format!(" (did you mean `{s}`?)"))
                 .unwrap_or_default();
-            return Err(SweepError::Input(
-                base.source()
-                    .error_key(
-                        &format!("sweep.plots.{i}"),
-                        format!(
-                            "unknown metric `{p}`{hint}; the runs' metrics are: {}. The sweep's files are written; fix the name and run the same command again to draw the plots",
-                            list.join(", ")
-                        ),
-                    )
-                    .to_string(),
-            ));
+            return Err(base
+                .source()
+                .error_key(
+                    &format!("sweep.plots.{i}"),
+                    format!(
+                        "unknown metric `{p}`{hint}; the runs' metrics are: {}. The sweep's files are written; fix the name and run the same command again to draw the plots",
+                        list.join(", ")
+                    ),
+                )
+                .into());
         }
     }
     Ok(())

@@ -393,29 +393,22 @@ pub fn plan(opts: &SweepOptions) -> Result<Plan, SweepError> {
         table.grid.into_iter().map(|a| (a.key, a.values)).collect();
     let mut seen = std::collections::BTreeSet::new();
     for g in &opts.grid {
-        let a = parse_grid_arg(g).map_err(|e| SweepError::Input(e.to_string()))?;
+        let a = parse_grid_arg(g)?;
         if !seen.insert(a.key.clone()) {
-            return Err(SweepError::Input(format!(
-                "--grid {}: the key is given twice",
-                a.key
-            )));
+            return Err(PlanError::GridKeyTwice { key: a.key }.into());
         }
         axes.insert(a.key, a.values);
     }
-    let runs = opts.runs.or(table.runs).ok_or_else(|| {
-        SweepError::Input(
-            "how many runs per grid point? pass --runs N or set `runs = N` in [sweep]".into(),
-        )
-    })?;
+    let runs = opts.runs.or(table.runs).ok_or(PlanError::NoRuns)?;
     if runs == 0 {
-        return Err(SweepError::Input("--runs must be at least 1".into()));
+        return Err(PlanError::ZeroRuns.into());
     }
     let jobs = opts
         .jobs
         .or(table.jobs)
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     if jobs == 0 {
-        return Err(SweepError::Input("--jobs must be at least 1".into()));
+        return Err(PlanError::ZeroJobs.into());
     }
     let seeds = table.seeds.unwrap_or(SeedMode::Independent);
     let grid: Vec<AxisMeta> = axes
@@ -451,26 +444,27 @@ pub fn plan(opts: &SweepOptions) -> Result<Plan, SweepError> {
     };
     let axes_vec: Vec<(&String, &Vec<toml::Value>)> = axes.iter().collect();
     let mut points = Vec::new();
-    points.try_reserve_exact(n_points as usize).map_err(|_| {
-        SweepError::Input(format!(
-            "sweep size: cannot allocate the plan of {n_points} grid points (--grid / [sweep.grid]); nothing was written"
-        ))
-    })?;
+    points
+        .try_reserve_exact(n_points as usize)
+        .map_err(|_| PlanError::CannotAllocate { points: n_points })?;
     let mut durations_ns = Vec::new();
     for g in 0..n_points {
         let idx = meta.indices(g);
         let mut set = opts.set.clone();
-        let mut desc = Vec::new();
+        let mut grid = Vec::new();
         for ((key, values), i) in axes_vec.iter().zip(&idx) {
             let v = &values[*i];
             set.push(format!("{key}={v}"));
-            desc.push(format!("{key} = {v}"));
+            grid.push(((*key).clone(), v.clone()));
         }
-        let wrap =
-            |e: String| SweepError::Input(format!("grid point {g} ({}): {e}", desc.join(", ")));
-        let mut l = scenario::load(&opts.scenario, &set).map_err(|e| wrap(e.to_string()))?;
+        let wrap = |source: ScenarioError| SweepError::GridPoint {
+            point: g,
+            grid: grid.clone(),
+            source: Box::new(source),
+        };
+        let mut l = scenario::load(&opts.scenario, &set).map_err(wrap)?;
         l.allow_large = opts.allow_large;
-        let resolved = prepare(&l).map_err(|e| wrap(e.to_string()))?;
+        let resolved = prepare(&l).map_err(wrap)?;
         let table = toml::from_str::<toml::Table>(resolved.resolved_toml()).ok();
         if let Some(i) = table.as_ref().and_then(python_loop) {
             // Its law would be a Python function, which a sweep has no way to be given.
@@ -480,7 +474,7 @@ pub fn plan(opts: &SweepOptions) -> Result<Plan, SweepError> {
                  function, given to kairos.run only; docs/python.md): sweep it from Python with \
                  kairos.run in a loop",
             );
-            return Err(SweepError::Input(l.relocate(e).to_string()));
+            return Err(l.relocate(e).into());
         }
         let sim = table.as_ref().and_then(|t| t.get("simulation"));
         let seed = opts.seed.unwrap_or_else(|| {
@@ -528,13 +522,101 @@ pub const HARD_MAX_RUNS: u64 = 10_000_000;
 /// checked before anything runs).
 pub const HARD_MAX_POINTS: u64 = 100_000;
 
+/// Why a sweep's plan is refused (bad input: nothing was written).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum PlanError {
+    /// Two `--grid` arguments give the same key.
+    #[error("--grid {key}: the key is given twice")]
+    GridKeyTwice {
+        /// The dotted key.
+        key: String,
+    },
+    /// Neither `--runs` nor `[sweep] runs`.
+    #[error("how many runs per grid point? pass --runs N or set `runs = N` in [sweep]")]
+    NoRuns,
+    /// `--runs 0` (or `runs = 0`).
+    #[error("--runs must be at least 1")]
+    ZeroRuns,
+    /// `--jobs 0` (or `jobs = 0`).
+    #[error("--jobs must be at least 1")]
+    ZeroJobs,
+    /// The sweep is larger than the limits.
+    #[error("{0}")]
+    TooLarge(SizeLimit),
+    /// The plan of every grid point cannot be allocated.
+    #[error(
+        "sweep size: cannot allocate the plan of {points} grid points (--grid / [sweep.grid]); nothing was written"
+    )]
+    CannotAllocate {
+        /// The grid points.
+        points: u64,
+    },
+}
+
+/// A sweep over the size limits ([`MAX_POINTS`] and [`MAX_RUNS`], or the hard limits with
+/// `--allow-large`): its shape and the limits it exceeds.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SizeLimit {
+    /// The number of values of each grid key, in key order (empty: no grid).
+    pub axis_lens: Vec<usize>,
+    /// Grid points (the product of `axis_lens`, saturating).
+    pub points: u128,
+    /// Runs per grid point.
+    pub runs: u64,
+    /// Runs of the sweep (`points * runs`, saturating).
+    pub total: u128,
+    /// The limit on grid points that applies.
+    pub max_points: u64,
+    /// The limit on runs that applies.
+    pub max_runs: u64,
+    /// Whether `--allow-large` was given (the hard limits apply).
+    pub allow_large: bool,
+}
+
+impl std::fmt::Display for SizeLimit {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let SizeLimit {
+            points,
+            runs,
+            total,
+            max_points,
+            max_runs,
+            ..
+        } = self;
+        let shape = if self.axis_lens.is_empty() {
+            "1 grid point".to_string()
+        } else {
+            format!(
+                "{} = {points} grid points (--grid / [sweep.grid])",
+                self.axis_lens
+                    .iter()
+                    .map(|n| n.to_string())
+                    .collect::<Vec<_>>()
+                    .join(" x ")
+            )
+        };
+        let lift = if self.allow_large {
+            "even with --allow-large (the plan and the rows are held in memory); split the sweep"
+                .to_string()
+        } else {
+            format!(
+                "pass --allow-large to raise the limits to {HARD_MAX_POINTS} points and {HARD_MAX_RUNS} runs"
+            )
+        };
+        write!(
+            f,
+            "sweep size: {shape} x --runs {runs} = {total} runs; the limit is {max_points} grid points and {max_runs} runs (docs/limits.md), {lift}; nothing was written"
+        )
+    }
+}
+
 /// The number of grid points, after checking the sweep's size against the limits (before
 /// anything is allocated or written).
 fn check_size(
     axes: &BTreeMap<String, Vec<toml::Value>>,
     runs: u64,
     allow_large: bool,
-) -> Result<u64, SweepError> {
+) -> Result<u64, PlanError> {
     // In u128 with saturation, so that the estimate itself cannot overflow.
     let points = axes
         .values()
@@ -546,28 +628,15 @@ fn check_size(
         (MAX_POINTS, MAX_RUNS)
     };
     if points > max_points as u128 || total > max_runs as u128 {
-        let shape = if axes.is_empty() {
-            "1 grid point".to_string()
-        } else {
-            format!(
-                "{} = {points} grid points (--grid / [sweep.grid])",
-                axes.values()
-                    .map(|v| v.len().to_string())
-                    .collect::<Vec<_>>()
-                    .join(" x ")
-            )
-        };
-        let lift = if allow_large {
-            "even with --allow-large (the plan and the rows are held in memory); split the sweep"
-                .to_string()
-        } else {
-            format!(
-                "pass --allow-large to raise the limits to {HARD_MAX_POINTS} points and {HARD_MAX_RUNS} runs"
-            )
-        };
-        return Err(SweepError::Input(format!(
-            "sweep size: {shape} x --runs {runs} = {total} runs; the limit is {max_points} grid points and {max_runs} runs (docs/limits.md), {lift}; nothing was written"
-        )));
+        return Err(PlanError::TooLarge(SizeLimit {
+            axis_lens: axes.values().map(Vec::len).collect(),
+            points,
+            runs,
+            total,
+            max_points,
+            max_runs,
+            allow_large,
+        }));
     }
     Ok(points as u64)
 }

@@ -70,61 +70,274 @@ fn verify_checksum(line: &str) -> Result<(), ChecksumError> {
 /// `runs.jsonl` lines by (point, replication).
 pub type Rows = BTreeMap<(u64, u64), String>;
 
-pub(super) fn io_err(path: &Path, e: impl std::fmt::Display) -> SweepError {
-    SweepError::Io(format!("{}: {e}", path.display()))
+/// The I/O error `source` on `path` (shown as `PATH: ERROR`).
+pub(super) fn io_err(path: &Path, source: std::io::Error) -> SweepError {
+    SweepError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
 }
 
-/// Writes `dir/name` atomically ([`safety::write_atomic`]).
-fn write_atomic(dir: &Path, name: &str, bytes: &[u8]) -> Result<(), SweepError> {
-    safety::write_atomic(dir, name, bytes).map_err(|e| SweepError::Io(e.to_string()))
+/// Why a line of `runs.jsonl` is not a row of this sweep.
+#[derive(Debug, thiserror::Error)]
+pub enum RowFault {
+    /// The line is not UTF-8.
+    #[error("{0}")]
+    NotUtf8(std::str::Utf8Error),
+    /// The line is not JSON.
+    #[error("not JSON: {0}")]
+    NotJson(serde_json::Error),
+    /// The row has no `point`.
+    #[error("no `point`")]
+    NoPoint,
+    /// The row has no `replication`.
+    #[error("no `replication`")]
+    NoReplication,
+    /// The point or replication is not one of this sweep's.
+    #[error(
+        "point {point} replication {replication} is outside this sweep ({points} points x {runs} runs)"
+    )]
+    Outside {
+        /// The row's point.
+        point: u64,
+        /// The row's replication.
+        replication: u64,
+        /// The sweep's grid points.
+        points: u64,
+        /// The sweep's runs per point.
+        runs: u64,
+    },
+    /// The row's `run_index` is not the one derived for its point and replication.
+    #[error("point {point} replication {replication}: run_index differs from the derivation")]
+    RunIndex {
+        /// The row's point.
+        point: u64,
+        /// The row's replication.
+        replication: u64,
+    },
+    /// The row's `grid` is not its point's values in `sweep.json`.
+    #[error("point {point} replication {replication}: grid values differ from sweep.json")]
+    Grid {
+        /// The row's point.
+        point: u64,
+        /// The row's replication.
+        replication: u64,
+    },
+    /// The row's `status` is neither `ok` nor `failed`.
+    #[error("point {point} replication {replication}: bad `status`")]
+    Status {
+        /// The row's point.
+        point: u64,
+        /// The row's replication.
+        replication: u64,
+    },
+}
+
+/// Why a sweep's `runs.jsonl` is refused (bad input: it was not written by this sweep, or was
+/// altered).
+#[derive(Debug, thiserror::Error)]
+pub enum RowsError {
+    /// `runs.jsonl` is a device, a FIFO or a directory; nothing was read.
+    #[error(
+        "{} is not a regular file; a sweep's runs.jsonl is one (nothing was read)",
+        .path.display()
+    )]
+    NotAFile {
+        /// The file.
+        path: PathBuf,
+    },
+    /// `runs.jsonl` is larger than this sweep's rows can be ([`MAX_ROW_BYTES`] per run);
+    /// nothing was read.
+    #[error(
+        "{} is {} bytes, more than this sweep's {} runs can have written ({limit}                      bytes at {max_row} bytes per row, docs/limits.md); nothing was read",
+        .path.display(),
+        .len,
+        .runs,
+        max_row = MAX_ROW_BYTES
+    )]
+    TooLarge {
+        /// The file.
+        path: PathBuf,
+        /// Its length in bytes.
+        len: u64,
+        /// The runs of the sweep.
+        runs: u64,
+        /// The largest length accepted, in bytes.
+        limit: u64,
+    },
+    /// A whole line fails its checksum.
+    #[error(
+        "{} line {line}: {source}; remove the line to have that run redone",
+        .path.display()
+    )]
+    Checksum {
+        /// The file.
+        path: PathBuf,
+        /// The 1-based line number.
+        line: usize,
+        /// How the checksum fails.
+        source: ChecksumError,
+    },
+    /// A line other than the last is not a row of this sweep.
+    #[error(
+        "{} line {line} is corrupt or belongs to another sweep: {fault}",
+        .path.display()
+    )]
+    Corrupt {
+        /// The file.
+        path: PathBuf,
+        /// The 1-based line number.
+        line: usize,
+        /// What is wrong with it.
+        #[source]
+        fault: RowFault,
+    },
+    /// A row of a sharded sweep's directory is another shard's.
+    #[error(
+        "{}: point {point} replication {replication} is not in this shard",
+        .path.display()
+    )]
+    NotInShard {
+        /// The file.
+        path: PathBuf,
+        /// The row's point.
+        point: u64,
+        /// The row's replication.
+        replication: u64,
+    },
+}
+
+/// Why a sweep's output directory is not opened (bad input: nothing was run).
+#[derive(Debug, thiserror::Error)]
+pub enum DirError {
+    /// The output path exists and is not a directory.
+    #[error("{} exists and is not a directory", .path.display())]
+    NotADirectory {
+        /// The output path.
+        path: PathBuf,
+    },
+    /// Its `sweep.json` does not parse.
+    #[error(
+        "{}: not a kairos sweep description ({source}); pass --force to replace the directory",
+        .path.display()
+    )]
+    NotASweep {
+        /// The `sweep.json`.
+        path: PathBuf,
+        /// The parse error.
+        source: serde_json::Error,
+    },
+    /// It holds another sweep (another sweep id).
+    #[error(
+        "{} holds a different sweep (the scenario, --set, the grid, --seed, the seed mode or the kairos version changed); nothing was run. Use another --out, or --force to discard it",
+        .dir.display()
+    )]
+    DifferentSweep {
+        /// The directory.
+        dir: PathBuf,
+    },
+    /// It holds another shard of this sweep, or the whole sweep when a shard runs (or the
+    /// reverse).
+    #[error(
+        "{} holds {} but this command runs {}; use another --out",
+        .dir.display(),
+        show_shard(*.held),
+        show_shard(*.wanted)
+    )]
+    OtherShard {
+        /// The directory.
+        dir: PathBuf,
+        /// The shard it holds (`None`: the whole sweep).
+        held: Option<Shard>,
+        /// The shard this command runs.
+        wanted: Option<Shard>,
+    },
+    /// It holds more runs per point than this command asks for.
+    #[error(
+        "{} holds a sweep with {held} runs per point; --runs {wanted} would drop runs (raise --runs, or use another --out)",
+        .dir.display()
+    )]
+    FewerRuns {
+        /// The directory.
+        dir: PathBuf,
+        /// Its runs per point.
+        held: u64,
+        /// This command's runs per point.
+        wanted: u64,
+    },
+    /// It has no `sweep.json` and holds something else than a dead sweep's temporary files.
+    #[error(
+        "output directory {} exists and is not a sweep directory (it holds {holds}); nothing was run. Use another --out{}",
+        .dir.display(),
+        if *.force { "" } else { ", or --force to replace it if kairos wrote it" }
+    )]
+    Foreign {
+        /// The directory.
+        dir: PathBuf,
+        /// The first name in it (byte order) that is not a dead sweep's temporary file.
+        holds: String,
+        /// Whether `--force` was given (then the hint to pass it is left out).
+        force: bool,
+    },
+    /// The directory cannot be created.
+    #[error(
+        "cannot create the output directory {}: {source} (nothing was written)",
+        .dir.display()
+    )]
+    Create {
+        /// The directory.
+        dir: PathBuf,
+        /// The error.
+        source: std::io::Error,
+    },
+}
+
+/// `shard I/N`, or `the whole sweep` for none.
+fn show_shard(s: Option<Shard>) -> String {
+    s.map_or("the whole sweep".to_string(), |s| {
+        format!("shard {}/{}", s.index, s.count)
+    })
 }
 
 /// Why a `runs.jsonl` row is not accepted.
 enum RowError {
     /// Not a row (a torn write, when it is the last line).
-    Bad(String),
+    Bad(RowFault),
     /// A whole row whose checksum does not match: refused wherever it is.
     Checksum(ChecksumError),
 }
 
-impl From<String> for RowError {
-    fn from(s: String) -> Self {
-        RowError::Bad(s)
-    }
-}
-
-impl From<&str> for RowError {
-    fn from(s: &str) -> Self {
-        RowError::Bad(s.to_string())
+impl From<RowFault> for RowError {
+    fn from(f: RowFault) -> Self {
+        RowError::Bad(f)
     }
 }
 
 /// Checks one `runs.jsonl` row against the sweep and returns its (point, replication).
 fn validate_row(meta: &Meta, line: &str) -> Result<(u64, u64), RowError> {
-    let v: Value = serde_json::from_str(line).map_err(|e| format!("not JSON: {e}"))?;
+    let v: Value = serde_json::from_str(line).map_err(RowFault::NotJson)?;
     verify_checksum(line).map_err(RowError::Checksum)?;
-    let g = v["point"].as_u64().ok_or("no `point`")?;
-    let k = v["replication"].as_u64().ok_or("no `replication`")?;
+    let g = v["point"].as_u64().ok_or(RowFault::NoPoint)?;
+    let k = v["replication"].as_u64().ok_or(RowFault::NoReplication)?;
+    let (point, replication) = (g, k);
     if g >= meta.points || k >= meta.runs_per_point {
-        return Err(format!(
-            "point {g} replication {k} is outside this sweep ({} points x {} runs)",
-            meta.points, meta.runs_per_point
-        )
+        return Err(RowFault::Outside {
+            point,
+            replication,
+            points: meta.points,
+            runs: meta.runs_per_point,
+        }
         .into());
     }
     if v["run_index"].as_u64() != Some(meta.run_index(g, k)) {
-        return Err(
-            format!("point {g} replication {k}: run_index differs from the derivation").into(),
-        );
+        return Err(RowFault::RunIndex { point, replication }.into());
     }
     if v["grid"] != Value::Object(meta.point_grid(g)) {
-        return Err(
-            format!("point {g} replication {k}: grid values differ from sweep.json").into(),
-        );
+        return Err(RowFault::Grid { point, replication }.into());
     }
     match v["status"].as_str() {
         Some("ok") | Some("failed") => {}
-        _ => return Err(format!("point {g} replication {k}: bad `status`").into()),
+        _ => return Err(RowFault::Status { point, replication }.into()),
     }
     Ok((g, k))
 }
@@ -151,18 +364,19 @@ pub(super) fn read_rows(meta: &Meta, path: &Path) -> Result<(Rows, u64, bool), S
             // far larger than the sweep's own rows could be is refused, not read into memory.
             let limit = runs_jsonl_limit(meta);
             if !md.is_file() {
-                return Err(SweepError::Input(format!(
-                    "{} is not a regular file; a sweep's runs.jsonl is one (nothing was read)",
-                    path.display()
-                )));
+                return Err(RowsError::NotAFile {
+                    path: path.to_path_buf(),
+                }
+                .into());
             }
             if md.len() > limit {
-                return Err(SweepError::Input(format!(
-                    "{} is {} bytes, more than this sweep's {} runs can have written ({limit}                      bytes at {MAX_ROW_BYTES} bytes per row, docs/limits.md); nothing was read",
-                    path.display(),
-                    md.len(),
-                    meta.total_runs
-                )));
+                return Err(RowsError::TooLarge {
+                    path: path.to_path_buf(),
+                    len: md.len(),
+                    runs: meta.total_runs,
+                    limit,
+                }
+                .into());
             }
         }
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok((Rows::new(), 0, false)),
@@ -191,7 +405,7 @@ pub(super) fn read_rows(meta: &Meta, path: &Path) -> Result<(Rows, u64, bool), S
         };
         let is_last = next >= text.len();
         let parsed = std::str::from_utf8(line)
-            .map_err(|e| RowError::Bad(e.to_string()))
+            .map_err(|e| RowError::Bad(RowFault::NotUtf8(e)))
             .and_then(|s| validate_row(meta, s).map(|gk| (gk, s.to_string())));
         match parsed {
             Ok((gk, s)) if end.is_some() => {
@@ -200,18 +414,22 @@ pub(super) fn read_rows(meta: &Meta, path: &Path) -> Result<(Rows, u64, bool), S
             }
             // No newline: the process died while writing this line.
             Ok(_) => torn = true,
-            Err(RowError::Checksum(e)) => {
-                return Err(SweepError::Input(format!(
-                    "{} line {line_no}: {e}; remove the line to have that run redone",
-                    path.display()
-                )));
+            Err(RowError::Checksum(source)) => {
+                return Err(RowsError::Checksum {
+                    path: path.to_path_buf(),
+                    line: line_no,
+                    source,
+                }
+                .into());
             }
             Err(RowError::Bad(_)) if is_last => torn = true,
-            Err(RowError::Bad(e)) => {
-                return Err(SweepError::Input(format!(
-                    "{} line {line_no} is corrupt or belongs to another sweep: {e}",
-                    path.display()
-                )));
+            Err(RowError::Bad(fault)) => {
+                return Err(RowsError::Corrupt {
+                    path: path.to_path_buf(),
+                    line: line_no,
+                    fault,
+                }
+                .into());
             }
         }
         start = next;
@@ -229,45 +447,37 @@ pub(super) fn open_dir(out: &Path, meta: &Meta, force: bool) -> Result<(), Sweep
     let meta_path = out.join("sweep.json");
     if out.exists() {
         if !out.is_dir() {
-            return Err(SweepError::Input(format!(
-                "{} exists and is not a directory",
-                out.display()
-            )));
+            return Err(DirError::NotADirectory {
+                path: out.to_path_buf(),
+            }
+            .into());
         }
         match std::fs::read(&meta_path) {
             Ok(bytes) => {
-                let old: Meta = serde_json::from_slice(&bytes).map_err(|e| {
-                    SweepError::Input(format!(
-                        "{}: not a kairos sweep description ({e}); pass --force to replace the directory",
-                        meta_path.display()
-                    ))
-                })?;
+                let old: Meta =
+                    serde_json::from_slice(&bytes).map_err(|source| DirError::NotASweep {
+                        path: meta_path.clone(),
+                        source,
+                    })?;
+                let dir = out.to_path_buf();
                 if old.sweep_id != meta.sweep_id {
-                    return Err(SweepError::Input(format!(
-                        "{} holds a different sweep (the scenario, --set, the grid, --seed, the seed mode or the kairos version changed); nothing was run. Use another --out, or --force to discard it",
-                        out.display()
-                    )));
+                    return Err(DirError::DifferentSweep { dir }.into());
                 }
                 if old.shard != meta.shard {
-                    let show = |s: Option<Shard>| {
-                        s.map_or("the whole sweep".to_string(), |s| {
-                            format!("shard {}/{}", s.index, s.count)
-                        })
-                    };
-                    return Err(SweepError::Input(format!(
-                        "{} holds {} but this command runs {}; use another --out",
-                        out.display(),
-                        show(old.shard),
-                        show(meta.shard)
-                    )));
+                    return Err(DirError::OtherShard {
+                        dir,
+                        held: old.shard,
+                        wanted: meta.shard,
+                    }
+                    .into());
                 }
                 if old.runs_per_point > meta.runs_per_point {
-                    return Err(SweepError::Input(format!(
-                        "{} holds a sweep with {} runs per point; --runs {} would drop runs (raise --runs, or use another --out)",
-                        out.display(),
-                        old.runs_per_point,
-                        meta.runs_per_point
-                    )));
+                    return Err(DirError::FewerRuns {
+                        dir,
+                        held: old.runs_per_point,
+                        wanted: meta.runs_per_point,
+                    }
+                    .into());
                 }
             }
             Err(_) => {
@@ -284,25 +494,20 @@ pub(super) fn open_dir(out: &Path, meta: &Meta, force: bool) -> Result<(), Sweep
                     .iter()
                     .find(|(n, f)| !*f || safety::sweep_temp_pid(n).is_none())
                 {
-                    return Err(SweepError::Input(format!(
-                        "output directory {} exists and is not a sweep directory (it holds {n}); nothing was run. Use another --out{}",
-                        out.display(),
-                        if force {
-                            ""
-                        } else {
-                            ", or --force to replace it if kairos wrote it"
-                        }
-                    )));
+                    return Err(DirError::Foreign {
+                        dir: out.to_path_buf(),
+                        holds: n.clone(),
+                        force,
+                    }
+                    .into());
                 }
             }
         }
         clean_sweep_temps(out);
     }
-    std::fs::create_dir_all(out).map_err(|e| {
-        SweepError::Input(format!(
-            "cannot create the output directory {}: {e} (nothing was written)",
-            out.display()
-        ))
+    std::fs::create_dir_all(out).map_err(|source| DirError::Create {
+        dir: out.to_path_buf(),
+        source,
     })?;
     Ok(())
 }
@@ -330,8 +535,8 @@ pub(super) fn write_identity(
     resolved_toml: &str,
     complete: bool,
 ) -> Result<(), SweepError> {
-    write_atomic(out, "sweep.json", &json_bytes(&meta_value(meta)))?;
-    write_atomic(out, "scenario.resolved.toml", resolved_toml.as_bytes())?;
+    safety::write_atomic(out, "sweep.json", &json_bytes(&meta_value(meta)))?;
+    safety::write_atomic(out, "scenario.resolved.toml", resolved_toml.as_bytes())?;
     if !complete {
         for f in ["manifest.json", "aggregate.csv", "aggregate.json"] {
             let _ = std::fs::remove_file(out.join(f));
@@ -404,7 +609,7 @@ pub(super) fn write_results(
     files.sort_by(|a, b| a.0.cmp(b.0));
     let mut hashes = Map::new();
     for (name, bytes) in &files {
-        write_atomic(out, name, bytes)?;
+        safety::write_atomic(out, name, bytes)?;
         hashes.insert(name.to_string(), sha256_hex(bytes).into());
     }
     let failed = count_failed(rows);
@@ -417,6 +622,6 @@ pub(super) fn write_results(
         "files_sha256": hashes,
         "note": "written last: a sweep directory is complete when this file exists; no wall-clock time, host or thread count is recorded",
     });
-    write_atomic(out, "manifest.json", &json_bytes(&manifest))?;
+    safety::write_atomic(out, "manifest.json", &json_bytes(&manifest))?;
     Ok(aggregated)
 }
