@@ -274,20 +274,20 @@ fn a_python_loop_without_a_law_and_laws_without_their_loop_are_errors() {
     // A name that is no loop.
     let e = run_with(&path, py, one("sevro", law.clone())).unwrap_err();
     assert!(
-        matches!(&e, RunError::Controllers(m) if m.contains("`sevro` names no loop") && m.contains("servo")),
+        matches!(&e, RunError::Controllers(c) if c.to_string().contains("`sevro` names no loop") && c.to_string().contains("servo")),
         "{e:?}"
     );
     // A loop whose controller is built in.
     let e = run_with(&path, text, one("servo", law.clone())).unwrap_err();
     assert!(
-        matches!(&e, RunError::Controllers(m) if m.contains("kind = \"pid\", not \"python\"")),
+        matches!(&e, RunError::Controllers(c) if c.to_string().contains("kind = \"pid\", not \"python\"")),
         "{e:?}"
     );
     // Another kind of scenario.
     let (path, text) = bundled("oscillator");
     let e = run_with(&path, text, one("servo", law)).unwrap_err();
     assert!(
-        matches!(&e, RunError::Controllers(m) if m.contains("kind = \"oscillator\"")),
+        matches!(&e, RunError::Controllers(c) if c.to_string().contains("kind = \"oscillator\"")),
         "{e:?}"
     );
 }

@@ -399,9 +399,10 @@ fn run(
             Ok(("ok".into(), v.into_any().unbind()))
         }
         Err(RunError::Scenario(e)) => scenario_error(py, &e),
-        Err(RunError::Controllers(m)) => {
-            Ok(("value".into(), m.into_pyobject(py)?.into_any().unbind()))
-        }
+        Err(RunError::Controllers(c)) => Ok((
+            "value".into(),
+            c.to_string().into_pyobject(py)?.into_any().unbind(),
+        )),
         Err(e @ RunError::Controller { .. }) => {
             let text = e.to_string();
             let RunError::Controller { source, .. } = e else {

@@ -101,11 +101,49 @@ pub enum RunError {
     /// [`RunOptions::controllers`] names a loop the scenario does not have, or one whose
     /// controller is not `kind = "python"`. Nothing ran.
     #[error("{0}")]
-    Controllers(String),
+    Controllers(#[from] ControllersError),
     /// A file streamed into the output directory during the run could not be written (exit
     /// code 1; the partial directory is removed).
     #[error("{0}")]
     Output(#[from] crate::output::OutputError),
+}
+
+/// Why the laws of [`RunOptions::controllers`] do not fit the scenario ([`RunError::Controllers`];
+/// nothing ran).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ControllersError {
+    /// A name is no loop of this `kind = "control"` scenario.
+    #[error(
+        "controllers: `{name}` names no loop of this scenario (its loops: {})",
+        .loops.join(", ")
+    )]
+    NoSuchLoop {
+        /// The name given.
+        name: String,
+        /// The scenario's loops, in order.
+        loops: Vec<String>,
+    },
+    /// The loop's controller is a built-in one, which a function cannot replace.
+    #[error(
+        "controllers: loop `{name}` has controller kind = \"{kind}\", not \"python\": a function replaces only a controller = {{ kind = \"python\" }}"
+    )]
+    NotPython {
+        /// The loop's name.
+        name: String,
+        /// Its controller's kind (`pid`, ...).
+        kind: &'static str,
+    },
+    /// The scenario is not `kind = "control"`: it has no loops.
+    #[error(
+        "controllers: `{name}` names no loop: only kind = \"control\" scenarios have loops with controller kind = \"python\" (this one is kind = \"{}\")",
+        format!("{:?}", .kind).to_lowercase()
+    )]
+    NoLoops {
+        /// The name given (the first).
+        name: String,
+        /// The scenario's kind.
+        kind: crate::scenario::Kind,
+    },
 }
 
 /// Why a simulation failed ([`RunError::Simulation`]).

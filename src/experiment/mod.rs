@@ -18,8 +18,8 @@ pub mod sampling;
 pub mod sweep;
 
 pub use common::{
-    ExternalLaws, LawFactory, Outcome, RunError, RunOptions, RunResult, SimulationError,
-    WriteRunError,
+    ControllersError, ExternalLaws, LawFactory, Outcome, RunError, RunOptions, RunResult,
+    SimulationError, WriteRunError,
 };
 
 use crate::scenario::{Kind, Loaded, ScenarioError};
@@ -126,11 +126,11 @@ pub fn run(r: &Resolved, opts: &RunOptions) -> Result<RunResult, RunError> {
     if l.kind != Kind::Control
         && let Some(name) = opts.controllers.names().next()
     {
-        return Err(RunError::Controllers(format!(
-            "controllers: `{name}` names no loop: only kind = \"control\" scenarios have loops \
-             with controller kind = \"python\" (this one is kind = \"{}\")",
-            format!("{:?}", l.kind).to_lowercase()
-        )));
+        return Err(ControllersError::NoLoops {
+            name: name.to_string(),
+            kind: l.kind,
+        }
+        .into());
     }
     let o = match &r.scenario {
         Prepared::Oscillator(s) => oscillator::run(l, s, opts),

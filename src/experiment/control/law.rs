@@ -6,7 +6,7 @@ use nalgebra::DMatrix;
 use crate::component::control_loop::Law;
 use crate::control::law::{ControlLaw, DiscreteLti, StateFeedback};
 use crate::control::pid::{Pid, PidParams};
-use crate::experiment::common::{RunError, RunOptions};
+use crate::experiment::common::{ControllersError, RunOptions};
 use crate::scenario::{Loaded, ScenarioError, require};
 
 use super::Rows;
@@ -125,22 +125,24 @@ pub(super) fn build_law(
 
 /// Every name in [`RunOptions::controllers`] is a loop of the scenario whose controller is
 /// `kind = "python"`.
-pub(super) fn check_controllers(s: &ResolvedScenario, opts: &RunOptions) -> Result<(), RunError> {
+pub(super) fn check_controllers(
+    s: &ResolvedScenario,
+    opts: &RunOptions,
+) -> Result<(), ControllersError> {
     for name in opts.controllers.names() {
         match s.loops.iter().find(|lp| lp.name == name) {
             None => {
-                let names: Vec<&str> = s.loops.iter().map(|lp| lp.name.as_str()).collect();
-                return Err(RunError::Controllers(format!(
-                    "controllers: `{name}` names no loop of this scenario (its loops: {})",
-                    names.join(", ")
-                )));
+                let loops = s.loops.iter().map(|lp| lp.name.clone()).collect();
+                return Err(ControllersError::NoSuchLoop {
+                    name: name.to_string(),
+                    loops,
+                });
             }
             Some(lp) if !matches!(lp.controller, ControllerSpec::Python {}) => {
-                return Err(RunError::Controllers(format!(
-                    "controllers: loop `{name}` has controller kind = \"{}\", not \"python\": a \
-                     function replaces only a controller = {{ kind = \"python\" }}",
-                    lp.controller.kind()
-                )));
+                return Err(ControllersError::NotPython {
+                    name: name.to_string(),
+                    kind: lp.controller.kind(),
+                });
             }
             Some(_) => {}
         }
