@@ -108,6 +108,16 @@ pub enum RunError {
     Output(#[from] crate::output::OutputError),
 }
 
+/// The event kernel's counts, the `kernel` entry of the control and PBASC kinds'
+/// `summary.json`.
+#[derive(Debug, serde::Serialize)]
+pub struct KernelFigures {
+    /// Events delivered to handlers.
+    pub events: u64,
+    /// Events that fired at the same instant as the event before them.
+    pub same_time_ties: u64,
+}
+
 /// Why the laws of [`RunOptions::controllers`] do not fit the scenario ([`RunError::Controllers`];
 /// nothing ran).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

@@ -41,14 +41,6 @@ impl ErrStats {
     pub fn rms(&self) -> f64 {
         (self.sum_sq / self.count.max(1) as f64).sqrt()
     }
-    /// `{mean, rms, max}` as JSON (radians for revolute joints).
-    pub fn json(&self) -> serde_json::Value {
-        serde_json::json!({
-            "mean": self.mean(),
-            "rms": self.rms(),
-            "max": self.max_abs,
-        })
-    }
 }
 
 /// One sampling instant `t_i`.

@@ -338,8 +338,10 @@ pub(super) fn run_pbasc(
             })
         })
         .collect();
-    let mut detail = crate::experiment::pbasc::loop_json(st, pb.chain.joint_names());
-    detail.insert("sampling".into(), policies[0].clone());
+    let detail = crate::experiment::pbasc::SampledLoopFigures {
+        figures: crate::experiment::pbasc::loop_figures(st, pb.chain.joint_names()),
+        sampling: policies[0].clone(),
+    };
     let loop_json = serde_json::json!({
         "name": lp.name,
         "checks": c.samples_sent,
@@ -354,7 +356,7 @@ pub(super) fn run_pbasc(
         "controls_zeroed": rx.null_packets,
         "cost": { "integral": cost, "mean": cost / (s.simulation.duration - s.analysis.warmup).as_secs_f64() },
         "outputs": outputs,
-        "pbasc": serde_json::Value::Object(detail),
+        "pbasc": detail,
     });
     let summary = serde_json::json!({
         "kind": "control",

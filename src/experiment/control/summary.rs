@@ -7,6 +7,7 @@ use serde::Serialize;
 
 use crate::component::control_loop::LoopCounters;
 use crate::component::cpu::CpuStats;
+pub use crate::experiment::common::KernelFigures;
 
 /// The whole `summary.json` of a control run (keys sorted on output, as every summary's).
 #[derive(Debug, Serialize)]
@@ -29,15 +30,6 @@ pub struct ControlSummary {
     /// The node CPUs by node name; absent without `[nodes]`.
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub nodes: BTreeMap<String, CpuStats>,
-}
-
-/// The kernel's counts.
-#[derive(Debug, Serialize)]
-pub struct KernelFigures {
-    /// Events delivered to handlers.
-    pub events: u64,
-    /// Events that fired at the same instant as the event before them.
-    pub same_time_ties: u64,
 }
 
 /// One loop's figures.

@@ -1,64 +1,79 @@
-//! What a PBASC run reports: the per-loop part of `summary.json`, `samples.csv`, `loops.csv`
-//! and the trace file names.
+//! What a PBASC run reports: the figures of a loop in `summary.json` (filled into the records of
+//! `summary.rs`), `samples.csv`, `loops.csv` and the trace file names.
 
+use super::summary::{
+    EnergyFigures, ErrFigures, Inequality, JointFigures, OdeFigures, PbascLoopFigures,
+    ToleranceFigures, Vps23Figures,
+};
 use super::*;
 
-/// The per-loop part of `summary.json` (the top level of a single-loop run; one element of
-/// `per_loop` with `[loops]`).
-pub(crate) fn loop_json(
-    w: &LoopState,
-    joint_names: &[String],
-) -> serde_json::Map<String, serde_json::Value> {
-    let n = w.err_yda.len();
+/// The figures of one loop of `summary.json` (the top level of a single-loop run; one element
+/// of `per_loop` with `[loops]`).
+pub(crate) fn loop_figures(w: &LoopState, joint_names: &[String]) -> PbascLoopFigures {
     let energy = w.energy.report();
     let rx = w.receiver.counters();
     let c = w.counters;
-    let joints: Vec<serde_json::Value> = (0..n)
-        .map(|j| {
-            serde_json::json!({
-                "joint": j + 1,
-                "name": joint_names.get(j).cloned().unwrap_or_default(),
-                "tracking_error_vs_yda_rad": w.err_yda[j].json(),
-                "tracking_error_vs_yd_rad": w.err_yd[j].json(),
-            })
+    let joints = (0..w.err_yda.len())
+        .map(|j| JointFigures {
+            joint: j + 1,
+            name: joint_names.get(j).cloned().unwrap_or_default(),
+            tracking_error_vs_yda_rad: ErrFigures::of(&w.err_yda[j]),
+            tracking_error_vs_yd_rad: ErrFigures::of(&w.err_yd[j]),
         })
         .collect();
     let ode = w.plant.stats();
-    let v = serde_json::json!({
-        "joints": joints,
-        "samples_sent": c.samples_sent,
-        "samples_received": c.samples_received,
-        "samples_lost": c.samples_lost,
-        "samples_dropped_stale": c.samples_dropped_stale,
-        "replies_sent": c.replies_sent,
-        "replies_received": c.replies_received,
-        "replies_lost": c.replies_lost,
-        "replies_applied": rx.applied,
-        "replies_dropped_stale": rx.dropped_stale,
-        "replies_superseded": rx.superseded,
-        "null_packets": rx.null_packets,
-        "held_over": rx.held_over,
-        "mean_sampling_interval_s": mean_interval(w),
-        "energy": {
-            "horizon_s": energy.horizon.as_secs_f64(),
-            "intervals": energy.intervals,
-            "vps_23": { "lhs": energy.lhs_23, "rhs": energy.rhs_23, "holds": energy.holds_23, "pending_sample": energy.pending_sample_23 },
-            "vph_24": { "lhs": energy.lhs_24, "rhs": energy.rhs_24, "holds": energy.holds_24 },
-            "sample_hold_22": { "lhs": energy.lhs_22, "rhs": energy.rhs_22, "holds": energy.holds_22 },
-            "plant_port_energy": energy.plant_port_energy,
-            "controller_port_energy": energy.controller_port_energy,
-            "controller_power_sum": energy.controller_power_sum,
-            "channel_in": energy.channel_in,
-            "channel_out": energy.channel_out,
-            "channel_passive": energy.channel_passive,
-            "all_hold": energy.holds_22 && energy.holds_23 && energy.holds_24,
-            "tolerance": { "rel": energy.tolerance.rel, "abs": energy.tolerance.abs },
+    PbascLoopFigures {
+        joints,
+        samples_sent: c.samples_sent,
+        samples_received: c.samples_received,
+        samples_lost: c.samples_lost,
+        samples_dropped_stale: c.samples_dropped_stale,
+        replies_sent: c.replies_sent,
+        replies_received: c.replies_received,
+        replies_lost: c.replies_lost,
+        replies_applied: rx.applied,
+        replies_dropped_stale: rx.dropped_stale,
+        replies_superseded: rx.superseded,
+        null_packets: rx.null_packets,
+        held_over: rx.held_over,
+        mean_sampling_interval_s: mean_interval(w),
+        energy: EnergyFigures {
+            horizon_s: energy.horizon.as_secs_f64(),
+            intervals: energy.intervals,
+            vps_23: Vps23Figures {
+                lhs: energy.lhs_23,
+                rhs: energy.rhs_23,
+                holds: energy.holds_23,
+                pending_sample: energy.pending_sample_23,
+            },
+            vph_24: Inequality {
+                lhs: energy.lhs_24,
+                rhs: energy.rhs_24,
+                holds: energy.holds_24,
+            },
+            sample_hold_22: Inequality {
+                lhs: energy.lhs_22,
+                rhs: energy.rhs_22,
+                holds: energy.holds_22,
+            },
+            plant_port_energy: energy.plant_port_energy,
+            controller_port_energy: energy.controller_port_energy,
+            controller_power_sum: energy.controller_power_sum,
+            channel_in: energy.channel_in,
+            channel_out: energy.channel_out,
+            channel_passive: energy.channel_passive,
+            all_hold: energy.holds_22 && energy.holds_23 && energy.holds_24,
+            tolerance: ToleranceFigures {
+                rel: energy.tolerance.rel,
+                abs: energy.tolerance.abs,
+            },
         },
-        "ode": { "steps": ode.steps, "rejected_steps": ode.rejected, "rhs_evals": ode.rhs_evals, "jacobians": ode.jacobians },
-    });
-    match v {
-        serde_json::Value::Object(m) => m,
-        _ => serde_json::Map::new(),
+        ode: OdeFigures {
+            steps: ode.steps,
+            rejected_steps: ode.rejected,
+            rhs_evals: ode.rhs_evals,
+            jacobians: ode.jacobians,
+        },
     }
 }
 

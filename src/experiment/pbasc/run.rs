@@ -1,6 +1,10 @@
 //! One run of a `kind = "pbasc"` scenario: assembly, simulation and its report.
 
+use super::summary::{
+    AllHold, LoopsFigures, LoopsPart, OverLoops, PbascSummary, PerLoopFigures, SampledLoopFigures,
+};
 use super::*;
+use crate::experiment::common::KernelFigures;
 
 /// Runs once.
 pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunError> {
@@ -54,29 +58,19 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
     let names = p.chain.joint_names();
     let focus = if n >= 2 { 1 } else { 0 };
     let network = crate::output::network::summary_json(w.host.net.statistics(end).as_ref());
-    let mut summary = serde_json::json!({
-        "kind": "pbasc",
-        "seed": seed,
-        "duration_s": s.simulation.duration.as_secs_f64(),
-        "sampling": policy_info,
-        "kernel": { "events": kstats.events, "same_time_ties": kstats.same_time_ties },
-        "network": network,
-    });
     let all_hold = w.loops.iter().all(energy_holds);
-    let headline = match &s.loops {
+    let (loops, headline) = match &s.loops {
         None => {
             let lp = &w.loops[0];
-            if let serde_json::Value::Object(m) = &mut summary {
-                m.extend(loop_json(lp, names));
-            }
-            format!(
+            let headline = format!(
                 "pbasc ({}): joint {} mean |y - y_da| = {:.4} rad, {} samples sent, energy checks {}",
-                summary["sampling"]["policy"].as_str().unwrap_or("?"),
+                policy_info["policy"].as_str().unwrap_or("?"),
                 focus + 1,
                 mean_err(lp, focus),
                 lp.counters.samples_sent,
                 if all_hold { "hold" } else { "FAILED" }
-            )
+            );
+            (LoopsPart::One(Box::new(loop_figures(lp, names))), headline)
         }
         Some(ls) => {
             let errs: Vec<f64> = w.loops.iter().map(|lp| mean_err(lp, focus)).collect();
@@ -91,55 +85,50 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
             let mean_over = errs.iter().sum::<f64>() / errs.len() as f64;
             let best = errs.iter().copied().fold(f64::INFINITY, f64::min);
             let sum = |f: fn(&LoopState) -> u64| w.loops.iter().map(f).sum::<u64>();
-            let per_loop: Vec<serde_json::Value> = w
+            let per_loop: Vec<PerLoopFigures> = w
                 .loops
                 .iter()
                 .enumerate()
                 .map(|(i, lp)| {
                     let a = layout.loops[i];
-                    let mut m = loop_json(lp, names);
-                    m.insert("loop".into(), (i + 1).into());
-                    m.insert(
-                        "plant".into(),
-                        layout.names[a.plant as usize].clone().into(),
-                    );
-                    m.insert(
-                        "controller".into(),
-                        layout.names[a.controller as usize].clone().into(),
-                    );
-                    m.insert("sampling".into(), loop_policy_info[i].clone());
-                    m.insert("plant_node_id".into(), a.plant.into());
-                    m.insert("controller_node_id".into(), a.controller.into());
-                    serde_json::Value::Object(m)
+                    PerLoopFigures {
+                        number: i + 1,
+                        plant: layout.names[a.plant as usize].clone(),
+                        controller: layout.names[a.controller as usize].clone(),
+                        plant_node_id: a.plant,
+                        controller_node_id: a.controller,
+                        sampled: SampledLoopFigures {
+                            figures: loop_figures(lp, names),
+                            sampling: loop_policy_info[i].clone(),
+                        },
+                    }
                 })
                 .collect();
             let holding = w.loops.iter().filter(|lp| energy_holds(lp)).count();
-            summary["loops"] = serde_json::json!({
-                "count": ls.count,
-                "controller": ls.controller,
-                "start_stagger_s": ls.start_stagger.as_secs_f64(),
-                "focus_joint": focus + 1,
-                "tracking_error_vs_yda_rad": {
-                    "mean_over_loops": mean_over,
-                    "best_loop_mean": best,
-                    "worst_loop_mean": worst_err,
-                    "worst_loop": worst + 1,
+            let aggregates = LoopsFigures {
+                count: ls.count,
+                controller: ls.controller,
+                start_stagger_s: ls.start_stagger.as_secs_f64(),
+                focus_joint: focus + 1,
+                tracking_error_vs_yda_rad: OverLoops {
+                    mean_over_loops: mean_over,
+                    best_loop_mean: best,
+                    worst_loop_mean: worst_err,
+                    worst_loop: worst + 1,
                 },
-                "samples_sent": sum(|l| l.counters.samples_sent),
-                "samples_received": sum(|l| l.counters.samples_received),
-                "samples_lost": sum(|l| l.counters.samples_lost),
-                "replies_sent": sum(|l| l.counters.replies_sent),
-                "replies_received": sum(|l| l.counters.replies_received),
-                "replies_lost": sum(|l| l.counters.replies_lost),
-                "null_packets": sum(|l| l.receiver.counters().null_packets),
-                "mean_sampling_interval_s":
-                    w.loops.iter().map(mean_interval).sum::<f64>() / w.loops.len() as f64,
-                "energy_holding_loops": holding,
-            });
-            summary["per_loop"] = serde_json::Value::Array(per_loop);
-            summary["energy"] = serde_json::json!({ "all_hold": all_hold });
-            let busy = summary["network"]["total"]["channel_busy_fraction"].as_f64();
-            format!(
+                samples_sent: sum(|l| l.counters.samples_sent),
+                samples_received: sum(|l| l.counters.samples_received),
+                samples_lost: sum(|l| l.counters.samples_lost),
+                replies_sent: sum(|l| l.counters.replies_sent),
+                replies_received: sum(|l| l.counters.replies_received),
+                replies_lost: sum(|l| l.counters.replies_lost),
+                null_packets: sum(|l| l.receiver.counters().null_packets),
+                mean_sampling_interval_s: w.loops.iter().map(mean_interval).sum::<f64>()
+                    / w.loops.len() as f64,
+                energy_holding_loops: holding,
+            };
+            let busy = network["total"]["channel_busy_fraction"].as_f64();
+            let headline = format!(
                 "pbasc x {} loops ({}): joint {} mean |y - y_da| = {:.4} rad over loops (worst loop {}: {:.4}), {} samples sent{}, energy checks {}",
                 ls.count,
                 {
@@ -156,35 +145,44 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
                 mean_over,
                 worst + 1,
                 worst_err,
-                summary["loops"]["samples_sent"],
+                aggregates.samples_sent,
                 busy.map_or(String::new(), |b| format!(
                     ", channel busy {:.1} %",
                     100.0 * b
                 )),
                 if all_hold { "hold" } else { "FAILED" }
-            )
+            );
+            let many = LoopsPart::Many {
+                loops: aggregates,
+                per_loop,
+                energy: AllHold { all_hold },
+            };
+            (many, headline)
         }
     };
     // The node CPUs; nothing is added for a run without `[nodes]` tables.
-    let cpus: Vec<&crate::component::cpu::NodeCpu> = w
+    let nodes = w
         .loops
         .iter()
         .map(|lp| &lp.plant_cpu)
         .chain(w.controller_cpus.iter())
         .flatten()
+        .map(|c| (c.name().to_string(), c.statistics()))
         .collect();
-    if !cpus.is_empty() {
-        let nodes: serde_json::Map<String, serde_json::Value> = cpus
-            .iter()
-            .map(|c| {
-                (
-                    c.name().to_string(),
-                    serde_json::to_value(c.statistics()).unwrap_or_default(),
-                )
-            })
-            .collect();
-        summary["nodes"] = serde_json::Value::Object(nodes);
-    }
+    let summary = PbascSummary {
+        kind: "pbasc",
+        seed,
+        duration_s: s.simulation.duration.as_secs_f64(),
+        sampling: policy_info,
+        kernel: KernelFigures {
+            events: kstats.events,
+            same_time_ties: kstats.same_time_ties,
+        },
+        network,
+        loops,
+        nodes,
+    };
+    let summary = serde_json::to_value(summary).unwrap_or_default();
     let mut out = RunFiles::default();
     if opts.outputs {
         for (i, lp) in w.loops.iter_mut().enumerate() {
