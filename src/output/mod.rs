@@ -436,6 +436,12 @@ pub fn json_bytes(v: &serde_json::Value) -> Vec<u8> {
     s.into_bytes()
 }
 
+/// [`json_bytes`] of a typed record: converted to a JSON value first, so that its keys come out
+/// sorted as in every file kairos writes, whatever the order its fields are declared in.
+pub fn record_bytes(v: &impl serde::Serialize) -> Vec<u8> {
+    json_bytes(&serde_json::to_value(v).unwrap_or(serde_json::Value::Null))
+}
+
 /// Lower-case hex SHA-256 of bytes.
 pub fn sha256_hex(bytes: &[u8]) -> String {
     use sha2::{Digest, Sha256};

@@ -4,11 +4,59 @@
 
 use std::collections::BTreeMap;
 
-use serde_json::{Map, Value, json};
+use serde::Serialize;
+use serde_json::{Map, Value};
 
 use super::plan::Meta;
 use super::stats::Stats;
-use crate::output::{fmt_f64, json_bytes};
+use crate::output::{fmt_f64, record_bytes};
+
+/// `aggregate.json`.
+#[derive(Debug, Serialize)]
+struct AggregateDoc<'a> {
+    /// The sweep's id (`sweep.json`).
+    sweep_id: &'a str,
+    /// The grid keys, sorted.
+    grid_keys: Vec<&'a str>,
+    /// The intervals' confidence level (0.95).
+    confidence_level: f64,
+    /// How the intervals are computed.
+    interval: &'static str,
+    /// How the percentiles are computed.
+    percentiles: &'static str,
+    /// Each grid point that has runs, in point order.
+    points: Vec<PointAggregate>,
+}
+
+/// One grid point of `aggregate.json`.
+#[derive(Debug, Serialize)]
+struct PointAggregate {
+    /// The point's number.
+    point: u64,
+    /// Its grid values by key.
+    grid: Map<String, Value>,
+    /// Its runs.
+    runs: u64,
+    /// Its failed runs.
+    failed: u64,
+    /// The statistics of each metric of its successful runs, by name.
+    metrics: BTreeMap<String, MetricAggregate>,
+}
+
+/// The statistics of one metric at one grid point ([`Stats`]; `null` where undefined).
+#[derive(Debug, Serialize)]
+struct MetricAggregate {
+    count: usize,
+    mean: f64,
+    std: Option<f64>,
+    ci95_low: Option<f64>,
+    ci95_high: Option<f64>,
+    ci95_half_width: Option<f64>,
+    min: f64,
+    p50: f64,
+    p90: f64,
+    max: f64,
+}
 
 /// Why the aggregates cannot be computed.
 #[derive(Debug, thiserror::Error)]
@@ -75,7 +123,6 @@ pub fn aggregate(
     let csv_err = AggregateError::Csv;
     w.write_record(&header).map_err(csv_err)?;
     let opt = |x: Option<f64>| x.map(fmt_f64).unwrap_or_default();
-    let num = |x: Option<f64>| x.map_or(Value::Null, |x| json!(x));
     let mut points = Vec::new();
     for (g, (n_runs, n_failed, metrics)) in &per {
         let grid = meta.point_grid(*g);
@@ -88,7 +135,7 @@ pub fn aggregate(
         }
         prefix.push(n_runs.to_string());
         prefix.push(n_failed.to_string());
-        let mut mj = Map::new();
+        let mut mj = BTreeMap::new();
         if metrics.is_empty() {
             let mut rec = prefix.clone();
             rec.extend(["".into(), "0".into()]);
@@ -111,38 +158,38 @@ pub fn aggregate(
             w.write_record(&rec).map_err(csv_err)?;
             mj.insert(
                 name.clone(),
-                json!({
-                    "count": s.count,
-                    "mean": s.mean,
-                    "std": num(s.std),
-                    "ci95_low": num(s.ci95_low()),
-                    "ci95_high": num(s.ci95_high()),
-                    "ci95_half_width": num(s.ci95_half_width),
-                    "min": s.min,
-                    "p50": s.p50,
-                    "p90": s.p90,
-                    "max": s.max,
-                }),
+                MetricAggregate {
+                    count: s.count,
+                    mean: s.mean,
+                    std: s.std,
+                    ci95_low: s.ci95_low(),
+                    ci95_high: s.ci95_high(),
+                    ci95_half_width: s.ci95_half_width,
+                    min: s.min,
+                    p50: s.p50,
+                    p90: s.p90,
+                    max: s.max,
+                },
             );
         }
-        points.push(json!({
-            "point": g,
-            "grid": grid,
-            "runs": n_runs,
-            "failed": n_failed,
-            "metrics": mj,
-        }));
+        points.push(PointAggregate {
+            point: *g,
+            grid,
+            runs: *n_runs,
+            failed: *n_failed,
+            metrics: mj,
+        });
     }
     let csv = w
         .into_inner()
         .map_err(|e| AggregateError::Csv(e.into_error().into()))?;
-    let doc = json!({
-        "sweep_id": meta.sweep_id,
-        "grid_keys": keys,
-        "confidence_level": 0.95,
-        "interval": "Student t: mean ± t(0.975; n-1) std / sqrt(n), std with n-1",
-        "percentiles": "Hyndman & Fan (1996) definition 7 (linear interpolation, as R and NumPy)",
-        "points": points,
-    });
-    Ok((csv, json_bytes(&doc)))
+    let doc = AggregateDoc {
+        sweep_id: &meta.sweep_id,
+        grid_keys: keys,
+        confidence_level: 0.95,
+        interval: "Student t: mean ± t(0.975; n-1) std / sqrt(n), std with n-1",
+        percentiles: "Hyndman & Fan (1996) definition 7 (linear interpolation, as R and NumPy)",
+        points,
+    };
+    Ok((csv, record_bytes(&doc)))
 }

@@ -88,37 +88,55 @@ fn run_one(
         controllers: Default::default(),
     };
     let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(resolved, &opts)));
-    let mut m = Map::new();
-    m.insert("point".into(), g.into());
-    m.insert("replication".into(), k.into());
-    m.insert("run_index".into(), r.into());
-    m.insert("seed".into(), (*seed).into());
-    m.insert("grid".into(), Value::Object(plan.meta.point_grid(g)));
-    match outcome {
-        Ok(Ok(res)) => {
-            m.insert("status".into(), "ok".into());
-            m.insert(
-                "metrics".into(),
-                Value::Object(flatten_metrics(&res.summary)),
-            );
-        }
-        Ok(Err(e)) => {
-            m.insert("status".into(), "failed".into());
-            m.insert("error".into(), e.to_string().into());
-            m.insert("metrics".into(), Value::Object(Map::new()));
-        }
+    let (status, error, metrics) = match outcome {
+        Ok(Ok(res)) => ("ok", None, flatten_metrics(&res.summary)),
+        Ok(Err(e)) => ("failed", Some(e.to_string()), Map::new()),
         Err(p) => {
             let msg = p
                 .downcast_ref::<String>()
                 .cloned()
                 .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
                 .unwrap_or_else(|| "unknown panic".into());
-            m.insert("status".into(), "failed".into());
-            m.insert("error".into(), format!("panicked: {msg}").into());
-            m.insert("metrics".into(), Value::Object(Map::new()));
+            ("failed", Some(format!("panicked: {msg}")), Map::new())
         }
-    }
-    with_checksum(&Value::Object(m).to_string())
+    };
+    let row = Row {
+        point: g,
+        replication: k,
+        run_index: r,
+        seed: *seed,
+        grid: plan.meta.point_grid(g),
+        status,
+        error,
+        metrics,
+    };
+    // Through a JSON value, so that the keys come out sorted as in every file.
+    let body = serde_json::to_value(&row)
+        .unwrap_or(Value::Null)
+        .to_string();
+    with_checksum(&body)
+}
+
+/// One `runs.jsonl` row, before its checksum ([`with_checksum`]).
+#[derive(Debug, serde::Serialize)]
+struct Row {
+    /// The grid point.
+    point: u64,
+    /// The replication.
+    replication: u64,
+    /// Its run index ([`super::run_index`]).
+    run_index: u64,
+    /// Its master seed.
+    seed: u64,
+    /// The point's grid values by key.
+    grid: Map<String, Value>,
+    /// `ok` or `failed`.
+    status: &'static str,
+    /// Why it failed; absent for a run that did not.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    error: Option<String>,
+    /// The summary's numbers by dotted name ([`flatten_metrics`]); empty for a failed run.
+    metrics: Map<String, Value>,
 }
 
 /// Runs `todo` (point, replication pairs) on `plan.jobs` threads and returns their rows. Each

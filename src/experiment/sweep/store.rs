@@ -9,14 +9,14 @@ use std::collections::BTreeMap;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
-use serde_json::{Map, Value, json};
+use serde_json::Value;
 
 use super::SweepError;
 use super::aggregate::aggregate;
 use super::plan::Meta;
 use super::seeds::Shard;
 use crate::output::safety;
-use crate::output::{json_bytes, sha256_hex};
+use crate::output::{record_bytes, sha256_hex};
 
 /// The member a `runs.jsonl` line ends with: `,"sha256":"<64 hex digits>"}`.
 const CHECKSUM_PREFIX: &str = ",\"sha256\":\"";
@@ -535,7 +535,7 @@ pub(super) fn write_identity(
     resolved_toml: &str,
     complete: bool,
 ) -> Result<(), SweepError> {
-    safety::write_atomic(out, "sweep.json", &json_bytes(&meta_value(meta)))?;
+    safety::write_atomic(out, "sweep.json", &record_bytes(meta))?;
     safety::write_atomic(out, "scenario.resolved.toml", resolved_toml.as_bytes())?;
     if !complete {
         for f in ["manifest.json", "aggregate.csv", "aggregate.json"] {
@@ -571,14 +571,40 @@ fn clean_sweep_temps(dir: &Path) {
     }
 }
 
-fn meta_value(meta: &Meta) -> Value {
-    serde_json::to_value(meta).unwrap_or(Value::Null)
-}
-
 pub(super) fn count_failed(rows: &Rows) -> u64 {
     rows.values()
         .filter(|l| l.contains("\"status\":\"failed\""))
         .count() as u64
+}
+
+/// A sweep directory's `manifest.json`.
+#[derive(Debug, serde::Serialize)]
+struct Manifest<'a> {
+    /// The kairos version that wrote it.
+    kairos_version: &'static str,
+    /// The sweep's id.
+    sweep_id: &'a str,
+    /// The shard the directory holds (`null`: the whole sweep).
+    shard: Option<Shard>,
+    /// [`safety::GENERATOR`].
+    generator: &'static str,
+    /// The directory's runs.
+    runs: RunCounts,
+    /// The SHA-256 of each other file, by name.
+    files_sha256: BTreeMap<&'a str, String>,
+    /// What the file means.
+    note: &'static str,
+}
+
+/// The runs of a sweep directory.
+#[derive(Debug, serde::Serialize)]
+struct RunCounts {
+    /// All of them.
+    total: usize,
+    /// Those with `"status": "ok"`.
+    ok: u64,
+    /// Those with `"status": "failed"`.
+    failed: u64,
 }
 
 /// Writes canonical `runs.jsonl`, the aggregates (whole sweep only) and `manifest.json`.
@@ -594,7 +620,7 @@ pub(super) fn write_results(
         runs.push_str(line);
         runs.push('\n');
     }
-    let meta_bytes = json_bytes(&meta_value(meta));
+    let meta_bytes = record_bytes(meta);
     let mut files: Vec<(&str, Vec<u8>)> = vec![
         ("runs.jsonl", runs.into_bytes()),
         ("scenario.resolved.toml", resolved_toml.as_bytes().to_vec()),
@@ -607,21 +633,25 @@ pub(super) fn write_results(
         files.push(("aggregate.json", json));
     }
     files.sort_by(|a, b| a.0.cmp(b.0));
-    let mut hashes = Map::new();
+    let mut files_sha256 = BTreeMap::new();
     for (name, bytes) in &files {
         safety::write_atomic(out, name, bytes)?;
-        hashes.insert(name.to_string(), sha256_hex(bytes).into());
+        files_sha256.insert(*name, sha256_hex(bytes));
     }
     let failed = count_failed(rows);
-    let manifest = json!({
-        "kairos_version": env!("CARGO_PKG_VERSION"),
-        "sweep_id": meta.sweep_id,
-        "shard": meta.shard,
-        "generator": safety::GENERATOR,
-        "runs": { "total": rows.len(), "ok": rows.len() as u64 - failed, "failed": failed },
-        "files_sha256": hashes,
-        "note": "written last: a sweep directory is complete when this file exists; no wall-clock time, host or thread count is recorded",
-    });
-    safety::write_atomic(out, "manifest.json", &json_bytes(&manifest))?;
+    let manifest = Manifest {
+        kairos_version: env!("CARGO_PKG_VERSION"),
+        sweep_id: &meta.sweep_id,
+        shard: meta.shard,
+        generator: safety::GENERATOR,
+        runs: RunCounts {
+            total: rows.len(),
+            ok: rows.len() as u64 - failed,
+            failed,
+        },
+        files_sha256,
+        note: "written last: a sweep directory is complete when this file exists; no wall-clock time, host or thread count is recorded",
+    };
+    safety::write_atomic(out, "manifest.json", &record_bytes(&manifest))?;
     Ok(aggregated)
 }
