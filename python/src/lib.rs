@@ -482,7 +482,7 @@ fn sweep(
     force: bool,
 ) -> PyResult<Outcome> {
     use kairos::experiment::sweep::SweepOptions;
-    let r = py.allow_threads(|| -> Result<(String, String, Option<String>), SweepFailure> {
+    let r = py.allow_threads(|| -> Result<SweepFiles, SweepFailure> {
         // A directory of our own under the system's temporary directory; nothing else is
         // ever removed.
         let temp = out.is_none().then(|| {
@@ -531,6 +531,9 @@ fn sweep(
         Err(f) => simulation_error(py, f.to_string()),
     }
 }
+
+/// What [`sweep`] returns: `aggregate.csv`, `aggregate.json` and the directory (when kept).
+type SweepFiles = (String, String, Option<String>);
 
 /// Why [`sweep`] failed: the sweep itself, or reading back one of the aggregate files it wrote.
 enum SweepFailure {
