@@ -3,6 +3,7 @@
 
 use nalgebra::DMatrix;
 
+use crate::component::control_loop::LoopCounters;
 use crate::component::pbasc::{LoopAddress, LoopState};
 use crate::control::packet::{HoldConfig, MissingReply};
 use crate::control::trajectory::Trajectory;
@@ -17,6 +18,7 @@ use super::check::{PbascLoop, Prepared, matrix, part};
 use super::spec::{
     ControllerSpec, CostSpec, HoldSpec, LoopEntry, OnMissingSpec, PlantSpec, SamplerSpec,
 };
+use super::summary::{ControlSummary, CostFigures, KernelFigures, LoopFigures, OutputFigures};
 
 /// A loop's references, cost weights and hold, as resolved.
 type LoopRest = (Vec<Trajectory>, CostSpec, HoldSpec);
@@ -329,43 +331,57 @@ pub(super) fn run_pbasc(
         .flat_map(|j| (0..n).map(move |k| (j, k)))
         .map(|(j, k)| pb.q_y[(j, k)] * st.grid_eet[j * n + k])
         .sum();
-    let outputs: Vec<serde_json::Value> = (0..n)
-        .map(|j| {
-            serde_json::json!({
-                "output": j + 1,
-                "iae": st.grid_iae[j],
-                "ise": st.grid_eet[j * n + j],
-            })
+    let outputs = (0..n)
+        .map(|j| OutputFigures {
+            output: j + 1,
+            iae: st.grid_iae[j],
+            ise: st.grid_eet[j * n + j],
         })
         .collect();
     let detail = crate::experiment::pbasc::SampledLoopFigures {
         figures: crate::experiment::pbasc::loop_figures(st, pb.chain.joint_names()),
         sampling: policies[0].clone(),
     };
-    let loop_json = serde_json::json!({
-        "name": lp.name,
-        "checks": c.samples_sent,
-        "samples_sent": c.samples_sent,
-        "samples_received": c.samples_received,
-        "samples_lost": c.samples_lost,
-        "controls_sent": c.replies_sent,
-        "controls_received": c.replies_received,
-        "controls_applied": rx.applied,
-        "controls_stale": rx.dropped_stale,
-        "controls_lost": c.replies_lost,
-        "controls_zeroed": rx.null_packets,
-        "cost": { "integral": cost, "mean": cost / (s.simulation.duration - s.analysis.warmup).as_secs_f64() },
-        "outputs": outputs,
-        "pbasc": detail,
-    });
-    let summary = serde_json::json!({
-        "kind": "control",
-        "seed": seed,
-        "duration_s": t_s,
-        "loops": [loop_json],
-        "kernel": { "events": stats.events, "same_time_ties": stats.same_time_ties },
-        "network": crate::output::network::summary_json(w.host.net.statistics(end).as_ref()),
-    });
+    // The PBASC engine's counters under the control kind's names: a check is a sample sent,
+    // a control a reply.
+    let counters = LoopCounters {
+        checks: c.samples_sent,
+        samples_sent: c.samples_sent,
+        samples_received: c.samples_received,
+        samples_lost: c.samples_lost,
+        controls_sent: c.replies_sent,
+        controls_received: c.replies_received,
+        controls_applied: rx.applied,
+        controls_stale: rx.dropped_stale,
+        controls_lost: c.replies_lost,
+        zeroed: rx.null_packets,
+    };
+    let figures = LoopFigures {
+        name: lp.name.clone(),
+        counters,
+        cost: CostFigures {
+            integral: cost,
+            mean: cost / (s.simulation.duration - s.analysis.warmup).as_secs_f64(),
+        },
+        outputs,
+        matrix_exponentials: None,
+        fmu: None,
+        pbasc: Some(detail),
+    };
+    let summary = ControlSummary {
+        kind: "control",
+        seed,
+        duration_s: t_s,
+        warmup_s: None,
+        loops: vec![figures],
+        kernel: KernelFigures {
+            events: stats.events,
+            same_time_ties: stats.same_time_ties,
+        },
+        network: crate::output::network::summary_json(w.host.net.statistics(end).as_ref()),
+        nodes: Default::default(),
+    };
+    let summary = serde_json::to_value(summary).unwrap_or_default();
     let (worst, worst_err) = (0..n)
         .map(|j| (j, st.err_yda[j].mean()))
         .fold((0, f64::NEG_INFINITY), |b, x| if x.1 > b.1 { x } else { b });

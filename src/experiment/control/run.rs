@@ -224,8 +224,9 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
                         ise: lp.integrals[1 + j] - j0[1 + j],
                     })
                     .collect(),
-                matrix_exponentials: lp.plant.exponentials(),
+                matrix_exponentials: Some(lp.plant.exponentials()),
                 fmu: lp.fmu().map(crate::fmu::summary_json),
+                pbasc: None,
             }
         })
         .collect();

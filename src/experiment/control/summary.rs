@@ -8,6 +8,7 @@ use serde::Serialize;
 use crate::component::control_loop::LoopCounters;
 use crate::component::cpu::CpuStats;
 pub use crate::experiment::common::KernelFigures;
+use crate::experiment::pbasc::SampledLoopFigures;
 
 /// The whole `summary.json` of a control run (keys sorted on output, as every summary's).
 #[derive(Debug, Serialize)]
@@ -44,11 +45,17 @@ pub struct LoopFigures {
     pub cost: CostFigures,
     /// Per output: IAE and ISE over the window.
     pub outputs: Vec<OutputFigures>,
-    /// Matrix exponentials the LTI plant computed (0 for an FMU plant).
-    pub matrix_exponentials: u64,
+    /// Matrix exponentials the LTI plant computed (0 for an FMU plant); absent for a loop run
+    /// on the PBASC engine.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub matrix_exponentials: Option<u64>,
     /// An FMU plant's counts (`fmu::summary_json`); absent for an LTI plant.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub fmu: Option<serde_json::Value>,
+    /// The figures of a loop of `urdf` plant and `pbasc` controller, run on the PBASC engine
+    /// (`control/pbasc.rs`); absent for the other loops.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pbasc: Option<SampledLoopFigures>,
 }
 
 /// J = ∫ xᵀQ_x x + yᵀQ_y y + uᵀRu dt over the window (exact for an LTI plant, by Van Loan's
