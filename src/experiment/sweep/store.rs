@@ -149,7 +149,7 @@ pub enum RowsError {
     /// `runs.jsonl` is larger than this sweep's rows can be ([`MAX_ROW_BYTES`] per run);
     /// nothing was read.
     #[error(
-        "{} is {} bytes, more than this sweep's {} runs can have written ({limit}                      bytes at {max_row} bytes per row, docs/limits.md); nothing was read",
+        "{} is {} bytes, more than this sweep's {} runs can have written ({limit} bytes at {max_row} bytes per row, docs/limits.md); nothing was read",
         .path.display(),
         .len,
         .runs,
