@@ -1169,3 +1169,72 @@ fn a_run_cut_into_slices_gives_the_same_summary_and_files() {
     assert_eq!(a.0["kernel"], b.0["kernel"]);
     assert_eq!(a, b);
 }
+
+#[test]
+fn pbasc_control_with_node_cpus_gives_pbasc_nodes_run() {
+    // pbasc_nodes' CPUs (clock drift, net_rx, a background load, execution times) on
+    // pbasc_control's loop, written as this kind's [nodes."<node>"] tables; the random read
+    // time is made constant on both sides (this kind names the task `arm.sampler`, so its
+    // stream differs from kind = "pbasc"'s `sampler`).
+    let read = r#"nodes.plant.sampler.read={ constant = "300 us" }"#;
+    let (pb, pb_files) = crate::scenarios::run_bundled_with("pbasc_nodes", "", &[read]);
+    let tables = r#"
+[nodes.plant]
+scheduler = { policy = "fixed_priority", preemptive = true }
+context_switch = "20 us"
+clock = { drift_ppb = 100000 }
+net_rx = { constant = "30 us" }
+sampler = { priority = 1, deadline = "5 ms", read = { constant = "300 us" }, send = { constant = "100 us" } }
+[[nodes.plant.background]]
+name = "load"
+period = "4 ms"
+priority = 0
+segments = [ { exec = { constant = "1 ms" } } ]
+[nodes.controller]
+net_rx = { constant = "30 us" }
+controller = { compute = { constant = "2 ms" }, send = { constant = "50 us" } }
+"#;
+    let (ctl, ctl_files) = crate::scenarios::run_bundled_with("pbasc_control", tables, &[]);
+    let c = &ctl["loops"][0]["pbasc"];
+    for k in [
+        "samples_sent",
+        "samples_received",
+        "replies_sent",
+        "replies_applied",
+        "null_packets",
+    ] {
+        assert_eq!(c[k], pb[k], "{k}");
+    }
+    for j in 0..4 {
+        for stat in ["mean", "rms", "max"] {
+            let a = pb["joints"][j]["tracking_error_vs_yda_rad"][stat]
+                .as_f64()
+                .unwrap();
+            let b = c["joints"][j]["tracking_error_vs_yda_rad"][stat]
+                .as_f64()
+                .unwrap();
+            assert!(same(a, b), "joint {} {stat}: {a} vs {b}", j + 1);
+        }
+    }
+    assert_eq!(c["energy"]["all_hold"], true);
+    // The CPUs did the same work: the same schedule events, and the same figures in the
+    // summary (tasks under this kind's names).
+    for node in ["plant", "controller"] {
+        let events = |files: &BTreeMap<String, Vec<u8>>| -> Vec<String> {
+            csv(files, &format!("schedule_{node}.csv"))
+                .1
+                .iter()
+                .map(|r| format!("{} {}", r[0], r[5]))
+                .collect()
+        };
+        let (a, b) = (events(&pb_files), events(&ctl_files));
+        assert!(a.len() > 1000, "{node}: {} events", a.len());
+        assert_eq!(a, b, "{node}");
+    }
+    let (pt, ct) = (
+        &pb["nodes"]["plant"]["tasks"]["sampler"],
+        &ctl["nodes"]["plant"]["tasks"]["arm.sampler"],
+    );
+    assert_eq!(pt, ct);
+    assert!(pt["jobs"].as_u64().unwrap() > 100);
+}

@@ -359,6 +359,14 @@ pub fn add_timers(
     }
 }
 
+/// The CPU of a kernel configuration (none without one).
+pub fn build_from(
+    cfg: Option<NodeKernelConfig>,
+    streams: &StreamFactory,
+) -> Result<Option<NodeCpu>, super::SimulationError> {
+    make(cfg, streams)
+}
+
 fn make(
     cfg: Option<NodeKernelConfig>,
     streams: &StreamFactory,

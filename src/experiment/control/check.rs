@@ -540,15 +540,6 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
         }
     }
     network.check(l, &nodes, s.simulation.duration)?;
-    if pbasc.is_some()
-        && let Some(name) = s.nodes.keys().next()
-    {
-        return Err(src.error_key(
-            &format!("nodes.{name}"),
-            "node CPUs on a pbasc loop's nodes are not available in kind = \"control\" yet; \
-             kind = \"pbasc\" has them ([nodes.plant], [nodes.controller]: docs/node-kernels.md)",
-        ));
-    }
     check_nodes(l, &s, &loops, &nodes)?;
     Ok(Prepared {
         s: ResolvedScenario {

@@ -9,7 +9,7 @@ use crate::control::packet::{HoldConfig, MissingReply};
 use crate::control::trajectory::Trajectory;
 use crate::experiment::common::{Outcome, RunError, RunFiles, RunOptions};
 use crate::experiment::loops::Layout;
-use crate::experiment::pbasc::{ArmSetup, Simulated};
+use crate::experiment::pbasc::{ArmSetup, Cpus, Simulated};
 use crate::rng::StreamFactory;
 use crate::scenario::{Loaded, ScenarioError, require};
 use crate::time::{SimDuration, SimTime};
@@ -284,7 +284,15 @@ pub(super) fn run_pbasc(
         plant_names: vec![lp.plant_node.clone()],
     };
     let n = pb.chain.dof();
-    let no_cpus = crate::experiment::nodes::NodesSection::default();
+    // The node CPUs as this kind configures them (`<loop>.sampler`, `<loop>.controller`):
+    // with one loop, task 0 of each is its loop task and handler 0 its `net_rx`, as the PBASC
+    // nodes expect.
+    let loop_nodes = super::check::loop_nodes(&s.loops);
+    let cpus: std::collections::BTreeMap<String, crate::node::NodeKernelConfig> = s
+        .nodes
+        .iter()
+        .map(|(nm, sec)| (nm.clone(), sec.kernel_config(nm, &loop_nodes).0))
+        .collect();
     let setup = ArmSetup {
         chain: &pb.chain,
         lambda: &pb.lambda,
@@ -300,7 +308,7 @@ pub(super) fn run_pbasc(
         sampling: vec![&pb.section],
         stagger: SimDuration::ZERO,
         layout: &layout,
-        nodes: &no_cpus,
+        nodes: Cpus::Configs(&cpus),
     };
     let Simulated {
         world: mut w,
@@ -373,7 +381,14 @@ pub(super) fn run_pbasc(
             same_time_ties: stats.same_time_ties,
         },
         network: crate::output::network::summary_json(w.host.net.statistics(end).as_ref()),
-        nodes: Default::default(),
+        nodes: w
+            .loops
+            .iter()
+            .map(|lp| &lp.plant_cpu)
+            .chain(w.controller_cpus.iter())
+            .flatten()
+            .map(|c| (c.name().to_string(), c.statistics()))
+            .collect(),
     };
     let summary = serde_json::to_value(summary).unwrap_or_default();
     let (worst, worst_err) = (0..n)
@@ -410,6 +425,18 @@ pub(super) fn run_pbasc(
             opts.stream_dir.as_deref(),
             &mut out,
         )?;
+        for c in w
+            .loops
+            .iter()
+            .map(|lp| &lp.plant_cpu)
+            .chain(w.controller_cpus.iter())
+            .flatten()
+        {
+            out.push(
+                format!("schedule_{}.csv", c.name()),
+                c.schedule_csv().into_bytes(),
+            );
+        }
     }
     Ok(Outcome {
         summary,

@@ -11,7 +11,7 @@ pub use check::prepare;
 pub(crate) use check::{ArmKeys, ArmParams, check_arm};
 pub(crate) use report::{loop_figures, samples_csv};
 pub use run::run;
-pub(crate) use simulate::{ArmSetup, Simulated, simulate};
+pub(crate) use simulate::{ArmSetup, Cpus, Simulated, simulate};
 pub(crate) use summary::SampledLoopFigures;
 // The report helpers (`mean_err`, `energy_holds`, the file names) serve the checks and the run.
 use report::*;

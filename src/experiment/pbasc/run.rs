@@ -46,7 +46,7 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
             .collect(),
         stagger,
         layout: &layout,
-        nodes: &s.nodes,
+        nodes: Cpus::Pbasc(&s.nodes),
     };
     let (_, policy_info) =
         crate::experiment::sampling::policy(&s.sampling, n, &p.lambda).map_err(sim)?;

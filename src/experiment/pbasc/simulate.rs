@@ -34,7 +34,42 @@ pub(crate) struct ArmSetup<'a> {
     /// Node names, addresses and controller nodes.
     pub layout: &'a Layout,
     /// Node CPUs.
-    pub nodes: &'a NodesSection,
+    pub nodes: Cpus<'a>,
+}
+
+/// Where the node CPUs of a PBASC run come from.
+#[derive(Clone, Copy)]
+pub(crate) enum Cpus<'a> {
+    /// `kind = "pbasc"`: `[nodes.plant]` for every plant node, `[nodes.controller]` for every
+    /// controller node.
+    Pbasc(&'a NodesSection),
+    /// `kind = "control"`: the kernel configuration of each node that has a table, by name
+    /// (task 0 the loop task, handler 0 `net_rx`, as the PBASC nodes expect).
+    Configs(&'a std::collections::BTreeMap<String, crate::node::NodeKernelConfig>),
+}
+
+impl Cpus<'_> {
+    fn plant(
+        self,
+        node: &str,
+        streams: &StreamFactory,
+    ) -> Result<Option<crate::component::cpu::NodeCpu>, crate::experiment::SimulationError> {
+        match self {
+            Cpus::Pbasc(n) => crate::experiment::nodes::build_plant(n, node, streams),
+            Cpus::Configs(c) => crate::experiment::nodes::build_from(c.get(node).cloned(), streams),
+        }
+    }
+
+    fn controller(
+        self,
+        node: &str,
+        streams: &StreamFactory,
+    ) -> Result<Option<crate::component::cpu::NodeCpu>, crate::experiment::SimulationError> {
+        match self {
+            Cpus::Pbasc(n) => crate::experiment::nodes::build_controller(n, node, streams),
+            Cpus::Configs(c) => crate::experiment::nodes::build_from(c.get(node).cloned(), streams),
+        }
+    }
 }
 
 /// A finished PBASC simulation: the world closed at the end instant.
@@ -111,8 +146,7 @@ pub(crate) fn simulate(
             crate::experiment::common::stream_trace(l, &mut lp.trace, opts, &trace_file_name(i))?;
             lp.trace.reserve_rows(usize::try_from(rows).unwrap_or(0));
         }
-        lp.plant_cpu =
-            crate::experiment::nodes::build_plant(setup.nodes, plant_name, streams).map_err(sim)?;
+        lp.plant_cpu = setup.nodes.plant(plant_name, streams).map_err(sim)?;
         loops.push(lp);
     }
     // Component ids: 0 network driver, 1..=K the plant nodes, then the controller nodes.
@@ -128,8 +162,7 @@ pub(crate) fn simulate(
     let host = NetHost::new(net, ComponentId(0), endpoints);
     let mut world = PbascWorld::new(loops, host, layout.controllers.len());
     for (c, (name, _)) in layout.controllers.iter().enumerate() {
-        world.controller_cpus[c] =
-            crate::experiment::nodes::build_controller(setup.nodes, name, streams).map_err(sim)?;
+        world.controller_cpus[c] = setup.nodes.controller(name, streams).map_err(sim)?;
     }
     let order = opts.shuffle_ties.map_or(TieOrder::Fifo, TieOrder::Shuffled);
     let mut k: Kernel<Msg, PbascWorld> = Kernel::new(world, order);
