@@ -275,3 +275,35 @@ fn arm_pid_wifi_answers_every_sample_and_costs_more_than_on_an_ideal_link() {
     let iae2 = ideal["loops"][0]["outputs"][1]["iae"].as_f64().unwrap();
     assert!(iae2 / 20.0 < 0.02, "joint 2 mean |e| = {}", iae2 / 20.0);
 }
+
+#[test]
+fn a_diverging_robot_stops_the_run_with_exit_1_naming_the_loop_and_writes_nothing() {
+    // u = −1e300 q overflows at the first control: the integration fails.
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::copy(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/robots/slider.urdf"),
+        dir.path().join("slider.urdf"),
+    )
+    .unwrap();
+    let text = cart_scenario("kind = \"urdf\"\nurdf = \"slider.urdf\"\nq0 = [0.1]");
+    let start = text.find("[loops.controller]").unwrap();
+    let end = text.find("[[loops.reference]]").unwrap();
+    let text = format!(
+        "{}[loops.controller]\nkind = \"state_feedback\"\nk = [[1e300]]\n\n{}",
+        &text[..start],
+        &text[end..]
+    );
+    std::fs::write(dir.path().join("diverge.toml"), text).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_kairos"))
+        .current_dir(dir.path())
+        .args(["run", "diverge.toml", "--out", "o", "--quiet"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("loop 'cart': robot plant") && err.contains("NaN or infinite"),
+        "{err}"
+    );
+    assert!(!dir.path().join("o").exists());
+}
