@@ -17,16 +17,7 @@ fn run(text: &str) -> (serde_json::Value, BTreeMap<String, Vec<u8>>) {
 
 /// The column `name` of `trace.csv`, parsed.
 fn column(files: &BTreeMap<String, Vec<u8>>, name: &str) -> Vec<f64> {
-    let text = String::from_utf8(files["trace.csv"].clone()).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let i = header
-        .iter()
-        .position(|c| *c == name)
-        .unwrap_or_else(|| panic!("trace.csv has no column {name}: {header:?}"));
-    lines
-        .map(|l| l.split(',').nth(i).unwrap().parse().unwrap())
-        .collect()
+    crate::control_loops::column(files, "trace.csv", name)
 }
 
 const CART_LOOP: &str = r#"

@@ -548,6 +548,13 @@ impl RunFiles {
     pub fn push(&mut self, name: impl Into<String>, bytes: Vec<u8>) {
         self.files.push((name.into(), bytes));
     }
+    /// Adds `schedule_<node>.csv` of a node CPU.
+    pub fn push_schedule(&mut self, cpu: &crate::component::cpu::NodeCpu) {
+        self.push(
+            format!("schedule_{}.csv", cpu.name()),
+            cpu.schedule_csv().into_bytes(),
+        );
+    }
     /// Adds a finished trace: its SHA-256 if it was streamed ([`stream_trace`]), else its text.
     pub fn push_trace(&mut self, name: String, trace: &mut Trace) -> Result<(), RunError> {
         match trace.finish_stream() {

@@ -287,6 +287,15 @@ impl PbascWorld {
         }
     }
 
+    /// Every node CPU: the plants' in loop order, then the controllers'.
+    pub fn cpus(&self) -> impl Iterator<Item = &NodeCpu> {
+        self.loops
+            .iter()
+            .map(|lp| &lp.plant_cpu)
+            .chain(self.controller_cpus.iter())
+            .flatten()
+    }
+
     /// Closes every loop at `end`.
     pub fn finish(&mut self, end: SimTime) -> Result<(), crate::ode::OdeError> {
         self.loops.iter_mut().try_for_each(|l| l.finish(end))

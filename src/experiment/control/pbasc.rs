@@ -382,11 +382,7 @@ pub(super) fn run_pbasc(
         },
         network: crate::output::network::summary_json(w.host.net.statistics(end).as_ref()),
         nodes: w
-            .loops
-            .iter()
-            .map(|lp| &lp.plant_cpu)
-            .chain(w.controller_cpus.iter())
-            .flatten()
+            .cpus()
             .map(|c| (c.name().to_string(), c.statistics()))
             .collect(),
     };
@@ -425,17 +421,8 @@ pub(super) fn run_pbasc(
             opts.stream_dir.as_deref(),
             &mut out,
         )?;
-        for c in w
-            .loops
-            .iter()
-            .map(|lp| &lp.plant_cpu)
-            .chain(w.controller_cpus.iter())
-            .flatten()
-        {
-            out.push(
-                format!("schedule_{}.csv", c.name()),
-                c.schedule_csv().into_bytes(),
-            );
+        for c in w.cpus() {
+            out.push_schedule(c);
         }
     }
     Ok(Outcome {

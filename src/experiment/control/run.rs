@@ -298,10 +298,7 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
             out.push("samples.csv", samples_csv(&w));
         }
         for c in w.cpus.iter().flatten() {
-            out.push(
-                format!("schedule_{}.csv", c.cpu.name()),
-                c.cpu.schedule_csv().into_bytes(),
-            );
+            out.push_schedule(&c.cpu);
         }
         crate::experiment::common::network_files(
             l,

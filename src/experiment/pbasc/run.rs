@@ -162,11 +162,7 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
     };
     // The node CPUs; nothing is added for a run without `[nodes]` tables.
     let nodes = w
-        .loops
-        .iter()
-        .map(|lp| &lp.plant_cpu)
-        .chain(w.controller_cpus.iter())
-        .flatten()
+        .cpus()
         .map(|c| (c.name().to_string(), c.statistics()))
         .collect();
     let summary = PbascSummary {
@@ -219,10 +215,7 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
             .filter(|(_, (_, served))| served.iter().any(|&i| traced(i)))
             .filter_map(|(c, _)| c.as_ref());
         for c in plant_cpus.chain(ctrl_cpus) {
-            out.push(
-                format!("schedule_{}.csv", c.name()),
-                c.schedule_csv().into_bytes(),
-            );
+            out.push_schedule(c);
         }
     }
     Ok(Outcome {
