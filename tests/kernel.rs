@@ -192,6 +192,10 @@ enum Op {
     /// Reschedules one of the live entries.
     RescheduleLive(prop::sample::Index, u64),
     Pop,
+    /// Posts (no handle) at an instant.
+    Post(u64),
+    /// Posts at the instant of the last pop (the kernel's use: a delivery "now").
+    PostNow,
 }
 
 /// Short sequences over few instants (many ties, cancels of already-fired entries).
@@ -201,6 +205,8 @@ fn op() -> impl Strategy<Value = Op> {
         2 => any::<prop::sample::Index>().prop_map(Op::Cancel),
         1 => (any::<prop::sample::Index>(), 0u64..50).prop_map(|(i, t)| Op::Reschedule(i, t)),
         3 => Just(Op::Pop),
+        1 => (0u64..50).prop_map(Op::Post),
+        2 => Just(Op::PostNow),
     ]
 }
 
@@ -214,6 +220,7 @@ fn churn_op() -> impl Strategy<Value = Op> {
         2 => any::<prop::sample::Index>().prop_map(Op::CancelLive),
         5 => (any::<prop::sample::Index>(), 0u64..1_000).prop_map(|(i, t)| Op::RescheduleLive(i, t)),
         1 => Just(Op::Pop),
+        1 => Just(Op::PostNow),
     ]
 }
 
@@ -230,7 +237,9 @@ fn splitmix64(mut z: u64) -> u64 {
 /// Runs `ops` on an `EventQueue` and on a model, a vector of live (time, tie key, id) sorted
 /// on demand, where the tie key of the n-th insertion (a reschedule counts) is n under
 /// `TieOrder::Fifo` and `splitmix64(n ^ splitmix64(seed))` under `TieOrder::Shuffled(seed)`,
-/// as `kernel::queue` documents. Every pop, every length and the final drain must agree.
+/// as `kernel::queue` documents. A post takes a tie key as a schedule does, but has no handle
+/// (its id is `POSTED + n`, never cancelled or rescheduled). Every pop, every length and the
+/// final drain must agree.
 fn check_against_model(order: TieOrder, ops: Vec<Op>) -> Result<(), TestCaseError> {
     let tie_key = |n: u64| match order {
         TieOrder::Fifo => n,
@@ -240,13 +249,19 @@ fn check_against_model(order: TieOrder, ops: Vec<Op>) -> Result<(), TestCaseErro
     let mut handles = Vec::new();
     let mut model: Vec<(u64, u64, usize)> = Vec::new();
     let mut seq = 0u64;
+    const POSTED: usize = 1 << 40;
+    let mut posts = 0usize;
+    let mut last_pop = 0u64;
     for o in ops {
         // Which handle a cancel or reschedule names: any handle ever issued (fired and cancelled
         // ones included), or for the `*Live` variants one of the live entries.
         let pick_any =
             |i: prop::sample::Index| (!handles.is_empty()).then(|| i.index(handles.len()));
-        let pick_live =
-            |i: prop::sample::Index| (!model.is_empty()).then(|| model[i.index(model.len())].2);
+        let pick_live = |i: prop::sample::Index| {
+            (!model.is_empty())
+                .then(|| model[i.index(model.len())].2)
+                .filter(|id| *id < POSTED)
+        };
         match o {
             Op::Schedule(t) => {
                 let id = handles.len();
@@ -285,9 +300,22 @@ fn check_against_model(order: TieOrder, ops: Vec<Op>) -> Result<(), TestCaseErro
                     prop_assert_eq!(q.time_of(handles[i]), Some(SimTime::from_nanos(t)));
                 }
             }
+            Op::Post(_) | Op::PostNow => {
+                let t = match o {
+                    Op::Post(t) => t,
+                    _ => last_pop,
+                };
+                q.post(SimTime::from_nanos(t), POSTED + posts);
+                model.push((t, tie_key(seq), POSTED + posts));
+                posts += 1;
+                seq += 1;
+            }
             Op::Pop => {
                 model.sort();
                 let expect = (!model.is_empty()).then(|| model.remove(0));
+                if let Some(m) = expect {
+                    last_pop = m.0;
+                }
                 prop_assert_eq!(q.peek_time().map(|t| t.as_nanos()), expect.map(|m| m.0));
                 let got = q.pop();
                 prop_assert_eq!(

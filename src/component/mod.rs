@@ -209,7 +209,7 @@ impl<W: HasNet> Component<Msg, W> for NetDriver {
         }
         host.scratch = out;
         for &(target, ev) in &targets {
-            ctx.send(target, Msg::Net(ev))?;
+            ctx.post(target, Msg::Net(ev))?;
         }
         let quiet = targets.is_empty();
         ctx.world().net_host().targets = targets;

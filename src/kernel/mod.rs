@@ -200,6 +200,16 @@ impl<M, W> Context<'_, M, W> {
     pub fn send(&mut self, target: ComponentId, msg: M) -> Result<Handle, ScheduleError> {
         self.schedule_at(self.now, target, msg)
     }
+    /// Sends `msg` to `target` now, as [`Context::send`] does (it fires at the same place in
+    /// the order), but without a handle: it cannot be cancelled, and it skips the pending-event
+    /// heap ([`EventQueue::post`]).
+    pub fn post(&mut self, target: ComponentId, msg: M) -> Result<(), ScheduleError> {
+        if target.0 as usize >= self.n_components {
+            return Err(ScheduleError::NoSuchComponent(target));
+        }
+        self.queue.post(self.now, Pending { target, msg });
+        Ok(())
+    }
     /// Cancels a pending event; `false` if it already fired or was cancelled.
     pub fn cancel(&mut self, h: Handle) -> bool {
         self.queue.cancel(h).is_some()

@@ -19,6 +19,14 @@
 //!   reproducible random order among simultaneous events, for auditing that results do not
 //!   hinge on tie order. Neither order depends on the heap's internal layout: the (time, key)
 //!   pairs are distinct, so the pop sequence is fully determined by the operations.
+//! - `post` adds an entry without a handle (it cannot be cancelled or moved). Under
+//!   [`TieOrder::Fifo`], entries posted at one instant go to a FIFO *lane* beside the heap
+//!   instead of into it: their tie keys are consecutive sequence numbers, so the lane is
+//!   already in key order and its front competes with the heap's root by rank alone. An entry
+//!   therefore pops exactly where `schedule` would have put it (same key, same rank); it only
+//!   skips the heap's sifts and the slot bookkeeping. This is the network driver's delivery of
+//!   a poll's outcomes "now", two thirds of the events of a many-loop run on an ideal link.
+//!   A post at another instant than the lane's (or any post under `Shuffled`) is a `schedule`.
 //! - Any instant may be scheduled, including one earlier than the last popped (the
 //!   [`Kernel`](super::Kernel) forbids that, this structure does not rely on it).
 //!
@@ -40,6 +48,7 @@
 //! steps/s target at N = 1 000).
 
 use crate::time::SimTime;
+use std::collections::VecDeque;
 
 /// How simultaneous events are ordered.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -145,6 +154,9 @@ pub struct EventQueue<T> {
     order: TieOrder,
     /// `mix64(seed)` under `TieOrder::Shuffled(seed)`, computed once.
     salt: u64,
+    /// Posted entries at `lane_time`, in increasing tie key ([`EventQueue::post`]).
+    lane: VecDeque<(u64, T)>,
+    lane_time: SimTime,
 }
 
 impl<T> Default for EventQueue<T> {
@@ -169,6 +181,8 @@ impl<T> EventQueue<T> {
                 TieOrder::Fifo => 0,
                 TieOrder::Shuffled(seed) => mix64(seed),
             },
+            lane: VecDeque::new(),
+            lane_time: SimTime::ZERO,
         }
     }
 
@@ -255,6 +269,32 @@ impl<T> EventQueue<T> {
         });
         self.live += 1;
         Handle { slot, generation }
+    }
+
+    /// Adds `payload` at `time` without a handle: it pops exactly where [`EventQueue::schedule`]
+    /// would have put it (the same tie key is taken), but cannot be cancelled or moved. Under
+    /// [`TieOrder::Fifo`] posts at one instant skip the heap (see the module documentation).
+    pub fn post(&mut self, time: SimTime, payload: T) {
+        if self.order == TieOrder::Fifo && (self.lane.is_empty() || self.lane_time == time) {
+            let key = self.next_key();
+            self.lane_time = time;
+            self.lane.push_back((key, payload));
+            self.live += 1;
+        } else {
+            self.schedule(time, payload);
+        }
+    }
+
+    /// Whether the lane's front ranks before the heap's root (call after `settle_top`).
+    #[inline]
+    fn lane_first(&self) -> bool {
+        match (self.lane.front(), self.heap.first()) {
+            (None, _) => false,
+            (Some(_), None) => true,
+            (Some((key, _)), Some(top)) => {
+                (((self.lane_time.as_nanos() as u128) << 64) | *key as u128) < top.rank()
+            }
+        }
     }
 
     fn live_slot(&self, h: Handle) -> Option<&Slot<T>> {
@@ -364,12 +404,20 @@ impl<T> EventQueue<T> {
     /// The instant of the earliest pending entry.
     pub fn peek_time(&mut self) -> Option<SimTime> {
         self.settle_top();
+        if self.lane_first() {
+            return Some(self.lane_time);
+        }
         self.heap.first().map(|e| SimTime(e.time_ns))
     }
 
     /// Removes and returns the earliest pending entry.
     pub fn pop(&mut self) -> Option<(SimTime, T)> {
         self.settle_top();
+        if self.lane_first() {
+            let (_, p) = self.lane.pop_front().expect("lane_first saw an entry");
+            self.live -= 1;
+            return Some((self.lane_time, p));
+        }
         let e = *self.heap.first()?;
         // The root stays in place, vacant: the next insertion (usually made by the handler of
         // this very event) fills it with one sift, or the next pop or peek removes it.
