@@ -231,9 +231,11 @@ impl ControlWorld {
         v
     }
 
-    /// Gives `v` back for reuse.
+    /// Gives `v` back for reuse. Up to four vectors per loop are kept (a sample, its control,
+    /// the reference and a noise draw may be out at once in every loop), so a run of many
+    /// loops that all sample at the same instants allocates nothing after its first period.
     fn give(&mut self, v: Vec<f64>) {
-        if self.spare.len() < 64 {
+        if self.spare.len() < 64 + 4 * self.loops.len() {
             self.spare.push(v);
         }
     }
