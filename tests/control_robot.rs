@@ -298,3 +298,67 @@ fn a_diverging_robot_stops_the_run_with_exit_1_naming_the_loop_and_writes_nothin
     );
     assert!(!dir.path().join("o").exists());
 }
+
+#[test]
+fn an_lti_loop_past_the_range_of_f64_stops_with_exit_1_at_the_log_instant_it_is_seen() {
+    // x' = a x with a = 400 /s, x(0) = 1, no control: x(t)² = e^{2at} overflows f64 (e^709.78)
+    // at t₁ = 709.78 / 800 = 0.8872 s and the cost ∫ x² dt = (e^{2at} − 1) / 2a at
+    // t₂ = (709.78 + ln 800) / 800 = 0.8956 s. Checked every 50 ms, both are first seen at
+    // t = 0.90 s, and at 0.85 s everything is finite.
+    let dir = tempfile::tempdir().unwrap();
+    let text = r#"
+[simulation]
+kind = "control"
+duration = "2 s"
+log_period = "50 ms"
+
+[[loops]]
+name = "unstable"
+[loops.plant]
+kind = "lti"
+a = [[400.0]]
+b = [[1.0]]
+c = [[1.0]]
+x0 = [1.0]
+[loops.sampler]
+kind = "periodic"
+period = "50 ms"
+[loops.controller]
+kind = "state_feedback"
+k = [[0.0]]
+[loops.cost]
+q_x = [[1.0]]
+"#;
+    std::fs::write(dir.path().join("unstable.toml"), text).unwrap();
+    let run = |duration: &str| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_kairos"))
+            .current_dir(dir.path())
+            .args([
+                "run",
+                "unstable.toml",
+                "--out",
+                "o",
+                "--quiet",
+                "--no-plots",
+            ])
+            .args(["--set", &format!("simulation.duration=\"{duration}\"")])
+            .output()
+            .unwrap()
+    };
+    let out = run("2 s");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("loop 'unstable'") && err.contains("no longer finite at t = 0.900000000 s"),
+        "{err}"
+    );
+    assert!(!dir.path().join("o").exists());
+    // Stopped at 0.85 s, the same loop is finite and the run succeeds.
+    let out = run("850 ms");
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}

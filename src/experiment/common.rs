@@ -232,6 +232,18 @@ pub enum SimulationError {
         /// Why.
         source: crate::ode::OdeError,
     },
+    /// An LTI plant's state or cost left the range of f64.
+    #[error(
+        "loop '{loop_name}': the LTI plant's state or cost is no longer finite at t = {time} \
+         (checked at every log_period): the loop grows past the range of f64 (unstable: check \
+         the gains and the plant), or a matrix overflows e^(A h); no output was written"
+    )]
+    LtiNotFinite {
+        /// The loop's name.
+        loop_name: String,
+        /// The instant it was seen.
+        time: SimTime,
+    },
     /// `frames.pcap` could not be streamed.
     #[error("frames.pcap: {0}")]
     Pcap(std::io::Error),

@@ -203,6 +203,9 @@ pub struct ControlWorld {
     /// Per loop, the integrals and the IAE at the warm-up instant (`[analysis] warmup`);
     /// `None` before it or without one.
     pub at_warmup: Option<Vec<(Vec<f64>, Vec<f64>)>>,
+    /// The first loop (index) whose LTI state, cost integrals or IAE were seen not finite, and
+    /// the log instant it was seen at (checked on the `log_period` grid and at the end).
+    pub not_finite: Option<(usize, SimTime)>,
 }
 
 impl ControlWorld {
@@ -222,7 +225,23 @@ impl ControlWorld {
             row: Vec::new(),
             spare: Vec::new(),
             at_warmup: None,
+            not_finite: None,
         }
+    }
+
+    /// Notes the first loop of exact LTI steps whose state, cost integrals or IAE are not
+    /// finite at `now` (an unstable loop past f64's range, or e^{A h} overflowing).
+    pub fn check_finite(&mut self, now: SimTime) {
+        if self.not_finite.is_some() {
+            return;
+        }
+        let bad = self.loops.iter().position(|lp| {
+            lp.integrated.is_none()
+                && !(lp.plant.state().iter().all(|v| v.is_finite())
+                    && lp.integrals.iter().all(|v| v.is_finite())
+                    && lp.iae.iter().all(|v| v.is_finite()))
+        });
+        self.not_finite = bad.map(|i| (i, now));
     }
     /// An empty vector, reused if one is spare.
     fn vec(&mut self) -> Vec<f64> {

@@ -215,6 +215,15 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
             crate::experiment::SimulationError::RobotFailed { loop_name, source },
         ));
     }
+    w.check_finite(end);
+    if let Some((i, time)) = w.not_finite {
+        return Err(RunError::Simulation(
+            crate::experiment::SimulationError::LtiNotFinite {
+                loop_name: w.loops[i].name.clone(),
+                time,
+            },
+        ));
+    }
     let t_s = s.simulation.duration.as_secs_f64();
     // The window of the costs: [warmup, T].
     let window_s = (s.simulation.duration - s.analysis.warmup).as_secs_f64();
