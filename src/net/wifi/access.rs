@@ -81,11 +81,13 @@ impl Default for ChannelAccess {
 
 impl ChannelAccess {
     /// Physical or virtual carrier sense reports busy at `now`, or the station transmits.
+    #[inline]
     pub fn busy(&self, now: SimTime) -> bool {
         self.phys_busy > 0 || self.tx_busy || self.nav_until > now
     }
 
     /// End of the DIFS/EIFS that follows the current idle period's start.
+    #[inline]
     pub fn ifs_end(&self, ifs: &Ifs) -> SimTime {
         let gap = if self.rx_error { ifs.eifs } else { ifs.difs };
         self.idle_since + gap
@@ -93,22 +95,26 @@ impl ChannelAccess {
 
     /// End of the deferral: the DIFS/EIFS after the idle period's start, and with immediate
     /// access off not before `access_from`.
+    #[inline]
     pub fn defer_end(&self, ifs: &Ifs) -> SimTime {
         self.ifs_end(ifs).max(self.access_from)
     }
 
     /// Instant from which idle slots count down the backoff.
+    #[inline]
     pub fn count_start(&self, ifs: &Ifs) -> SimTime {
         self.defer_end(ifs).max(self.backoff_from)
     }
 
     /// The access grant if the medium stays idle from now on (call only while idle).
+    #[inline]
     pub fn grant_time(&self, now: SimTime, ifs: &Ifs) -> SimTime {
         let k = self.backoff.unwrap_or(0) as u64;
         (self.count_start(ifs) + ifs.slot * k).max(now)
     }
 
     /// Whole idle slots counted between the count start and `now`.
+    #[inline]
     pub fn slots_elapsed(&self, now: SimTime, ifs: &Ifs) -> u64 {
         let start = self.count_start(ifs);
         if now > start {
@@ -121,6 +127,7 @@ impl ChannelAccess {
     /// The medium turned busy at `now` while a grant was armed: counts the idle slots down,
     /// disarms, and returns the slots counted. The caller draws a fresh backoff if
     /// `self.backoff` is `None` and a frame is waiting (it found the medium busy, 10.3.4.3).
+    #[inline]
     pub fn freeze(&mut self, now: SimTime, ifs: &Ifs) -> u64 {
         let mut counted = 0;
         if let Some(k) = self.backoff {
@@ -137,12 +144,14 @@ impl ChannelAccess {
     }
 
     /// Cancels the armed grant.
+    #[inline]
     pub fn disarm(&mut self) {
         self.armed = None;
         self.generation += 1;
     }
 
     /// Arms the grant at `at`; returns the generation to put in the agenda entry.
+    #[inline]
     pub fn arm(&mut self, at: SimTime) -> u64 {
         self.generation += 1;
         self.armed = Some(at);

@@ -5,6 +5,20 @@
 
 use super::*;
 
+/// The [`Arming`] of a `WifiNetwork`: its deadline tables and counters, borrowed field by
+/// field so that a station can be borrowed beside them.
+macro_rules! arming {
+    ($net:expr) => {
+        Arming {
+            grants: &mut $net.grants,
+            navs: &mut $net.navs,
+            seq: &mut $net.seq,
+            fresh: &mut $net.fresh,
+        }
+    };
+}
+pub(super) use arming;
+
 impl WifiNetwork {
     // ----- delay accounting ------------------------------------------------------------------
 
@@ -40,50 +54,12 @@ impl WifiNetwork {
 
     /// Reacts to a possible change of the station's medium state: freezes the backoff when
     /// the medium turns busy, records the idle instant when it turns idle, arms the grant.
-    /// (One borrow of the station per step: this runs at every arrival at every station.)
     #[inline(always)]
     pub(super) fn update_access(&mut self, i: usize, now: SimTime) {
-        let ifs = self.ifs;
-        let st = &mut self.stations[i];
-        let busy = st.ca.busy(now);
-        if busy && !st.ca.was_busy {
-            st.ca.was_busy = true;
-            if st.ca.armed.is_some() {
-                let had_backoff = st.ca.backoff.is_some();
-                st.ca.freeze(now, &ifs);
-                self.grants.clear(i);
-                if !had_backoff && st.frame_waiting() {
-                    // The frame found the medium busy during its DIFS: back off (10.3.4.3).
-                    self.draw_backoff(i, now);
-                }
-            } else if st.ca.rx_error && now >= st.ca.ifs_end(&ifs) {
-                st.ca.rx_error = false;
-            }
-        } else if !busy && st.ca.was_busy {
-            st.ca.was_busy = false;
-            st.ca.idle_since = now;
-        }
-        // NAV end: an agenda entry only while the medium is physically idle (otherwise the
-        // end of the physical busy period re-evaluates).
-        let st = &mut self.stations[i];
-        if st.ca.phys_busy == 0 && !st.ca.tx_busy && st.ca.nav_until > now {
-            let until = st.ca.nav_until;
-            if st.nav_armed != Some(until) {
-                st.nav_armed = Some(until);
-                self.seq += 1;
-                let k = self.navs.set(i, until, self.seq);
-                self.fresh = self.fresh.min(k);
-            }
-        } else if st.nav_armed.is_some() {
-            st.nav_armed = None;
-            self.navs.clear(i);
-        }
-        if !busy && st.ca.armed.is_none() && st.contending() {
-            let at = st.ca.grant_time(now, &ifs);
-            st.ca.arm(at);
-            self.seq += 1;
-            let k = self.grants.set(i, at, self.seq);
-            self.fresh = self.fresh.min(k);
+        let draw = access_station(&mut self.stations[i], i, now, &self.ifs, &mut arming!(self));
+        if draw {
+            // The frame found the medium busy during its DIFS: back off (10.3.4.3).
+            self.draw_backoff(i, now);
         }
     }
 
@@ -135,4 +111,64 @@ pub(super) fn settle_station(
         }
     }
     a.since = now;
+}
+
+/// What arming and cancelling a station's deadlines touches besides the station.
+pub(super) struct Arming<'a> {
+    pub(super) grants: &'a mut Deadlines,
+    pub(super) navs: &'a mut Deadlines,
+    pub(super) seq: &'a mut u64,
+    pub(super) fresh: &'a mut u128,
+}
+
+/// [`WifiNetwork::update_access`] on one station (`i`) with the deadline tables borrowed apart
+/// (one borrow of the station: this runs at every arrival at every station). Returns `true`
+/// if the caller must draw a backoff: the station's frame found the medium busy during its
+/// DIFS (10.3.4.3). The draw touches nothing this function reads, so it may follow it.
+#[inline(always)]
+pub(super) fn access_station(
+    st: &mut Station,
+    i: usize,
+    now: SimTime,
+    ifs: &Ifs,
+    arm: &mut Arming<'_>,
+) -> bool {
+    let busy = st.ca.busy(now);
+    let mut draw = false;
+    if busy && !st.ca.was_busy {
+        st.ca.was_busy = true;
+        if st.ca.armed.is_some() {
+            let had_backoff = st.ca.backoff.is_some();
+            st.ca.freeze(now, ifs);
+            arm.grants.clear(i);
+            draw = !had_backoff && st.frame_waiting();
+        } else if st.ca.rx_error && now >= st.ca.ifs_end(ifs) {
+            st.ca.rx_error = false;
+        }
+    } else if !busy && st.ca.was_busy {
+        st.ca.was_busy = false;
+        st.ca.idle_since = now;
+    }
+    // NAV end: an agenda entry only while the medium is physically idle (otherwise the
+    // end of the physical busy period re-evaluates).
+    if st.ca.phys_busy == 0 && !st.ca.tx_busy && st.ca.nav_until > now {
+        let until = st.ca.nav_until;
+        if st.nav_armed != Some(until) {
+            st.nav_armed = Some(until);
+            *arm.seq += 1;
+            let k = arm.navs.set(i, until, *arm.seq);
+            *arm.fresh = (*arm.fresh).min(k);
+        }
+    } else if st.nav_armed.is_some() {
+        st.nav_armed = None;
+        arm.navs.clear(i);
+    }
+    if !busy && st.ca.armed.is_none() && st.contending() {
+        let at = st.ca.grant_time(now, ifs);
+        st.ca.arm(at);
+        *arm.seq += 1;
+        let k = arm.grants.set(i, at, *arm.seq);
+        *arm.fresh = (*arm.fresh).min(k);
+    }
+    draw
 }

@@ -78,8 +78,11 @@ impl Ord for Entry {
 #[derive(Clone, Debug)]
 struct Deadlines {
     key: Vec<u128>,
-    /// Cached (key, station) of the minimum; `None` when it must be recomputed.
-    min: std::cell::Cell<Option<(u128, usize)>>,
+    /// Cached key and station of the minimum (`u128::MAX`: none), valid while `valid`.
+    min_key: std::cell::Cell<u128>,
+    min_at: std::cell::Cell<usize>,
+    /// `false` when the cached minimum must be recomputed.
+    valid: std::cell::Cell<bool>,
 }
 
 fn pack(t: SimTime, q: u64) -> u128 {
@@ -90,46 +93,49 @@ impl Deadlines {
     fn new(n: usize) -> Deadlines {
         Deadlines {
             key: vec![u128::MAX; n],
-            min: std::cell::Cell::new(Some((u128::MAX, 0))),
+            min_key: std::cell::Cell::new(u128::MAX),
+            min_at: std::cell::Cell::new(0),
+            valid: std::cell::Cell::new(true),
         }
     }
     /// Sets station `i`'s deadline; returns its packed key.
+    #[inline]
     fn set(&mut self, i: usize, t: SimTime, q: u64) -> u128 {
         let k = pack(t, q);
-        let old = self.key[i];
-        self.key[i] = k;
-        match self.min.get() {
-            Some((m, _)) if k < m => self.min.set(Some((k, i))),
-            Some((_, mi)) if mi == i && k > old => self.min.set(None),
-            _ => {}
+        let old = std::mem::replace(&mut self.key[i], k);
+        if self.valid.get() {
+            if k < self.min_key.get() {
+                self.min_key.set(k);
+                self.min_at.set(i);
+            } else if self.min_at.get() == i && k > old {
+                self.valid.set(false);
+            }
         }
         k
     }
+    #[inline]
     fn clear(&mut self, i: usize) {
         self.key[i] = u128::MAX;
-        if let Some((m, mi)) = self.min.get()
-            && mi == i
-            && m != u128::MAX
-        {
-            self.min.set(None);
+        if self.valid.get() && self.min_at.get() == i && self.min_key.get() != u128::MAX {
+            self.valid.set(false);
         }
     }
     /// (packed key, station) of the earliest deadline, if any.
+    #[inline]
     fn min(&self) -> Option<(u128, usize)> {
-        let m = match self.min.get() {
-            Some(m) => m,
-            None => {
-                let mut best = (u128::MAX, 0);
-                for (i, &k) in self.key.iter().enumerate() {
-                    if k < best.0 {
-                        best = (k, i);
-                    }
+        if !self.valid.get() {
+            let mut best = (u128::MAX, 0);
+            for (i, &k) in self.key.iter().enumerate() {
+                if k < best.0 {
+                    best = (k, i);
                 }
-                self.min.set(Some(best));
-                best
             }
-        };
-        (m.0 != u128::MAX).then_some(m)
+            self.min_key.set(best.0);
+            self.min_at.set(best.1);
+            self.valid.set(true);
+        }
+        let m = self.min_key.get();
+        (m != u128::MAX).then(|| (m, self.min_at.get()))
     }
 }
 
@@ -566,31 +572,45 @@ impl WifiNetwork {
 
     fn run(&mut self, limit: SimTime, inclusive: bool) {
         self.limit = (limit, inclusive);
-        while let Some((t, q)) = self.next_key() {
-            if t > limit || (!inclusive && t == limit) || self.yields() {
+        let limit_key = self.limit_key();
+        loop {
+            // The next event of each kind, once per step (keys are unique: at most one
+            // matches the minimum).
+            let h = self.agenda.peek().map_or(u128::MAX, |e| e.key);
+            let (g, gi) = self.grants.min().unwrap_or((u128::MAX, 0));
+            let (v, vi) = self.navs.min().unwrap_or((u128::MAX, 0));
+            let (a, w) = self.next_arrival();
+            let other = h.min(g).min(v);
+            let k = other.min(a);
+            if k >= limit_key || self.yields() {
                 break;
             }
+            let t = SimTime::from_nanos((k >> 64) as u64);
             self.now = t;
             self.events += 1;
-            if let Some((k, gi)) = self.grants.min()
-                && k == pack(t, q)
-            {
+            if k == g {
                 self.grants.clear(gi);
                 self.on_access(gi, t);
-            } else if let Some((k, vi)) = self.navs.min()
-                && k == pack(t, q)
-            {
+            } else if k == v {
                 self.navs.clear(vi);
                 self.stations[vi].nav_armed = None;
                 self.settle(vi, t);
                 self.update_access(vi, t);
-            } else if self.next_arrival().0 == pack(t, q) {
-                self.on_arrivals(t);
+            } else if k == a {
+                self.on_arrivals(t, w, other);
             } else if let Some(Entry { ev, .. }) = self.agenda.pop() {
                 self.agenda_pops += 1;
                 self.dispatch(t, ev);
             }
         }
+    }
+
+    /// The first key beyond the run's limit (`run` stops at `t > limit`, or at `t == limit`
+    /// when the limit is exclusive; keys never have sequence number 0); saturates at
+    /// `u128::MAX`, which no event has.
+    fn limit_key(&self) -> u128 {
+        let (limit, inclusive) = self.limit;
+        ((limit.as_nanos() as u128) << 64).saturating_add((inclusive as u128) << 64)
     }
 
     /// In [`Network::advance_quiet`], whether to stop: an outcome is waiting for the driver.

@@ -2,6 +2,7 @@
 //! frames, starting an attempt, the end of a transmission, per-link losses, and the arrival of
 //! a frame's start and end at every station that hears it (reception locks, collisions).
 
+use super::channel_access::{Arming, access_station, arming, settle_station};
 use super::*;
 
 /// What a frame's correct reception does at the stations it is not addressed to, fixed for
@@ -244,20 +245,15 @@ impl WifiNetwork {
         }
     }
 
-    /// Processes the next arrival (at `now`, already counted) and every later one that comes
-    /// before any other event, frame after frame in the order of their keys.
-    pub(super) fn on_arrivals(&mut self, mut now: SimTime) {
-        // The key of the next event other than an arrival: computed once, then lowered by
-        // whatever the handlers schedule (`fresh`). Cancellations only make the bound
-        // conservative: the walk then returns to the agenda one arrival early, which changes
-        // no order.
-        let mut bound = self.next_other();
+    /// Processes the next arrival (at `now`, already counted: that of the frame `walks[w]`) and
+    /// every later one that comes before any other event, frame after frame in the order of
+    /// their keys. `bound` is the key of the next event other than an arrival.
+    pub(super) fn on_arrivals(&mut self, mut now: SimTime, mut w: usize, mut bound: u128) {
+        // The bound is lowered by whatever the handlers schedule (`fresh`). Cancellations only
+        // make it conservative: the walk then returns to the agenda one arrival early, which
+        // changes no order.
         self.fresh = u128::MAX;
-        // The first key beyond the run's limit (`run`: stop at `t > limit`, or at
-        // `t == limit` when the limit is exclusive); keys never have sequence number 0.
-        let (limit, inclusive) = self.limit;
-        let limit_key = (limit.as_nanos() as u128 + inclusive as u128) << 64;
-        let (_, mut w) = self.next_arrival();
+        let limit_key = self.limit_key();
         loop {
             // The next arrival of any other frame bounds this frame's walk.
             let mut others_next = u128::MAX;
@@ -288,14 +284,46 @@ impl WifiNetwork {
     /// arrivals come before `stop` (a packed key, lowered by what the handlers schedule).
     /// Returns `true` if the walk must return to the agenda (an outcome waits in
     /// [`Network::advance_quiet`]).
-    fn walk_frame(&mut self, w: usize, mut now: SimTime, mut stop: u128) -> bool {
+    fn walk_frame(&mut self, w: usize, now: SimTime, stop: u128) -> bool {
+        // One copy of the walk per representation of the order, so that the step reads the
+        // k-th arrival without matching on the representation.
+        let slot = self.walks[w];
+        match &self.arrivals[slot as usize].order {
+            ArrivalOrder::AllAtOnce { from, .. } => {
+                let from = *from;
+                self.walk_order(w, now, stop, move |p: u32| {
+                    let j = if p < from { p } else { p + 1 };
+                    (j, 0, p)
+                })
+            }
+            ArrivalOrder::List(l) => {
+                let l = l.clone();
+                self.walk_order(w, now, stop, move |p: u32| {
+                    let (j, d, k) = l[p as usize];
+                    (j, d.as_nanos(), k)
+                })
+            }
+        }
+    }
+
+    /// [`Self::walk_frame`] over an order given as `get(p) = (receiver, delay in ns, position
+    /// in NodeId order)` of the p-th arrival.
+    #[inline(always)]
+    fn walk_order(
+        &mut self,
+        w: usize,
+        mut now: SimTime,
+        mut stop: u128,
+        get: impl Fn(u32) -> (u32, u64, u32),
+    ) -> bool {
         // The walk's state in locals (the handlers may add frames, never touch this one);
-        // the position is written back only when the walk stops.
+        // the position, the clock and the event count are written back only when the walk
+        // stops (no handler reads them).
         let slot = self.walks[w];
         let a = &self.arrivals[slot as usize];
-        let (tx, m, start, end, cca, base_seq) =
-            (a.tx, a.order.len(), a.start, a.end, a.cca, a.base_seq);
-        let order = a.order.clone();
+        let (tx, m, base_seq, mut pos) = (a.tx, a.order.len(), a.base_seq, a.pos);
+        let start = (a.start + a.cca).as_nanos();
+        let end = a.end.as_nanos();
         let f = &self.frames[tx as usize];
         let from = f.tx;
         // What a correct reception does at a station the frame is not for (`receive`): set
@@ -305,17 +333,17 @@ impl WifiNetwork {
             nav: (self.cfg.fidelity == Fidelity::Standard && f.rx.is_some() && f.duration_us > 0)
                 .then(|| SimDuration::from_micros(f.duration_us as u64)),
         };
-        let mut pos = a.pos;
-        loop {
+        let quiet = self.quiet;
+        let mut events = 0u64;
+        // The receiver of the arrival at `pos` (the step reads the next one ahead).
+        let mut j = get(if pos < m { pos } else { pos - m }).0 as usize;
+        let stopped = loop {
             if pos < m {
-                let j = order.get(pos).0;
-                pos += 1;
-                self.on_rx_start(j as usize, tx, now);
+                self.on_rx_start(j, tx, now);
             } else {
-                let j = order.get(pos - m).0;
-                pos += 1;
-                self.on_rx_end(j as usize, tx, from, others, now);
+                self.on_rx_end(j, tx, from, others, now);
             }
+            pos += 1;
             if pos >= 2 * m {
                 // Drop the order now: a computed one is not kept alive by a free slot.
                 let a = &mut self.arrivals[slot as usize];
@@ -325,37 +353,41 @@ impl WifiNetwork {
                 self.free_arrivals.push(slot);
                 // The handlers may add frames (at the end), never remove one: `w` is this one.
                 self.walks.swap_remove(w);
-                return self.yields();
+                break quiet && !self.out.is_empty();
             }
-            let (t, q) = if pos < m {
-                let (_, d, k) = order.get(pos);
-                (start + d + cca, base_seq + 2 * k as u64)
+            let (t, q, nj) = if pos < m {
+                let (nj, d, k) = get(pos);
+                (start + d, base_seq + 2 * k as u64, nj)
             } else {
-                let (_, d, k) = order.get(pos - m);
-                (end + d, base_seq + 2 * k as u64 + 1)
+                let (nj, d, k) = get(pos - m);
+                (end + d, base_seq + 2 * k as u64 + 1, nj)
             };
-            let key = pack(t, q);
+            let key = ((t as u128) << 64) | q as u128;
             stop = stop.min(self.fresh);
-            if key >= stop || self.yields() {
+            let yields = quiet && !self.out.is_empty();
+            if key >= stop || yields {
                 let a = &mut self.arrivals[slot as usize];
                 a.pos = pos;
                 a.key = key;
-                return self.yields();
+                break yields;
             }
             // Nothing else comes first: this arrival is the next event.
-            now = t;
-            self.now = t;
-            self.events += 1;
-        }
+            now = SimTime::from_nanos(t);
+            events += 1;
+            j = nj as usize;
+        };
+        self.now = now;
+        self.events += events;
+        stopped
     }
 
     #[inline(always)]
     pub(super) fn on_rx_start(&mut self, j: usize, tx: u32, now: SimTime) {
-        let ifs = self.ifs;
         let pd = self.cfg.phy.preamble_detection;
         let energy_only = self.cfg.phy.collision_rx == CollisionRx::EnergyOnly;
         let st = &mut self.stations[j];
-        super::channel_access::settle_station(st, &mut self.packets, &ifs, now);
+        let ifs = &self.ifs;
+        settle_station(st, &mut self.packets, ifs, now);
         st.ca.phys_busy += 1;
         if st.ca.tx_busy {
             // Half duplex: a transmitting station does not receive.
@@ -374,32 +406,32 @@ impl WifiNetwork {
         }
         // `update_access` with the medium busy (a signal arrives): freeze on the transition
         // to busy, and no NAV end while physically busy; nothing is armed.
+        let mut draw = false;
         if !st.ca.was_busy {
             st.ca.was_busy = true;
             if st.ca.armed.is_some() {
                 let had_backoff = st.ca.backoff.is_some();
-                st.ca.freeze(now, &ifs);
+                st.ca.freeze(now, ifs);
                 self.grants.clear(j);
-                if !had_backoff && st.frame_waiting() {
-                    // The frame found the medium busy during its DIFS: back off (10.3.4.3).
-                    self.draw_backoff(j, now);
-                }
-            } else if st.ca.rx_error && now >= st.ca.ifs_end(&ifs) {
+                draw = !had_backoff && st.frame_waiting();
+            } else if st.ca.rx_error && now >= st.ca.ifs_end(ifs) {
                 st.ca.rx_error = false;
             }
         }
-        let st = &mut self.stations[j];
         if st.nav_armed.is_some() {
             st.nav_armed = None;
             self.navs.clear(j);
+        }
+        if draw {
+            // The frame found the medium busy during its DIFS: back off (10.3.4.3).
+            self.draw_backoff(j, now);
         }
     }
 
     #[inline(always)]
     pub(super) fn on_rx_end(&mut self, j: usize, tx: u32, from: u32, others: Others, now: SimTime) {
-        let ifs = self.ifs;
         let st = &mut self.stations[j];
-        super::channel_access::settle_station(st, &mut self.packets, &ifs, now);
+        settle_station(st, &mut self.packets, &self.ifs, now);
         st.ca.phys_busy -= 1;
         // The end of the locked frame: `Some(corrupted)`.
         let locked = match st.lock {
@@ -409,27 +441,54 @@ impl WifiNetwork {
             }
             _ => None,
         };
-        let ok = match locked {
-            None => false,
+        let addressed = others.rx.is_none_or(|r| r as usize == j);
+        if locked == Some(false) && (addressed || !self.lossless) {
+            // A reception that may reach `receive`, or a loss draw: the general path.
+            return self.rx_end_decoded(j, tx, from, others, now);
+        }
+        // Nothing received here: one borrow of the station throughout.
+        match locked {
+            None => {}
             Some(true) => {
                 st.ca.rx_error = true;
                 st.stats.rx_errors += 1;
-                false
             }
             Some(false) => {
-                let lost = !self.lossless && self.lost_on_link(from, j);
-                let st = &mut self.stations[j];
-                if lost {
-                    st.ca.rx_error = true;
-                    st.stats.rx_errors += 1;
-                    st.stats.per_attempt_losses += 1;
-                } else {
-                    st.ca.rx_error = false;
+                // Decoded, not lost (lossless), for another station: set the NAV from the
+                // Duration field (10.3.2.4).
+                st.ca.rx_error = false;
+                if let Some(d) = others.nav {
+                    let until = now + d;
+                    if until > st.ca.nav_until {
+                        // The NAV end is armed below while the medium is physically idle.
+                        st.ca.nav_until = until;
+                    }
                 }
-                !lost
             }
-        };
-        if ok {
+        }
+        let draw = access_station(st, j, now, &self.ifs, &mut arming!(self));
+        let fail = st.timeout_expired && st.ex.awaiting_response() && st.lock.is_none();
+        if draw {
+            self.draw_backoff(j, now);
+        }
+        if fail {
+            self.failure(j, now);
+        }
+    }
+
+    /// The rest of [`Self::on_rx_end`] for a locked frame that ended intact: the loss draw,
+    /// then reception (or the NAV it sets at a station it is not for).
+    fn rx_end_decoded(&mut self, j: usize, tx: u32, from: u32, others: Others, now: SimTime) {
+        let lost = !self.lossless && self.lost_on_link(from, j);
+        let st = &mut self.stations[j];
+        if lost {
+            st.ca.rx_error = true;
+            st.stats.rx_errors += 1;
+            st.stats.per_attempt_losses += 1;
+        } else {
+            st.ca.rx_error = false;
+        }
+        if !lost {
             if others.rx.is_none_or(|r| r as usize == j) {
                 self.receive(j, tx, now);
             } else if let Some(d) = others.nav {
