@@ -397,6 +397,40 @@ fn timeline_eifs_after_a_corrupted_reception() {
     assert_eq!((d.at, d.cw, d.slots), (us(1212), 63, 20));
 }
 
+/// Hidden terminals a and b both reach c (no propagation delay, CCA busy 4 us after a signal's
+/// energy). a's DATA is on the air at c over [50, 990] us; b's starts at 988 us, 2 us before
+/// a's ends: its energy overlaps a's last 2 us at c although c's carrier sense reports it only
+/// at 992 us, after a's end; and a's energy left c at 990 us, 2 us after b's arrived. Neither
+/// frame is received at c (two receive errors, no ACK), and
+/// the invariant checker, which compares the energy intervals, finds no decoded frame
+/// overlapped. Counting the overlap from the CCA instant instead, c would decode a and ACK it
+/// at 1000 us.
+#[test]
+fn timeline_an_overlap_within_the_last_cca_delay_of_a_frame_corrupts_it() {
+    let text = r#"
+        nodes = [{ name = "a", position_m = [-40.0, 0.0, 0.0] },
+                 { name = "c", position_m = [0.0, 0.0, 0.0] },
+                 { name = "b", position_m = [40.0, 0.0, 0.0] }]
+        [phy]
+        propagation = false
+        [path_loss]
+    "#;
+    let mut net = WifiNetwork::new(&parse(text), &StreamFactory::new(5, 0)).unwrap();
+    let (a, c, b) = (0, 1, 2);
+    assert!(!net.geometry().hears(a, b) && net.geometry().hears(b, c));
+    // Retries only after b's frame has ended at c (a's ACK timeout at 1212 us plus 60 slots).
+    net.force_backoff(a, [60]);
+    net.force_backoff(b, [30]);
+    let mut out = Vec::new();
+    send_at(&mut net, &mut out, us(0), a, Some(c), 1000);
+    send_at(&mut net, &mut out, us(988), b, Some(c), 1000);
+    drive(&mut net, us(2000));
+    let data = starts(&net, FrameKind::Data);
+    assert_eq!(data[..2], [(a, us(50)), (b, us(988))]);
+    assert!(starts(&net, FrameKind::Ack).is_empty());
+    assert_eq!(net.station_stats(c).unwrap().rx_errors, 2);
+}
+
 /// Same-instant collision seen by a third station: with `energy_only` (default) no preamble
 /// is locked and it defers DIFS; with `rx_error` it defers EIFS.
 #[test]

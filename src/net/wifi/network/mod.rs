@@ -160,6 +160,12 @@ struct Arrivals {
     key: u128,
 }
 
+/// With every station hearing every other, a signal overlaps a locked frame only where both
+/// start within one CCA delay plus propagation of each other (the same slot), never within
+/// the last CCA delay of a frame of at least 96 us (the shortest 802.11b frame), unless that
+/// delay is this large.
+const EDGE_CCA_US: u64 = 40;
+
 /// Per-frame data the frame log does not carry.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct TxMeta {
@@ -229,6 +235,9 @@ struct Station {
     timeout_expired: bool,
     response: Option<Response>,
     lock: Option<Lock>,
+    /// The last instant a signal's energy left this station (a frame's end here, its own
+    /// transmissions' included).
+    energy_end: SimTime,
     /// Sequence number of the last data frame decoded from each transmitter (duplicate
     /// detection); only transmitters heard so far have an entry.
     last_seq_from: HashMap<u32, u16>,
@@ -271,6 +280,10 @@ pub struct WifiNetwork {
     /// No link can lose a frame (`loss.per_attempt` zero, no per-link entry): the per-attempt
     /// loss model never draws.
     lossless: bool,
+    /// A signal can overlap only the first or last `cca_busy_delay` of a frame locked at a
+    /// receiver (hidden stations with path loss, or a CCA delay comparable to a frame), which
+    /// the lock's rx-start and rx-end events alone do not see ([`Self::unseen_overlap`]).
+    edge_overlaps: bool,
     stations: Vec<Station>,
     rngs: Vec<StationRngs>,
     sources: Vec<Source>,
@@ -339,6 +352,7 @@ impl WifiNetwork {
                 timeout_expired: false,
                 response: None,
                 lock: None,
+                energy_end: SimTime::ZERO,
                 last_seq_from: HashMap::new(),
                 nav_armed: None,
                 hol_seq: None,
@@ -366,6 +380,8 @@ impl WifiNetwork {
             geo,
             link_loss,
             lossless,
+            edge_overlaps: cfg.path_loss.is_some()
+                || cfg.phy.cca_busy_delay >= SimDuration::from_micros(EDGE_CCA_US),
             stations,
             rngs,
             sources: Vec::new(),

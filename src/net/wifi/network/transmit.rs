@@ -211,6 +211,7 @@ impl WifiNetwork {
         let i = self.frames[tx as usize].tx as usize;
         self.settle(i, now);
         self.stations[i].ca.tx_busy = false;
+        self.stations[i].energy_end = now;
         self.update_access(i, now);
         let st = &mut self.stations[i];
         match st.ex {
@@ -385,6 +386,15 @@ impl WifiNetwork {
     pub(super) fn on_rx_start(&mut self, j: usize, tx: u32, now: SimTime) {
         let pd = self.cfg.phy.preamble_detection;
         let energy_only = self.cfg.phy.collision_rx == CollisionRx::EnergyOnly;
+        // The frame's first energy reached j one CCA delay ago: a signal (or j's own
+        // transmission) that left j after that overlapped the frame's start.
+        let head_overlapped = self.edge_overlaps && {
+            let f = &self.frames[tx as usize];
+            let cca = self.cfg.phy.cca_busy_delay.min(SimDuration::from_nanos(
+                (f.end - f.start).as_nanos().saturating_sub(1),
+            ));
+            self.stations[j].energy_end + cca > now
+        };
         let st = &mut self.stations[j];
         let ifs = &self.ifs;
         settle_station(st, &mut self.packets, ifs, now);
@@ -395,7 +405,7 @@ impl WifiNetwork {
             st.lock = Some(Lock {
                 tx,
                 start: now,
-                corrupted: false,
+                corrupted: head_overlapped,
             });
         } else if let Some(l) = st.lock.as_mut() {
             if energy_only && now < l.start + pd {
@@ -430,7 +440,17 @@ impl WifiNetwork {
 
     #[inline(always)]
     pub(super) fn on_rx_end(&mut self, j: usize, tx: u32, from: u32, others: Others, now: SimTime) {
+        if self.edge_overlaps
+            && self.stations[j]
+                .lock
+                .is_some_and(|l| l.tx == tx && !l.corrupted)
+            && self.unseen_overlap(j, tx, now)
+            && let Some(l) = self.stations[j].lock.as_mut()
+        {
+            l.corrupted = true;
+        }
         let st = &mut self.stations[j];
+        st.energy_end = now;
         settle_station(st, &mut self.packets, &self.ifs, now);
         st.ca.phys_busy -= 1;
         // The end of the locked frame: `Some(corrupted)`.
@@ -474,6 +494,22 @@ impl WifiNetwork {
         if fail {
             self.failure(j, now);
         }
+    }
+
+    /// Whether another frame's energy reached station `j` before `now`, the end here of
+    /// `frame`, while its rx start (one CCA delay after its energy) is still to come: it
+    /// overlaps the last CCA delay of `frame`, which is then not received (the frames on air
+    /// are a few, so this looks at each).
+    fn unseen_overlap(&self, j: usize, frame: u32, now: SimTime) -> bool {
+        self.walks.iter().any(|&slot| {
+            let a = &self.arrivals[slot as usize];
+            let node = self.frames[a.tx as usize].tx;
+            if a.tx == frame || node as usize == j || !self.geo.hears(node, j as u32) {
+                return false;
+            }
+            let energy = a.start + self.geo.delay(node, j as u32);
+            energy < now && now <= energy + a.cca
+        })
     }
 
     /// The rest of [`Self::on_rx_end`] for a locked frame that ended intact: the loss draw,
