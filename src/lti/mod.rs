@@ -359,6 +359,7 @@ fn add_to(a: &mut DVector<f64>, b: &DVector<f64>) {
 
 /// a · b in the order of nalgebra's `dot` on dynamic vectors: blocks of eight summed through
 /// eight accumulators, then the rest one by one.
+#[inline(always)]
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     debug_assert_eq!(a.len(), b.len());
     let mut res = 0.0;
@@ -379,6 +380,27 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     res
 }
 
+/// y = A x for a column-major A of `R` rows and `C` columns, in the order of [`mat_vec`] (and
+/// so of nalgebra's `gemv`): y = a₀ x₀, then y += aⱼ xⱼ column by column. The sizes are known
+/// at compile time: the loops unroll and the bounds checks fold into one.
+#[inline(always)]
+fn mv<const R: usize, const C: usize>(a: &[f64], x: &[f64; C]) -> [f64; R] {
+    let a = &a[..R * C];
+    let mut y = [0.0; R];
+    if C == 0 {
+        return y;
+    }
+    for i in 0..R {
+        y[i] = a[i] * x[0];
+    }
+    for j in 1..C {
+        for i in 0..R {
+            y[i] += a[j * R + i] * x[j];
+        }
+    }
+    y
+}
+
 /// The matrices of one interval length.
 #[derive(Clone, Debug)]
 struct Step {
@@ -391,6 +413,386 @@ struct Step {
     w: Option<Vec<DMatrix<f64>>>,
 }
 
+/// No step: an empty slot of [`LtiPlant`]'s `pow2` or `last`.
+const NONE: u32 = u32::MAX;
+
+/// Scratch of the kernels (no allocation per step).
+#[derive(Clone, Debug)]
+struct Buf {
+    /// v = [u; w] (m + p).
+    v: DVector<f64>,
+    /// z = [x; v; r] and W z (n + m + p + q).
+    z: DVector<f64>,
+    wz: DVector<f64>,
+    /// Γ v, the next x and the midpoint state (n).
+    gv: DVector<f64>,
+    xn: DVector<f64>,
+    xm: DVector<f64>,
+    /// C x and D u (q).
+    y: DVector<f64>,
+    du: DVector<f64>,
+}
+
+/// The arithmetic of a step, written once for any shape ([`Dyn`]) and once for shapes fixed at
+/// compile time ([`Fixed`]); both do the same floating-point operations in the same order.
+trait Shape {
+    /// Adds the step's form integrals from (x, v = `buf.v`, r) to `acc` and moves x to
+    /// Φ x + Γ v.
+    fn apply(step: &Step, x: &mut DVector<f64>, buf: &mut Buf, r: &[f64], acc: &mut [f64]);
+    /// out = Φ x + Γ v (`gv`: n entries of scratch).
+    fn moved(step: &Step, x: &[f64], v: &[f64], out: &mut [f64], gv: &mut [f64]);
+    /// e = |r − (C x + D u)| (`y`, `du`: q entries of scratch each).
+    #[allow(clippy::too_many_arguments)]
+    fn errors(
+        sys: &Lti,
+        x: &[f64],
+        u: &[f64],
+        r: &[f64],
+        e: &mut [f64],
+        y: &mut [f64],
+        du: &mut [f64],
+    );
+    /// y = C x + D u (`du`: q entries of scratch).
+    fn output(sys: &Lti, x: &[f64], u: &[f64], y: &mut [f64], du: &mut [f64]);
+    /// The interval of [`LtiPlant::advance_with_errors`] once its steps are known: `full` of h
+    /// (with its weights if there are forms), `half` of h / 2 (`None`: h is odd).
+    #[allow(clippy::too_many_arguments)]
+    fn segment(
+        sys: &Lti,
+        full: &Step,
+        half: Option<&Step>,
+        x: &mut DVector<f64>,
+        buf: &mut Buf,
+        held: (&[f64], &[f64], &[f64]),
+        acc: &mut [f64],
+        e: [&mut [f64]; 3],
+    );
+}
+
+/// Any shape: slices of the lengths the plant has.
+struct Dyn;
+
+impl Shape for Dyn {
+    /// Moves x by Φ x + Γ v as `&phi * &x + &gamma * &v` computes it, without allocating (the
+    /// slice kernels repeat nalgebra's order of operations, so the results are bit for bit the
+    /// same).
+    fn apply(step: &Step, x: &mut DVector<f64>, buf: &mut Buf, r: &[f64], acc: &mut [f64]) {
+        let Buf {
+            v, z, wz, gv, xn, ..
+        } = buf;
+        if let Some(ws) = &step.w {
+            assert_eq!(
+                r.len() + x.len() + v.len(),
+                z.len(),
+                "r has one entry per output"
+            );
+            let (n, k) = (x.len(), v.len());
+            let zs = z.as_mut_slice();
+            zs[..n].copy_from_slice(x.as_slice());
+            zs[n..n + k].copy_from_slice(v.as_slice());
+            zs[n + k..].copy_from_slice(r);
+            for (a, wk) in acc.iter_mut().zip(ws) {
+                mat_vec(wz.as_mut_slice(), wk.as_slice(), z.as_slice());
+                *a += dot(z.as_slice(), wz.as_slice());
+            }
+        }
+        mat_vec(xn.as_mut_slice(), step.phi.as_slice(), x.as_slice());
+        mat_vec(gv.as_mut_slice(), step.gamma.as_slice(), v.as_slice());
+        add_to(xn, gv);
+        std::mem::swap(x, xn);
+    }
+
+    fn moved(step: &Step, x: &[f64], v: &[f64], out: &mut [f64], gv: &mut [f64]) {
+        mat_vec(out, step.phi.as_slice(), x);
+        mat_vec(gv, step.gamma.as_slice(), v);
+        for (o, g) in out.iter_mut().zip(gv.iter()) {
+            *o += *g;
+        }
+    }
+
+    fn errors(
+        sys: &Lti,
+        x: &[f64],
+        u: &[f64],
+        r: &[f64],
+        e: &mut [f64],
+        y: &mut [f64],
+        du: &mut [f64],
+    ) {
+        // As Lti::output_into: y = C x, then y += D u.
+        mat_vec(y, sys.c.as_slice(), x);
+        mat_vec(du, sys.d.as_slice(), u);
+        for (yi, di) in y.iter_mut().zip(du.iter()) {
+            *yi += *di;
+        }
+        for ((e, r), y) in e.iter_mut().zip(r).zip(y.iter()) {
+            *e = (r - y).abs();
+        }
+    }
+
+    fn output(sys: &Lti, x: &[f64], u: &[f64], y: &mut [f64], du: &mut [f64]) {
+        // As Lti::output_into.
+        mat_vec(y, sys.c.as_slice(), x);
+        mat_vec(du, sys.d.as_slice(), u);
+        for (yi, di) in y.iter_mut().zip(du.iter()) {
+            *yi += *di;
+        }
+    }
+
+    fn segment(
+        sys: &Lti,
+        full: &Step,
+        half: Option<&Step>,
+        x: &mut DVector<f64>,
+        buf: &mut Buf,
+        (u, w, r): (&[f64], &[f64], &[f64]),
+        acc: &mut [f64],
+        [e0, em, e1]: [&mut [f64]; 3],
+    ) {
+        LtiPlant::held(&mut buf.v, u, w);
+        let Buf {
+            v, gv, xm, y, du, ..
+        } = buf;
+        Self::errors(
+            sys,
+            x.as_slice(),
+            u,
+            r,
+            e0,
+            y.as_mut_slice(),
+            du.as_mut_slice(),
+        );
+        if let Some(hs) = half {
+            Self::moved(
+                hs,
+                x.as_slice(),
+                v.as_slice(),
+                xm.as_mut_slice(),
+                gv.as_mut_slice(),
+            );
+            Self::errors(
+                sys,
+                xm.as_slice(),
+                u,
+                r,
+                em,
+                y.as_mut_slice(),
+                du.as_mut_slice(),
+            );
+        }
+        Self::apply(full, x, buf, r, acc);
+        let Buf { y, du, .. } = buf;
+        Self::errors(
+            sys,
+            x.as_slice(),
+            u,
+            r,
+            e1,
+            y.as_mut_slice(),
+            du.as_mut_slice(),
+        );
+    }
+}
+
+/// n states, m inputs, p disturbance inputs, k = m + p held values, q outputs and
+/// z = n + k + q entries of z, all known at compile time (for the small shapes of control
+/// loops: the loops unroll, the values stay in registers, the bounds checks fold).
+struct Fixed<
+    const N: usize,
+    const M: usize,
+    const P: usize,
+    const K: usize,
+    const Q: usize,
+    const Z: usize,
+>;
+
+impl<const N: usize, const M: usize, const P: usize, const K: usize, const Q: usize, const Z: usize>
+    Fixed<N, M, P, K, Q, Z>
+{
+    const SIZES: () = assert!(K == M + P && Z == N + K + Q);
+
+    /// [`Shape::apply`] on arrays.
+    #[inline(always)]
+    fn apply_on(step: &Step, x: &mut [f64; N], v: &[f64; K], r: &[f64], acc: &mut [f64]) {
+        if let Some(ws) = &step.w {
+            assert_eq!(r.len(), Q, "r has one entry per output");
+            let mut z = [0.0; Z];
+            z[..N].copy_from_slice(x);
+            z[N..N + K].copy_from_slice(v);
+            z[N + K..].copy_from_slice(r);
+            for (a, wk) in acc.iter_mut().zip(ws) {
+                let wz = mv::<Z, Z>(wk.as_slice(), &z);
+                *a += dot(&z, &wz);
+            }
+        }
+        *x = Self::moved_on(step, x, v);
+    }
+
+    /// Φ x + Γ v on arrays.
+    #[inline(always)]
+    fn moved_on(step: &Step, x: &[f64; N], v: &[f64; K]) -> [f64; N] {
+        let mut y = mv::<N, N>(step.phi.as_slice(), x);
+        let g = mv::<N, K>(step.gamma.as_slice(), v);
+        for i in 0..N {
+            y[i] += g[i];
+        }
+        y
+    }
+
+    /// C x + D u on arrays.
+    #[inline(always)]
+    fn output_on(sys: &Lti, x: &[f64; N], u: &[f64; M]) -> [f64; Q] {
+        let mut y = mv::<Q, N>(sys.c.as_slice(), x);
+        let du = mv::<Q, M>(sys.d.as_slice(), u);
+        for j in 0..Q {
+            y[j] += du[j];
+        }
+        y
+    }
+
+    /// |r − (C x + D u)| on arrays.
+    #[inline(always)]
+    fn errors_on(sys: &Lti, x: &[f64; N], u: &[f64; M], r: &[f64; Q], e: &mut [f64]) {
+        let y = Self::output_on(sys, x, u);
+        let e = &mut e[..Q];
+        for j in 0..Q {
+            e[j] = (r[j] - y[j]).abs();
+        }
+    }
+
+    /// v = [u; w].
+    #[inline(always)]
+    fn held_on(u: &[f64], w: &[f64]) -> [f64; K] {
+        let mut v = [0.0; K];
+        v[..M].copy_from_slice(u);
+        v[M..].copy_from_slice(w);
+        v
+    }
+}
+
+/// A slice of the length `L` a plant of this shape gives it.
+fn arr<const L: usize>(s: &[f64]) -> &[f64; L] {
+    s.try_into().expect("a slice of the plant's shape")
+}
+
+impl<const N: usize, const M: usize, const P: usize, const K: usize, const Q: usize, const Z: usize>
+    Shape for Fixed<N, M, P, K, Q, Z>
+{
+    fn apply(step: &Step, x: &mut DVector<f64>, buf: &mut Buf, r: &[f64], acc: &mut [f64]) {
+        let () = Self::SIZES;
+        let x: &mut [f64; N] = x.as_mut_slice().try_into().expect("n states");
+        Self::apply_on(step, x, arr(buf.v.as_slice()), r, acc);
+    }
+
+    fn moved(step: &Step, x: &[f64], v: &[f64], out: &mut [f64], _gv: &mut [f64]) {
+        let () = Self::SIZES;
+        out.copy_from_slice(&Self::moved_on(step, arr(x), arr(v)));
+    }
+
+    fn errors(
+        sys: &Lti,
+        x: &[f64],
+        u: &[f64],
+        r: &[f64],
+        e: &mut [f64],
+        _y: &mut [f64],
+        _du: &mut [f64],
+    ) {
+        let () = Self::SIZES;
+        Self::errors_on(sys, arr(x), arr(u), arr(r), e);
+    }
+
+    fn output(sys: &Lti, x: &[f64], u: &[f64], y: &mut [f64], _du: &mut [f64]) {
+        let () = Self::SIZES;
+        y.copy_from_slice(&Self::output_on(sys, arr(x), arr(u)));
+    }
+
+    fn segment(
+        sys: &Lti,
+        full: &Step,
+        half: Option<&Step>,
+        x: &mut DVector<f64>,
+        _buf: &mut Buf,
+        (u, w, r): (&[f64], &[f64], &[f64]),
+        acc: &mut [f64],
+        [e0, em, e1]: [&mut [f64]; 3],
+    ) {
+        let () = Self::SIZES;
+        let x: &mut [f64; N] = x.as_mut_slice().try_into().expect("n states");
+        let u: &[f64; M] = arr(u);
+        let rq: &[f64; Q] = arr(r);
+        let v = Self::held_on(u, w);
+        Self::errors_on(sys, x, u, rq, e0);
+        if let Some(hs) = half {
+            let xm = Self::moved_on(hs, x, &v);
+            Self::errors_on(sys, &xm, u, rq, em);
+        }
+        Self::apply_on(full, x, &v, r, acc);
+        Self::errors_on(sys, x, u, rq, e1);
+    }
+}
+
+/// The [`Shape`] of a plant, as function pointers chosen once when it is built.
+#[derive(Clone, Copy, Debug)]
+struct Kernels {
+    apply: fn(&Step, &mut DVector<f64>, &mut Buf, &[f64], &mut [f64]),
+    moved: fn(&Step, &[f64], &[f64], &mut [f64], &mut [f64]),
+    errors: fn(&Lti, &[f64], &[f64], &[f64], &mut [f64], &mut [f64], &mut [f64]),
+    output: fn(&Lti, &[f64], &[f64], &mut [f64], &mut [f64]),
+    #[allow(clippy::type_complexity)]
+    segment: fn(
+        &Lti,
+        &Step,
+        Option<&Step>,
+        &mut DVector<f64>,
+        &mut Buf,
+        (&[f64], &[f64], &[f64]),
+        &mut [f64],
+        [&mut [f64]; 3],
+    ),
+}
+
+impl Kernels {
+    fn of<S: Shape>() -> Kernels {
+        Kernels {
+            apply: S::apply,
+            moved: S::moved,
+            errors: S::errors,
+            output: S::output,
+            segment: S::segment,
+        }
+    }
+
+    /// [`Fixed`] for the common shapes of control loops (up to four states, one input, at
+    /// most one disturbance input, one output; and four states measured whole), [`Dyn`] for
+    /// the others.
+    fn for_shape(n: usize, m: usize, p: usize, q: usize) -> Kernels {
+        macro_rules! pick {
+            ($(($n:literal, $m:literal, $p:literal, $q:literal)),* $(,)?) => {
+                match (n, m, p, q) {
+                    $(
+                        ($n, $m, $p, $q) => Kernels::of::<
+                            Fixed<$n, $m, $p, { $m + $p }, $q, { $n + $m + $p + $q }>,
+                        >(),
+                    )*
+                    _ => Kernels::of::<Dyn>(),
+                }
+            };
+        }
+        pick!(
+            (1, 1, 0, 1),
+            (1, 1, 1, 1),
+            (2, 1, 0, 1),
+            (2, 1, 1, 1),
+            (3, 1, 0, 1),
+            (3, 1, 1, 1),
+            (4, 1, 0, 1),
+            (4, 1, 1, 1),
+            (4, 1, 0, 4),
+        )
+    }
+}
+
 /// An LTI plant's state, the quadratic forms whose integrals it accrues, and the cache of
 /// interval matrices.
 #[derive(Clone, Debug)]
@@ -399,17 +801,24 @@ pub struct LtiPlant {
     /// Q̄ of each form.
     forms: Vec<DMatrix<f64>>,
     x: DVector<f64>,
-    cache: IntMap<u64, Step>,
+    /// The cached steps (at most [`CACHE_ENTRIES`]); a length's step is found by `pow2` (a
+    /// power of two of nanoseconds, as the pieces of a length met once are) or `index` (any
+    /// other length).
+    steps: Vec<Step>,
+    index: IntMap<u64, u32>,
+    /// `pow2[i]`: the step of 2^i ns in `steps`, or [`NONE`].
+    pow2: [u32; 64],
+    /// The length last advanced by [`LtiPlant::advance_with_errors`] with its steps found in
+    /// the cache: (ns, its step, the step of ns / 2 or [`NONE`] when ns is odd); a periodic
+    /// loop meets the same length every interval and looks nothing up. Reset with the cache.
+    last: (u64, u32, u32),
+    /// The arithmetic of this plant's shape.
+    kernels: Kernels,
     /// Matrix exponentials computed (cache misses), for the summary and the tests.
     exponentials: u64,
     /// Interval lengths met once (bounded by [`SEEN_ENTRIES`]; see [`LtiPlant::whole`]).
     seen: IntSet<u64>,
-    /// Scratch: v = [u; w], z = [x; v; r], W z, Γ v and the next x (no allocation per step).
-    v: DVector<f64>,
-    z: DVector<f64>,
-    wz: DVector<f64>,
-    gv: DVector<f64>,
-    xn: DVector<f64>,
+    buf: Buf,
 }
 
 impl LtiPlant {
@@ -429,20 +838,30 @@ impl LtiPlant {
             });
         }
         let forms = forms.iter().map(|c| c.augmented(&sys)).collect();
-        let k = sys.inputs() + sys.disturbances();
-        let kz = n + k + sys.outputs();
+        let (m, p, q) = (sys.inputs(), sys.disturbances(), sys.outputs());
+        let k = m + p;
+        let kz = n + k + q;
         Ok(LtiPlant {
+            kernels: Kernels::for_shape(n, m, p, q),
             sys,
             forms,
             x: x0,
-            cache: IntMap::default(),
+            steps: Vec::new(),
+            index: IntMap::default(),
+            pow2: [NONE; 64],
+            last: (0, NONE, NONE),
             exponentials: 0,
             seen: Default::default(),
-            v: DVector::zeros(k),
-            z: DVector::zeros(kz),
-            wz: DVector::zeros(kz),
-            gv: DVector::zeros(n),
-            xn: DVector::zeros(n),
+            buf: Buf {
+                v: DVector::zeros(k),
+                z: DVector::zeros(kz),
+                wz: DVector::zeros(kz),
+                gv: DVector::zeros(n),
+                xn: DVector::zeros(n),
+                xm: DVector::zeros(n),
+                y: DVector::zeros(q),
+                du: DVector::zeros(q),
+            },
         })
     }
 
@@ -459,29 +878,65 @@ impl LtiPlant {
         self.exponentials
     }
 
-    /// Makes sure Φ and Γ of `h` are cached, and the forms' W as well if `with_w`.
-    fn ensure(&mut self, h: SimDuration, with_w: bool) {
-        let key = h.as_nanos();
-        if !self.cache.contains_key(&key) {
-            if self.cache.len() >= CACHE_ENTRIES {
-                self.cache.clear();
-            }
-            let (phi, gamma) = self.transition(h.as_secs_f64());
-            self.cache.insert(
-                key,
-                Step {
+    /// y = C x + D u now (u: m entries), appended to `out`: the floating-point operations of
+    /// [`Lti::output`], without allocating.
+    pub fn output_extend(&mut self, u: &[f64], out: &mut Vec<f64>) {
+        assert_eq!(u.len(), self.sys.inputs(), "u has one entry per input");
+        let Buf { y, du, .. } = &mut self.buf;
+        (self.kernels.output)(
+            &self.sys,
+            self.x.as_slice(),
+            u,
+            y.as_mut_slice(),
+            du.as_mut_slice(),
+        );
+        out.extend_from_slice(y.as_slice());
+    }
+
+    /// The index in `steps` of the cached step of `ns` nanoseconds.
+    #[inline]
+    fn lookup(&self, ns: u64) -> Option<usize> {
+        if ns.is_power_of_two() {
+            let i = self.pow2[ns.trailing_zeros() as usize];
+            (i != NONE).then_some(i as usize)
+        } else {
+            self.index.get(&ns).map(|&i| i as usize)
+        }
+    }
+
+    /// Makes sure Φ and Γ of `ns` nanoseconds are cached, and the forms' W as well if
+    /// `with_w`; the index of its step.
+    fn ensure(&mut self, ns: u64, with_w: bool) -> usize {
+        let h = SimDuration::from_nanos(ns);
+        let i = match self.lookup(ns) {
+            Some(i) => i,
+            None => {
+                if self.steps.len() >= CACHE_ENTRIES {
+                    self.steps.clear();
+                    self.index.clear();
+                    self.pow2 = [NONE; 64];
+                    self.last = (0, NONE, NONE);
+                }
+                let (phi, gamma) = self.transition(h.as_secs_f64());
+                let i = self.steps.len();
+                self.steps.push(Step {
                     phi,
                     gamma,
                     w: None,
-                },
-            );
-        }
-        if with_w && self.cache[&key].w.is_none() {
-            let w = self.weights(h.as_secs_f64());
-            if let Some(step) = self.cache.get_mut(&key) {
-                step.w = Some(w);
+                });
+                if ns.is_power_of_two() {
+                    self.pow2[ns.trailing_zeros() as usize] = i as u32;
+                } else {
+                    self.index.insert(ns, i as u32);
+                }
+                i
             }
+        };
+        if with_w && self.steps[i].w.is_none() {
+            let w = self.weights(h.as_secs_f64());
+            self.steps[i].w = Some(w);
         }
+        i
     }
 
     /// [[A, [B G]], [0, 0]]: the generator of (x, v) with v held.
@@ -539,7 +994,7 @@ impl LtiPlant {
     /// repeat (a period, a constant delay) cost one exponential; lengths that never repeat (a
     /// random access delay) cost none beyond the at most 64 power-of-two steps.
     fn whole(&mut self, ns: u64) -> bool {
-        if self.cache.contains_key(&ns) || ns.is_power_of_two() {
+        if ns.is_power_of_two() || self.lookup(ns).is_some() {
             return true;
         }
         if self.seen.contains(&ns) {
@@ -567,83 +1022,136 @@ impl LtiPlant {
         if h.is_zero() {
             return;
         }
-        Self::held(&mut self.v, u, w);
+        Self::held(&mut self.buf.v, u, w);
         let ns = h.as_nanos();
         let need_w = !self.forms.is_empty();
-        if let Some(step) = self.cache.get(&ns).filter(|s| !need_w || s.w.is_some()) {
+        match self.lookup(ns) {
             // The common case (a repeating length): one lookup.
-            Self::apply(
-                step,
-                &mut self.x,
-                &mut self.xn,
-                &self.v,
-                &mut self.gv,
-                (&mut self.z, &mut self.wz),
-                r,
-                acc,
-            );
-        } else if self.whole(ns) {
-            self.step(ns, r, acc);
-        } else {
-            let mut rest = ns;
-            while rest != 0 {
-                let bit = 1u64 << (63 - rest.leading_zeros());
-                self.step(bit, r, acc);
-                rest &= !bit;
+            Some(i) if !need_w || self.steps[i].w.is_some() => {
+                (self.kernels.apply)(&self.steps[i], &mut self.x, &mut self.buf, r, acc);
+            }
+            _ if self.whole(ns) => self.step(ns, r, acc),
+            _ => {
+                let mut rest = ns;
+                while rest != 0 {
+                    let bit = 1u64 << (63 - rest.leading_zeros());
+                    self.step(bit, r, acc);
+                    rest &= !bit;
+                }
             }
         }
     }
 
-    /// One step of `ns` nanoseconds with the held v already in `self.v`.
-    fn step(&mut self, ns: u64, r: &[f64], acc: &mut [f64]) {
-        self.ensure(SimDuration::from_nanos(ns), !self.forms.is_empty());
-        let step = &self.cache[&ns];
-        Self::apply(
-            step,
-            &mut self.x,
-            &mut self.xn,
-            &self.v,
-            &mut self.gv,
-            (&mut self.z, &mut self.wz),
-            r,
-            acc,
-        );
-    }
-
-    /// Adds the step's form integrals from (x, v, r) to `acc` and moves x by Φ x + Γ v, as
-    /// `&phi * &x + &gamma * &v` computes it, without allocating (the slice kernels below
-    /// repeat nalgebra's order of operations, so the results are bit for bit the same).
-    #[allow(clippy::too_many_arguments)]
-    fn apply(
-        step: &Step,
-        x: &mut DVector<f64>,
-        xn: &mut DVector<f64>,
-        v: &DVector<f64>,
-        gv: &mut DVector<f64>,
-        (z, wz): (&mut DVector<f64>, &mut DVector<f64>),
-        r: &[f64],
+    /// [`LtiPlant::advance`] over `h`, with |r − y| (y = C x + D u; q entries each, `r` one
+    /// per output) at the interval's start into `e[0]`, at its midpoint into `e[1]` (when h is
+    /// an even number of nanoseconds, which the return value tells; the midpoint state is
+    /// the one [`LtiPlant::peek_into`] gives) and at its end into `e[2]`: what a caller
+    /// integrating |r − y| by Simpson's rule needs.
+    ///
+    /// The results are those of the calls it stands for (the errors at the start, `peek_into`
+    /// over h / 2, the errors there, `advance`, the errors at the end) to the last bit, and so
+    /// are the cache and the exponentials computed; a length whose steps were cached at its
+    /// previous interval (every interval of a periodic loop) is done without looking anything
+    /// up.
+    #[inline]
+    pub fn advance_with_errors(
+        &mut self,
+        h: SimDuration,
+        (u, w, r): (&[f64], &[f64], &[f64]),
         acc: &mut [f64],
-    ) {
-        if let Some(ws) = &step.w {
-            assert_eq!(
-                r.len() + x.len() + v.len(),
-                z.len(),
-                "r has one entry per output"
+        e: [&mut [f64]; 3],
+    ) -> bool {
+        assert_eq!(u.len(), self.sys.inputs(), "u has one entry per input");
+        assert_eq!(w.len(), self.sys.disturbances(), "w per disturbance input");
+        assert_eq!(acc.len(), self.forms.len(), "one accumulator per form");
+        assert_eq!(r.len(), self.sys.outputs(), "r has one entry per output");
+        let ns = h.as_nanos();
+        if ns == self.last.0 && self.last.1 != NONE {
+            let full = &self.steps[self.last.1 as usize];
+            let half = (self.last.2 != NONE).then(|| &self.steps[self.last.2 as usize]);
+            (self.kernels.segment)(
+                &self.sys,
+                full,
+                half,
+                &mut self.x,
+                &mut self.buf,
+                (u, w, r),
+                acc,
+                e,
             );
-            let (n, k) = (x.len(), v.len());
-            let zs = z.as_mut_slice();
-            zs[..n].copy_from_slice(x.as_slice());
-            zs[n..n + k].copy_from_slice(v.as_slice());
-            zs[n + k..].copy_from_slice(r);
-            for (a, wk) in acc.iter_mut().zip(ws) {
-                mat_vec(wz.as_mut_slice(), wk.as_slice(), z.as_slice());
-                *a += dot(z.as_slice(), wz.as_slice());
+            return ns % 2 == 0;
+        }
+        self.advance_with_errors_looked_up(h, (u, w, r), acc, e)
+    }
+
+    /// [`LtiPlant::advance_with_errors`] through the calls it stands for, looking the steps
+    /// up (and computing them if need be); remembers the length if both its steps are cached
+    /// afterwards.
+    #[inline(never)]
+    fn advance_with_errors_looked_up(
+        &mut self,
+        h: SimDuration,
+        (u, w, r): (&[f64], &[f64], &[f64]),
+        acc: &mut [f64],
+        [e0, em, e1]: [&mut [f64]; 3],
+    ) -> bool {
+        let ns = h.as_nanos();
+        let mid = ns % 2 == 0;
+        let Buf { y, du, .. } = &mut self.buf;
+        (self.kernels.errors)(
+            &self.sys,
+            self.x.as_slice(),
+            u,
+            r,
+            e0,
+            y.as_mut_slice(),
+            du.as_mut_slice(),
+        );
+        if mid {
+            let mut xm = std::mem::replace(&mut self.buf.xm, DVector::zeros(0));
+            self.peek_into(SimDuration::from_nanos(ns / 2), u, w, &mut xm);
+            let Buf { y, du, .. } = &mut self.buf;
+            (self.kernels.errors)(
+                &self.sys,
+                xm.as_slice(),
+                u,
+                r,
+                em,
+                y.as_mut_slice(),
+                du.as_mut_slice(),
+            );
+            self.buf.xm = xm;
+        }
+        self.advance(h, u, w, r, acc);
+        let Buf { y, du, .. } = &mut self.buf;
+        (self.kernels.errors)(
+            &self.sys,
+            self.x.as_slice(),
+            u,
+            r,
+            e1,
+            y.as_mut_slice(),
+            du.as_mut_slice(),
+        );
+        // Whether the next interval of this length can skip the lookups: both its steps are
+        // cached now (the full one with its weights if there are forms).
+        let need_w = !self.forms.is_empty();
+        let full = self
+            .lookup(ns)
+            .filter(|&i| !need_w || self.steps[i].w.is_some());
+        let half = if mid { self.lookup(ns / 2) } else { None };
+        if let Some(f) = full {
+            if ns != 0 && (!mid || half.is_some()) {
+                self.last = (ns, f as u32, half.map_or(NONE, |i| i as u32));
             }
         }
-        mat_vec(xn.as_mut_slice(), step.phi.as_slice(), x.as_slice());
-        mat_vec(gv.as_mut_slice(), step.gamma.as_slice(), v.as_slice());
-        add_to(xn, gv);
-        std::mem::swap(x, xn);
+        mid
+    }
+
+    /// One step of `ns` nanoseconds with the held v already in `self.buf.v`.
+    fn step(&mut self, ns: u64, r: &[f64], acc: &mut [f64]) {
+        let i = self.ensure(ns, !self.forms.is_empty());
+        (self.kernels.apply)(&self.steps[i], &mut self.x, &mut self.buf, r, acc);
     }
 
     /// The state `h` from now with u and w held, without moving the plant.
@@ -660,34 +1168,33 @@ impl LtiPlant {
             out.copy_from(&self.x);
             return;
         }
-        Self::held(&mut self.v, u, w);
+        Self::held(&mut self.buf.v, u, w);
         let ns = h.as_nanos();
         if self.whole(ns) {
-            self.ensure(h, false);
-            let step = &self.cache[&ns];
-            mat_vec(out.as_mut_slice(), step.phi.as_slice(), self.x.as_slice());
-            mat_vec(
-                self.gv.as_mut_slice(),
-                step.gamma.as_slice(),
-                self.v.as_slice(),
+            let i = self.ensure(ns, false);
+            (self.kernels.moved)(
+                &self.steps[i],
+                self.x.as_slice(),
+                self.buf.v.as_slice(),
+                out.as_mut_slice(),
+                self.buf.gv.as_mut_slice(),
             );
-            add_to(out, &self.gv);
             return;
         }
         out.copy_from(&self.x);
         let mut rest = ns;
         while rest != 0 {
             let bit = 1u64 << (63 - rest.leading_zeros());
-            self.ensure(SimDuration::from_nanos(bit), false);
-            let step = &self.cache[&bit];
-            mat_vec(self.xn.as_mut_slice(), step.phi.as_slice(), out.as_slice());
-            mat_vec(
-                self.gv.as_mut_slice(),
-                step.gamma.as_slice(),
-                self.v.as_slice(),
+            let i = self.ensure(bit, false);
+            let Buf { v, gv, xn, .. } = &mut self.buf;
+            (self.kernels.moved)(
+                &self.steps[i],
+                out.as_slice(),
+                v.as_slice(),
+                xn.as_mut_slice(),
+                gv.as_mut_slice(),
             );
-            add_to(&mut self.xn, &self.gv);
-            out.copy_from(&self.xn);
+            out.copy_from(xn);
             rest &= !bit;
         }
     }

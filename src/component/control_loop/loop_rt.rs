@@ -112,39 +112,12 @@ pub struct MeasurementNoise {
 /// Buffers reused by every interval of a loop.
 #[derive(Debug)]
 pub(super) struct Scratch {
-    /// u as a vector (m).
-    pub(super) u: DVector<f64>,
-    /// y and D u (q each).
-    pub(super) y: DVector<f64>,
-    pub(super) du: DVector<f64>,
-    /// The state at the interval's midpoint (n).
-    pub(super) xm: DVector<f64>,
     /// r at the interval's start.
     pub(super) r: Vec<f64>,
     /// |r − y| at the start, midpoint and end.
     pub(super) e0: Vec<f64>,
     pub(super) em: Vec<f64>,
     pub(super) e1: Vec<f64>,
-}
-
-/// |r_j − y_j| into `e`, y = C x + D u.
-pub(super) fn abs_errors(
-    sys: &crate::lti::Lti,
-    x: Option<&DVector<f64>>,
-    sc: &mut Scratch,
-    which: u8,
-) {
-    // `None`: the midpoint state in the scratch itself.
-    let x = x.unwrap_or(&sc.xm);
-    sys.output_into(x, &sc.u, &mut sc.y, &mut sc.du);
-    let e = match which {
-        0 => &mut sc.e0,
-        1 => &mut sc.em,
-        _ => &mut sc.e1,
-    };
-    for ((e, r), y) in e.iter_mut().zip(&sc.r).zip(sc.y.as_slice()) {
-        *e = (r - y).abs();
-    }
 }
 
 impl LoopRt {
@@ -163,12 +136,7 @@ impl LoopRt {
         forms: usize,
     ) -> LoopRt {
         let sys = plant.system();
-        let (m, p, q, n) = (
-            sys.inputs(),
-            sys.disturbances(),
-            sys.outputs(),
-            sys.states(),
-        );
+        let (m, p, q) = (sys.inputs(), sys.disturbances(), sys.outputs());
         let mut lp = LoopRt {
             name,
             addr,
@@ -197,10 +165,6 @@ impl LoopRt {
             noise: None,
             integrated: None,
             scratch: Scratch {
-                u: DVector::zeros(m),
-                y: DVector::zeros(q),
-                du: DVector::zeros(q),
-                xm: DVector::zeros(n),
                 r: Vec::new(),
                 e0: vec![0.0; q],
                 em: vec![0.0; q],
@@ -341,14 +305,7 @@ impl LoopRt {
             Some(Integrated::Robot(p)) => return out.extend_from_slice(p.outputs()),
             None => {}
         }
-        let sc = &mut self.scratch;
-        for (v, u) in sc.u.as_mut_slice().iter_mut().zip(&self.u) {
-            *v = *u;
-        }
-        self.plant
-            .system()
-            .output_into(self.plant.state(), &sc.u, &mut sc.y, &mut sc.du);
-        out.extend_from_slice(sc.y.as_slice());
+        self.plant.output_extend(&self.u, out);
     }
 
     /// Advances the plant to `t` with the held u, w, splitting at reference switches.
@@ -374,26 +331,20 @@ impl LoopRt {
         let t_ns = self.t.as_nanos();
         sc.r.clear();
         sc.r.extend(self.refs.iter().map(|r| r.value_at_ns(t_ns)));
-        for (v, u) in sc.u.as_mut_slice().iter_mut().zip(&self.u) {
-            *v = *u;
-        }
-        // IAE by Simpson's rule on the segment (the trapezoid when h is an odd number of ns).
-        abs_errors(self.plant.system(), Some(self.plant.state()), sc, 0);
-        let mid = h.as_nanos() % 2 == 0;
-        if mid {
-            let half = SimDuration::from_nanos(h.as_nanos() / 2);
-            self.plant.peek_into(half, &self.u, &self.w, &mut sc.xm);
-            abs_errors(self.plant.system(), None, sc, 1);
-        }
-        self.plant
-            .advance(h, &self.u, &self.w, &sc.r, &mut self.integrals);
-        abs_errors(self.plant.system(), Some(self.plant.state()), sc, 2);
+        // IAE by Simpson's rule on the segment (the trapezoid when h is an odd number of ns):
+        // |r − y| at the start, the midpoint and the end, with the advance.
+        let mid = self.plant.advance_with_errors(
+            h,
+            (&self.u, &self.w, &sc.r),
+            &mut self.integrals,
+            [&mut sc.e0, &mut sc.em, &mut sc.e1],
+        );
         let hs = h.as_secs_f64();
-        for j in 0..self.iae.len() {
-            self.iae[j] += if mid {
-                hs / 6.0 * (sc.e0[j] + 4.0 * sc.em[j] + sc.e1[j])
+        for (((iae, e0), em), e1) in self.iae.iter_mut().zip(&sc.e0).zip(&sc.em).zip(&sc.e1) {
+            *iae += if mid {
+                hs / 6.0 * (e0 + 4.0 * em + e1)
             } else {
-                hs / 2.0 * (sc.e0[j] + sc.e1[j])
+                hs / 2.0 * (e0 + e1)
             };
         }
         self.t = end;
