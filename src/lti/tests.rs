@@ -298,3 +298,108 @@ fn bad_shapes_and_weights_are_named() {
     let e = QuadraticCost::new(&sys, Some(indefinite), None, None).unwrap_err();
     assert!(matches!(e, LtiError::NotPsd { name: "q_x", .. }), "{e}");
 }
+
+/// A plant of n states, m inputs, p disturbance inputs and q outputs with entries from `next`
+/// (A stable enough for long horizons), with the loop cost and each output's squared error.
+fn random_plant(
+    (n, m, p, q): (usize, usize, usize, usize),
+    next: &mut impl FnMut() -> f64,
+) -> (Lti, Vec<QuadraticCost>) {
+    let mut a = DMatrix::from_fn(n, n, |_, _| next());
+    for i in 0..n {
+        a[(i, i)] -= 2.0;
+    }
+    let sys = Lti::new(
+        a,
+        DMatrix::from_fn(n, m, |_, _| next()),
+        DMatrix::from_fn(q, n, |_, _| next()),
+        Some(DMatrix::from_fn(q, m, |_, _| next())),
+        (p > 0).then(|| DMatrix::from_fn(n, p, |_, _| next())),
+    )
+    .unwrap();
+    let qx = DMatrix::from_fn(n, n, |i, j| if i == j { 1.0 + i as f64 } else { 0.0 });
+    let qy = DMatrix::from_fn(q, q, |i, j| if i == j { 2.0 } else { 0.0 });
+    let rr = DMatrix::from_fn(m, m, |i, j| if i == j { 0.1 } else { 0.0 });
+    let mut forms = vec![QuadraticCost::new(&sys, Some(qx), Some(qy), Some(rr)).unwrap()];
+    forms.extend((0..q).map(|j| QuadraticCost::output_error(&sys, j)));
+    (sys, forms)
+}
+
+/// `advance_with_errors` (its remembered-length path, its looked-up path, the pieces of a
+/// length met once, odd lengths without a midpoint) gives the errors, integrals, state and
+/// exponentials of the calls it stands for, to the last bit, for shapes with fixed-size
+/// kernels and for shapes without; so does `output_extend`.
+#[test]
+fn advance_with_errors_equals_its_calls_bit_for_bit() {
+    let mut s: u64 = 0x9E37_79B9_7F4A_7C15;
+    let mut next = move || {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    };
+    let lengths: Vec<u64> = [10_000_000u64; 4]
+        .into_iter()
+        .chain([3_000_001, 3_000_001, 10_000_000, 4_194_304, 4_194_304])
+        .chain((0..20).map(|i| 1_000_000 + 7919 * i))
+        .chain([10_000_000, 5_000_000, 10_000_000, 1, 2])
+        .collect();
+    for shape in [
+        (1, 1, 0, 1),
+        (2, 1, 0, 1),
+        (2, 1, 1, 1),
+        (4, 1, 0, 4),
+        (3, 2, 1, 2),
+    ] {
+        let (n, m, p, q) = shape;
+        let (sys, forms) = random_plant(shape, &mut next);
+        let x0 = DVector::from_fn(n, |_, _| next());
+        let mut fused = LtiPlant::new(sys.clone(), x0.clone(), &forms).unwrap();
+        let mut calls = LtiPlant::new(sys.clone(), x0, &forms).unwrap();
+        let (mut acc_f, mut acc_c) = (vec![0.0; forms.len()], vec![0.0; forms.len()]);
+        let bits = |s: &[f64]| s.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+        for (k, &ns) in lengths.iter().enumerate() {
+            let u: Vec<f64> = (0..m).map(|_| next()).collect();
+            let w: Vec<f64> = (0..p).map(|_| next()).collect();
+            let r: Vec<f64> = (0..q).map(|_| next()).collect();
+            let h = SimDuration::from_nanos(ns);
+            let errors = |x: &DVector<f64>| {
+                let y = sys.output(x, &DVector::from_column_slice(&u));
+                r.iter()
+                    .zip(y.iter())
+                    .map(|(r, y)| (r - y).abs())
+                    .collect::<Vec<_>>()
+            };
+            let e0 = errors(calls.state());
+            let em =
+                (ns % 2 == 0).then(|| errors(&calls.peek(SimDuration::from_nanos(ns / 2), &u, &w)));
+            calls.advance(h, &u, &w, &r, &mut acc_c);
+            let e1 = errors(calls.state());
+            let mut e = [vec![f64::NAN; q], vec![f64::NAN; q], vec![f64::NAN; q]];
+            let [f0, fm, f1] = &mut e;
+            let mid = fused.advance_with_errors(h, (&u, &w, &r), &mut acc_f, [f0, fm, f1]);
+            let at = format!("{shape:?}, interval {k} ({ns} ns)");
+            assert_eq!(mid, em.is_some(), "{at}");
+            assert_eq!(bits(&e[0]), bits(&e0), "{at}: start");
+            if let Some(em) = em {
+                assert_eq!(bits(&e[1]), bits(&em), "{at}: midpoint");
+            }
+            assert_eq!(bits(&e[2]), bits(&e1), "{at}: end");
+            assert_eq!(bits(&acc_f), bits(&acc_c), "{at}: integrals");
+            assert_eq!(
+                bits(fused.state().as_slice()),
+                bits(calls.state().as_slice()),
+                "{at}: state"
+            );
+            assert_eq!(fused.exponentials(), calls.exponentials(), "{at}");
+            let u_v = DVector::from_column_slice(&u);
+            let mut y = Vec::new();
+            fused.output_extend(&u, &mut y);
+            assert_eq!(
+                bits(&y),
+                bits(sys.output(fused.state(), &u_v).as_slice()),
+                "{at}"
+            );
+        }
+    }
+}
