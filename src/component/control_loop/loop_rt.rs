@@ -22,6 +22,13 @@ pub struct LoopRt {
     pub refs: Vec<Trajectory>,
     /// The next instant at which a reference switches (`SimTime::MAX`: none).
     pub(super) next_switch: SimTime,
+    /// Whether every reference keeps its value from one switch to the next
+    /// ([`refs_hold_between_switches`]), so that r evaluated once after a switch serves every
+    /// segment until the next one.
+    refs_hold: bool,
+    /// Whether the scratch's r is that of every instant before `next_switch` (`refs_hold` and
+    /// evaluated since `next_switch` was last set).
+    r_current: bool,
     /// Integrals of the plant's forms: the loop cost, then the squared error of each output.
     pub integrals: Vec<f64>,
     /// ∫ |r_j − y_j| dt per output (composite Simpson over the segments).
@@ -120,6 +127,18 @@ pub(super) struct Scratch {
     pub(super) e1: Vec<f64>,
 }
 
+/// Whether each of `refs` has one value from one of its switch instants
+/// ([`Trajectory::next_switch_after_ns`]) to the next: `constant`, `step`, and `square` with an
+/// even period in nanoseconds (with an odd one the value may also change between two
+/// multiples of the half period the switches are reported at).
+fn refs_hold_between_switches(refs: &[Trajectory]) -> bool {
+    refs.iter().all(|r| match r {
+        Trajectory::Constant { .. } | Trajectory::Step { .. } => true,
+        Trajectory::Square { period, .. } => period.as_nanos() % 2 == 0,
+        _ => false,
+    })
+}
+
 impl LoopRt {
     /// A loop at t = 0 with u = 0.
     #[allow(clippy::too_many_arguments)]
@@ -137,6 +156,7 @@ impl LoopRt {
     ) -> LoopRt {
         let sys = plant.system();
         let (m, p, q) = (sys.inputs(), sys.disturbances(), sys.outputs());
+        let refs_hold = refs_hold_between_switches(&refs);
         let mut lp = LoopRt {
             name,
             addr,
@@ -146,6 +166,8 @@ impl LoopRt {
             w: vec![0.0; p],
             refs,
             next_switch: SimTime::MAX,
+            refs_hold,
+            r_current: false,
             integrals: vec![0.0; forms],
             iae: vec![0.0; q],
             trigger,
@@ -309,7 +331,19 @@ impl LoopRt {
     }
 
     /// Advances the plant to `t` with the held u, w, splitting at reference switches.
+    ///
+    /// Inlined into the callers for its first test: most calls (the loop's handlers and the
+    /// logger all advance the loop to `now`) find the plant there already.
+    #[inline]
     pub fn advance_to(&mut self, t: SimTime) {
+        if self.t < t {
+            self.advance_to_later(t);
+        }
+    }
+
+    /// [`LoopRt::advance_to`] a `t` after the plant's time.
+    #[inline(never)]
+    fn advance_to_later(&mut self, t: SimTime) {
         if self.integrated.is_some() {
             return self.advance_integrated(t);
         }
@@ -318,6 +352,7 @@ impl LoopRt {
             self.segment(end);
             if self.t == self.next_switch {
                 self.next_switch = self.switch_after(self.t);
+                self.r_current = false;
             }
             if self.t == self.next_disturbance {
                 self.draw_disturbance();
@@ -328,9 +363,12 @@ impl LoopRt {
     pub(super) fn segment(&mut self, end: SimTime) {
         let h = end - self.t;
         let sc = &mut self.scratch;
-        let t_ns = self.t.as_nanos();
-        sc.r.clear();
-        sc.r.extend(self.refs.iter().map(|r| r.value_at_ns(t_ns)));
+        if !self.r_current {
+            let t_ns = self.t.as_nanos();
+            sc.r.clear();
+            sc.r.extend(self.refs.iter().map(|r| r.value_at_ns(t_ns)));
+            self.r_current = self.refs_hold;
+        }
         // IAE by Simpson's rule on the segment (the trapezoid when h is an odd number of ns):
         // |r − y| at the start, the midpoint and the end, with the advance.
         let mid = self.plant.advance_with_errors(
