@@ -906,7 +906,19 @@ impl LtiPlant {
 
     /// Makes sure Φ and Γ of `ns` nanoseconds are cached, and the forms' W as well if
     /// `with_w`; the index of its step.
+    #[inline]
     fn ensure(&mut self, ns: u64, with_w: bool) -> usize {
+        // Inlined for the common case (every piece but the first of its length): cached.
+        match self.lookup(ns) {
+            Some(i) if !with_w || self.steps[i].w.is_some() => i,
+            _ => self.compute(ns, with_w),
+        }
+    }
+
+    /// [`LtiPlant::ensure`] when something is missing: computes it (and empties a full cache
+    /// first).
+    #[inline(never)]
+    fn compute(&mut self, ns: u64, with_w: bool) -> usize {
         let h = SimDuration::from_nanos(ns);
         let i = match self.lookup(ns) {
             Some(i) => i,
