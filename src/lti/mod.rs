@@ -734,12 +734,12 @@ impl<const N: usize, const M: usize, const P: usize, const K: usize, const Q: us
 
 /// The [`Shape`] of a plant, as function pointers chosen once when it is built.
 #[derive(Clone, Copy, Debug)]
+#[allow(clippy::type_complexity)]
 struct Kernels {
     apply: fn(&Step, &mut DVector<f64>, &mut Buf, &[f64], &mut [f64]),
     moved: fn(&Step, &[f64], &[f64], &mut [f64], &mut [f64]),
     errors: fn(&Lti, &[f64], &[f64], &[f64], &mut [f64], &mut [f64], &mut [f64]),
     output: fn(&Lti, &[f64], &[f64], &mut [f64], &mut [f64]),
-    #[allow(clippy::type_complexity)]
     segment: fn(
         &Lti,
         &Step,
