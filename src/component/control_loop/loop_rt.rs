@@ -22,6 +22,13 @@ pub struct LoopRt {
     pub refs: Vec<Trajectory>,
     /// The next instant at which a reference switches (`SimTime::MAX`: none).
     pub(super) next_switch: SimTime,
+    /// Whether every reference keeps its value from one switch to the next
+    /// ([`refs_hold_between_switches`]), so that r evaluated once after a switch serves every
+    /// segment until the next one.
+    refs_hold: bool,
+    /// Whether the scratch's r is that of every instant before `next_switch` (`refs_hold` and
+    /// evaluated since `next_switch` was last set).
+    r_current: bool,
     /// Integrals of the plant's forms: the loop cost, then the squared error of each output.
     pub integrals: Vec<f64>,
     /// ∫ |r_j − y_j| dt per output (composite Simpson over the segments).
@@ -112,13 +119,6 @@ pub struct MeasurementNoise {
 /// Buffers reused by every interval of a loop.
 #[derive(Debug)]
 pub(super) struct Scratch {
-    /// u as a vector (m).
-    pub(super) u: DVector<f64>,
-    /// y and D u (q each).
-    pub(super) y: DVector<f64>,
-    pub(super) du: DVector<f64>,
-    /// The state at the interval's midpoint (n).
-    pub(super) xm: DVector<f64>,
     /// r at the interval's start.
     pub(super) r: Vec<f64>,
     /// |r − y| at the start, midpoint and end.
@@ -127,24 +127,16 @@ pub(super) struct Scratch {
     pub(super) e1: Vec<f64>,
 }
 
-/// |r_j − y_j| into `e`, y = C x + D u.
-pub(super) fn abs_errors(
-    sys: &crate::lti::Lti,
-    x: Option<&DVector<f64>>,
-    sc: &mut Scratch,
-    which: u8,
-) {
-    // `None`: the midpoint state in the scratch itself.
-    let x = x.unwrap_or(&sc.xm);
-    sys.output_into(x, &sc.u, &mut sc.y, &mut sc.du);
-    let e = match which {
-        0 => &mut sc.e0,
-        1 => &mut sc.em,
-        _ => &mut sc.e1,
-    };
-    for ((e, r), y) in e.iter_mut().zip(&sc.r).zip(sc.y.as_slice()) {
-        *e = (r - y).abs();
-    }
+/// Whether each of `refs` has one value from one of its switch instants
+/// ([`Trajectory::next_switch_after_ns`]) to the next: `constant`, `step`, and `square` with an
+/// even period in nanoseconds (with an odd one the value may also change between two
+/// multiples of the half period the switches are reported at).
+fn refs_hold_between_switches(refs: &[Trajectory]) -> bool {
+    refs.iter().all(|r| match r {
+        Trajectory::Constant { .. } | Trajectory::Step { .. } => true,
+        Trajectory::Square { period, .. } => period.as_nanos() % 2 == 0,
+        _ => false,
+    })
 }
 
 impl LoopRt {
@@ -163,12 +155,8 @@ impl LoopRt {
         forms: usize,
     ) -> LoopRt {
         let sys = plant.system();
-        let (m, p, q, n) = (
-            sys.inputs(),
-            sys.disturbances(),
-            sys.outputs(),
-            sys.states(),
-        );
+        let (m, p, q) = (sys.inputs(), sys.disturbances(), sys.outputs());
+        let refs_hold = refs_hold_between_switches(&refs);
         let mut lp = LoopRt {
             name,
             addr,
@@ -178,6 +166,8 @@ impl LoopRt {
             w: vec![0.0; p],
             refs,
             next_switch: SimTime::MAX,
+            refs_hold,
+            r_current: false,
             integrals: vec![0.0; forms],
             iae: vec![0.0; q],
             trigger,
@@ -197,10 +187,6 @@ impl LoopRt {
             noise: None,
             integrated: None,
             scratch: Scratch {
-                u: DVector::zeros(m),
-                y: DVector::zeros(q),
-                du: DVector::zeros(q),
-                xm: DVector::zeros(n),
                 r: Vec::new(),
                 e0: vec![0.0; q],
                 em: vec![0.0; q],
@@ -341,18 +327,23 @@ impl LoopRt {
             Some(Integrated::Robot(p)) => return out.extend_from_slice(p.outputs()),
             None => {}
         }
-        let sc = &mut self.scratch;
-        for (v, u) in sc.u.as_mut_slice().iter_mut().zip(&self.u) {
-            *v = *u;
-        }
-        self.plant
-            .system()
-            .output_into(self.plant.state(), &sc.u, &mut sc.y, &mut sc.du);
-        out.extend_from_slice(sc.y.as_slice());
+        self.plant.output_extend(&self.u, out);
     }
 
     /// Advances the plant to `t` with the held u, w, splitting at reference switches.
+    ///
+    /// Inlined into the callers for its first test: most calls (the loop's handlers and the
+    /// logger all advance the loop to `now`) find the plant there already.
+    #[inline]
     pub fn advance_to(&mut self, t: SimTime) {
+        if self.t < t {
+            self.advance_to_later(t);
+        }
+    }
+
+    /// [`LoopRt::advance_to`] a `t` after the plant's time.
+    #[inline(never)]
+    fn advance_to_later(&mut self, t: SimTime) {
         if self.integrated.is_some() {
             return self.advance_integrated(t);
         }
@@ -361,6 +352,7 @@ impl LoopRt {
             self.segment(end);
             if self.t == self.next_switch {
                 self.next_switch = self.switch_after(self.t);
+                self.r_current = false;
             }
             if self.t == self.next_disturbance {
                 self.draw_disturbance();
@@ -371,29 +363,26 @@ impl LoopRt {
     pub(super) fn segment(&mut self, end: SimTime) {
         let h = end - self.t;
         let sc = &mut self.scratch;
-        let t_ns = self.t.as_nanos();
-        sc.r.clear();
-        sc.r.extend(self.refs.iter().map(|r| r.value_at_ns(t_ns)));
-        for (v, u) in sc.u.as_mut_slice().iter_mut().zip(&self.u) {
-            *v = *u;
+        if !self.r_current {
+            let t_ns = self.t.as_nanos();
+            sc.r.clear();
+            sc.r.extend(self.refs.iter().map(|r| r.value_at_ns(t_ns)));
+            self.r_current = self.refs_hold;
         }
-        // IAE by Simpson's rule on the segment (the trapezoid when h is an odd number of ns).
-        abs_errors(self.plant.system(), Some(self.plant.state()), sc, 0);
-        let mid = h.as_nanos() % 2 == 0;
-        if mid {
-            let half = SimDuration::from_nanos(h.as_nanos() / 2);
-            self.plant.peek_into(half, &self.u, &self.w, &mut sc.xm);
-            abs_errors(self.plant.system(), None, sc, 1);
-        }
-        self.plant
-            .advance(h, &self.u, &self.w, &sc.r, &mut self.integrals);
-        abs_errors(self.plant.system(), Some(self.plant.state()), sc, 2);
+        // IAE by Simpson's rule on the segment (the trapezoid when h is an odd number of ns):
+        // |r − y| at the start, the midpoint and the end, with the advance.
+        let mid = self.plant.advance_with_errors(
+            h,
+            (&self.u, &self.w, &sc.r),
+            &mut self.integrals,
+            [&mut sc.e0, &mut sc.em, &mut sc.e1],
+        );
         let hs = h.as_secs_f64();
-        for j in 0..self.iae.len() {
-            self.iae[j] += if mid {
-                hs / 6.0 * (sc.e0[j] + 4.0 * sc.em[j] + sc.e1[j])
+        for (((iae, e0), em), e1) in self.iae.iter_mut().zip(&sc.e0).zip(&sc.em).zip(&sc.e1) {
+            *iae += if mid {
+                hs / 6.0 * (e0 + 4.0 * em + e1)
             } else {
-                hs / 2.0 * (sc.e0[j] + sc.e1[j])
+                hs / 2.0 * (e0 + e1)
             };
         }
         self.t = end;
