@@ -793,6 +793,56 @@ impl Kernels {
     }
 }
 
+/// The interval matrices one plant computed, reused by every plant of the same system and
+/// quadratic forms ([`LtiPlant::share`]): 100 identical loops compute each exponential once,
+/// not 100 times. The matrices are a deterministic function of (A, B, G, forms, h), so which
+/// plant computed them does not change a bit. Bounded like a plant's own cache.
+#[derive(Debug, Default)]
+pub struct StepMemo {
+    transitions: std::sync::Mutex<IntMap<u64, Transition>>,
+    weights: std::sync::Mutex<IntMap<u64, Vec<DMatrix<f64>>>>,
+}
+
+/// Φ(h) and Γ(h) of one interval length.
+type Transition = (DMatrix<f64>, DMatrix<f64>);
+
+impl StepMemo {
+    /// The bits of what the memo's matrices depend on: plants with equal keys may share one.
+    pub fn key(sys: &Lti, forms: &[QuadraticCost]) -> Vec<u64> {
+        let mut k = vec![
+            sys.states() as u64,
+            sys.inputs() as u64,
+            sys.disturbances() as u64,
+            sys.outputs() as u64,
+        ];
+        for m in [&sys.a, &sys.b, &sys.g] {
+            k.extend(m.iter().map(|v| v.to_bits()));
+        }
+        for f in forms {
+            k.extend(f.augmented(sys).iter().map(|v| v.to_bits()));
+        }
+        k
+    }
+
+    fn get_or<T: Clone>(
+        map: &std::sync::Mutex<IntMap<u64, T>>,
+        ns: u64,
+        compute: impl FnOnce() -> T,
+    ) -> T {
+        if let Some(v) = map.lock().ok().and_then(|m| m.get(&ns).cloned()) {
+            return v;
+        }
+        let v = compute();
+        if let Ok(mut m) = map.lock() {
+            if m.len() >= CACHE_ENTRIES {
+                m.clear();
+            }
+            m.insert(ns, v.clone());
+        }
+        v
+    }
+}
+
 /// An LTI plant's state, the quadratic forms whose integrals it accrues, and the cache of
 /// interval matrices.
 #[derive(Clone, Debug)]
@@ -814,11 +864,14 @@ pub struct LtiPlant {
     last: (u64, u32, u32),
     /// The arithmetic of this plant's shape.
     kernels: Kernels,
-    /// Matrix exponentials computed (cache misses), for the summary and the tests.
+    /// Matrix exponentials this plant's cache missed, for the summary and the tests (with a
+    /// shared [`StepMemo`], another plant may have computed them).
     exponentials: u64,
     /// Interval lengths met once (bounded by [`SEEN_ENTRIES`]; see [`LtiPlant::whole`]).
     seen: IntSet<u64>,
     buf: Buf,
+    /// Matrices shared with the plants of the same system and forms, if any.
+    memo: Option<std::sync::Arc<StepMemo>>,
 }
 
 impl LtiPlant {
@@ -852,6 +905,7 @@ impl LtiPlant {
             last: (0, NONE, NONE),
             exponentials: 0,
             seen: Default::default(),
+            memo: None,
             buf: Buf {
                 v: DVector::zeros(k),
                 z: DVector::zeros(kz),
@@ -863,6 +917,12 @@ impl LtiPlant {
                 du: DVector::zeros(q),
             },
         })
+    }
+
+    /// Takes its interval matrices from `memo` (and adds those it computes), which every plant
+    /// given it must share: same A, B, G and forms ([`StepMemo::key`]). Changes no result.
+    pub fn share(&mut self, memo: std::sync::Arc<StepMemo>) {
+        self.memo = Some(memo);
     }
 
     /// The system.
@@ -929,7 +989,16 @@ impl LtiPlant {
                     self.pow2 = [NONE; 64];
                     self.last = (0, NONE, NONE);
                 }
-                let (phi, gamma) = self.transition(h.as_secs_f64());
+                let (phi, gamma) = match self.memo.clone() {
+                    Some(m) => {
+                        self.exponentials += 1;
+                        StepMemo::get_or(&m.transitions, ns, || self.transition(h.as_secs_f64()))
+                    }
+                    None => {
+                        self.exponentials += 1;
+                        self.transition(h.as_secs_f64())
+                    }
+                };
                 let i = self.steps.len();
                 self.steps.push(Step {
                     phi,
@@ -945,7 +1014,11 @@ impl LtiPlant {
             }
         };
         if with_w && self.steps[i].w.is_none() {
-            let w = self.weights(h.as_secs_f64());
+            self.exponentials += self.forms.len() as u64;
+            let w = match self.memo.clone() {
+                Some(m) => StepMemo::get_or(&m.weights, ns, || self.weights(h.as_secs_f64())),
+                None => self.weights(h.as_secs_f64()),
+            };
             self.steps[i].w = Some(w);
         }
         i
@@ -964,11 +1037,10 @@ impl LtiPlant {
     }
 
     /// Φ(h), Γ(h) from one block exponential.
-    fn transition(&mut self, h: f64) -> (DMatrix<f64>, DMatrix<f64>) {
+    fn transition(&self, h: f64) -> (DMatrix<f64>, DMatrix<f64>) {
         let n = self.sys.states();
         let k = n + self.sys.inputs() + self.sys.disturbances();
         let e = (self.generator() * h).exp();
-        self.exponentials += 1;
         (
             e.view((0, 0), (n, n)).into_owned(),
             e.view((0, n), (n, k - n)).into_owned(),
@@ -976,7 +1048,7 @@ impl LtiPlant {
     }
 
     /// W(h) of every form, one Van Loan block exponential each.
-    fn weights(&mut self, h: f64) -> Vec<DMatrix<f64>> {
+    fn weights(&self, h: f64) -> Vec<DMatrix<f64>> {
         let f = self.generator();
         let k = f.nrows();
         // F over z = [x; v; r]: the reference rows and columns are zero.
@@ -996,7 +1068,6 @@ impl LtiPlant {
             // W is symmetric in exact arithmetic; keep it so to the last bit.
             w.push((&wk + wk.transpose()) * 0.5);
         }
-        self.exponentials += self.forms.len() as u64;
         w
     }
 

@@ -403,3 +403,63 @@ fn advance_with_errors_equals_its_calls_bit_for_bit() {
         }
     }
 }
+
+/// Plants sharing a [`StepMemo`] move and accrue exactly as a plant of their own does (same
+/// bits, same exponential counts), whichever of them computed a length first; a plant of
+/// another system, or of other forms, has another memo key.
+#[test]
+fn plants_sharing_a_memo_give_the_bits_of_a_plant_alone() {
+    let a = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, -9.0, -0.6]);
+    let b = DMatrix::from_row_slice(2, 1, &[0.0, 1.0]);
+    let c = DMatrix::from_row_slice(1, 2, &[1.0, 0.0]);
+    let sys = Lti::new(a.clone(), b.clone(), c.clone(), None, None).unwrap();
+    let qy = DMatrix::from_element(1, 1, 4.0);
+    let cost = QuadraticCost::new(&sys, None, Some(qy), None).unwrap();
+    let forms = [cost, QuadraticCost::output_error(&sys, 0)];
+    let x0 = DVector::from_row_slice(&[1.0, -0.5]);
+    let plant = || LtiPlant::new(sys.clone(), x0.clone(), &forms).unwrap();
+    let memo = std::sync::Arc::new(StepMemo::default());
+    let (mut alone, mut first, mut second) = (plant(), plant(), plant());
+    first.share(memo.clone());
+    second.share(memo.clone());
+    // Lengths repeating, met once, and odd; `second` meets some only after `first` did.
+    let lengths = [
+        10_000_000u64,
+        3_333_337,
+        10_000_000,
+        5_000_000,
+        3_333_337,
+        777,
+        10_000_000,
+    ];
+    let mut accs = [[0.0; 2]; 3];
+    for (k, &ns) in lengths.iter().enumerate() {
+        let h = SimDuration::from_nanos(ns);
+        let u = [0.1 * k as f64 - 0.2];
+        alone.advance(h, &u, &[], &[0.5], &mut accs[0]);
+        first.advance(h, &u, &[], &[0.5], &mut accs[1]);
+        if k % 2 == 1 {
+            second.advance(h, &u, &[], &[0.5], &mut accs[2]);
+            second.advance(h, &u, &[], &[0.5], &mut accs[2]);
+            alone.advance(h, &u, &[], &[0.5], &mut accs[0]);
+            first.advance(h, &u, &[], &[0.5], &mut accs[1]);
+        } else {
+            second.advance(h, &u, &[], &[0.5], &mut accs[2]);
+        }
+    }
+    // `second` advanced the same sequence in another interleaving with `first`.
+    let bits = |p: &LtiPlant| p.state().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&first), bits(&alone));
+    assert_eq!(bits(&second), bits(&alone));
+    for acc in &accs[1..] {
+        assert_eq!(acc.map(f64::to_bits), accs[0].map(f64::to_bits));
+    }
+    assert_eq!(first.exponentials(), alone.exponentials());
+    assert_eq!(second.exponentials(), alone.exponentials());
+    let other = Lti::new(a * 2.0, b, c, None, None).unwrap();
+    assert_ne!(StepMemo::key(&sys, &forms), StepMemo::key(&other, &forms));
+    assert_ne!(
+        StepMemo::key(&sys, &forms),
+        StepMemo::key(&sys, &forms[..1])
+    );
+}

@@ -38,12 +38,17 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
     let node_id = |nm: &str| p.nodes.iter().position(|n| n == nm).unwrap_or(0) as u32;
     let mut loops = Vec::with_capacity(s.loops.len());
     let mut columns = Vec::new();
+    let mut memos: std::collections::HashMap<Vec<u64>, std::sync::Arc<crate::lti::StepMemo>> =
+        Default::default();
     for (i, (lp, (sys, x0, cost))) in s.loops.iter().zip(&p.plants).enumerate() {
         let q = sys.outputs();
         let mut forms = vec![cost.clone()];
         forms.extend((0..q).map(|j| QuadraticCost::output_error(sys, j)));
-        let plant = LtiPlant::new(sys.clone(), x0.clone(), &forms)
+        let mut plant = LtiPlant::new(sys.clone(), x0.clone(), &forms)
             .map_err(|e| RunError::Simulation(e.into()))?;
+        // Loops of the same plant and forms compute each interval's matrices once.
+        let key = crate::lti::StepMemo::key(sys, &forms);
+        plant.share(memos.entry(key).or_default().clone());
         let law = match build_law(
             l,
             &format!("loops.{i}.controller"),
