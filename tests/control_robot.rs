@@ -285,7 +285,7 @@ fn a_diverging_robot_stops_the_run_with_exit_1_naming_the_loop_and_writes_nothin
         &text[end..]
     );
     std::fs::write(dir.path().join("diverge.toml"), text).unwrap();
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_kairos"))
+    let out = crate::scenarios::kairos()
         .current_dir(dir.path())
         .args(["run", "diverge.toml", "--out", "o", "--quiet"])
         .output()
@@ -331,7 +331,7 @@ q_x = [[1.0]]
 "#;
     std::fs::write(dir.path().join("unstable.toml"), text).unwrap();
     let run = |duration: &str| {
-        std::process::Command::new(env!("CARGO_BIN_EXE_kairos"))
+        crate::scenarios::kairos()
             .current_dir(dir.path())
             .args([
                 "run",

@@ -597,6 +597,23 @@ impl Shape for Dyn {
 /// n states, m inputs, p disturbance inputs, k = m + p held values, q outputs and
 /// z = n + k + q entries of z, all known at compile time (for the small shapes of control
 /// loops: the loops unroll, the values stay in registers, the bounds checks fold).
+/// A x + B u for column-major A (R × C) and B (R × D), as `mv` computes each product and
+/// then adds them entry by entry (the order of `&a * &x + &b * &u` in nalgebra).
+#[inline(always)]
+fn affine<const R: usize, const C: usize, const D: usize>(
+    a: &[f64],
+    x: &[f64; C],
+    b: &[f64],
+    u: &[f64; D],
+) -> [f64; R] {
+    let mut y = mv::<R, C>(a, x);
+    let bu = mv::<R, D>(b, u);
+    for i in 0..R {
+        y[i] += bu[i];
+    }
+    y
+}
+
 struct Fixed<
     const N: usize,
     const M: usize,
@@ -631,23 +648,13 @@ impl<const N: usize, const M: usize, const P: usize, const K: usize, const Q: us
     /// Φ x + Γ v on arrays.
     #[inline(always)]
     fn moved_on(step: &Step, x: &[f64; N], v: &[f64; K]) -> [f64; N] {
-        let mut y = mv::<N, N>(step.phi.as_slice(), x);
-        let g = mv::<N, K>(step.gamma.as_slice(), v);
-        for i in 0..N {
-            y[i] += g[i];
-        }
-        y
+        affine::<N, N, K>(step.phi.as_slice(), x, step.gamma.as_slice(), v)
     }
 
     /// C x + D u on arrays.
     #[inline(always)]
     fn output_on(sys: &Lti, x: &[f64; N], u: &[f64; M]) -> [f64; Q] {
-        let mut y = mv::<Q, N>(sys.c.as_slice(), x);
-        let du = mv::<Q, M>(sys.d.as_slice(), u);
-        for j in 0..Q {
-            y[j] += du[j];
-        }
-        y
+        affine::<Q, N, M>(sys.c.as_slice(), x, sys.d.as_slice(), u)
     }
 
     /// |r − (C x + D u)| on arrays.
