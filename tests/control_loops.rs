@@ -959,6 +959,15 @@ fn same(a: f64, b: f64) -> bool {
     (a - b).abs() <= 1e-12 * a.abs().max(b.abs()).max(1e-300)
 }
 
+/// The update counts a PBASC loop reports (`loops[].pbasc`), integers.
+const PBASC_COUNTS: [&str; 5] = [
+    "samples_sent",
+    "samples_received",
+    "replies_sent",
+    "replies_applied",
+    "null_packets",
+];
+
 #[test]
 fn pbasc_control_gives_pbasc_nominal_tracking_errors_and_updates() {
     let (nom, nom_files) = crate::scenarios::run_bundled_with("pbasc_nominal", "", &[]);
@@ -968,13 +977,7 @@ fn pbasc_control_gives_pbasc_nominal_tracking_errors_and_updates() {
     assert_eq!(lp["name"], "arm");
     let pb = &lp["pbasc"];
     // Update counts: samples sent and replies applied, the same integers.
-    for k in [
-        "samples_sent",
-        "samples_received",
-        "replies_sent",
-        "replies_applied",
-        "null_packets",
-    ] {
+    for k in PBASC_COUNTS {
         assert!(nom[k].as_u64().is_some(), "{k}");
         assert_eq!(pb[k], nom[k], "{k}");
     }
@@ -1196,13 +1199,7 @@ controller = { compute = { constant = "2 ms" }, send = { constant = "50 us" } }
 "#;
     let (ctl, ctl_files) = crate::scenarios::run_bundled_with("pbasc_control", tables, &[]);
     let c = &ctl["loops"][0]["pbasc"];
-    for k in [
-        "samples_sent",
-        "samples_received",
-        "replies_sent",
-        "replies_applied",
-        "null_packets",
-    ] {
+    for k in PBASC_COUNTS {
         assert_eq!(c[k], pb[k], "{k}");
     }
     for j in 0..4 {

@@ -200,15 +200,20 @@ fn kernel_config(
         context_switch,
         clock,
         tasks,
-        interrupts: net_rx
-            .iter()
-            .map(|e| InterruptConfig {
-                name: "net_rx".into(),
-                exec: e.clone(),
-                action: 0,
-            })
-            .collect(),
+        interrupts: net_rx_interrupts(net_rx),
     }
+}
+
+/// The interrupt handlers of a node with the receive handler `net_rx` if given: handler 0.
+pub(crate) fn net_rx_interrupts(net_rx: &Option<ExecTime>) -> Vec<InterruptConfig> {
+    net_rx
+        .iter()
+        .map(|e| InterruptConfig {
+            name: "net_rx".into(),
+            exec: e.clone(),
+            action: 0,
+        })
+        .collect()
 }
 
 impl PlantCpuSection {

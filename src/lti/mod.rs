@@ -182,9 +182,14 @@ impl Lti {
         y: &mut DVector<f64>,
         du: &mut DVector<f64>,
     ) {
-        mat_vec(y.as_mut_slice(), self.c.as_slice(), x.as_slice());
-        mat_vec(du.as_mut_slice(), self.d.as_slice(), u.as_slice());
-        add_to(y, du);
+        affine_into(
+            y.as_mut_slice(),
+            self.c.as_slice(),
+            x.as_slice(),
+            self.d.as_slice(),
+            u.as_slice(),
+            du.as_mut_slice(),
+        );
     }
 }
 
@@ -350,10 +355,13 @@ fn mat_vec_any(y: &mut [f64], a: &[f64], x: &[f64]) {
 }
 
 /// a += b element by element (as nalgebra's `a += &b`), over the slices.
-fn add_to(a: &mut DVector<f64>, b: &DVector<f64>) {
-    debug_assert_eq!(a.len(), b.len());
-    for (ai, bi) in a.as_mut_slice().iter_mut().zip(b.as_slice()) {
-        *ai += *bi;
+/// out = A x + B u for column-major A and B (`tmp`: B u), as `&a * &x + &b * &u` computes it
+/// in nalgebra: each product by [`mat_vec`], then the sum entry by entry.
+fn affine_into(out: &mut [f64], a: &[f64], x: &[f64], b: &[f64], u: &[f64], tmp: &mut [f64]) {
+    mat_vec(out, a, x);
+    mat_vec(tmp, b, u);
+    for (o, t) in out.iter_mut().zip(tmp.iter()) {
+        *o += *t;
     }
 }
 
@@ -496,18 +504,18 @@ impl Shape for Dyn {
                 *a += dot(z.as_slice(), wz.as_slice());
             }
         }
-        mat_vec(xn.as_mut_slice(), step.phi.as_slice(), x.as_slice());
-        mat_vec(gv.as_mut_slice(), step.gamma.as_slice(), v.as_slice());
-        add_to(xn, gv);
+        Self::moved(
+            step,
+            x.as_slice(),
+            v.as_slice(),
+            xn.as_mut_slice(),
+            gv.as_mut_slice(),
+        );
         std::mem::swap(x, xn);
     }
 
     fn moved(step: &Step, x: &[f64], v: &[f64], out: &mut [f64], gv: &mut [f64]) {
-        mat_vec(out, step.phi.as_slice(), x);
-        mat_vec(gv, step.gamma.as_slice(), v);
-        for (o, g) in out.iter_mut().zip(gv.iter()) {
-            *o += *g;
-        }
+        affine_into(out, step.phi.as_slice(), x, step.gamma.as_slice(), v, gv);
     }
 
     fn errors(
@@ -519,12 +527,7 @@ impl Shape for Dyn {
         y: &mut [f64],
         du: &mut [f64],
     ) {
-        // As Lti::output_into: y = C x, then y += D u.
-        mat_vec(y, sys.c.as_slice(), x);
-        mat_vec(du, sys.d.as_slice(), u);
-        for (yi, di) in y.iter_mut().zip(du.iter()) {
-            *yi += *di;
-        }
+        Self::output(sys, x, u, y, du);
         for ((e, r), y) in e.iter_mut().zip(r).zip(y.iter()) {
             *e = (r - y).abs();
         }
@@ -532,11 +535,7 @@ impl Shape for Dyn {
 
     fn output(sys: &Lti, x: &[f64], u: &[f64], y: &mut [f64], du: &mut [f64]) {
         // As Lti::output_into.
-        mat_vec(y, sys.c.as_slice(), x);
-        mat_vec(du, sys.d.as_slice(), u);
-        for (yi, di) in y.iter_mut().zip(du.iter()) {
-            *yi += *di;
-        }
+        affine_into(y, sys.c.as_slice(), x, sys.d.as_slice(), u, du);
     }
 
     fn segment(

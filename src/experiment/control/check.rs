@@ -557,6 +557,25 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
     })
 }
 
+/// Loads the robot of the `urdf` plant at `pk` (any law); an error at `<pk>.urdf` if it does
+/// not load or has no movable joint.
+pub(super) fn load_urdf_plant(
+    l: &Loaded,
+    pk: &str,
+    urdf: &std::path::Path,
+    gravity_m_per_s2: Option<[f64; 3]>,
+) -> Result<crate::dynamics::Chain, ScenarioError> {
+    let chain =
+        crate::experiment::common::load_robot_at(l, &format!("{pk}.urdf"), urdf, gravity_m_per_s2)?;
+    require(
+        &l.source(),
+        chain.dof() > 0,
+        &format!("{pk}.urdf"),
+        "the robot has no movable joint",
+    )?;
+    Ok(chain)
+}
+
 /// Loads and checks the robot of a `urdf` plant at `pk` run under a law other than `pbasc`;
 /// `q0` is left empty when not given (the references at t = 0, known later).
 fn check_robot(
@@ -568,15 +587,8 @@ fn check_robot(
     gravity_m_per_s2: Option<[f64; 3]>,
 ) -> Result<RobotParts, ScenarioError> {
     let src = l.source();
-    let chain =
-        crate::experiment::common::load_robot_at(l, &format!("{pk}.urdf"), urdf, gravity_m_per_s2)?;
+    let chain = load_urdf_plant(l, pk, urdf, gravity_m_per_s2)?;
     let n = chain.dof();
-    require(
-        &src,
-        n > 0,
-        &format!("{pk}.urdf"),
-        "the robot has no movable joint",
-    )?;
     for (key, v) in [("q0", q0), ("qd0", qd0)] {
         if let Some(v) = v {
             require(

@@ -82,19 +82,8 @@ pub(super) fn prepare_pbasc(
             "measurement noise is not available on a pbasc loop yet",
         ));
     }
-    let chain = crate::experiment::common::load_robot_at(
-        l,
-        &format!("{pk}.urdf"),
-        urdf,
-        *gravity_m_per_s2,
-    )?;
+    let chain = super::check::load_urdf_plant(l, &pk, urdf, *gravity_m_per_s2)?;
     let n = chain.dof();
-    require(
-        &src,
-        n > 0,
-        &format!("{pk}.urdf"),
-        "the robot has no movable joint",
-    )?;
     require(
         &src,
         e.reference.is_empty() || e.reference.len() == n,

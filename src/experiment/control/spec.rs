@@ -19,8 +19,7 @@ use crate::experiment::network_section::NetworkSection;
 use crate::experiment::nodes::{ControllerTask, SamplerTask};
 use crate::experiment::sampling::SamplingSection;
 use crate::node::{
-    ClockConfig, ExecTime, InterruptConfig, NodeKernelConfig, SchedulerConfig, SegmentConfig,
-    TaskConfig,
+    ClockConfig, ExecTime, NodeKernelConfig, SchedulerConfig, SegmentConfig, TaskConfig,
 };
 use crate::scenario::{MatrixSpec, Simulation};
 use crate::time::SimDuration;
@@ -152,15 +151,7 @@ impl ControlNodeSection {
                 context_switch: self.context_switch,
                 clock: self.clock,
                 tasks,
-                interrupts: self
-                    .net_rx
-                    .iter()
-                    .map(|e| InterruptConfig {
-                        name: "net_rx".into(),
-                        exec: e.clone(),
-                        action: 0,
-                    })
-                    .collect(),
+                interrupts: crate::experiment::nodes::net_rx_interrupts(&self.net_rx),
             },
             roles,
         )
