@@ -284,11 +284,13 @@ fn loss_pairs(net: &mut LinkNetwork, n: usize) -> Vec<(bool, bool)> {
         let bwd = net.send(t, req(1, 0));
         out.clear();
         net.poll(t, &mut out);
-        let lost = |id| {
-            out.iter()
-                .any(|e| matches!(*e, NetEvent::Dropped { id: i, .. } if i == id))
+        // A drop names the node that sent the packet (the driver hands it to that node).
+        let lost = |id, from| {
+            out.iter().any(
+                |e| matches!(*e, NetEvent::Dropped { id: i, src, .. } if i == id && src == from),
+            )
         };
-        rounds.push((lost(fwd), lost(bwd)));
+        rounds.push((lost(fwd, 0), lost(bwd, 1)));
     }
     rounds
 }

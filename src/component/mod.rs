@@ -13,7 +13,7 @@ pub mod oscillator;
 pub mod pbasc;
 
 use crate::kernel::{Component, ComponentId, Context, Handle, HandlerResult};
-use crate::net::{NetEvent, Network, NodeId, PacketId, SendRequest};
+use crate::net::{NetEvent, Network, PacketId, SendRequest};
 use crate::time::SimTime;
 use std::collections::VecDeque;
 
@@ -39,8 +39,12 @@ pub struct NetHost {
     /// For each node id, the component that receives its outcomes (`None`: the network's own
     /// traffic sources, whose outcomes are only counted by the model).
     pub endpoints: Vec<Option<ComponentId>>,
-    /// Outcomes by packet: for drops, who sent it.
-    senders: IdMap<NodeId>,
+    /// The packets handed to [`NetHost::send`] and not yet delivered or dropped, kept only
+    /// for a model with traffic sources of its own: a drop goes to the node that sent the
+    /// packet through the host, never to an endpoint for a packet its node's traffic source
+    /// made. Without such sources every packet came through the host and a drop goes to the
+    /// node it names.
+    sent: Option<IdMap<()>>,
     scratch: Vec<NetEvent>,
     /// Reused by the driver: the outcomes of one poll with their receivers.
     targets: Vec<(ComponentId, NetEvent)>,
@@ -53,12 +57,13 @@ impl NetHost {
         driver: ComponentId,
         endpoints: Vec<Option<ComponentId>>,
     ) -> Self {
+        let sent = net.has_own_sources().then(IdMap::default);
         NetHost {
+            sent,
             net,
             poll: None,
             driver,
             endpoints,
-            senders: Default::default(),
             scratch: Vec::new(),
             targets: Vec::new(),
         }
@@ -67,7 +72,9 @@ impl NetHost {
     /// Hands a packet to the network; call [`arm`] afterwards.
     pub fn send(&mut self, now: SimTime, req: SendRequest) -> PacketId {
         let id = self.net.send(now, req);
-        self.senders.insert(id, req.src);
+        if let Some(sent) = &mut self.sent {
+            sent.insert(id, ());
+        }
         id
     }
 }
@@ -196,10 +203,15 @@ impl<W: HasNet> Component<Msg, W> for NetDriver {
         for ev in &out {
             let node = match *ev {
                 NetEvent::Delivered { id, dst, .. } => {
-                    host.senders.remove(&id);
+                    if let Some(sent) = &mut host.sent {
+                        sent.remove(&id);
+                    }
                     Some(dst)
                 }
-                NetEvent::Dropped { id, .. } => host.senders.remove(&id),
+                NetEvent::Dropped { id, src, .. } => match &mut host.sent {
+                    Some(sent) => sent.remove(&id).map(|()| src),
+                    None => Some(src),
+                },
             };
             if let Some(target) =
                 node.and_then(|n| host.endpoints.get(n as usize).copied().flatten())

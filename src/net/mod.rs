@@ -80,6 +80,8 @@ pub enum NetEvent {
         id: PacketId,
         /// Its flow.
         flow: FlowId,
+        /// The node that sent it.
+        src: NodeId,
         /// Instant the drop was decided.
         at: SimTime,
         /// Why.
@@ -111,6 +113,12 @@ pub trait Network {
     /// window's start, `[analysis] warmup`); the packet log keeps every packet. Default: a
     /// model without statistics ignores it.
     fn set_warmup(&mut self, _from: SimTime) {}
+    /// Whether the model creates packets of its own (traffic sources) besides those handed to
+    /// [`Network::send`]: their drops name a sending node that did not send them through the
+    /// caller. Default: no.
+    fn has_own_sources(&self) -> bool {
+        false
+    }
     /// The model's statistics at the end of a run, as typed records (`output::network`
     /// writes them into `summary.json`). Default: none.
     fn statistics(&self, _end: SimTime) -> Option<NetStats> {

@@ -416,14 +416,19 @@ impl DirectionStats {
     }
 }
 
+/// One direction. Its two streams are kept apart, and only when its law or its loss draws
+/// (`None` for a constant delay with loss 0 or 1): a ChaCha stream is about 330 bytes, and a
+/// run of many nodes on an ideal link looks its directions up once per packet.
 struct Direction {
+    /// `src * n + dst`.
+    key: usize,
     law: DelayLaw,
     loss: f64,
     fifo: bool,
-    delay_rng: Stream,
-    loss_rng: Stream,
     last_delivery: SimTime,
     stats: DirectionStats,
+    /// (delay stream, loss stream).
+    rngs: Option<Box<(Stream, Stream)>>,
 }
 
 /// One pending outcome, ordered by `(at, seq)`.
@@ -432,7 +437,8 @@ struct Pending {
     at: SimTime,
     seq: u64,
     sent_at: SimTime,
-    dir: usize,
+    /// Index of its direction in `dirs`.
+    dir: u32,
     id: PacketId,
     flow: u32,
     dst: NodeId,
@@ -451,7 +457,9 @@ pub struct LinkNetwork {
     /// Per-direction parameters of the `[[network.direction]]` overrides, by `src * n + dst`.
     overrides: BTreeMap<usize, (DelayLaw, f64, bool)>,
     /// The directions that carried a packet, by `src * n + dst`.
-    dirs: IntMap<usize, Direction>,
+    dirs: Vec<Direction>,
+    /// `src * n + dst` → index in `dirs`.
+    dir_of: IntMap<usize, u32>,
     streams: StreamFactory,
     /// Pending outcomes out of time order (a random delay shorter than an earlier one's).
     queue: BinaryHeap<Reverse<Pending>>,
@@ -530,7 +538,8 @@ impl LinkNetwork {
             names: node_names.to_vec(),
             default,
             overrides,
-            dirs: IntMap::default(),
+            dirs: Vec::new(),
+            dir_of: IntMap::default(),
             in_order: VecDeque::new(),
             warmup: SimTime::ZERO,
             streams: *streams,
@@ -542,23 +551,35 @@ impl LinkNetwork {
 
     /// The direction `i = src * n + dst`, created with its parameters and streams when it
     /// first carries a packet.
-    fn direction(&mut self, i: usize) -> &mut Direction {
-        let n = self.names.len();
-        let (names, overrides, default, streams) =
-            (&self.names, &self.overrides, &self.default, &self.streams);
-        self.dirs.entry(i).or_insert_with(|| {
-            let (law, loss, fifo) = overrides.get(&i).unwrap_or(default).clone();
-            let key = format!("net.link.{}->{}", names[i / n], names[i % n]);
-            Direction {
-                delay_rng: streams.stream(&format!("{key}.delay")),
-                loss_rng: streams.stream(&format!("{key}.loss")),
-                law,
-                loss,
-                fifo,
-                last_delivery: SimTime::ZERO,
-                stats: DirectionStats::default(),
+    fn direction(&mut self, i: usize) -> (u32, &mut Direction) {
+        let slot = match self.dir_of.get(&i) {
+            Some(&slot) => slot,
+            None => {
+                let n = self.names.len();
+                let (law, loss, fifo) = self.overrides.get(&i).unwrap_or(&self.default).clone();
+                let draws = !matches!(law, DelayLaw::Constant(_)) || (loss != 0.0 && loss != 1.0);
+                let rngs = draws.then(|| {
+                    let key = format!("net.link.{}->{}", self.names[i / n], self.names[i % n]);
+                    Box::new((
+                        self.streams.stream(&format!("{key}.delay")),
+                        self.streams.stream(&format!("{key}.loss")),
+                    ))
+                });
+                let slot = self.dirs.len() as u32;
+                self.dirs.push(Direction {
+                    key: i,
+                    law,
+                    loss,
+                    fifo,
+                    last_delivery: SimTime::ZERO,
+                    stats: DirectionStats::default(),
+                    rngs,
+                });
+                self.dir_of.insert(i, slot);
+                slot
             }
-        })
+        };
+        (slot, &mut self.dirs[slot as usize])
     }
 
     /// The ideal network on `n_nodes` nodes (named `"0"`, `"1"`, ...): zero delay, no loss.
@@ -579,9 +600,9 @@ impl LinkNetwork {
         let n = self.n_nodes();
         let (s, d) = (src as usize, dst as usize);
         (s < n && d < n).then(|| {
-            self.dirs
+            self.dir_of
                 .get(&(s * n + d))
-                .map_or_else(DirectionStats::default, |x| x.stats)
+                .map_or_else(DirectionStats::default, |&k| self.dirs[k as usize].stats)
         })
     }
 
@@ -589,14 +610,22 @@ impl LinkNetwork {
         let n = self.n_nodes();
         let dir_index = src * n + dst;
         let counted = now >= self.warmup;
-        let dir = self.direction(dir_index);
-        let delay_ns = dir.law.sample(&mut dir.delay_rng);
-        // p = 0 and p = 1 consume no randomness; otherwise one Bernoulli trial (rand compares
-        // one u64 draw with round(p * 2^64): integer arithmetic).
-        let lost = match dir.loss {
-            0.0 => false,
-            1.0 => true,
-            p => dir.loss_rng.random_bool(p),
+        let (slot, dir) = self.direction(dir_index);
+        // A constant delay, and p = 0 or p = 1, consume no randomness; otherwise one Bernoulli
+        // trial (rand compares one u64 draw with round(p * 2^64): integer arithmetic).
+        let (delay_ns, lost) = match (&dir.law, dir.loss, dir.rngs.as_deref_mut()) {
+            (&DelayLaw::Constant(ns), 0.0, _) => (ns, false),
+            (&DelayLaw::Constant(ns), 1.0, _) => (ns, true),
+            (law, p, Some((delay_rng, loss_rng))) => {
+                let d = law.sample(delay_rng);
+                let lost = match p {
+                    0.0 => false,
+                    1.0 => true,
+                    p => loss_rng.random_bool(p),
+                };
+                (d, lost)
+            }
+            (_, _, None) => unreachable!("a direction that draws has its streams"),
         };
         dir.stats.sent += u64::from(counted);
         let at = if lost {
@@ -618,7 +647,7 @@ impl LinkNetwork {
             at,
             seq,
             sent_at: now,
-            dir: dir_index,
+            dir: slot,
             id,
             flow,
             dst: dst as NodeId,
@@ -712,16 +741,13 @@ impl Network for LinkNetwork {
                 out.push(NetEvent::Dropped {
                     id: p.id,
                     flow: p.flow,
+                    src: (self.dirs[p.dir as usize].key / self.names.len()) as NodeId,
                     at: p.at,
                     reason: DropReason::LostPostMac,
                 });
             } else {
                 let counted = p.sent_at >= self.warmup;
-                let stats = &mut self
-                    .dirs
-                    .get_mut(&p.dir)
-                    .expect("a pending packet's direction exists")
-                    .stats;
+                let stats = &mut self.dirs[p.dir as usize].stats;
                 let delay_ns = (p.at - p.sent_at).as_nanos();
                 if counted {
                     stats.delivered += 1;
@@ -745,9 +771,10 @@ impl Network for LinkNetwork {
         let mut total = DirectionStats::default();
         let mut directions = Vec::new();
         // In (src, dst) id order: the directions that carried a packet, sorted.
-        let mut used: Vec<(&usize, &Direction)> = self.dirs.iter().collect();
-        used.sort_unstable_by_key(|(i, _)| **i);
-        for (&i, d) in used {
+        let mut used: Vec<&Direction> = self.dirs.iter().collect();
+        used.sort_unstable_by_key(|d| d.key);
+        for d in used {
+            let i = d.key;
             if d.stats.sent == 0 {
                 continue;
             }

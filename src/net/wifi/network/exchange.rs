@@ -104,6 +104,7 @@ impl WifiNetwork {
             self.out.push(NetEvent::Dropped {
                 id: p,
                 flow,
+                src: src as NodeId,
                 at: now,
                 reason: DropReason::LostPostMac,
             });

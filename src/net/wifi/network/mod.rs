@@ -653,6 +653,10 @@ impl Network for WifiNetwork {
         self.enqueue(now, req, keep)
     }
 
+    fn has_own_sources(&self) -> bool {
+        !self.sources.is_empty()
+    }
+
     fn poll_at(&self) -> Option<SimTime> {
         if !self.out.is_empty() {
             return Some(self.now);

@@ -18,6 +18,7 @@ impl WifiNetwork {
         self.out.push(NetEvent::Dropped {
             id: p,
             flow: r.flow,
+            src: r.src,
             at: now,
             reason,
         });
