@@ -411,14 +411,29 @@ fn mv<const R: usize, const C: usize>(a: &[f64], x: &[f64; C]) -> [f64; R] {
 
 /// The matrices of one interval length.
 #[derive(Clone, Debug)]
+///
+/// The matrices are behind `Arc`s: plants that share a [`StepMemo`] hold the memo's own
+/// matrices, not copies, so many loops stepping over the same interval lengths read one set
+/// of matrices (they stay in cache) instead of one set each.
 struct Step {
-    /// e^{A h}.
-    phi: DMatrix<f64>,
-    /// ∫_0^h e^{A s} ds [B G].
-    gamma: DMatrix<f64>,
+    /// (e^{A h}, ∫_0^h e^{A s} ds [B G]).
+    transition: Transition,
     /// W(h) over z = [x; u; w; r], one per quadratic form; computed on first use (a state
     /// [`LtiPlant::peek`]ed at an interval never advanced over needs none).
-    w: Option<Vec<DMatrix<f64>>>,
+    w: Option<Weights>,
+}
+
+impl Step {
+    /// e^{A h}.
+    #[inline(always)]
+    fn phi(&self) -> &DMatrix<f64> {
+        &self.transition.0
+    }
+    /// ∫_0^h e^{A s} ds [B G].
+    #[inline(always)]
+    fn gamma(&self) -> &DMatrix<f64> {
+        &self.transition.1
+    }
 }
 
 /// No step: an empty slot of [`LtiPlant`]'s `pow2` or `last`.
@@ -499,7 +514,7 @@ impl Shape for Dyn {
             zs[..n].copy_from_slice(x.as_slice());
             zs[n..n + k].copy_from_slice(v.as_slice());
             zs[n + k..].copy_from_slice(r);
-            for (a, wk) in acc.iter_mut().zip(ws) {
+            for (a, wk) in acc.iter_mut().zip(ws.iter()) {
                 mat_vec(wz.as_mut_slice(), wk.as_slice(), z.as_slice());
                 *a += dot(z.as_slice(), wz.as_slice());
             }
@@ -515,7 +530,14 @@ impl Shape for Dyn {
     }
 
     fn moved(step: &Step, x: &[f64], v: &[f64], out: &mut [f64], gv: &mut [f64]) {
-        affine_into(out, step.phi.as_slice(), x, step.gamma.as_slice(), v, gv);
+        affine_into(
+            out,
+            step.phi().as_slice(),
+            x,
+            step.gamma().as_slice(),
+            v,
+            gv,
+        );
     }
 
     fn errors(
@@ -636,7 +658,7 @@ impl<const N: usize, const M: usize, const P: usize, const K: usize, const Q: us
             z[..N].copy_from_slice(x);
             z[N..N + K].copy_from_slice(v);
             z[N + K..].copy_from_slice(r);
-            for (a, wk) in acc.iter_mut().zip(ws) {
+            for (a, wk) in acc.iter_mut().zip(ws.iter()) {
                 let wz = mv::<Z, Z>(wk.as_slice(), &z);
                 *a += dot(&z, &wz);
             }
@@ -647,7 +669,7 @@ impl<const N: usize, const M: usize, const P: usize, const K: usize, const Q: us
     /// Φ x + Γ v on arrays.
     #[inline(always)]
     fn moved_on(step: &Step, x: &[f64; N], v: &[f64; K]) -> [f64; N] {
-        affine::<N, N, K>(step.phi.as_slice(), x, step.gamma.as_slice(), v)
+        affine::<N, N, K>(step.phi().as_slice(), x, step.gamma().as_slice(), v)
     }
 
     /// C x + D u on arrays.
@@ -806,11 +828,13 @@ impl Kernels {
 #[derive(Debug, Default)]
 pub struct StepMemo {
     transitions: std::sync::Mutex<IntMap<u64, Transition>>,
-    weights: std::sync::Mutex<IntMap<u64, Vec<DMatrix<f64>>>>,
+    weights: std::sync::Mutex<IntMap<u64, Weights>>,
 }
 
 /// Φ(h) and Γ(h) of one interval length.
-type Transition = (DMatrix<f64>, DMatrix<f64>);
+type Transition = std::sync::Arc<(DMatrix<f64>, DMatrix<f64>)>;
+/// W(h) of every quadratic form, for one interval length.
+type Weights = std::sync::Arc<Vec<DMatrix<f64>>>;
 
 impl StepMemo {
     /// The bits of what the memo's matrices depend on: plants with equal keys may share one.
@@ -959,6 +983,13 @@ impl LtiPlant {
         out.extend_from_slice(y.as_slice());
     }
 
+    /// Φ and Γ of the cached step of `ns` nanoseconds, if cached (tests compare the
+    /// allocations that sharing plants hold).
+    #[cfg(test)]
+    fn step_matrices(&self, ns: u64) -> Option<Transition> {
+        self.lookup(ns).map(|i| self.steps[i].transition.clone())
+    }
+
     /// The index in `steps` of the cached step of `ns` nanoseconds.
     #[inline]
     fn lookup(&self, ns: u64) -> Option<usize> {
@@ -995,7 +1026,7 @@ impl LtiPlant {
                     self.pow2 = [NONE; 64];
                     self.last = (0, NONE, NONE);
                 }
-                let (phi, gamma) = match self.memo.clone() {
+                let transition = match self.memo.clone() {
                     Some(m) => {
                         self.exponentials += 1;
                         StepMemo::get_or(&m.transitions, ns, || self.transition(h.as_secs_f64()))
@@ -1007,8 +1038,7 @@ impl LtiPlant {
                 };
                 let i = self.steps.len();
                 self.steps.push(Step {
-                    phi,
-                    gamma,
+                    transition,
                     w: None,
                 });
                 if ns.is_power_of_two() {
@@ -1043,18 +1073,18 @@ impl LtiPlant {
     }
 
     /// Φ(h), Γ(h) from one block exponential.
-    fn transition(&self, h: f64) -> (DMatrix<f64>, DMatrix<f64>) {
+    fn transition(&self, h: f64) -> Transition {
         let n = self.sys.states();
         let k = n + self.sys.inputs() + self.sys.disturbances();
         let e = (self.generator() * h).exp();
-        (
+        std::sync::Arc::new((
             e.view((0, 0), (n, n)).into_owned(),
             e.view((0, n), (n, k - n)).into_owned(),
-        )
+        ))
     }
 
     /// W(h) of every form, one Van Loan block exponential each.
-    fn weights(&self, h: f64) -> Vec<DMatrix<f64>> {
+    fn weights(&self, h: f64) -> Weights {
         let f = self.generator();
         let k = f.nrows();
         // F over z = [x; v; r]: the reference rows and columns are zero.
@@ -1074,7 +1104,7 @@ impl LtiPlant {
             // W is symmetric in exact arithmetic; keep it so to the last bit.
             w.push((&wk + wk.transpose()) * 0.5);
         }
-        w
+        std::sync::Arc::new(w)
     }
 
     /// Whether an interval of `ns` nanoseconds is advanced in one step (its length is cached,

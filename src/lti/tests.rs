@@ -456,6 +456,10 @@ fn plants_sharing_a_memo_give_the_bits_of_a_plant_alone() {
     }
     assert_eq!(first.exponentials(), alone.exponentials());
     assert_eq!(second.exponentials(), alone.exponentials());
+    // Sharing plants hold the memo's matrices themselves, not copies; a plant alone its own.
+    let ten_ms = |p: &LtiPlant| p.step_matrices(10_000_000).expect("10 ms is cached");
+    assert!(std::sync::Arc::ptr_eq(&ten_ms(&first), &ten_ms(&second)));
+    assert!(!std::sync::Arc::ptr_eq(&ten_ms(&first), &ten_ms(&alone)));
     let other = Lti::new(a * 2.0, b, c, None, None).unwrap();
     assert_ne!(StepMemo::key(&sys, &forms), StepMemo::key(&other, &forms));
     assert_ne!(
