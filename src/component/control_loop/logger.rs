@@ -23,7 +23,6 @@ impl Component<Msg, ControlWorld> for Logger {
         let now = ctx.now();
         let w = ctx.world();
         w.advance_all(now);
-        w.check_finite(now);
         if msg == Msg::Timer(WARMUP_TAG) {
             // The integrals so far, subtracted at the end: the costs count from now on.
             w.at_warmup = Some(

@@ -229,20 +229,6 @@ impl ControlWorld {
         }
     }
 
-    /// Notes the first loop of exact LTI steps whose state, cost integrals or IAE are not
-    /// finite at `now` (an unstable loop past f64's range, or e^{A h} overflowing).
-    pub fn check_finite(&mut self, now: SimTime) {
-        if self.not_finite.is_some() {
-            return;
-        }
-        let bad = self.loops.iter().position(|lp| {
-            lp.integrated.is_none()
-                && !(lp.plant.state().iter().all(|v| v.is_finite())
-                    && lp.integrals.iter().all(|v| v.is_finite())
-                    && lp.iae.iter().all(|v| v.is_finite()))
-        });
-        self.not_finite = bad.map(|i| (i, now));
-    }
     /// An empty vector, reused if one is spare.
     fn vec(&mut self) -> Vec<f64> {
         let mut v = self.spare.pop().unwrap_or_default();
@@ -259,10 +245,21 @@ impl ControlWorld {
         }
     }
 
-    /// Advances every loop to `t`.
+    /// Advances every loop to `t`, and notes the first loop of exact LTI steps whose state,
+    /// cost integrals or IAE are then not finite (an unstable loop past f64's range, or
+    /// e^{A h} overflowing), if none was noted before. Each loop is checked right after its
+    /// advance, while its numbers are in cache.
     pub fn advance_all(&mut self, t: SimTime) {
-        for lp in &mut self.loops {
+        for (i, lp) in self.loops.iter_mut().enumerate() {
             lp.advance_to(t);
+            if self.not_finite.is_none()
+                && lp.integrated.is_none()
+                && !(lp.plant.state().iter().all(|v| v.is_finite())
+                    && lp.integrals.iter().all(|v| v.is_finite())
+                    && lp.iae.iter().all(|v| v.is_finite()))
+            {
+                self.not_finite = Some((i, t));
+            }
         }
     }
 }

@@ -220,7 +220,6 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
             crate::experiment::SimulationError::RobotFailed { loop_name, source },
         ));
     }
-    w.check_finite(end);
     if let Some((i, time)) = w.not_finite {
         return Err(RunError::Simulation(
             crate::experiment::SimulationError::LtiNotFinite {
