@@ -1,4 +1,5 @@
-//! `kind = "control"` runs (`docs/control-loops.md`), simulate + summary without output files:
+//! `kind = "control"` runs (`docs/control-loops.md`), simulate + summary without output files
+//! (each scenario read and validated once, before the measurement):
 //! - `dc_servo_100_loops_ideal_20s`: 100 loops of TrueTime's DC servo, G(s) = 1000/(s(s+1)),
 //!   under A&W's PID (K = 0.96, Ti = 0.12 s, Td = 0.049 s, N = 10, b = 0.5) sampled at 100 Hz,
 //!   square-wave references, an ideal link, 20 s (the target: at most 100 ms);
@@ -51,9 +52,11 @@ q_y = [[1.0]]
     s
 }
 
-fn run(l: &scenario::Loaded) -> serde_json::Value {
+/// Simulates a scenario validated once before the measurement (`kairos run` and a sweep's
+/// replications run from one `prepare` too) and builds its summary.
+fn run(r: &experiment::Resolved) -> serde_json::Value {
     let r = experiment::run(
-        &experiment::prepare(l).expect("valid"),
+        r,
         &RunOptions {
             outputs: false,
             ..Default::default()
@@ -68,6 +71,7 @@ fn bench(c: &mut Criterion) {
     g.sample_size(10);
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/dc_servo_100.toml");
     let servo = scenario::load_str(&path, servo_loops(100), &[]).expect("servo loops load");
+    let servo = experiment::prepare(&servo).expect("valid");
     let s = run(&servo);
     eprintln!(
         "dc_servo 100 loops: {} kernel events, {} matrix exponentials in loop 0",
@@ -77,10 +81,12 @@ fn bench(c: &mut Criterion) {
     let pend = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/pendulum_etc.toml");
     let pend = scenario::load(&pend, &["simulation.duration=\"20 s\"".to_string()])
         .expect("pendulum_etc loads");
+    let pend = experiment::prepare(&pend).expect("valid");
     g.bench_function("pendulum_etc_20s", |b| b.iter(|| run(&pend)));
     let wifi = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/dc_servo_wifi.toml");
     let wifi = scenario::load(&wifi, &["simulation.duration=\"20 s\"".to_string()])
         .expect("dc_servo_wifi loads");
+    let wifi = experiment::prepare(&wifi).expect("valid");
     g.bench_function("dc_servo_wifi_20s", |b| b.iter(|| run(&wifi)));
     g.finish();
 }
