@@ -5,7 +5,10 @@
 //! a sans-IO [`Network`] lives in the world inside a [`NetHost`]; whoever sends a packet calls
 //! [`NetHost::send`] and then [`arm`] so that exactly one `NetPoll` event is pending at the
 //! network's next deadline. The [`NetDriver`] component polls the network at that instant and
-//! forwards each outcome to the component of the receiving (or sending, for drops) node.
+//! forwards each outcome to the component of the receiving node (for a delivery) or of the
+//! sending node (for a drop, which names it). A model with traffic sources of its own
+//! ([`Network::has_own_sources`]) also drops packets no component sent; for such a model the
+//! host remembers which packets went through [`NetHost::send`] and forwards only their drops.
 
 pub mod control_loop;
 pub mod cpu;
