@@ -985,7 +985,7 @@ fn fd_jacobian(sys: &dyn kairos::ode::OdeSystem, t: f64, x: &DVector<f64>) -> DM
 /// which carry the stiff rates b / λ(M), stay within 2 %.
 #[test]
 fn the_supplied_arm_jacobian_is_exact_where_the_dropped_terms_vanish() {
-    use kairos::component::pbasc::ArmLoop;
+    use kairos::component::control_loop::pbasc::ArmLoop;
     use kairos::dynamics::Chain;
     use kairos::ode::OdeSystem;
     let urdf = concat!(

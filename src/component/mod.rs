@@ -10,7 +10,6 @@
 pub mod control_loop;
 pub mod cpu;
 pub mod oscillator;
-pub mod pbasc;
 
 use crate::kernel::{Component, ComponentId, Context, Handle, HandlerResult};
 use crate::net::{NetEvent, Network, NodeId, PacketId, SendRequest};

@@ -15,7 +15,7 @@
 //! every plant (controller) node, which all get its position. Loop `k` (0-based) sends its
 //! samples on flow `2k` and its replies on flow `2k + 1`.
 
-use crate::component::pbasc::LoopAddress;
+use crate::component::control_loop::pbasc::LoopAddress;
 use crate::net::wifi::WifiConfig;
 use crate::net::wifi::config::NodeConfig;
 use crate::scenario::{Loaded, ScenarioError, Source, require};

@@ -12,8 +12,8 @@
 //! `[nodes.plant]` and every controller node one from `[nodes.controller]`, each with the
 //! random streams of its own node name.
 
+use crate::component::control_loop::{ACTION_COMPUTE, ACTION_READ, ACTION_SEND};
 use crate::component::cpu::NodeCpu;
-use crate::component::pbasc::{ACTION_COMPUTE, ACTION_READ, ACTION_SEND};
 use crate::node::{
     ClockConfig, ExecTime, InterruptConfig, NodeConfigError, NodeKernel, NodeKernelConfig,
     OverrunPolicy, SchedulerConfig, SegmentConfig, TaskConfig,

@@ -1,6 +1,8 @@
-//! The loop engine of `kind = "control"`: K loops, each composed of parts (a plant: LTI, FMU
-//! or URDF robot; a sampling rule, a control law, a hold), on one network
-//! (`docs/control-loops.md`).
+//! The loop engine of `kind = "control"` and `kind = "pbasc"`: K loops, each composed of parts
+//! (a plant: LTI, FMU or URDF robot; a sampling rule, a control law, a hold), on one network
+//! (`docs/control-loops.md`). PBASC loops (the arm under H_lc with the wave channel, Γ_d or
+//! FSP, H_c, the VPH) are parts of the same engine ([`pbasc`]): their endpoint nodes carry an
+//! [`pbasc::Endpoint`], their states are [`ControlWorld::pbasc`].
 //!
 //! Timing without node CPUs: a sample taken at t_k is sent at t_k; the controller computes
 //! when it arrives and sends the control at once; the plant applies the control when it
@@ -28,6 +30,7 @@
 mod logger;
 mod loop_rt;
 mod node;
+pub mod pbasc;
 mod robot;
 
 pub use logger::*;
@@ -41,7 +44,6 @@ use nalgebra::{DMatrix, DVector};
 use rand_distr::{Distribution, StandardNormal};
 
 use super::cpu::NodeCpu;
-use super::pbasc::{ACTION_COMPUTE, ACTION_READ, ACTION_SEND, NET_RX};
 use super::{HasNet, Msg, NetHost, arm};
 use crate::control::law::{ControlLaw, ExternalLaw, ExternalLawError};
 use crate::control::sampling_rule::Trigger;
@@ -49,10 +51,21 @@ use crate::control::trajectory::Trajectory;
 use crate::kernel::{Component, ComponentId, Context, HandlerResult};
 use crate::lti::LtiPlant;
 use crate::net::{Destination, FlowId, NetEvent, NodeId, SendRequest};
-use crate::node::{JobId, NodeEvent, TaskId};
+use crate::node::{HandlerId, JobId, NodeEvent, TaskId};
 use crate::output::Trace;
 use crate::rng::Stream;
 use crate::time::{SimDuration, SimTime};
+
+/// Segment action of a sampler task: read the sensor (and, on a PBASC plant, form `u_p[i]` by
+/// the VPS (25)).
+pub const ACTION_READ: u32 = 1;
+/// Segment action of a controller task: compute the control (on a PBASC controller, (20) +
+/// (27)).
+pub const ACTION_COMPUTE: u32 = 2;
+/// Segment action: hand the packet to the network (both loop tasks).
+pub const ACTION_SEND: u32 = 3;
+/// Handler index of the network receive interrupt on a node CPU, when it has one.
+pub const NET_RX: HandlerId = 0;
 
 /// What the plant does at a check while the control of its last sample has not arrived.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -194,6 +207,8 @@ pub struct ControlWorld {
     pub payloads: super::IdMap<Payload>,
     /// `trace.csv`.
     pub trace: Trace,
+    /// The PBASC loops (they log into their own traces from their ODE).
+    pub pbasc: pbasc::PbascLoops,
     /// The CPU of each node that has one, by node id.
     pub cpus: Vec<Option<CpuNode>>,
     /// Scratch row.
@@ -221,6 +236,7 @@ impl ControlWorld {
             loops,
             payloads: Default::default(),
             trace,
+            pbasc: Default::default(),
             cpus,
             row: Vec::new(),
             spare: Vec::new(),

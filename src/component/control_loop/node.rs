@@ -12,6 +12,9 @@ pub struct Node {
     pub id: NodeId,
     /// The end of the run: sampler checks happen at instants before it.
     pub end: SimTime,
+    /// The node's part in PBASC loops, if it is a PBASC plant or controller: it then handles
+    /// every event of the node.
+    pub pbasc: Option<pbasc::Endpoint>,
 }
 
 /// Timer tags: the sampler check of loop `i` is `Timer(i)`.
@@ -384,6 +387,9 @@ impl Component<Msg, ControlWorld> for Node {
         &self.name
     }
     fn handle(&mut self, msg: Msg, ctx: &mut Context<'_, Msg, ControlWorld>) -> HandlerResult {
+        if let Some(ep) = self.pbasc.as_mut() {
+            return ep.handle(msg, ctx);
+        }
         let now = ctx.now();
         match msg {
             Msg::Timer(CPU_TAG) => {

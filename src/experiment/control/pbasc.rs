@@ -4,7 +4,7 @@
 use nalgebra::DMatrix;
 
 use crate::component::control_loop::LoopCounters;
-use crate::component::pbasc::{LoopAddress, LoopState};
+use crate::component::control_loop::pbasc::{LoopAddress, LoopState};
 use crate::control::packet::{HoldConfig, MissingReply};
 use crate::control::trajectory::Trajectory;
 use crate::experiment::common::{Outcome, RunError, RunFiles, RunOptions};
@@ -314,7 +314,7 @@ pub(super) fn run_pbasc(
     )?;
     let end = SimTime::ZERO + s.simulation.duration;
     let t_s = s.simulation.duration.as_secs_f64();
-    let st: &LoopState = &w.loops[0];
+    let st: &LoopState = &w.pbasc.loops[0];
     let rx = st.receiver.counters();
     let c = st.counters;
     // J = ∫ eᵀ Q_y e dt = Σ_jk Q_y[j, k] ∫ e_j e_k dt, on the log grid.
@@ -370,8 +370,7 @@ pub(super) fn run_pbasc(
             same_time_ties: stats.same_time_ties,
         },
         network: crate::output::network::summary_json(w.host.net.statistics(end).as_ref()),
-        nodes: w
-            .cpus()
+        nodes: crate::experiment::pbasc::node_cpus(&w, &layout)
             .map(|c| (c.name().to_string(), c.statistics()))
             .collect(),
     };
@@ -396,7 +395,7 @@ pub(super) fn run_pbasc(
     let mut out = RunFiles::default();
     if opts.outputs {
         let name = lp.name.clone();
-        let st = &mut w.loops[0];
+        let st = &mut w.pbasc.loops[0];
         out.push_trace("trace.csv".to_string(), &mut st.trace)?;
         if l.outputs.samples {
             out.push(
@@ -410,7 +409,7 @@ pub(super) fn run_pbasc(
             opts.stream_dir.as_deref(),
             &mut out,
         )?;
-        for c in w.cpus() {
+        for c in crate::experiment::pbasc::node_cpus(&w, &layout) {
             out.push_schedule(c);
         }
     }

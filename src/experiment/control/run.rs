@@ -177,6 +177,7 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
             name: nm.clone(),
             id: i as u32,
             end,
+            pbasc: None,
         }));
         debug_assert_eq!(id, node_component(i as u32));
     }

@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use crate::component::control_loop::TaskRole;
-use crate::component::pbasc::{ACTION_COMPUTE, ACTION_READ, ACTION_SEND};
+use crate::component::control_loop::{ACTION_COMPUTE, ACTION_READ, ACTION_SEND};
 use crate::control::controller::BiasSchedule;
 use crate::control::energy::EnergyTolerance;
 use crate::control::packet::ReplyTiming;

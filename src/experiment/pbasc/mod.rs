@@ -1,5 +1,5 @@
 //! `kind = "pbasc"`: the paper's architecture (Fig. 2) around a URDF robot, with Γ_d or FSP
-//! sampling, over any network model (see [`crate::component::pbasc`] and `docs/pbasc.md`).
+//! sampling, over any network model (see [`crate::component::control_loop::pbasc`] and `docs/pbasc.md`).
 
 mod check;
 mod report;
@@ -9,7 +9,7 @@ mod summary;
 
 pub use check::prepare;
 pub(crate) use check::{ArmKeys, ArmParams, check_arm};
-pub(crate) use report::{loop_figures, samples_csv};
+pub(crate) use report::{loop_figures, node_cpus, samples_csv};
 pub use run::run;
 pub(crate) use simulate::{ArmSetup, Cpus, Simulated, simulate};
 pub(crate) use summary::SampledLoopFigures;
@@ -26,9 +26,10 @@ use super::common::{Outcome, RunError, RunFiles, RunOptions};
 use super::loops::{Layout, LoopsSection, TraceSelection, expand_network};
 use super::network_section::NetworkSection;
 use super::nodes::NodesSection;
-use crate::component::pbasc::{
-    ArmLoop, ControllerNode, LoopState, PbascWorld, PlantNode, Reference, TIMER_SAMPLE,
+use crate::component::control_loop::pbasc::{
+    ArmLoop, ControllerNode, Endpoint, LoopState, PbascLoops, PlantNode, Reference, TIMER_SAMPLE,
 };
+use crate::component::control_loop::{ControlWorld, CpuNode, Logger, Node, node_component};
 use crate::component::{Msg, NetDriver, NetHost};
 use crate::control::controller::{BiasSchedule, NetworkedController};
 use crate::control::energy::{EnergyMonitor, EnergyTolerance};
@@ -38,7 +39,7 @@ use crate::control::trajectory::{JointTrajectories, Trajectory};
 use crate::dynamics::Chain;
 use crate::kernel::{ComponentId, Kernel, TieOrder};
 use crate::ode::Segmented;
-use crate::output::{fmt_f64, fmt_time_s};
+use crate::output::{Trace, fmt_f64, fmt_time_s};
 use crate::rng::StreamFactory;
 use crate::scenario::{Loaded, MatrixSpec, ScenarioError, Simulation, check_simulation, require};
 use crate::time::{SimDuration, SimTime};

@@ -129,7 +129,7 @@ pub(crate) fn samples_csv(w: &LoopState, in_loop: Option<&str>) -> Vec<u8> {
 
 /// `loops.csv`: one row per loop (`docs/outputs.md`).
 pub(super) fn loops_csv(
-    w: &PbascWorld,
+    w: &PbascLoops,
     layout: &Layout,
     policies: &[serde_json::Value],
 ) -> Vec<u8> {
@@ -179,6 +179,23 @@ pub(super) fn loops_csv(
         ));
     }
     out.into_bytes()
+}
+
+/// The node CPUs of a PBASC run, in the order its summary and files list them: the plant
+/// nodes' in loop order, then the controller nodes'.
+pub(crate) fn node_cpus<'a>(
+    w: &'a ControlWorld,
+    layout: &Layout,
+) -> impl Iterator<Item = &'a crate::component::cpu::NodeCpu> {
+    let plants = layout.loops.iter().map(|a| a.plant);
+    let controllers = layout
+        .controllers
+        .iter()
+        .map(|(_, served)| layout.loops[served[0]].controller);
+    let ids: Vec<u32> = plants.chain(controllers).collect();
+    ids.into_iter()
+        .filter_map(|id| w.cpus.get(id as usize).and_then(Option::as_ref))
+        .map(|c| &c.cpu)
 }
 
 /// `""` for loop 1, `_loop<k>` for loop k > 1 (`trace_loop3.csv`, `samples_loop3.csv`).

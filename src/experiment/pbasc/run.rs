@@ -58,10 +58,10 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
     let names = p.chain.joint_names();
     let focus = if n >= 2 { 1 } else { 0 };
     let network = crate::output::network::summary_json(w.host.net.statistics(end).as_ref());
-    let all_hold = w.loops.iter().all(energy_holds);
+    let all_hold = w.pbasc.loops.iter().all(energy_holds);
     let (loops, headline) = match &s.loops {
         None => {
-            let lp = &w.loops[0];
+            let lp = &w.pbasc.loops[0];
             let headline = format!(
                 "pbasc ({}): joint {} mean |y - y_da| = {:.4} rad, {} samples sent, energy checks {}",
                 policy_info["policy"].as_str().unwrap_or("?"),
@@ -73,7 +73,7 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
             (LoopsPart::One(Box::new(loop_figures(lp, names))), headline)
         }
         Some(ls) => {
-            let errs: Vec<f64> = w.loops.iter().map(|lp| mean_err(lp, focus)).collect();
+            let errs: Vec<f64> = w.pbasc.loops.iter().map(|lp| mean_err(lp, focus)).collect();
             let (worst, worst_err) =
                 errs.iter()
                     .copied()
@@ -84,8 +84,9 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
                     );
             let mean_over = errs.iter().sum::<f64>() / errs.len() as f64;
             let best = errs.iter().copied().fold(f64::INFINITY, f64::min);
-            let sum = |f: fn(&LoopState) -> u64| w.loops.iter().map(f).sum::<u64>();
+            let sum = |f: fn(&LoopState) -> u64| w.pbasc.loops.iter().map(f).sum::<u64>();
             let per_loop: Vec<PerLoopFigures> = w
+                .pbasc
                 .loops
                 .iter()
                 .enumerate()
@@ -104,7 +105,7 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
                     }
                 })
                 .collect();
-            let holding = w.loops.iter().filter(|lp| energy_holds(lp)).count();
+            let holding = w.pbasc.loops.iter().filter(|lp| energy_holds(lp)).count();
             let aggregates = LoopsFigures {
                 count: ls.count,
                 controller: ls.controller,
@@ -123,8 +124,8 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
                 replies_received: sum(|l| l.counters.replies_received),
                 replies_lost: sum(|l| l.counters.replies_lost),
                 null_packets: sum(|l| l.receiver.counters().null_packets),
-                mean_sampling_interval_s: w.loops.iter().map(mean_interval).sum::<f64>()
-                    / w.loops.len() as f64,
+                mean_sampling_interval_s: w.pbasc.loops.iter().map(mean_interval).sum::<f64>()
+                    / w.pbasc.loops.len() as f64,
                 energy_holding_loops: holding,
             };
             let busy = network["total"]["channel_busy_fraction"].as_f64();
@@ -161,8 +162,7 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
         }
     };
     // The node CPUs; nothing is added for a run without `[nodes]` tables.
-    let nodes = w
-        .cpus()
+    let nodes = node_cpus(&w, &layout)
         .map(|c| (c.name().to_string(), c.statistics()))
         .collect();
     let summary = PbascSummary {
@@ -181,7 +181,7 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
     let summary = serde_json::to_value(summary).unwrap_or_default();
     let mut out = RunFiles::default();
     if opts.outputs {
-        for (i, lp) in w.loops.iter_mut().enumerate() {
+        for (i, lp) in w.pbasc.loops.iter_mut().enumerate() {
             if !traced(i) {
                 continue;
             }
@@ -194,7 +194,7 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
             }
         }
         if s.loops.is_some() {
-            out.push("loops.csv", loops_csv(&w, &layout, &loop_policy_info));
+            out.push("loops.csv", loops_csv(&w.pbasc, &layout, &loop_policy_info));
         }
         crate::experiment::common::network_files(
             l,
@@ -202,18 +202,23 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
             opts.stream_dir.as_deref(),
             &mut out,
         )?;
-        let plant_cpus = w
+        let cpu = |node: u32| {
+            w.cpus
+                .get(node as usize)
+                .and_then(Option::as_ref)
+                .map(|c| &c.cpu)
+        };
+        let plant_cpus = layout
             .loops
             .iter()
             .enumerate()
             .filter(|(i, _)| traced(*i))
-            .filter_map(|(_, lp)| lp.plant_cpu.as_ref());
-        let ctrl_cpus = w
-            .controller_cpus
+            .filter_map(|(_, a)| cpu(a.plant));
+        let ctrl_cpus = layout
+            .controllers
             .iter()
-            .zip(&layout.controllers)
-            .filter(|(_, (_, served))| served.iter().any(|&i| traced(i)))
-            .filter_map(|(c, _)| c.as_ref());
+            .filter(|(_, served)| served.iter().any(|&i| traced(i)))
+            .filter_map(|(_, served)| cpu(layout.loops[served[0]].controller));
         for c in plant_cpus.chain(ctrl_cpus) {
             out.push_schedule(c);
         }

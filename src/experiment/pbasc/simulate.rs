@@ -1,5 +1,6 @@
-//! The PBASC engine: builds the loops of a setup on a network and runs them to the end (used
-//! by `kind = "pbasc"` and by PBASC loops of `kind = "control"`).
+//! PBASC loops on the loop engine of [`crate::component::control_loop`]: builds the loops of a
+//! setup on a network and runs them to the end (used by `kind = "pbasc"` and by PBASC loops of
+//! `kind = "control"`).
 
 use super::*;
 
@@ -74,8 +75,8 @@ impl Cpus<'_> {
 
 /// A finished PBASC simulation: the world closed at the end instant.
 pub(crate) struct Simulated {
-    /// Loops, network, CPUs.
-    pub world: PbascWorld,
+    /// Loops ([`ControlWorld::pbasc`]), network, CPUs.
+    pub world: ControlWorld,
     /// The kernel's counters.
     pub stats: crate::kernel::RunStats,
     /// The sampling policy of each loop as `summary.json` shows it.
@@ -111,6 +112,7 @@ pub(crate) fn simulate(
     x0.rows_mut(n, n).copy_from(&qd0);
     let rows = simulation.duration.as_nanos() / simulation.log_period.as_nanos().max(1) + 1;
     let mut loops = Vec::with_capacity(layout.loops.len());
+    let mut cpus: Vec<Option<CpuNode>> = (0..layout.names.len()).map(|_| None).collect();
     for (i, plant_name) in layout.plant_names.iter().enumerate() {
         let sys = ArmLoop::new(
             setup.chain.clone(),
@@ -146,63 +148,89 @@ pub(crate) fn simulate(
             crate::experiment::common::stream_trace(l, &mut lp.trace, opts, &trace_file_name(i))?;
             lp.trace.reserve_rows(usize::try_from(rows).unwrap_or(0));
         }
-        lp.plant_cpu = setup.nodes.plant(plant_name, streams).map_err(sim)?;
+        cpus[layout.loops[i].plant as usize] = setup
+            .nodes
+            .plant(plant_name, streams)
+            .map_err(sim)?
+            .map(|c| CpuNode::new(c, Vec::new()));
         loops.push(lp);
     }
-    // Component ids: 0 network driver, 1..=K the plant nodes, then the controller nodes.
+    for (name, served) in &layout.controllers {
+        let node = layout.loops[served[0]].controller as usize;
+        cpus[node] = setup
+            .nodes
+            .controller(name, streams)
+            .map_err(sim)?
+            .map(|c| CpuNode::new(c, Vec::new()));
+    }
+    // Component ids as in every control run: 0 the network driver, 1 the logger (never
+    // scheduled here: a PBASC loop logs from its ODE), then one node component per node id.
+    // Only the loop endpoints receive the network's outcomes.
     let k_loops = layout.loops.len();
     let mut endpoints = vec![None; layout.names.len()];
-    for (i, a) in layout.loops.iter().enumerate() {
-        endpoints[a.plant as usize] = Some(ComponentId((1 + i) as u32));
+    for a in &layout.loops {
+        endpoints[a.plant as usize] = Some(node_component(a.plant));
     }
-    for (c, (_, served)) in layout.controllers.iter().enumerate() {
+    for (_, served) in &layout.controllers {
         let node = layout.loops[served[0]].controller;
-        endpoints[node as usize] = Some(ComponentId((1 + k_loops + c) as u32));
+        endpoints[node as usize] = Some(node_component(node));
     }
     let host = NetHost::new(net, ComponentId(0), endpoints);
-    let mut world = PbascWorld::new(loops, host, layout.controllers.len());
-    for (c, (name, _)) in layout.controllers.iter().enumerate() {
-        world.controller_cpus[c] = setup.nodes.controller(name, streams).map_err(sim)?;
-    }
-    let order = opts.shuffle_ties.map_or(TieOrder::Fifo, TieOrder::Shuffled);
-    let mut k: Kernel<Msg, PbascWorld> = Kernel::new(world, order);
-    k.add(Box::new(NetDriver));
+    let mut world = ControlWorld::new(host, Vec::new(), Trace::new(Vec::new()), cpus);
+    world.pbasc = PbascLoops::new(loops);
+    let mut roles: Vec<Option<Endpoint>> = (0..layout.names.len()).map(|_| None).collect();
     let mut policies = Vec::with_capacity(k_loops);
-    let mut plant_ids = Vec::with_capacity(k_loops);
     for (i, a) in layout.loops.iter().enumerate() {
         let (pol, info) =
             crate::experiment::sampling::policy(setup.sampling[i], n, setup.lambda).map_err(sim)?;
         policies.push(info);
-        plant_ids.push(k.add(Box::new(PlantNode::new(
-            *a,
-            layout.plant_names[i].clone(),
-            pol,
-            end,
-        ))));
+        roles[a.plant as usize] = Some(Endpoint::Plant(Box::new(PlantNode::new(*a, pol, end))));
     }
-    for (c, (name, served)) in layout.controllers.iter().enumerate() {
+    for (_, served) in &layout.controllers {
         let mut ctrls = Vec::with_capacity(served.len());
         for &i in served {
             let ctrl = NetworkedController::new(setup.b, setup.k_c.clone(), setup.lambda.clone())
                 .map_err(|e| sim(e.into()))?;
             ctrls.push((layout.loops[i], ctrl));
         }
-        k.add(Box::new(ControllerNode::new(
-            name.clone(),
-            c,
+        let node = layout.loops[served[0]].controller;
+        roles[node as usize] = Some(Endpoint::Controller(Box::new(ControllerNode::new(
+            node,
             ctrls,
             setup.bias.clone(),
-        )));
+        ))));
     }
-    for (i, id) in plant_ids.iter().enumerate() {
+    let order = opts.shuffle_ties.map_or(TieOrder::Fifo, TieOrder::Shuffled);
+    let mut k: Kernel<Msg, ControlWorld> = Kernel::new(world, order);
+    k.add(Box::new(NetDriver));
+    k.add(Box::new(Logger {
+        period: simulation.log_period,
+        end,
+        k: 0,
+    }));
+    for (i, (name, role)) in layout.names.iter().zip(roles).enumerate() {
+        let id = k.add(Box::new(Node {
+            name: name.clone(),
+            id: i as u32,
+            end,
+            pbasc: role,
+        }));
+        debug_assert_eq!(id, node_component(i as u32));
+    }
+    for (i, a) in layout.loops.iter().enumerate() {
         let first = SimDuration::from_nanos(setup.stagger.as_nanos() * i as u64);
-        k.schedule_at(SimTime::ZERO + first, *id, Msg::Timer(TIMER_SAMPLE))
-            .map_err(|e| sim(e.into()))?;
+        k.schedule_at(
+            SimTime::ZERO + first,
+            node_component(a.plant),
+            Msg::Timer(TIMER_SAMPLE),
+        )
+        .map_err(|e| sim(e.into()))?;
     }
     crate::experiment::common::drive_with(&mut k, end, opts)?;
     let stats = k.stats();
     let mut world = k.into_world();
     world
+        .pbasc
         .finish(end)
         .map_err(|e| RunError::Simulation(crate::experiment::SimulationError::Plant(e)))?;
     Ok(Simulated {

@@ -7,8 +7,8 @@ use std::collections::BTreeMap;
 
 use serde::Serialize;
 
+use crate::component::control_loop::pbasc::ErrStats;
 use crate::component::cpu::CpuStats;
-use crate::component::pbasc::ErrStats;
 use crate::experiment::common::KernelFigures;
 
 /// The whole `summary.json` of a PBASC run.

@@ -1,4 +1,9 @@
-//! The paper's PBASC architecture (Fig. 2) as event handlers around a continuous plant.
+//! The paper's PBASC architecture (Fig. 2) as parts of a control loop: the arm under H_lc with
+//! the wave channel as the plant, Γ_d or FSP as the sampler, the VPS sample, H_c as the law and
+//! the VPH with its A5/A6 receiver as the hold. They run in the loop engine of
+//! [`super`]: the loops live in the [`ControlWorld`] ([`ControlWorld::pbasc`]), their node CPUs
+//! among the world's CPUs, and the endpoint [`Node`](super::Node) of a PBASC plant or controller hands its
+//! events to the [`PlantNode`] or [`ControllerNode`] it carries ([`Endpoint`]).
 //!
 //! Continuous part ([`ArmLoop`], one ODE): the robot (30) under the local sliding-mode
 //! controller H_lc (31)-(32) with the plant-side scattering (18) in the loop, the VPH value
@@ -14,7 +19,7 @@
 //! packets (A5), solves (20)+(27) and replies `v_c[i]`; the plant node takes replies through
 //! the A5/A6 receiver and sets the held `v_cd`.
 //!
-//! A world holds one or more loops ([`LoopState`], addressed by [`LoopAddress`]) on one
+//! A run holds one or more PBASC loops ([`LoopState`], addressed by [`LoopAddress`]) on one
 //! network (`[loops]`, `docs/multi-loop.md`): each plant node belongs to one loop; a controller
 //! node serves one loop or, shared, several. Loops interact only through the network and a
 //! shared controller's CPU.
@@ -38,8 +43,9 @@ use std::collections::{BTreeMap, VecDeque};
 
 use nalgebra::{DMatrix, DVector};
 
-use super::cpu::NodeCpu;
-use super::{HasNet, Msg, NetHost, arm};
+use super::{ACTION_COMPUTE, ACTION_READ, ACTION_SEND, ControlWorld, NET_RX};
+use crate::component::cpu::NodeCpu;
+use crate::component::{Msg, arm};
 use crate::control::controller::{BiasSchedule, NetworkedController};
 use crate::control::energy::{EnergyMonitor, IntervalQuadrature};
 use crate::control::local::tracking;
@@ -49,9 +55,9 @@ use crate::control::trajectory::{JointTrajectories, TrajectorySample};
 use crate::control::trigger::SamplingPolicy;
 use crate::control::vps;
 use crate::dynamics::{Chain, Workspace};
-use crate::kernel::{Component, Context, HandlerResult};
+use crate::kernel::{Context, HandlerResult};
 use crate::net::{Destination, FlowId, NetEvent, NodeId, PacketId, SendRequest};
-use crate::node::{HandlerId, JobId, NodeEvent, TaskId};
+use crate::node::{JobId, NodeEvent, TaskId};
 use crate::ode::{OdeSystem, Segmented};
 use crate::output::Trace;
 use crate::time::{SimDuration, SimTime};
@@ -74,21 +80,16 @@ pub fn reply_bytes(n: usize) -> u32 {
     (12 + 8 * n) as u32
 }
 
-/// Where a node's CPU lives in the world.
+/// Where a node's CPU lives in the world: among the world's CPUs, by node id.
 #[derive(Clone, Copy, Debug)]
-enum CpuSlot {
-    /// The plant node of loop `k`.
-    Plant(usize),
-    /// Controller node `c`.
-    Controller(usize),
-}
+struct CpuSlot(NodeId);
 
 impl CpuSlot {
-    fn of(self, w: &mut PbascWorld) -> &mut Option<NodeCpu> {
-        match self {
-            CpuSlot::Plant(k) => &mut w.loops[k].plant_cpu,
-            CpuSlot::Controller(c) => &mut w.controller_cpus[c],
-        }
+    fn of(self, w: &mut ControlWorld) -> Option<&mut NodeCpu> {
+        w.cpus
+            .get_mut(self.0 as usize)
+            .and_then(Option::as_mut)
+            .map(|c| &mut c.cpu)
     }
 }
 
@@ -122,29 +123,21 @@ impl LoopAddress {
 pub const TIMER_SAMPLE: u32 = 0;
 /// Timer tag of a node's CPU ([`NodeCpu`]), on either node.
 pub const TIMER_CPU: u32 = 1;
-/// Segment action: read the sensor and form `u_p[i]` by the VPS (25) (plant, `sampler`).
-pub const ACTION_READ: u32 = 1;
-/// Segment action: compute (20) + (27) for the sample (controller, `controller`).
-pub const ACTION_COMPUTE: u32 = 2;
-/// Segment action: hand the packet to the network (both loop tasks).
-pub const ACTION_SEND: u32 = 3;
 /// Task index of the loop task on a node CPU (`sampler` on the plant, `controller` on the
 /// controller); other tasks are background load.
 pub const LOOP_TASK: TaskId = 0;
-/// Handler index of the network receive interrupt on a node CPU, when it has one.
-pub const NET_RX: HandlerId = 0;
 
 /// Hands the calling node every event its CPU reports at now, until there are none (handling
 /// one may make more due at the same instant). `Ok(false)` if the node has no CPU.
 fn drain_cpu<N>(
     node: &mut N,
-    ctx: &mut Context<'_, Msg, PbascWorld>,
+    ctx: &mut Context<'_, Msg, ControlWorld>,
     cpu: CpuSlot,
-    on_event: fn(&mut N, NodeEvent, &mut Context<'_, Msg, PbascWorld>) -> HandlerResult,
+    on_event: fn(&mut N, NodeEvent, &mut Context<'_, Msg, ControlWorld>) -> HandlerResult,
 ) -> Result<bool, Box<dyn std::error::Error + Send + Sync>> {
     let now = ctx.now();
     loop {
-        let Some(c) = cpu.of(ctx.world()).as_mut() else {
+        let Some(c) = cpu.of(ctx.world()) else {
             return Ok(false);
         };
         let evs = c.take_events(now);
@@ -155,18 +148,37 @@ fn drain_cpu<N>(
         for ev in &evs {
             on_event(node, *ev, ctx)?;
         }
-        if let Some(c) = cpu.of(ctx.world()).as_mut() {
+        if let Some(c) = cpu.of(ctx.world()) {
             c.recycle(evs);
         }
     }
 }
 
 /// Re-arms the CPU timer of the calling node (the CPU is taken out of the world for the call).
-fn rearm_cpu(ctx: &mut Context<'_, Msg, PbascWorld>, cpu: CpuSlot) -> HandlerResult {
-    let Some(mut c) = cpu.of(ctx.world()).take() else {
+fn rearm_cpu(ctx: &mut Context<'_, Msg, ControlWorld>, cpu: CpuSlot) -> HandlerResult {
+    let i = cpu.0 as usize;
+    let Some(mut c) = ctx.world().cpus.get_mut(i).and_then(Option::take) else {
         return Ok(());
     };
-    let r = c.rearm(ctx, TIMER_CPU);
-    *cpu.of(ctx.world()) = Some(c);
+    let r = c.cpu.rearm(ctx, TIMER_CPU);
+    ctx.world().cpus[i] = Some(c);
     r
+}
+
+/// The PBASC role of an endpoint [`Node`](super::Node): the plant node of one loop, or a controller node.
+pub enum Endpoint {
+    /// Sampler (Γ_d or FSP, VPS) and hold (VPH, A5/A6) of one loop.
+    Plant(Box<PlantNode>),
+    /// H_c with its scattering and A5, for the loops it serves.
+    Controller(Box<ControllerNode>),
+}
+
+impl Endpoint {
+    /// Handles `msg` for the node.
+    pub fn handle(&mut self, msg: Msg, ctx: &mut Context<'_, Msg, ControlWorld>) -> HandlerResult {
+        match self {
+            Endpoint::Plant(p) => p.handle(msg, ctx),
+            Endpoint::Controller(c) => c.handle(msg, ctx),
+        }
+    }
 }

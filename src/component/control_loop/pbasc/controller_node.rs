@@ -21,10 +21,8 @@ pub(super) struct ControllerJob {
 /// runs one job per sample, whatever its loop, on its one CPU (first released, first served at
 /// equal priority).
 pub struct ControllerNode {
-    /// Node name (diagnostics).
-    pub(super) name: String,
-    /// Index of its CPU in [`PbascWorld::controller_cpus`].
-    pub(super) cpu: usize,
+    /// Its node id (where its CPU is among the world's, when it has one).
+    pub(super) node: NodeId,
     /// The loops it serves: `(address, H_c, A5 filter)`, indexed through `slot`.
     pub(super) served: Vec<Served>,
     /// `slot[loop index]`: position in `served`.
@@ -46,12 +44,11 @@ pub(super) struct Served {
 }
 
 impl ControllerNode {
-    /// Controller node `cpu` (its index in [`PbascWorld::controller_cpus`], where its CPU is
-    /// when it has one), named `name`, serving the loops `(address, H_c)` with `bias`; each
-    /// loop gets a fresh A5 filter.
+    /// Controller node `node` (its CPU, when it has one, is the world's CPU of that node),
+    /// serving the loops `(address, H_c)` with `bias`; each loop gets a fresh A5
+    /// filter.
     pub fn new(
-        name: impl Into<String>,
-        cpu: usize,
+        node: NodeId,
         loops: Vec<(LoopAddress, NetworkedController)>,
         bias: BiasSchedule,
     ) -> Self {
@@ -72,8 +69,7 @@ impl ControllerNode {
             })
             .collect();
         ControllerNode {
-            name: name.into(),
-            cpu,
+            node,
             served,
             slot,
             bias,
@@ -91,7 +87,7 @@ impl ControllerNode {
     /// A5; `true` if the sample is fresh (a sample of a loop this node does not serve is not).
     pub(super) fn accept(
         &mut self,
-        ctx: &mut Context<'_, Msg, PbascWorld>,
+        ctx: &mut Context<'_, Msg, ControlWorld>,
         p: &SamplePacket,
     ) -> bool {
         let Some(sv) = self.served(p.lp) else {
@@ -100,14 +96,14 @@ impl ControllerNode {
         if sv.filter.accept(p.seq) {
             return true;
         }
-        ctx.world().loops[p.lp].counters.samples_dropped_stale += 1;
+        ctx.world().pbasc.loops[p.lp].counters.samples_dropped_stale += 1;
         false
     }
 
     /// (20) + (27) at now.
     pub(super) fn compute(
         &mut self,
-        ctx: &mut Context<'_, Msg, PbascWorld>,
+        ctx: &mut Context<'_, Msg, ControlWorld>,
         p: &SamplePacket,
     ) -> Option<ReplyPacket> {
         let now = ctx.now();
@@ -115,7 +111,7 @@ impl ControllerNode {
         let ctrl = &self.served[i].ctrl;
         let r_c = self.bias.at(now, ctrl.len());
         let reply = ctrl.reply(&p.u_p, &r_c);
-        ctx.world().loops[p.lp]
+        ctx.world().pbasc.loops[p.lp]
             .energy
             .controller_exchange(&p.u_p, &reply, p.weight);
         Some(ReplyPacket {
@@ -127,7 +123,7 @@ impl ControllerNode {
 
     pub(super) fn send_reply(
         &mut self,
-        ctx: &mut Context<'_, Msg, PbascWorld>,
+        ctx: &mut Context<'_, Msg, ControlWorld>,
         r: ReplyPacket,
     ) -> HandlerResult {
         let now = ctx.now();
@@ -145,29 +141,29 @@ impl ControllerNode {
                 bytes: reply_bytes(n),
             },
         );
-        w.loops[a.index].counters.replies_sent += 1;
-        w.reply_payloads.insert(id, r);
+        w.pbasc.loops[a.index].counters.replies_sent += 1;
+        w.pbasc.reply_payloads.insert(id, r);
         arm(ctx)
     }
 
-    pub(super) fn reply_dropped(ctx: &mut Context<'_, Msg, PbascWorld>, id: PacketId) {
+    pub(super) fn reply_dropped(ctx: &mut Context<'_, Msg, ControlWorld>, id: PacketId) {
         let w = ctx.world();
-        if let Some(r) = w.reply_payloads.remove(&id) {
-            w.loops[r.lp].counters.replies_lost += 1;
+        if let Some(r) = w.pbasc.reply_payloads.remove(&id) {
+            w.pbasc.loops[r.lp].counters.replies_lost += 1;
         }
     }
 
     /// A sample reached the controller's software: A5, then a job for it.
     pub(super) fn receive(
         &mut self,
-        ctx: &mut Context<'_, Msg, PbascWorld>,
+        ctx: &mut Context<'_, Msg, ControlWorld>,
         p: SamplePacket,
     ) -> HandlerResult {
         if !self.accept(ctx, &p) {
             return Ok(());
         }
         let now = ctx.now();
-        if let Some(cpu) = ctx.world().controller_cpus[self.cpu].as_mut() {
+        if let Some(cpu) = CpuSlot(self.node).of(ctx.world()) {
             self.releasing.push_back(p);
             cpu.kernel.release(now, LOOP_TASK)?;
         }
@@ -177,7 +173,7 @@ impl ControllerNode {
     pub(super) fn on_cpu_event(
         &mut self,
         ev: NodeEvent,
-        ctx: &mut Context<'_, Msg, PbascWorld>,
+        ctx: &mut Context<'_, Msg, ControlWorld>,
     ) -> HandlerResult {
         let now = ctx.now();
         match ev {
@@ -201,7 +197,7 @@ impl ControllerNode {
                             reply: None,
                         },
                     );
-                    if let Some(cpu) = ctx.world().controller_cpus[self.cpu].as_mut() {
+                    if let Some(cpu) = CpuSlot(self.node).of(ctx.world()) {
                         cpu.mark_input(LOOP_TASK, job, now);
                     }
                 }
@@ -226,7 +222,7 @@ impl ControllerNode {
                 ACTION_SEND => {
                     if let Some(r) = self.jobs.get_mut(&job).and_then(|j| j.reply.take()) {
                         self.send_reply(ctx, r)?;
-                        if let Some(cpu) = ctx.world().controller_cpus[self.cpu].as_mut() {
+                        if let Some(cpu) = CpuSlot(self.node).of(ctx.world()) {
                             cpu.mark_output(LOOP_TASK, job, now);
                         }
                     }
@@ -244,7 +240,7 @@ impl ControllerNode {
                 ..
             } => {
                 self.jobs.remove(&job);
-                if let Some(cpu) = ctx.world().controller_cpus[self.cpu].as_mut() {
+                if let Some(cpu) = CpuSlot(self.node).of(ctx.world()) {
                     cpu.forget(LOOP_TASK, job);
                 }
             }
@@ -253,28 +249,30 @@ impl ControllerNode {
         Ok(())
     }
 
-    pub(super) fn run_cpu(&mut self, ctx: &mut Context<'_, Msg, PbascWorld>) -> HandlerResult {
-        if !drain_cpu(self, ctx, CpuSlot::Controller(self.cpu), Self::on_cpu_event)? {
+    pub(super) fn run_cpu(&mut self, ctx: &mut Context<'_, Msg, ControlWorld>) -> HandlerResult {
+        if !drain_cpu(self, ctx, CpuSlot(self.node), Self::on_cpu_event)? {
             return Ok(());
         }
-        rearm_cpu(ctx, CpuSlot::Controller(self.cpu))
+        rearm_cpu(ctx, CpuSlot(self.node))
     }
 }
 
-impl Component<Msg, PbascWorld> for ControllerNode {
-    fn name(&self) -> &str {
-        &self.name
-    }
-    fn handle(&mut self, msg: Msg, ctx: &mut Context<'_, Msg, PbascWorld>) -> HandlerResult {
+impl ControllerNode {
+    /// Handles one event of the node.
+    pub(super) fn handle(
+        &mut self,
+        msg: Msg,
+        ctx: &mut Context<'_, Msg, ControlWorld>,
+    ) -> HandlerResult {
         let now = ctx.now();
         match msg {
             Msg::Net(NetEvent::Delivered { id, .. }) => {
                 let w = ctx.world();
-                let Some(p) = w.sample_payloads.remove(&id) else {
+                let Some(p) = w.pbasc.sample_payloads.remove(&id) else {
                     return Ok(());
                 };
-                w.loops[p.lp].counters.samples_received += 1;
-                match w.controller_cpus[self.cpu].as_mut() {
+                w.pbasc.loops[p.lp].counters.samples_received += 1;
+                match CpuSlot(self.node).of(w) {
                     None => {
                         if self.accept(ctx, &p)
                             && let Some(r) = self.compute(ctx, &p)
@@ -291,7 +289,7 @@ impl Component<Msg, PbascWorld> for ControllerNode {
                 }
             }
             Msg::Net(NetEvent::Dropped { id, .. }) => Self::reply_dropped(ctx, id),
-            Msg::Timer(_) => match ctx.world().controller_cpus[self.cpu].as_mut() {
+            Msg::Timer(_) => match CpuSlot(self.node).of(ctx.world()) {
                 Some(cpu) => cpu.timer_fired(),
                 None => return Ok(()),
             },

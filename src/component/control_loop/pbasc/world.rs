@@ -1,4 +1,5 @@
-//! The world of a PBASC run: each loop's state, statistics and counters, and the nodes' CPUs.
+//! The PBASC loops of a control world: each loop's state, statistics and counters, and the
+//! packets in flight.
 
 use super::*;
 
@@ -119,8 +120,6 @@ pub struct LoopState {
     pub current_interval: SimDuration,
     /// The last sampling instant (for the trace).
     pub last_sample: SimTime,
-    /// The plant node's CPU (`None`: the paper's instantaneous node).
-    pub plant_cpu: Option<NodeCpu>,
     /// Integrals over the log grid by the trapezoid rule, e = y − y_d: ∫ e eᵀ dt (n x n,
     /// row-major; its diagonal is each joint's ISE).
     pub grid_eet: Vec<f64>,
@@ -133,23 +132,14 @@ pub struct LoopState {
     pub warmup_s: f64,
 }
 
-/// The shared state of a PBASC run: one or more loops ([`LoopState`]) on one network.
-pub struct PbascWorld {
+/// The PBASC loops of a control world ([`ControlWorld::pbasc`]): their states, by PBASC loop
+/// index (0-based), and the packets in flight. Their node CPUs are the world's, by node id.
+#[derive(Default)]
+pub struct PbascLoops {
     /// The loops, by loop index (0-based).
     pub loops: Vec<LoopState>,
-    /// The network.
-    pub host: NetHost,
-    /// The controller nodes' CPUs, by controller index (`None`: the paper's instantaneous
-    /// node). A controller serving several plants has one CPU for all of them.
-    pub controller_cpus: Vec<Option<NodeCpu>>,
     pub(super) sample_payloads: BTreeMap<PacketId, SamplePacket>,
     pub(super) reply_payloads: BTreeMap<PacketId, ReplyPacket>,
-}
-
-impl HasNet for PbascWorld {
-    fn net_host(&mut self) -> &mut NetHost {
-        &mut self.host
-    }
 }
 
 /// Trace column names for `n` joints: `y{j}, y_d{j}, y_da{j}, e{j}` (rad), `s{j}` (rad/s),
@@ -187,7 +177,6 @@ impl LoopState {
             err_yd: vec![ErrStats::default(); n],
             current_interval: SimDuration::ZERO,
             last_sample: SimTime::ZERO,
-            plant_cpu: None,
             grid_eet: vec![0.0; n * n],
             grid_iae: vec![0.0; n],
             grid_last: None,
@@ -275,25 +264,14 @@ impl LoopState {
     }
 }
 
-impl PbascWorld {
-    /// A world of `loops` on `host`, with `controllers` controller nodes (CPUs set later).
-    pub fn new(loops: Vec<LoopState>, host: NetHost, controllers: usize) -> Self {
-        PbascWorld {
+impl PbascLoops {
+    /// The PBASC part of a world with `loops`.
+    pub fn new(loops: Vec<LoopState>) -> Self {
+        PbascLoops {
             loops,
-            host,
-            controller_cpus: (0..controllers).map(|_| None).collect(),
             sample_payloads: BTreeMap::new(),
             reply_payloads: BTreeMap::new(),
         }
-    }
-
-    /// Every node CPU: the plants' in loop order, then the controllers'.
-    pub fn cpus(&self) -> impl Iterator<Item = &NodeCpu> {
-        self.loops
-            .iter()
-            .map(|lp| &lp.plant_cpu)
-            .chain(self.controller_cpus.iter())
-            .flatten()
     }
 
     /// Closes every loop at `end`.

@@ -24,8 +24,6 @@ pub(super) struct SamplerJob {
 pub struct PlantNode {
     /// Its loop's addresses.
     pub addr: LoopAddress,
-    /// Node name (diagnostics).
-    pub(super) name: String,
     /// The sampling policy (Γ_d or FSP).
     pub policy: Box<dyn SamplingPolicy>,
     /// Index of the next sample.
@@ -46,18 +44,12 @@ pub struct PlantNode {
 }
 
 impl PlantNode {
-    /// The plant node of the loop at `addr`, named `name`; it has a CPU when that loop's
-    /// [`LoopState::plant_cpu`] is set. The first sampling instant (`Msg::Timer(TIMER_SAMPLE)`)
+    /// The plant node of the loop at `addr`; it has a CPU when the world has one for node
+    /// `addr.plant`. The first sampling instant (`Msg::Timer(TIMER_SAMPLE)`)
     /// is scheduled by the caller.
-    pub fn new(
-        addr: LoopAddress,
-        name: impl Into<String>,
-        policy: Box<dyn SamplingPolicy>,
-        end: SimTime,
-    ) -> Self {
+    pub fn new(addr: LoopAddress, policy: Box<dyn SamplingPolicy>, end: SimTime) -> Self {
         PlantNode {
             addr,
-            name: name.into(),
             policy,
             i: 0,
             t_prev: SimDuration::ZERO,
@@ -73,12 +65,12 @@ impl PlantNode {
     /// Samples the plant at `now`: A6/VPH (26), Γ_d or FSP, VPS (25), energy bookkeeping.
     pub(super) fn read_sample(
         &mut self,
-        ctx: &mut Context<'_, Msg, PbascWorld>,
+        ctx: &mut Context<'_, Msg, ControlWorld>,
     ) -> Result<SamplePacket, Box<dyn std::error::Error + Send + Sync>> {
         let now = ctx.now();
         let i = self.i;
         let lp = self.addr.index;
-        let w = &mut ctx.world().loops[lp];
+        let w = &mut ctx.world().pbasc.loops[lp];
         let n = w.plant.system().dof();
         let x = w.plant.state().clone();
         let q = DVector::from_column_slice(&x.as_slice()[..n]);
@@ -147,13 +139,13 @@ impl PlantNode {
     /// Hands a sample to the network.
     pub(super) fn send_sample(
         &mut self,
-        ctx: &mut Context<'_, Msg, PbascWorld>,
+        ctx: &mut Context<'_, Msg, ControlWorld>,
         p: SamplePacket,
     ) -> HandlerResult {
         let now = ctx.now();
         let a = self.addr;
         let w = ctx.world();
-        let n = w.loops[a.index].plant.system().dof();
+        let n = w.pbasc.loops[a.index].plant.system().dof();
         let id = w.host.send(
             now,
             SendRequest {
@@ -163,19 +155,19 @@ impl PlantNode {
                 bytes: sample_bytes(n),
             },
         );
-        w.sample_payloads.insert(id, p);
-        w.loops[a.index].counters.samples_sent += 1;
+        w.pbasc.sample_payloads.insert(id, p);
+        w.pbasc.loops[a.index].counters.samples_sent += 1;
         arm(ctx)
     }
 
     /// A6 on a reply that reached the plant's software.
-    pub(super) fn apply_reply(&mut self, ctx: &mut Context<'_, Msg, PbascWorld>, id: PacketId) {
+    pub(super) fn apply_reply(&mut self, ctx: &mut Context<'_, Msg, ControlWorld>, id: PacketId) {
         let now = ctx.now();
         let w = ctx.world();
-        let Some(p) = w.reply_payloads.remove(&id) else {
+        let Some(p) = w.pbasc.reply_payloads.remove(&id) else {
             return;
         };
-        let w = &mut w.loops[p.lp];
+        let w = &mut w.pbasc.loops[p.lp];
         w.counters.replies_received += 1;
         let outcome = w.receiver.on_reply(p.seq, &p.v_c, now);
         if outcome.applies_now() {
@@ -185,17 +177,17 @@ impl PlantNode {
         }
     }
 
-    pub(super) fn sample_dropped(ctx: &mut Context<'_, Msg, PbascWorld>, id: PacketId) {
+    pub(super) fn sample_dropped(ctx: &mut Context<'_, Msg, ControlWorld>, id: PacketId) {
         let w = ctx.world();
-        if let Some(p) = w.sample_payloads.remove(&id) {
-            w.loops[p.lp].counters.samples_lost += 1;
+        if let Some(p) = w.pbasc.sample_payloads.remove(&id) {
+            w.pbasc.loops[p.lp].counters.samples_lost += 1;
         }
     }
 
     /// Plans the sampling instant at local instant `local` (not before now, only inside the run).
-    pub(super) fn plan_sample(&mut self, ctx: &mut Context<'_, Msg, PbascWorld>, local: i128) {
+    pub(super) fn plan_sample(&mut self, ctx: &mut Context<'_, Msg, ControlWorld>, local: i128) {
         let now = ctx.now();
-        let Some(cpu) = &ctx.world().loops[self.addr.index].plant_cpu else {
+        let Some(cpu) = CpuSlot(self.addr.plant).of(ctx.world()) else {
             return;
         };
         let Some(t) = cpu.kernel.clock().sim_at(local) else {
@@ -211,7 +203,7 @@ impl PlantNode {
     /// interval in force `T_{i-1}` after it.
     pub(super) fn resample_after(
         &mut self,
-        ctx: &mut Context<'_, Msg, PbascWorld>,
+        ctx: &mut Context<'_, Msg, ControlWorld>,
         local: i128,
     ) -> HandlerResult {
         if self.i == 0 {
@@ -229,7 +221,7 @@ impl PlantNode {
     pub(super) fn on_cpu_event(
         &mut self,
         ev: NodeEvent,
-        ctx: &mut Context<'_, Msg, PbascWorld>,
+        ctx: &mut Context<'_, Msg, ControlWorld>,
     ) -> HandlerResult {
         let now = ctx.now();
         match ev {
@@ -261,7 +253,7 @@ impl PlantNode {
                 ..
             } => match action_tag {
                 ACTION_READ => {
-                    ctx.world().loops[self.addr.index].advance(now)?;
+                    ctx.world().pbasc.loops[self.addr.index].advance(now)?;
                     let p = self.read_sample(ctx)?;
                     let local = self.jobs.get(&job).map_or(0, |j| j.release_local);
                     self.plan_sample(ctx, local + p.weight.as_nanos() as i128);
@@ -269,14 +261,14 @@ impl PlantNode {
                         j.sample = Some(p);
                         j.read = true;
                     }
-                    if let Some(cpu) = ctx.world().loops[self.addr.index].plant_cpu.as_mut() {
+                    if let Some(cpu) = CpuSlot(self.addr.plant).of(ctx.world()) {
                         cpu.mark_input(LOOP_TASK, job, now);
                     }
                 }
                 ACTION_SEND => {
                     if let Some(p) = self.jobs.get_mut(&job).and_then(|j| j.sample.take()) {
                         self.send_sample(ctx, p)?;
-                        if let Some(cpu) = ctx.world().loops[self.addr.index].plant_cpu.as_mut() {
+                        if let Some(cpu) = CpuSlot(self.addr.plant).of(ctx.world()) {
                             cpu.mark_output(LOOP_TASK, job, now);
                         }
                     }
@@ -289,7 +281,7 @@ impl PlantNode {
                 ..
             } => {
                 self.jobs.remove(&job);
-                if let Some(cpu) = ctx.world().loops[self.addr.index].plant_cpu.as_mut() {
+                if let Some(cpu) = CpuSlot(self.addr.plant).of(ctx.world()) {
                     cpu.forget(LOOP_TASK, job);
                 }
             }
@@ -298,7 +290,7 @@ impl PlantNode {
                 job,
                 ..
             } => {
-                if let Some(cpu) = ctx.world().loops[self.addr.index].plant_cpu.as_mut() {
+                if let Some(cpu) = CpuSlot(self.addr.plant).of(ctx.world()) {
                     cpu.forget(LOOP_TASK, job);
                 }
                 if let Some(j) = self.jobs.remove(&job)
@@ -311,7 +303,7 @@ impl PlantNode {
                 handler: NET_RX, ..
             } => {
                 if let Some(id) = self.rx.pop_front() {
-                    ctx.world().loops[self.addr.index].advance(now)?;
+                    ctx.world().pbasc.loops[self.addr.index].advance(now)?;
                     self.apply_reply(ctx, id);
                 }
             }
@@ -322,27 +314,22 @@ impl PlantNode {
 
     /// Processes everything the CPU reports at now, then schedules the next sampling instant
     /// and re-arms the CPU timer.
-    pub(super) fn run_cpu(&mut self, ctx: &mut Context<'_, Msg, PbascWorld>) -> HandlerResult {
-        if !drain_cpu(
-            self,
-            ctx,
-            CpuSlot::Plant(self.addr.index),
-            Self::on_cpu_event,
-        )? {
+    pub(super) fn run_cpu(&mut self, ctx: &mut Context<'_, Msg, ControlWorld>) -> HandlerResult {
+        if !drain_cpu(self, ctx, CpuSlot(self.addr.plant), Self::on_cpu_event)? {
             return Ok(());
         }
         if let Some((t, local)) = self.next_sample.take() {
             ctx.schedule_at(t, ctx.me(), Msg::Timer(TIMER_SAMPLE))?;
             self.next_local = Some(local);
         }
-        rearm_cpu(ctx, CpuSlot::Plant(self.addr.index))
+        rearm_cpu(ctx, CpuSlot(self.addr.plant))
     }
 
     /// The paper's instantaneous node.
     pub(super) fn handle_direct(
         &mut self,
         msg: Msg,
-        ctx: &mut Context<'_, Msg, PbascWorld>,
+        ctx: &mut Context<'_, Msg, ControlWorld>,
     ) -> HandlerResult {
         match msg {
             Msg::Timer(_) => {
@@ -362,24 +349,27 @@ impl PlantNode {
     }
 }
 
-impl Component<Msg, PbascWorld> for PlantNode {
-    fn name(&self) -> &str {
-        &self.name
-    }
-    fn handle(&mut self, msg: Msg, ctx: &mut Context<'_, Msg, PbascWorld>) -> HandlerResult {
+impl PlantNode {
+    /// Handles one event of the node.
+    pub(super) fn handle(
+        &mut self,
+        msg: Msg,
+        ctx: &mut Context<'_, Msg, ControlWorld>,
+    ) -> HandlerResult {
         let now = ctx.now();
         let lp = self.addr.index;
         let w = ctx.world();
         // A CPU timer changes the plant only through an action, which advances it first
         // (`on_cpu_event`); not cutting the ODE at every scheduling event keeps it cheap.
-        if msg != Msg::Timer(TIMER_CPU) || w.loops[lp].plant_cpu.is_none() {
-            w.loops[lp].advance(now)?;
+        let has_cpu = CpuSlot(self.addr.plant).of(w).is_some();
+        if msg != Msg::Timer(TIMER_CPU) || !has_cpu {
+            w.pbasc.loops[lp].advance(now)?;
         }
         let known = match msg {
-            Msg::Net(NetEvent::Delivered { id, .. }) => w.reply_payloads.contains_key(&id),
+            Msg::Net(NetEvent::Delivered { id, .. }) => w.pbasc.reply_payloads.contains_key(&id),
             _ => false,
         };
-        let Some(cpu) = w.loops[lp].plant_cpu.as_mut() else {
+        let Some(cpu) = CpuSlot(self.addr.plant).of(w) else {
             return self.handle_direct(msg, ctx);
         };
         match msg {
