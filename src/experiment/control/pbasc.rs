@@ -1,15 +1,15 @@
 //! A loop of `urdf` plant, `gamma_d` or `periodic` sampler and `pbasc` controller: checked
-//! here, run on the PBASC engine ([`crate::experiment::pbasc::simulate`]).
+//! here, assembled by [`super::simulate`] on the loop engine.
 
 use nalgebra::DMatrix;
 
+use super::pbasc_loops::{ArmSetup, Cpus, Simulated};
 use crate::component::control_loop::LoopCounters;
 use crate::component::control_loop::pbasc::{LoopAddress, LoopState};
 use crate::control::packet::{HoldConfig, MissingReply};
 use crate::control::trajectory::Trajectory;
 use crate::experiment::common::{Outcome, RunError, RunFiles, RunOptions};
 use crate::experiment::loops::Layout;
-use crate::experiment::pbasc::{ArmSetup, Cpus, Simulated};
 use crate::rng::StreamFactory;
 use crate::scenario::{Loaded, ScenarioError, require};
 use crate::time::{SimDuration, SimTime};
@@ -234,8 +234,7 @@ pub(super) fn pbasc_columns(name: &str, n: usize) -> Vec<String> {
     c
 }
 
-/// Runs the scenario's PBASC loop on the PBASC engine
-/// ([`crate::experiment::pbasc::simulate`]): the same loop as `kind = "pbasc"` with the same
+/// Runs the scenario's PBASC loop ([`super::simulate`]): the same loop as `kind = "pbasc"` with the same
 /// nodes and network gives the same run.
 pub(super) fn run_pbasc(
     l: &Loaded,
@@ -303,7 +302,7 @@ pub(super) fn run_pbasc(
         world: mut w,
         stats,
         policies,
-    } = crate::experiment::pbasc::simulate(
+    } = super::pbasc_loops::simulate(
         l,
         &setup,
         net,
@@ -333,7 +332,7 @@ pub(super) fn run_pbasc(
         figures: crate::experiment::pbasc::loop_figures(st, pb.chain.joint_names()),
         sampling: policies[0].clone(),
     };
-    // The PBASC engine's counters under the control kind's names: a check is a sample sent,
+    // The PBASC loop's counters under the control kind's names: a check is a sample sent,
     // a control a reply.
     let counters = LoopCounters {
         checks: c.samples_sent,

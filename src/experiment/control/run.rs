@@ -3,6 +3,7 @@
 
 use nalgebra::DMatrix;
 
+use crate::component::control_loop::pbasc::Endpoint;
 use crate::component::control_loop::{
     CPU_TAG, ControlWorld, CpuNode, Disturbance, Law, Logger, LoopAddr, LoopRt, MeasurementNoise,
     Node, OnMissing, RobotPlant, RobotWeights, WARMUP_TAG, check_tag, node_component,
@@ -163,24 +164,9 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
         });
     }
     let world = ControlWorld::new(host, loops, trace, cpus);
-    let order = opts.shuffle_ties.map_or(TieOrder::Fifo, TieOrder::Shuffled);
-    let mut k: Kernel<Msg, ControlWorld> = Kernel::new(world, order);
     let end = SimTime::ZERO + s.simulation.duration;
-    k.add(Box::new(NetDriver));
-    let logger = k.add(Box::new(Logger {
-        period: s.simulation.log_period,
-        end,
-        k: 0,
-    }));
-    for (i, nm) in p.nodes.iter().enumerate() {
-        let id = k.add(Box::new(Node {
-            name: nm.clone(),
-            id: i as u32,
-            end,
-            pbasc: None,
-        }));
-        debug_assert_eq!(id, node_component(i as u32));
-    }
+    let roles = p.nodes.iter().map(|_| None).collect();
+    let (mut k, logger) = components(world, &p.nodes, roles, s.simulation.log_period, end, opts);
     let sim = |e: crate::kernel::ScheduleError| RunError::Simulation(e.into());
     k.schedule_at(SimTime::ZERO, logger, Msg::Timer(0))
         .map_err(sim)?;
@@ -328,6 +314,37 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
         seed,
         files: out,
     })
+}
+
+/// The kernel of a control run with its components, in component-id order: 0 the network
+/// driver, 1 the logger (returned), then one [`Node`] per node name (node id order), carrying
+/// `roles[i]`, its part in PBASC loops if any. Nothing is scheduled yet.
+pub(super) fn components(
+    world: ControlWorld,
+    names: &[String],
+    roles: Vec<Option<Endpoint>>,
+    log_period: crate::time::SimDuration,
+    end: SimTime,
+    opts: &RunOptions,
+) -> (Kernel<Msg, ControlWorld>, ComponentId) {
+    let order = opts.shuffle_ties.map_or(TieOrder::Fifo, TieOrder::Shuffled);
+    let mut k: Kernel<Msg, ControlWorld> = Kernel::new(world, order);
+    k.add(Box::new(NetDriver));
+    let logger = k.add(Box::new(Logger {
+        period: log_period,
+        end,
+        k: 0,
+    }));
+    for (i, (name, role)) in names.iter().zip(roles).enumerate() {
+        let id = k.add(Box::new(Node {
+            name: name.clone(),
+            id: i as u32,
+            end,
+            pbasc: role,
+        }));
+        debug_assert_eq!(id, node_component(i as u32));
+    }
+    (k, logger)
 }
 
 /// S with S Sᵀ = C for a symmetric positive semidefinite C: the Cholesky factor (lower

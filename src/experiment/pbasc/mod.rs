@@ -4,14 +4,13 @@
 mod check;
 mod report;
 mod run;
-mod simulate;
 mod summary;
 
+use crate::experiment::control::{ArmSetup, Cpus, Simulated, simulate};
 pub use check::prepare;
 pub(crate) use check::{ArmKeys, ArmParams, check_arm};
-pub(crate) use report::{loop_figures, node_cpus, samples_csv};
+pub(crate) use report::{loop_figures, node_cpus, samples_csv, trace_file_name};
 pub use run::run;
-pub(crate) use simulate::{ArmSetup, Cpus, Simulated, simulate};
 pub(crate) use summary::SampledLoopFigures;
 // The report helpers (`mean_err`, `energy_holds`, the file names) serve the checks and the run.
 use report::*;
@@ -26,20 +25,14 @@ use super::common::{Outcome, RunError, RunFiles, RunOptions};
 use super::loops::{Layout, LoopsSection, TraceSelection, expand_network};
 use super::network_section::NetworkSection;
 use super::nodes::NodesSection;
-use crate::component::control_loop::pbasc::{
-    ArmLoop, ControllerNode, Endpoint, LoopState, PbascLoops, PlantNode, Reference, TIMER_SAMPLE,
-};
-use crate::component::control_loop::{ControlWorld, CpuNode, Logger, Node, node_component};
-use crate::component::{Msg, NetDriver, NetHost};
-use crate::control::controller::{BiasSchedule, NetworkedController};
-use crate::control::energy::{EnergyMonitor, EnergyTolerance};
-use crate::control::packet::{HoldConfig, PlantReceiver};
-use crate::control::scattering::Scattering;
-use crate::control::trajectory::{JointTrajectories, Trajectory};
+use crate::component::control_loop::ControlWorld;
+use crate::component::control_loop::pbasc::{LoopState, PbascLoops};
+use crate::control::controller::BiasSchedule;
+use crate::control::energy::EnergyTolerance;
+use crate::control::packet::HoldConfig;
+use crate::control::trajectory::Trajectory;
 use crate::dynamics::Chain;
-use crate::kernel::{ComponentId, Kernel, TieOrder};
-use crate::ode::Segmented;
-use crate::output::{Trace, fmt_f64, fmt_time_s};
+use crate::output::{fmt_f64, fmt_time_s};
 use crate::rng::StreamFactory;
 use crate::scenario::{Loaded, MatrixSpec, ScenarioError, Simulation, check_simulation, require};
 use crate::time::{SimDuration, SimTime};

@@ -208,6 +208,6 @@ pub(super) fn loop_file_suffix(i: usize) -> String {
 }
 
 /// `trace.csv` of loop 1, `trace_loop<k>.csv` of loop k.
-pub(super) fn trace_file_name(i: usize) -> String {
+pub(crate) fn trace_file_name(i: usize) -> String {
     format!("trace{}.csv", loop_file_suffix(i))
 }

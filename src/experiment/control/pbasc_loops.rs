@@ -2,7 +2,31 @@
 //! setup on a network and runs them to the end (used by `kind = "pbasc"` and by PBASC loops of
 //! `kind = "control"`).
 
-use super::*;
+use nalgebra::DVector;
+
+use super::run::components;
+use crate::component::control_loop::pbasc::{
+    ArmLoop, ControllerNode, Endpoint, LoopState, PbascLoops, PlantNode, Reference, TIMER_SAMPLE,
+};
+use crate::component::control_loop::{ControlWorld, CpuNode, node_component};
+use crate::component::{Msg, NetHost};
+use crate::control::controller::{BiasSchedule, NetworkedController};
+use crate::control::energy::{EnergyMonitor, EnergyTolerance};
+use crate::control::packet::{HoldConfig, PlantReceiver};
+use crate::control::scattering::Scattering;
+use crate::control::trajectory::{JointTrajectories, Trajectory};
+use crate::dynamics::Chain;
+use crate::experiment::common::{RunError, RunOptions};
+use crate::experiment::loops::Layout;
+use crate::experiment::nodes::NodesSection;
+use crate::experiment::pbasc::trace_file_name;
+use crate::experiment::sampling::SamplingSection;
+use crate::kernel::ComponentId;
+use crate::ode::Segmented;
+use crate::output::Trace;
+use crate::rng::StreamFactory;
+use crate::scenario::{Loaded, Simulation};
+use crate::time::{SimDuration, SimTime};
 
 /// One PBASC loop's parts as [`simulate`] runs them (every loop of a run has the same).
 pub(crate) struct ArmSetup<'a> {
@@ -200,23 +224,14 @@ pub(crate) fn simulate(
             setup.bias.clone(),
         ))));
     }
-    let order = opts.shuffle_ties.map_or(TieOrder::Fifo, TieOrder::Shuffled);
-    let mut k: Kernel<Msg, ControlWorld> = Kernel::new(world, order);
-    k.add(Box::new(NetDriver));
-    k.add(Box::new(Logger {
-        period: simulation.log_period,
+    let (mut k, _) = components(
+        world,
+        &layout.names,
+        roles,
+        simulation.log_period,
         end,
-        k: 0,
-    }));
-    for (i, (name, role)) in layout.names.iter().zip(roles).enumerate() {
-        let id = k.add(Box::new(Node {
-            name: name.clone(),
-            id: i as u32,
-            end,
-            pbasc: role,
-        }));
-        debug_assert_eq!(id, node_component(i as u32));
-    }
+        opts,
+    );
     for (i, a) in layout.loops.iter().enumerate() {
         let first = SimDuration::from_nanos(setup.stagger.as_nanos() * i as u64);
         k.schedule_at(
