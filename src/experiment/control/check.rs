@@ -96,7 +96,7 @@ pub struct RobotParts {
     pub qd0: Vec<f64>,
 }
 
-/// A PBASC loop's checked parts: what [`crate::experiment::pbasc::simulate`] runs.
+/// A PBASC loop's checked parts: what [`super::simulate`] runs.
 pub struct PbascLoop {
     /// The robot.
     pub chain: Chain,
@@ -252,7 +252,7 @@ pub fn prepare(l: &Loaded) -> Result<Prepared, ScenarioError> {
                 s.loops.len() == 1,
                 "loops",
                 format!(
-                    "a pbasc loop (urdf plant, pbasc controller) runs on the PBASC engine and must be \
+                    "a pbasc loop (urdf plant, pbasc controller) writes its own trace and must be \
                      the scenario's only loop for now; this scenario has {} loops (several PBASC \
                      loops on one network: kind = \"pbasc\" with [loops], docs/multi-loop.md)",
                     s.loops.len()

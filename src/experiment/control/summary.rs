@@ -45,15 +45,15 @@ pub struct LoopFigures {
     pub cost: CostFigures,
     /// Per output: IAE and ISE over the window.
     pub outputs: Vec<OutputFigures>,
-    /// Matrix exponentials the LTI plant computed (0 for an FMU plant); absent for a loop run
-    /// on the PBASC engine.
+    /// Matrix exponentials the LTI plant computed (0 for an FMU plant); absent for a PBASC
+    /// loop.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub matrix_exponentials: Option<u64>,
     /// An FMU plant's counts (`fmu::summary_json`); absent for an LTI plant.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub fmu: Option<serde_json::Value>,
-    /// The figures of a loop of `urdf` plant and `pbasc` controller, run on the PBASC engine
-    /// (`control/pbasc.rs`); absent for the other loops.
+    /// The figures of a loop of `urdf` plant and `pbasc` controller (`control/pbasc.rs`);
+    /// absent for the other loops.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub pbasc: Option<SampledLoopFigures>,
 }

@@ -1,7 +1,7 @@
 //! What a `kind = "pbasc"` run reports in `summary.json`, as typed records (`docs/outputs.md`,
 //! `docs/pbasc.md`); the run fills them and serialises them once (keys sorted on output, as
 //! every summary's). A loop's figures ([`PbascLoopFigures`]) are also the `pbasc` part of a
-//! `kind = "control"` loop run on the PBASC engine ([`SampledLoopFigures`]).
+//! PBASC loop of `kind = "control"` ([`SampledLoopFigures`]).
 
 use std::collections::BTreeMap;
 
