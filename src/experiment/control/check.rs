@@ -96,7 +96,7 @@ pub struct RobotParts {
     pub qd0: Vec<f64>,
 }
 
-/// A PBASC loop's checked parts: what [`super::simulate`] runs.
+/// A PBASC loop's checked parts: what `pbasc_loops::simulate` runs.
 pub struct PbascLoop {
     /// The robot.
     pub chain: Chain,

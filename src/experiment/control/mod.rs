@@ -1,6 +1,6 @@
 //! `kind = "control"`: loops composed of parts in TOML (`docs/control-loops.md`), run by
 //! [`crate::component::control_loop`]. PBASC loops are assembled on that engine by
-//! [`simulate`], for this kind's `pbasc` loops and for `kind = "pbasc"`.
+//! `pbasc_loops::simulate`, for this kind's `pbasc` loops and for `kind = "pbasc"`.
 //!
 //! Each `[[loops]]` entry names its parts by `kind`; the parts are read in two stages so that
 //! every error is located at its key: the tables are first taken as TOML, then each is read as

@@ -2,8 +2,9 @@
 //! the wave channel as the plant, Γ_d or FSP as the sampler, the VPS sample, H_c as the law and
 //! the VPH with its A5/A6 receiver as the hold. They run in the loop engine of
 //! [`super`]: the loops live in the [`ControlWorld`] ([`ControlWorld::pbasc`]), their node CPUs
-//! among the world's CPUs, and the endpoint [`Node`](super::Node) of a PBASC plant or controller hands its
-//! events to the [`PlantNode`] or [`ControllerNode`] it carries ([`Endpoint`]).
+//! among the world's CPUs, and the endpoint [`Node`](super::Node) of a PBASC plant or
+//! controller hands its events to the [`PlantNode`] or [`ControllerNode`] it carries
+//! ([`Endpoint`]).
 //!
 //! Continuous part ([`ArmLoop`], one ODE): the robot (30) under the local sliding-mode
 //! controller H_lc (31)-(32) with the plant-side scattering (18) in the loop, the VPH value
@@ -18,6 +19,17 @@
 //! number `i` and its weight `T_i`; the controller node (node 1, `controller`) drops stale
 //! packets (A5), solves (20)+(27) and replies `v_c[i]`; the plant node takes replies through
 //! the A5/A6 receiver and sets the held `v_cd`.
+//!
+//! Timing. A PBASC loop keeps its own event order, which differs from the grid loops of
+//! [`super`] (the bundled scenarios' outputs pin it, and ties between events at one instant go
+//! by the order they were scheduled in): Γ_d is aperiodic, the next sampling instant being the
+//! local-clock release of this sample plus `T_i` (after a release skipped or a job aborted
+//! before its read, that release plus `T_{i-1}`); with a CPU the plant node schedules its next
+//! sample after draining the CPU's events and before re-arming the CPU timer, and it arms the
+//! network at each send (a grid node re-arms first and arms once per drain); the ODE is advanced
+//! at every event of the plant node except its CPU timer, and it writes the loop's trace rows
+//! and error statistics on the `log_period` grid from the integration, so a PBASC run schedules
+//! neither the logger nor a first CPU poll at t = 0.
 //!
 //! A run holds one or more PBASC loops ([`LoopState`], addressed by [`LoopAddress`]) on one
 //! network (`[loops]`, `docs/multi-loop.md`): each plant node belongs to one loop; a controller
