@@ -1,15 +1,15 @@
 //! A loop of `urdf` plant, `gamma_d` or `periodic` sampler and `pbasc` controller: checked
-//! here, run on the PBASC engine ([`crate::experiment::pbasc::simulate`]).
+//! here, assembled by [`super::simulate`] on the loop engine.
 
 use nalgebra::DMatrix;
 
+use super::pbasc_loops::{ArmSetup, Cpus, Simulated};
 use crate::component::control_loop::LoopCounters;
-use crate::component::pbasc::{LoopAddress, LoopState};
+use crate::component::control_loop::pbasc::{LoopAddress, LoopState};
 use crate::control::packet::{HoldConfig, MissingReply};
 use crate::control::trajectory::Trajectory;
 use crate::experiment::common::{Outcome, RunError, RunFiles, RunOptions};
 use crate::experiment::loops::Layout;
-use crate::experiment::pbasc::{ArmSetup, Cpus, Simulated};
 use crate::rng::StreamFactory;
 use crate::scenario::{Loaded, ScenarioError, require};
 use crate::time::{SimDuration, SimTime};
@@ -234,8 +234,7 @@ pub(super) fn pbasc_columns(name: &str, n: usize) -> Vec<String> {
     c
 }
 
-/// Runs the scenario's PBASC loop on the PBASC engine
-/// ([`crate::experiment::pbasc::simulate`]): the same loop as `kind = "pbasc"` with the same
+/// Runs the scenario's PBASC loop ([`super::simulate`]): the same loop as `kind = "pbasc"` with the same
 /// nodes and network gives the same run.
 pub(super) fn run_pbasc(
     l: &Loaded,
@@ -303,7 +302,7 @@ pub(super) fn run_pbasc(
         world: mut w,
         stats,
         policies,
-    } = crate::experiment::pbasc::simulate(
+    } = super::pbasc_loops::simulate(
         l,
         &setup,
         net,
@@ -314,7 +313,7 @@ pub(super) fn run_pbasc(
     )?;
     let end = SimTime::ZERO + s.simulation.duration;
     let t_s = s.simulation.duration.as_secs_f64();
-    let st: &LoopState = &w.loops[0];
+    let st: &LoopState = &w.pbasc.loops[0];
     let rx = st.receiver.counters();
     let c = st.counters;
     // J = ∫ eᵀ Q_y e dt = Σ_jk Q_y[j, k] ∫ e_j e_k dt, on the log grid.
@@ -333,7 +332,7 @@ pub(super) fn run_pbasc(
         figures: crate::experiment::pbasc::loop_figures(st, pb.chain.joint_names()),
         sampling: policies[0].clone(),
     };
-    // The PBASC engine's counters under the control kind's names: a check is a sample sent,
+    // The PBASC loop's counters under the control kind's names: a check is a sample sent,
     // a control a reply.
     let counters = LoopCounters {
         checks: c.samples_sent,
@@ -370,8 +369,7 @@ pub(super) fn run_pbasc(
             same_time_ties: stats.same_time_ties,
         },
         network: crate::output::network::summary_json(w.host.net.statistics(end).as_ref()),
-        nodes: w
-            .cpus()
+        nodes: crate::experiment::pbasc::node_cpus(&w, &layout)
             .map(|c| (c.name().to_string(), c.statistics()))
             .collect(),
     };
@@ -396,7 +394,7 @@ pub(super) fn run_pbasc(
     let mut out = RunFiles::default();
     if opts.outputs {
         let name = lp.name.clone();
-        let st = &mut w.loops[0];
+        let st = &mut w.pbasc.loops[0];
         out.push_trace("trace.csv".to_string(), &mut st.trace)?;
         if l.outputs.samples {
             out.push(
@@ -410,7 +408,7 @@ pub(super) fn run_pbasc(
             opts.stream_dir.as_deref(),
             &mut out,
         )?;
-        for c in w.cpus() {
+        for c in crate::experiment::pbasc::node_cpus(&w, &layout) {
             out.push_schedule(c);
         }
     }

@@ -1,14 +1,14 @@
 //! What a `kind = "pbasc"` run reports in `summary.json`, as typed records (`docs/outputs.md`,
 //! `docs/pbasc.md`); the run fills them and serialises them once (keys sorted on output, as
 //! every summary's). A loop's figures ([`PbascLoopFigures`]) are also the `pbasc` part of a
-//! `kind = "control"` loop run on the PBASC engine ([`SampledLoopFigures`]).
+//! PBASC loop of `kind = "control"` ([`SampledLoopFigures`]).
 
 use std::collections::BTreeMap;
 
 use serde::Serialize;
 
+use crate::component::control_loop::pbasc::ErrStats;
 use crate::component::cpu::CpuStats;
-use crate::component::pbasc::ErrStats;
 use crate::experiment::common::KernelFigures;
 
 /// The whole `summary.json` of a PBASC run.
