@@ -83,6 +83,10 @@ struct Deadlines {
     min_at: std::cell::Cell<usize>,
     /// `false` when the cached minimum must be recomputed.
     valid: std::cell::Cell<bool>,
+    /// Stations with a deadline set: when the last is cleared (every station's grant
+    /// cancelled by one frame's arrivals) the minimum is known to be none, and while a
+    /// single one is set it is the minimum, so the scan is skipped.
+    armed: u32,
 }
 
 fn pack(t: SimTime, q: u64) -> u128 {
@@ -96,6 +100,7 @@ impl Deadlines {
             min_key: std::cell::Cell::new(u128::MAX),
             min_at: std::cell::Cell::new(0),
             valid: std::cell::Cell::new(true),
+            armed: 0,
         }
     }
     /// Sets station `i`'s deadline; returns its packed key.
@@ -103,6 +108,7 @@ impl Deadlines {
     fn set(&mut self, i: usize, t: SimTime, q: u64) -> u128 {
         let k = pack(t, q);
         let old = std::mem::replace(&mut self.key[i], k);
+        self.armed += (old == u128::MAX) as u32;
         if self.valid.get() {
             if k < self.min_key.get() {
                 self.min_key.set(k);
@@ -110,14 +116,24 @@ impl Deadlines {
             } else if self.min_at.get() == i && k > old {
                 self.valid.set(false);
             }
+        } else if self.armed == 1 {
+            self.min_key.set(k);
+            self.min_at.set(i);
+            self.valid.set(true);
         }
         k
     }
     #[inline]
     fn clear(&mut self, i: usize) {
-        self.key[i] = u128::MAX;
-        if self.valid.get() && self.min_at.get() == i && self.min_key.get() != u128::MAX {
-            self.valid.set(false);
+        let old = std::mem::replace(&mut self.key[i], u128::MAX);
+        if old != u128::MAX {
+            self.armed -= 1;
+            if self.armed == 0 {
+                self.min_key.set(u128::MAX);
+                self.valid.set(true);
+            } else if self.valid.get() && self.min_at.get() == i {
+                self.valid.set(false);
+            }
         }
     }
     /// (packed key, station) of the earliest deadline, if any.
@@ -150,6 +166,10 @@ impl Deadlines {
 #[derive(Clone, Debug)]
 struct Arrivals {
     tx: u32,
+    /// The transmitting station.
+    from: u32,
+    /// What the frame does at the stations it is not for.
+    others: transmit::Others,
     order: ArrivalOrder,
     start: SimTime,
     end: SimTime,

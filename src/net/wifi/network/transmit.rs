@@ -7,7 +7,7 @@ use super::*;
 
 /// What a frame's correct reception does at the stations it is not addressed to, fixed for
 /// the frame's whole walk of arrivals.
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, Debug)]
 pub(super) struct Others {
     /// The frame's receiver (`None`: broadcast, which every station receives).
     rx: Option<u32>,
@@ -31,6 +31,13 @@ impl WifiNetwork {
         f.end = now + air;
         let end = f.end;
         let unicast_rx = f.rx;
+        // What a correct reception does at a station the frame is not for (`receive`): set
+        // the NAV from a unicast frame's Duration field (10.3.2.4).
+        let others = Others {
+            rx: f.rx,
+            nav: (self.cfg.fidelity == Fidelity::Standard && f.rx.is_some() && f.duration_us > 0)
+                .then(|| SimDuration::from_micros(f.duration_us as u64)),
+        };
         self.frames.push(f);
         let order = self.geo.arrival_order(i as u32);
         let in_range = order.len();
@@ -59,6 +66,8 @@ impl WifiNetwork {
             self.seq += 2 * m as u64;
             let a = Arrivals {
                 tx,
+                from: i as u32,
+                others,
                 order,
                 start: now,
                 end,
@@ -249,28 +258,42 @@ impl WifiNetwork {
     /// Processes the next arrival (at `now`, already counted: that of the frame `walks[w]`) and
     /// every later one that comes before any other event, frame after frame in the order of
     /// their keys. `bound` is the key of the next event other than an arrival.
-    pub(super) fn on_arrivals(&mut self, mut now: SimTime, mut w: usize, mut bound: u128) {
+    pub(super) fn on_arrivals(&mut self, mut now: SimTime, mut w: usize, bound: u128) {
         // The bound is lowered by whatever the handlers schedule (`fresh`). Cancellations only
         // make it conservative: the walk then returns to the agenda one arrival early, which
         // changes no order.
         self.fresh = u128::MAX;
-        let limit_key = self.limit_key();
+        let mut bound = bound.min(self.limit_key());
         loop {
             // The next arrival of any other frame bounds this frame's walk.
-            let mut others_next = u128::MAX;
+            let (mut others_next, mut ow) = (u128::MAX, usize::MAX);
             for (v, &s) in self.walks.iter().enumerate() {
-                if v != w {
-                    others_next = others_next.min(self.arrivals[s as usize].key);
+                let k = self.arrivals[s as usize].key;
+                if v != w && k < others_next {
+                    (others_next, ow) = (k, v);
                 }
             }
-            let stop = self.walk_frame(w, now, bound.min(others_next).min(limit_key));
+            let len = self.walks.len();
+            let stop = self.walk_frame(w, now, bound.min(others_next));
+            let scheduled = self.fresh != u128::MAX;
             bound = bound.min(self.fresh);
             self.fresh = u128::MAX;
             if stop {
                 return;
             }
-            let (k, next) = self.next_arrival();
-            if k >= bound.min(limit_key) || self.yields() {
+            let (k, next) = if scheduled {
+                // A handler may have put a frame on air: look at every walk.
+                self.next_arrival()
+            } else {
+                // Nothing scheduled, so no walk was added. This frame stopped before
+                // `others_next` or the bound, or ended (`swap_remove`: the last walk took its
+                // place); the next arrival is `others_next` unless the bound comes first.
+                if self.walks.len() < len && ow == self.walks.len() {
+                    ow = w;
+                }
+                (others_next, ow)
+            };
+            if k >= bound || self.yields() {
                 return;
             }
             // Another frame's arrival is the next event.
@@ -322,63 +345,90 @@ impl WifiNetwork {
         // stops (no handler reads them).
         let slot = self.walks[w];
         let a = &self.arrivals[slot as usize];
-        let (tx, m, base_seq, mut pos) = (a.tx, a.order.len(), a.base_seq, a.pos);
+        let (tx, from, others, m, base_seq, pos0) =
+            (a.tx, a.from, a.others, a.order.len(), a.base_seq, a.pos);
         let start = (a.start + a.cca).as_nanos();
         let end = a.end.as_nanos();
-        let f = &self.frames[tx as usize];
-        let from = f.tx;
-        // What a correct reception does at a station the frame is not for (`receive`): set
-        // the NAV from a unicast frame's Duration field (10.3.2.4).
-        let others = Others {
-            rx: f.rx,
-            nav: (self.cfg.fidelity == Fidelity::Standard && f.rx.is_some() && f.duration_us > 0)
-                .then(|| SimDuration::from_micros(f.duration_us as u64)),
-        };
         let quiet = self.quiet;
-        let mut events = 0u64;
+        let mut pos = pos0;
         // The receiver of the arrival at `pos` (the step reads the next one ahead).
         let mut j = get(if pos < m { pos } else { pos - m }).0 as usize;
-        let stopped = loop {
-            if pos < m {
+        // Rx starts schedule nothing (`fresh` stays) and hand out no outcome.
+        let mut stopped_at = None;
+        if pos < m {
+            loop {
                 self.on_rx_start(j, tx, now);
-            } else {
-                self.on_rx_end(j, tx, from, others, now);
+                pos += 1;
+                let (t, key, nj) = if pos < m {
+                    let (nj, d, k) = get(pos);
+                    let t = start + d;
+                    (
+                        t,
+                        ((t as u128) << 64) | (base_seq + 2 * k as u64) as u128,
+                        nj,
+                    )
+                } else {
+                    let (nj, d, k) = get(0);
+                    let t = end + d;
+                    (
+                        t,
+                        ((t as u128) << 64) | (base_seq + 2 * k as u64 + 1) as u128,
+                        nj,
+                    )
+                };
+                if key >= stop {
+                    stopped_at = Some(key);
+                    break;
+                }
+                // Nothing else comes first: this arrival is the next event.
+                now = SimTime::from_nanos(t);
+                j = nj as usize;
+                if pos == m {
+                    break;
+                }
             }
-            pos += 1;
-            if pos >= 2 * m {
-                // Drop the order now: a computed one is not kept alive by a free slot.
-                let a = &mut self.arrivals[slot as usize];
-                a.pos = pos;
-                a.key = u128::MAX;
-                a.order = ArrivalOrder::AllAtOnce { n: 0, from: 0 };
-                self.free_arrivals.push(slot);
-                // The handlers may add frames (at the end), never remove one: `w` is this one.
-                self.walks.swap_remove(w);
-                break quiet && !self.out.is_empty();
-            }
-            let (t, q, nj) = if pos < m {
-                let (nj, d, k) = get(pos);
-                (start + d, base_seq + 2 * k as u64, nj)
-            } else {
-                let (nj, d, k) = get(pos - m);
-                (end + d, base_seq + 2 * k as u64 + 1, nj)
-            };
-            let key = ((t as u128) << 64) | q as u128;
-            stop = stop.min(self.fresh);
-            let yields = quiet && !self.out.is_empty();
-            if key >= stop || yields {
+        }
+        let stopped = match stopped_at {
+            Some(key) => {
                 let a = &mut self.arrivals[slot as usize];
                 a.pos = pos;
                 a.key = key;
-                break yields;
+                false
             }
-            // Nothing else comes first: this arrival is the next event.
-            now = SimTime::from_nanos(t);
-            events += 1;
-            j = nj as usize;
+            None => loop {
+                self.on_rx_end(j, tx, from, others, now);
+                pos += 1;
+                if pos >= 2 * m {
+                    // Drop the order now: a computed one is not kept alive by a free slot.
+                    let a = &mut self.arrivals[slot as usize];
+                    a.pos = pos;
+                    a.key = u128::MAX;
+                    a.order = ArrivalOrder::AllAtOnce { n: 0, from: 0 };
+                    self.free_arrivals.push(slot);
+                    // The handlers may add frames (at the end), never remove one: `w` is this
+                    // one.
+                    self.walks.swap_remove(w);
+                    break quiet && !self.out.is_empty();
+                }
+                let (nj, d, k) = get(pos - m);
+                let t = end + d;
+                let key = ((t as u128) << 64) | (base_seq + 2 * k as u64 + 1) as u128;
+                stop = stop.min(self.fresh);
+                let yields = quiet && !self.out.is_empty();
+                if key >= stop || yields {
+                    let a = &mut self.arrivals[slot as usize];
+                    a.pos = pos;
+                    a.key = key;
+                    break yields;
+                }
+                // Nothing else comes first: this arrival is the next event.
+                now = SimTime::from_nanos(t);
+                j = nj as usize;
+            },
         };
         self.now = now;
-        self.events += events;
+        // Every arrival processed here but the first (counted by the caller) counts one.
+        self.events += (pos - pos0 - 1) as u64;
         stopped
     }
 
