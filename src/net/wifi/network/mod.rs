@@ -586,6 +586,12 @@ impl WifiNetwork {
     /// (`(u128::MAX, 0)` if none).
     #[inline(always)]
     fn next_arrival(&self) -> (u128, usize) {
+        match self.walks.len() {
+            // No frame on air, or one: no scan.
+            0 => return (u128::MAX, 0),
+            1 => return (self.arrivals[self.walks[0] as usize].key, 0),
+            _ => {}
+        }
         let mut best = (u128::MAX, 0);
         for (w, &slot) in self.walks.iter().enumerate() {
             let k = self.arrivals[slot as usize].key;

@@ -266,13 +266,21 @@ impl WifiNetwork {
         let mut bound = bound.min(self.limit_key());
         loop {
             // The next arrival of any other frame bounds this frame's walk.
-            let (mut others_next, mut ow) = (u128::MAX, usize::MAX);
-            for (v, &s) in self.walks.iter().enumerate() {
-                let k = self.arrivals[s as usize].key;
-                if v != w && k < others_next {
-                    (others_next, ow) = (k, v);
+            let (others_next, mut ow) = match self.walks.len() {
+                // This frame alone, or beside one other (a collision of two): no scan.
+                1 => (u128::MAX, usize::MAX),
+                2 => (self.arrivals[self.walks[1 - w] as usize].key, 1 - w),
+                _ => {
+                    let mut best = (u128::MAX, usize::MAX);
+                    for (v, &s) in self.walks.iter().enumerate() {
+                        let k = self.arrivals[s as usize].key;
+                        if v != w && k < best.0 {
+                            best = (k, v);
+                        }
+                    }
+                    best
                 }
-            }
+            };
             let len = self.walks.len();
             let stop = self.walk_frame(w, now, bound.min(others_next));
             let scheduled = self.fresh != u128::MAX;
@@ -434,8 +442,6 @@ impl WifiNetwork {
 
     #[inline(always)]
     pub(super) fn on_rx_start(&mut self, j: usize, tx: u32, now: SimTime) {
-        let pd = self.cfg.phy.preamble_detection;
-        let energy_only = self.cfg.phy.collision_rx == CollisionRx::EnergyOnly;
         // The frame's first energy reached j one CCA delay ago: a signal (or j's own
         // transmission) that left j after that overlapped the frame's start.
         let head_overlapped = self.edge_overlaps && {
@@ -458,7 +464,10 @@ impl WifiNetwork {
                 corrupted: head_overlapped,
             });
         } else if let Some(l) = st.lock.as_mut() {
-            if energy_only && now < l.start + pd {
+            // A second signal (the configuration read only here: most rx starts lock or find
+            // the station busy without a lock).
+            let energy_only = self.cfg.phy.collision_rx == CollisionRx::EnergyOnly;
+            if energy_only && now < l.start + self.cfg.phy.preamble_detection {
                 st.lock = None;
             } else {
                 l.corrupted = true;
