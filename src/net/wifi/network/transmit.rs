@@ -321,16 +321,19 @@ impl WifiNetwork {
         // k-th arrival without matching on the representation.
         let slot = self.walks[w];
         match &self.arrivals[slot as usize].order {
-            ArrivalOrder::AllAtOnce { from, .. } => {
-                let from = *from;
-                self.walk_order(w, now, stop, move |p: u32| {
+            o @ ArrivalOrder::AllAtOnce { from, .. } => {
+                let (from, m) = (*from, o.len());
+                self.walk_order(w, now, stop, m, move |p: u32| {
                     let j = if p < from { p } else { p + 1 };
                     (j, 0, p)
                 })
             }
             ArrivalOrder::List(l) => {
+                // The length from the list itself: the walk's positions stay below it, so
+                // the step's index needs no bounds check.
                 let l = l.clone();
-                self.walk_order(w, now, stop, move |p: u32| {
+                let m = l.len() as u32;
+                self.walk_order(w, now, stop, m, move |p: u32| {
                     let (j, d, k) = l[p as usize];
                     (j, d.as_nanos(), k)
                 })
@@ -338,14 +341,15 @@ impl WifiNetwork {
         }
     }
 
-    /// [`Self::walk_frame`] over an order given as `get(p) = (receiver, delay in ns, position
-    /// in NodeId order)` of the p-th arrival.
+    /// [`Self::walk_frame`] over an order of `m` arrivals given as `get(p) = (receiver, delay
+    /// in ns, position in NodeId order)` of the p-th arrival.
     #[inline(always)]
     fn walk_order(
         &mut self,
         w: usize,
         mut now: SimTime,
-        mut stop: u128,
+        stop: u128,
+        m: u32,
         get: impl Fn(u32) -> (u32, u64, u32),
     ) -> bool {
         // The walk's state in locals (the handlers may add frames, never touch this one);
@@ -353,8 +357,7 @@ impl WifiNetwork {
         // stops (no handler reads them).
         let slot = self.walks[w];
         let a = &self.arrivals[slot as usize];
-        let (tx, from, others, m, base_seq, pos0) =
-            (a.tx, a.from, a.others, a.order.len(), a.base_seq, a.pos);
+        let (tx, from, others, base_seq, pos0) = (a.tx, a.from, a.others, a.base_seq, a.pos);
         let start = (a.start + a.cca).as_nanos();
         let end = a.end.as_nanos();
         let quiet = self.quiet;
@@ -421,9 +424,9 @@ impl WifiNetwork {
                 let (nj, d, k) = get(pos - m);
                 let t = end + d;
                 let key = ((t as u128) << 64) | (base_seq + 2 * k as u64 + 1) as u128;
-                stop = stop.min(self.fresh);
+                // What the handlers scheduled bounds the walk too (`fresh` only decreases).
                 let yields = quiet && !self.out.is_empty();
-                if key >= stop || yields {
+                if key >= stop || key >= self.fresh || yields {
                     let a = &mut self.arrivals[slot as usize];
                     a.pos = pos;
                     a.key = key;
