@@ -121,6 +121,17 @@ pub(super) struct Arming<'a> {
     pub(super) fresh: &'a mut u128,
 }
 
+impl Arming<'_> {
+    /// Lowers `fresh` to the key of a deadline just armed (stored only when lower: most are
+    /// later than something scheduled before).
+    #[inline(always)]
+    fn lower(&mut self, k: u128) {
+        if k < *self.fresh {
+            *self.fresh = k;
+        }
+    }
+}
+
 /// [`WifiNetwork::update_access`] on one station (`i`) with the deadline tables borrowed apart
 /// (one borrow of the station: this runs at every arrival at every station). Returns `true`
 /// if the caller must draw a backoff: the station's frame found the medium busy during its
@@ -157,7 +168,7 @@ pub(super) fn access_station(
             st.nav_armed = Some(until);
             *arm.seq += 1;
             let k = arm.navs.set(i, until, *arm.seq);
-            *arm.fresh = (*arm.fresh).min(k);
+            arm.lower(k);
         }
     } else if st.nav_armed.is_some() {
         st.nav_armed = None;
@@ -168,7 +179,7 @@ pub(super) fn access_station(
         st.ca.arm(at);
         *arm.seq += 1;
         let k = arm.grants.set(i, at, *arm.seq);
-        *arm.fresh = (*arm.fresh).min(k);
+        arm.lower(k);
     }
     draw
 }
