@@ -93,11 +93,12 @@ pub(super) fn settle_station(
     let b = &mut packets[a.pkt as usize].breakdown;
     if st.ex != Exchange::Idle {
         a.attempt += d;
-    } else if st.response.is_some()
-        || st.ca.phys_busy > 0
+    } else if st.ca.phys_busy > 0
+        || st.response.is_some()
         || st.ca.tx_busy
         || st.ca.nav_until > since
     {
+        // The signal first: most settles that find the station frozen are those of rx ends.
         b.frozen += d;
     } else {
         let e = st.ca.defer_end(ifs);
