@@ -329,8 +329,7 @@ impl WifiNetwork {
                 })
             }
             ArrivalOrder::List(l) => {
-                // The length from the list itself: the walk's positions stay below it, so
-                // the step's index needs no bounds check.
+                // The walk's arrival count from the list itself.
                 let l = l.clone();
                 let m = l.len() as u32;
                 self.walk_order(w, now, stop, m, move |p: u32| {
