@@ -93,11 +93,12 @@ pub(super) fn settle_station(
     let b = &mut packets[a.pkt as usize].breakdown;
     if st.ex != Exchange::Idle {
         a.attempt += d;
-    } else if st.response.is_some()
-        || st.ca.phys_busy > 0
+    } else if st.ca.phys_busy > 0
+        || st.response.is_some()
         || st.ca.tx_busy
         || st.ca.nav_until > since
     {
+        // The signal first: most settles that find the station frozen are those of rx ends.
         b.frozen += d;
     } else {
         let e = st.ca.defer_end(ifs);
@@ -119,6 +120,17 @@ pub(super) struct Arming<'a> {
     pub(super) navs: &'a mut Deadlines,
     pub(super) seq: &'a mut u64,
     pub(super) fresh: &'a mut u128,
+}
+
+impl Arming<'_> {
+    /// Lowers `fresh` to the key of a deadline just armed (stored only when lower: most are
+    /// later than something scheduled before).
+    #[inline(always)]
+    fn lower(&mut self, k: u128) {
+        if k < *self.fresh {
+            *self.fresh = k;
+        }
+    }
 }
 
 /// [`WifiNetwork::update_access`] on one station (`i`) with the deadline tables borrowed apart
@@ -157,7 +169,7 @@ pub(super) fn access_station(
             st.nav_armed = Some(until);
             *arm.seq += 1;
             let k = arm.navs.set(i, until, *arm.seq);
-            *arm.fresh = (*arm.fresh).min(k);
+            arm.lower(k);
         }
     } else if st.nav_armed.is_some() {
         st.nav_armed = None;
@@ -168,7 +180,7 @@ pub(super) fn access_station(
         st.ca.arm(at);
         *arm.seq += 1;
         let k = arm.grants.set(i, at, *arm.seq);
-        *arm.fresh = (*arm.fresh).min(k);
+        arm.lower(k);
     }
     draw
 }
