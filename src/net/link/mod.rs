@@ -416,15 +416,15 @@ impl DirectionStats {
     }
 }
 
-/// One direction. Its two streams are kept apart, and only when its law or its loss draws
-/// (`None` for a constant delay with loss 0 or 1): a ChaCha stream is about 330 bytes, and a
-/// run of many nodes on an ideal link looks its directions up once per packet.
+/// One direction, small because a run of many nodes looks its directions up once per packet:
+/// its parameters are an index into [`LinkNetwork`]'s `params` (the default set is shared),
+/// and its two streams are kept apart, and only when its law or its loss draws (`None` for a
+/// constant delay with loss 0 or 1; a ChaCha stream is about 330 bytes).
 struct Direction {
     /// `src * n + dst`.
     key: usize,
-    law: DelayLaw,
-    loss: f64,
-    fifo: bool,
+    /// Index of its (delay law, loss, fifo) in `params`.
+    params: u32,
     last_delivery: SimTime,
     stats: DirectionStats,
     /// (delay stream, loss stream).
@@ -452,12 +452,13 @@ struct Pending {
 /// depend only on (seed, run, key), so creating them late draws the same numbers.
 pub struct LinkNetwork {
     names: Vec<String>,
-    /// The network-wide (delay law, loss, fifo).
-    default: (DelayLaw, f64, bool),
     /// Per-direction parameters of the `[[network.direction]]` overrides, by `src * n + dst`.
     overrides: BTreeMap<usize, (DelayLaw, f64, bool)>,
-    /// The directions that carried a packet, by `src * n + dst`.
+    /// The directions that carried a packet, in the order they first did (`dir_of` finds them).
     dirs: Vec<Direction>,
+    /// (delay law, loss, fifo): the network-wide set first, then one per overridden direction
+    /// that carried a packet.
+    params: Vec<(DelayLaw, f64, bool)>,
     /// `src * n + dst` → index in `dirs`.
     dir_of: IntMap<usize, u32>,
     streams: StreamFactory,
@@ -536,9 +537,9 @@ impl LinkNetwork {
         }
         Ok(LinkNetwork {
             names: node_names.to_vec(),
-            default,
             overrides,
             dirs: Vec::new(),
+            params: vec![default],
             dir_of: IntMap::default(),
             in_order: VecDeque::new(),
             warmup: SimTime::ZERO,
@@ -551,13 +552,20 @@ impl LinkNetwork {
 
     /// The direction `i = src * n + dst`, created with its parameters and streams when it
     /// first carries a packet.
-    fn direction(&mut self, i: usize) -> (u32, &mut Direction) {
-        let slot = match self.dir_of.get(&i) {
-            Some(&slot) => slot,
+    fn direction(&mut self, i: usize) -> usize {
+        match self.dir_of.get(&i) {
+            Some(&slot) => slot as usize,
             None => {
                 let n = self.names.len();
-                let (law, loss, fifo) = self.overrides.get(&i).unwrap_or(&self.default).clone();
-                let draws = !matches!(law, DelayLaw::Constant(_)) || (loss != 0.0 && loss != 1.0);
+                let params = match self.overrides.get(&i) {
+                    Some(p) => {
+                        self.params.push(p.clone());
+                        self.params.len() - 1
+                    }
+                    None => 0,
+                };
+                let (law, loss, _) = &self.params[params];
+                let draws = !matches!(law, DelayLaw::Constant(_)) || (*loss != 0.0 && *loss != 1.0);
                 let rngs = draws.then(|| {
                     let key = format!("net.link.{}->{}", self.names[i / n], self.names[i % n]);
                     Box::new((
@@ -568,18 +576,15 @@ impl LinkNetwork {
                 let slot = self.dirs.len() as u32;
                 self.dirs.push(Direction {
                     key: i,
-                    law,
-                    loss,
-                    fifo,
+                    params: params as u32,
                     last_delivery: SimTime::ZERO,
                     stats: DirectionStats::default(),
                     rngs,
                 });
                 self.dir_of.insert(i, slot);
-                slot
+                slot as usize
             }
-        };
-        (slot, &mut self.dirs[slot as usize])
+        }
     }
 
     /// The ideal network on `n_nodes` nodes (named `"0"`, `"1"`, ...): zero delay, no loss.
@@ -610,10 +615,12 @@ impl LinkNetwork {
         let n = self.n_nodes();
         let dir_index = src * n + dst;
         let counted = now >= self.warmup;
-        let (slot, dir) = self.direction(dir_index);
+        let slot = self.direction(dir_index);
+        let dir = &mut self.dirs[slot];
+        let (law, loss, fifo) = &self.params[dir.params as usize];
         // A constant delay, and p = 0 or p = 1, consume no randomness; otherwise one Bernoulli
         // trial (rand compares one u64 draw with round(p * 2^64): integer arithmetic).
-        let (delay_ns, lost) = match (&dir.law, dir.loss, dir.rngs.as_deref_mut()) {
+        let (delay_ns, lost) = match (law, *loss, dir.rngs.as_deref_mut()) {
             (&DelayLaw::Constant(ns), 0.0, _) => (ns, false),
             (&DelayLaw::Constant(ns), 1.0, _) => (ns, true),
             (law, p, Some((delay_rng, loss_rng))) => {
@@ -635,7 +642,7 @@ impl LinkNetwork {
             let mut at = now
                 .checked_add(SimDuration::from_nanos(delay_ns))
                 .unwrap_or(SimTime::MAX);
-            if dir.fifo {
+            if *fifo {
                 at = at.max(dir.last_delivery);
                 dir.last_delivery = at;
             }
@@ -647,7 +654,7 @@ impl LinkNetwork {
             at,
             seq,
             sent_at: now,
-            dir: slot,
+            dir: slot as u32,
             id,
             flow,
             dst: dst as NodeId,
