@@ -93,6 +93,11 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
             on_missing,
             forms.len(),
         );
+        // At most one sample per check: room for the run's checks up front, so the record of
+        // a short run is not copied as it grows (capped at 4 096 records, 192 KiB, so that a
+        // loop that rarely sends reserves little; a longer record grows as before).
+        let checks = s.simulation.duration.as_nanos() / lp.sampler.period().as_nanos().max(1) + 1;
+        rt.samples.reserve(checks.min(1 << 12) as usize);
         if let PlantSpec::Fmu(f) = &lp.plant {
             let weights = crate::fmu::Weights {
                 q_x: cost.q_x.clone(),
