@@ -359,21 +359,30 @@ fn timeline_deferral_freeze_and_resume() {
     assert_eq!(delivered, 3);
 }
 
+/// Nodes a, c, b (ids 0, 1, 2) on a line 40 m apart with path loss on and no propagation
+/// delay: a and b are hidden from each other (80 m, range about 54 m), both reach c. `phy`
+/// adds keys to `[phy]`.
+fn hidden_terminals(phy: &str) -> WifiNetwork {
+    let text = format!(
+        r#"
+        nodes = [{{ name = "a", position_m = [-40.0, 0.0, 0.0] }},
+                 {{ name = "c", position_m = [0.0, 0.0, 0.0] }},
+                 {{ name = "b", position_m = [40.0, 0.0, 0.0] }}]
+        [phy]
+        propagation = false
+        {phy}
+        [path_loss]
+    "#
+    );
+    WifiNetwork::new(&parse(&text), &StreamFactory::new(5, 0)).unwrap()
+}
+
 /// Hidden terminals a and b (80 m apart, range about 54 m) both reach c. c locks on a's
 /// frame at 50 us; b's starts at 150 us (after the preamble window): PHY receive error at
 /// 990 us, medium idle at 1090 us, so c defers EIFS (364 us), not DIFS: DATA at 1454 us.
 #[test]
 fn timeline_eifs_after_a_corrupted_reception() {
-    let text = r#"
-        nodes = [{ name = "a", position_m = [-40.0, 0.0, 0.0] },
-                 { name = "c", position_m = [0.0, 0.0, 0.0] },
-                 { name = "b", position_m = [40.0, 0.0, 0.0] }]
-        [phy]
-        propagation = false
-        cca_busy_delay = "0 us"
-        [path_loss]
-    "#;
-    let mut net = WifiNetwork::new(&parse(text), &StreamFactory::new(5, 0)).unwrap();
+    let mut net = hidden_terminals("cca_busy_delay = \"0 us\"");
     let (a, c, b) = (0, 1, 2);
     assert!(!net.geometry().hears(a, b) && net.geometry().hears(a, c));
     net.force_backoff(c, [0]);
@@ -407,15 +416,7 @@ fn timeline_eifs_after_a_corrupted_reception() {
 /// at 1000 us.
 #[test]
 fn timeline_an_overlap_within_the_last_cca_delay_of_a_frame_corrupts_it() {
-    let text = r#"
-        nodes = [{ name = "a", position_m = [-40.0, 0.0, 0.0] },
-                 { name = "c", position_m = [0.0, 0.0, 0.0] },
-                 { name = "b", position_m = [40.0, 0.0, 0.0] }]
-        [phy]
-        propagation = false
-        [path_loss]
-    "#;
-    let mut net = WifiNetwork::new(&parse(text), &StreamFactory::new(5, 0)).unwrap();
+    let mut net = hidden_terminals("");
     let (a, c, b) = (0, 1, 2);
     assert!(!net.geometry().hears(a, b) && net.geometry().hears(b, c));
     // Retries only after b's frame has ended at c (a's ACK timeout at 1212 us plus 60 slots).

@@ -452,12 +452,12 @@ struct Pending {
 /// depend only on (seed, run, key), so creating them late draws the same numbers.
 pub struct LinkNetwork {
     names: Vec<String>,
-    /// Per-direction parameters of the `[[network.direction]]` overrides, by `src * n + dst`.
-    overrides: BTreeMap<usize, (DelayLaw, f64, bool)>,
+    /// The index in `params` of each `[[network.direction]]` override, by `src * n + dst`.
+    overrides: BTreeMap<usize, u32>,
     /// The directions that carried a packet, in the order they first did (`dir_of` finds them).
     dirs: Vec<Direction>,
-    /// (delay law, loss, fifo): the network-wide set first, then one per overridden direction
-    /// that carried a packet.
+    /// (delay law, loss, fifo): the network-wide set first, then one per
+    /// `[[network.direction]]` override, in the order given.
     params: Vec<(DelayLaw, f64, bool)>,
     /// `src * n + dst` → index in `dirs`.
     dir_of: IntMap<usize, u32>,
@@ -509,6 +509,7 @@ impl LinkNetwork {
                 .ok_or_else(|| LinkConfigError::UnknownNode(name.to_string()))
         };
         let default = (law, cfg.loss, cfg.fifo);
+        let mut params = vec![default.clone()];
         let mut overrides = BTreeMap::new();
         for o in &cfg.directions {
             let (s, d) = (index(&o.from)?, index(&o.to)?);
@@ -533,13 +534,14 @@ impl LinkNetwork {
             if let Some(fifo) = o.fifo {
                 p.2 = fifo;
             }
-            overrides.insert(s * n + d, p);
+            overrides.insert(s * n + d, params.len() as u32);
+            params.push(p);
         }
         Ok(LinkNetwork {
             names: node_names.to_vec(),
             overrides,
             dirs: Vec::new(),
-            params: vec![default],
+            params,
             dir_of: IntMap::default(),
             in_order: VecDeque::new(),
             warmup: SimTime::ZERO,
@@ -557,13 +559,7 @@ impl LinkNetwork {
             Some(&slot) => slot as usize,
             None => {
                 let n = self.names.len();
-                let params = match self.overrides.get(&i) {
-                    Some(p) => {
-                        self.params.push(p.clone());
-                        self.params.len() - 1
-                    }
-                    None => 0,
-                };
+                let params = self.overrides.get(&i).map_or(0, |&k| k as usize);
                 let (law, loss, _) = &self.params[params];
                 let draws = !matches!(law, DelayLaw::Constant(_)) || (*loss != 0.0 && *loss != 1.0);
                 let rngs = draws.then(|| {
