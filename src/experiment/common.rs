@@ -252,7 +252,7 @@ pub enum SimulationError {
     PbascLoop,
 }
 
-/// Why [`write_run_dir`] failed; the messages are those of `kairos run`.
+/// Why [`write_run_dir`](super::write_run_dir) failed; the messages are those of `kairos run`.
 #[derive(Debug, thiserror::Error)]
 pub enum WriteRunError {
     /// The directory could not be created, written or committed.

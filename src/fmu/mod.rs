@@ -7,7 +7,7 @@
 //!   call.
 //! - [`check`] validates a `[loops.plant]` table against its FMU (the `kairos check` errors,
 //!   each at its key); [`FmuPlant`] runs one instance.
-//! - Model Exchange ([`me`]): kairos integrates the FMU's continuous states together with the
+//! - Model Exchange (`me`): kairos integrates the FMU's continuous states together with the
 //!   loop's cost integrals by Dormand-Prince 5(4), locates state events in the dense output
 //!   by bisection, handles time events at their exact instant, and runs the event iteration.
 //! - Co-Simulation ([`FmuPlant::advance`]): `doStep` within each interval between two loop

@@ -31,7 +31,7 @@ pub fn with_checksum(body: &str) -> String {
     format!("{open}{CHECKSUM_PREFIX}{sum}\"}}")
 }
 
-/// Why a `runs.jsonl` line fails its checksum ([`verify_checksum`]).
+/// Why a `runs.jsonl` line fails its checksum (`verify_checksum`).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum ChecksumError {
     /// The line does not end in a checksum.
