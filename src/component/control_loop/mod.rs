@@ -1,8 +1,9 @@
 //! The loop engine of `kind = "control"` and `kind = "pbasc"`: K loops, each composed of parts
 //! (a plant: LTI, FMU or URDF robot; a sampling rule, a control law, a hold), on one network
 //! (`docs/control-loops.md`). PBASC loops (the arm under H_lc with the wave channel, Γ_d or
-//! FSP, H_c, the VPH) are parts of the same engine ([`pbasc`]): their endpoint nodes carry an
-//! [`pbasc::Endpoint`], their states are [`ControlWorld::pbasc`].
+//! FSP, H_c with A5, the VPH with A5/A6) are parts of the same engine ([`pbasc`]): their states
+//! are [`ControlWorld::pbasc`], and the same [`Node`]s drive them, calling their parts where a
+//! grid loop's are called ([`pbasc`] says where their timing differs).
 //!
 //! Timing without node CPUs: a sample taken at t_k is sent at t_k; the controller computes
 //! when it arrives and sends the control at once; the plant applies the control when it
@@ -32,6 +33,7 @@ mod loop_rt;
 mod node;
 pub mod pbasc;
 mod robot;
+mod steps;
 
 pub use logger::*;
 pub use loop_rt::*;
@@ -183,8 +185,11 @@ pub enum Payload {
         seq: u64,
         /// Sampling instant.
         at: SimTime,
-        /// y.
+        /// y (a PBASC loop's: the wave sample `u_p[i]`).
         y: Vec<f64>,
+        /// Its weight: the interval `T_i` it opens when the rule plans at the read (PBASC's
+        /// energy bookkeeping, R14); zero otherwise.
+        weight: SimDuration,
     },
     /// A control of loop `lp`, computed from sample `seq`.
     Control {
@@ -207,7 +212,8 @@ pub struct ControlWorld {
     pub payloads: super::IdMap<Payload>,
     /// `trace.csv`.
     pub trace: Trace,
-    /// The PBASC loops (they log into their own traces from their ODE).
+    /// The PBASC loops (they log into their own traces from their ODE). Loop index
+    /// `loops.len() + j` of the world is PBASC loop `j`.
     pub pbasc: pbasc::PbascLoops,
     /// The CPU of each node that has one, by node id.
     pub cpus: Vec<Option<CpuNode>>,
@@ -243,6 +249,12 @@ impl ControlWorld {
             at_warmup: None,
             not_finite: None,
         }
+    }
+
+    /// The PBASC loop index of the world's loop `i`, if it is a PBASC loop (they come after
+    /// the grid loops).
+    pub fn pbasc_index(&self, i: usize) -> Option<usize> {
+        i.checked_sub(self.loops.len())
     }
 
     /// An empty vector, reused if one is spare.

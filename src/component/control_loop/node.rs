@@ -1,6 +1,9 @@
 //! The loop endpoints: one component per network node that carries plants or controllers,
-//! with or without a node CPU.
+//! with or without a node CPU, for every kind of loop: a grid loop ([`LoopRt`]) or a PBASC loop
+//! ([`pbasc::LoopState`]). The node takes a loop's steps (`steps.rs`) at its events and at its
+//! CPU's segment ends; each step calls the loop's parts.
 
+use super::steps::*;
 use super::*;
 
 /// A network node that is a loop endpoint: the sampler and hold of the loops whose plant it
@@ -12,9 +15,6 @@ pub struct Node {
     pub id: NodeId,
     /// The end of the run: sampler checks happen at instants before it.
     pub end: SimTime,
-    /// The node's part in PBASC loops, if it is a PBASC plant or controller: it then handles
-    /// every event of the node.
-    pub pbasc: Option<pbasc::Endpoint>,
 }
 
 /// Timer tags: the sampler check of loop `i` is `Timer(i)`.
@@ -34,19 +34,41 @@ pub enum TaskRole {
     /// The controller of loop `i`: segment 1 ends with the computation, segment 2 with the
     /// send.
     Controller(usize),
+    /// The controller of every loop on the node that has no task of its own (a PBASC
+    /// controller node: one task serves every loop, each job one sample).
+    Controllers,
 }
 
 /// What a job of a loop task carries between its segments.
 #[derive(Debug, Clone, PartialEq)]
 pub(super) enum Work {
-    /// A sampler check, not read yet.
-    Check,
-    /// A sampler check read at `at`: `Some(y)` if the rule sends it.
-    Read(SimTime, Option<Vec<f64>>),
-    /// A sample for the controller, not computed yet.
-    Sample { seq: u64, at: SimTime, y: Vec<f64> },
-    /// A control computed, not sent yet.
-    Control { seq: u64, u: Vec<f64> },
+    /// A sampler check released for the node's local instant `local`, not read yet.
+    Check { local: i128 },
+    /// A sampler check read at `at`: `Some` if the rule sends it.
+    Read(SimTime, Option<Reading>),
+    /// A sample of loop `lp` for the controller, not computed yet.
+    Sample {
+        lp: usize,
+        seq: u64,
+        at: SimTime,
+        y: Vec<f64>,
+        weight: SimDuration,
+    },
+    /// A control of loop `lp` computed, not sent yet.
+    Control { lp: usize, seq: u64, u: Vec<f64> },
+}
+
+/// What a read gives when the rule sends.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) struct Reading {
+    /// The measurement y (PBASC: the wave sample `u_p[i]`).
+    pub(super) y: Vec<f64>,
+    /// The sequence number the read gave it (PBASC: `i`); grid loops number samples as they
+    /// are sent.
+    pub(super) seq: Option<u64>,
+    /// When the rule plans its next instant at the read (PBASC's Γ_d and FSP): the interval
+    /// to it, `T_i`, which the sample carries as its weight.
+    pub(super) interval: Option<SimDuration>,
 }
 
 /// A node CPU of a control run: the node kernel and what its loop tasks' jobs carry.
@@ -81,152 +103,13 @@ impl CpuNode {
     }
 
     pub(super) fn task_of(&self, role: TaskRole) -> Option<TaskId> {
-        self.roles
-            .iter()
-            .position(|r| *r == role)
-            .map(|t| t as TaskId)
-    }
-}
-
-/// At a sampler check of loop `i`: the plant is advanced to `now`, the check counted, and
-/// `on_missing = "zero"` applied.
-pub(super) fn begin_check(w: &mut ControlWorld, i: usize, now: SimTime) {
-    let lp = &mut w.loops[i];
-    lp.advance_to(now);
-    lp.counters.checks += 1;
-    if lp.on_missing == OnMissing::Zero && lp.seq_applied < lp.seq_sent {
-        lp.u.iter_mut().for_each(|u| *u = 0.0);
-        lp.counters.zeroed += 1;
-    }
-}
-
-/// Reads y of loop `i` at `now`; `Some(y)` if its sampling rule sends it.
-pub(super) fn read(w: &mut ControlWorld, i: usize, now: SimTime) -> Option<Vec<f64>> {
-    let mut y = w.vec();
-    let lp = &mut w.loops[i];
-    lp.advance_to(now);
-    lp.y_into(&mut y);
-    if let Some(n) = lp.noise.as_mut() {
-        for (yj, s) in y.iter_mut().zip(&n.std) {
-            let xi: f64 = StandardNormal.sample(&mut n.stream);
-            *yj += s * xi;
+        let find = |role| self.roles.iter().position(|r| *r == role);
+        match role {
+            TaskRole::Controller(_) => find(role).or_else(|| find(TaskRole::Controllers)),
+            _ => find(role),
         }
+        .map(|t| t as TaskId)
     }
-    if lp.trigger.check(&y) {
-        Some(y)
-    } else {
-        w.give(y);
-        None
-    }
-}
-
-/// Sends the sample `y` of loop `i`, read at `at`, now.
-pub(super) fn send_sample(w: &mut ControlWorld, i: usize, at: SimTime, y: Vec<f64>, now: SimTime) {
-    let lp = &mut w.loops[i];
-    lp.seq_sent += 1;
-    lp.counters.samples_sent += 1;
-    let seq = lp.seq_sent;
-    lp.samples.push(SampleRecord {
-        seq,
-        sampled: at,
-        received: None,
-        applied: None,
-    });
-    let a = lp.addr;
-    let id = w.host.send(
-        now,
-        SendRequest {
-            src: a.plant,
-            dst: Destination::Node(a.controller),
-            flow: a.samples,
-            bytes: a.sample_bytes,
-        },
-    );
-    w.payloads.insert(id, Payload::Sample { lp: i, seq, at, y });
-}
-
-/// The control law of loop `i` on the sample `seq` taken at `at`, with the reference at `now`.
-/// Fails only with an external law (its error, or a non-finite control).
-pub(super) fn compute(
-    w: &mut ControlWorld,
-    i: usize,
-    at: SimTime,
-    y: &[f64],
-    now: SimTime,
-) -> Result<Vec<f64>, ControllerFailed> {
-    let mut u = w.vec();
-    let mut r = w.vec();
-    let lp = &mut w.loops[i];
-    r.extend(lp.refs.iter().map(|t| t.value_at_ns(now.as_nanos())));
-    let h = match (lp.actual_interval, lp.last_computed) {
-        (true, Some(prev)) if at > prev => (at - prev).as_secs_f64(),
-        _ => lp.period.as_secs_f64(),
-    };
-    lp.last_computed = Some(lp.last_computed.map_or(at, |p| p.max(at)));
-    // One entry per plant input (a built-in law's `controls()`, checked equal when it was
-    // built).
-    u.resize(lp.u.len(), 0.0);
-    let outcome = match &mut lp.law {
-        Law::Builtin(law) => {
-            law.compute(y, &r, h, &mut u);
-            Ok(())
-        }
-        Law::External(law) => {
-            law.compute(now.as_secs_f64(), y, &r, h, &mut u)
-                .and_then(|()| match u.iter().position(|v| !v.is_finite()) {
-                    Some(j) => Err(Box::new(NotFiniteControl {
-                        index: j + 1,
-                        value: u[j],
-                    }) as ExternalLawError),
-                    None => Ok(()),
-                })
-        }
-    };
-    let failed = outcome.err().map(|source| ControllerFailed {
-        loop_name: lp.name.clone(),
-        time: now,
-        source,
-    });
-    w.give(r);
-    match failed {
-        Some(e) => Err(e),
-        None => Ok(u),
-    }
-}
-
-/// Sends the control `u` of loop `i`, answering sample `seq`, now.
-pub(super) fn send_control(w: &mut ControlWorld, i: usize, seq: u64, u: Vec<f64>, now: SimTime) {
-    let lp = &mut w.loops[i];
-    lp.counters.controls_sent += 1;
-    let a = lp.addr;
-    let id = w.host.send(
-        now,
-        SendRequest {
-            src: a.controller,
-            dst: Destination::Node(a.plant),
-            flow: a.controls,
-            bytes: a.control_bytes,
-        },
-    );
-    w.payloads.insert(id, Payload::Control { lp: i, seq, u });
-}
-
-/// The hold of loop `i` takes the control `u` answering sample `seq` at `now` (the plant is
-/// advanced to `now` first): applied if newer than the one applied, else counted stale.
-pub(super) fn apply_control(w: &mut ControlWorld, i: usize, seq: u64, u: Vec<f64>, now: SimTime) {
-    let lp = &mut w.loops[i];
-    lp.advance_to(now);
-    if seq > lp.seq_applied {
-        lp.u.copy_from_slice(&u);
-        lp.seq_applied = seq;
-        lp.counters.controls_applied += 1;
-        if let Some(rec) = lp.samples.get_mut(seq as usize - 1) {
-            rec.applied = Some(now);
-        }
-    } else {
-        lp.counters.controls_stale += 1;
-    }
-    w.give(u);
 }
 
 impl Node {
@@ -261,6 +144,8 @@ impl Node {
             return Ok(());
         };
         let mut sent = false;
+        // Checks planned at a read (or after a lost one), scheduled after the drain.
+        let mut planned: Vec<(SimTime, u32)> = Vec::new();
         let mut failed: Option<Box<dyn std::error::Error + Send + Sync>> = None;
         while failed.is_none() {
             let evs = cn.cpu.take_events(now);
@@ -276,14 +161,38 @@ impl Node {
                             .get_mut(task as usize)
                             .and_then(VecDeque::pop_front)
                         {
-                            cn.cpu.mark_input(task, job, now);
+                            // A PBASC sampler's input is its read (marked there).
+                            let reads_later = matches!(cn.roles.get(task as usize),
+                                Some(TaskRole::Sampler(i)) if w.pbasc_index(*i).is_some());
+                            if !reads_later {
+                                cn.cpu.mark_input(task, job, now);
+                            }
                             cn.jobs.insert((task, job), work);
                         }
                     }
                     NodeEvent::ReleaseSkipped { task, .. } => {
                         // The work of a skipped release is dropped (a sample not computed).
-                        if let Some(q) = cn.queued.get_mut(task as usize) {
-                            q.pop_front();
+                        let work = cn
+                            .queued
+                            .get_mut(task as usize)
+                            .and_then(VecDeque::pop_front);
+                        if let (Some(Work::Check { local }), Some(&TaskRole::Sampler(i))) =
+                            (work, cn.roles.get(task as usize))
+                        {
+                            match plan_after_lost_read(
+                                w,
+                                cn.cpu.kernel.clock(),
+                                i,
+                                local,
+                                now,
+                                self.end,
+                            ) {
+                                Ok(p) => planned.extend(p.map(|t| (t, check_tag(i)))),
+                                Err(e) => {
+                                    failed = Some(e);
+                                    break;
+                                }
+                            }
                         }
                     }
                     NodeEvent::SegmentDone {
@@ -297,34 +206,56 @@ impl Node {
                         };
                         let work = cn.jobs.remove(&(task, job));
                         let next = match (role, action_tag, work) {
-                            (TaskRole::Sampler(i), ACTION_READ, Some(Work::Check)) => {
-                                Some(Work::Read(now, read(w, i, now)))
+                            (TaskRole::Sampler(i), ACTION_READ, Some(Work::Check { local })) => {
+                                let r = match take_reading(w, i, now) {
+                                    Ok(r) => r,
+                                    Err(e) => {
+                                        failed = Some(e);
+                                        break;
+                                    }
+                                };
+                                if let Some(d) = r.as_ref().and_then(|r| r.interval) {
+                                    cn.cpu.mark_input(task, job, now);
+                                    let c = Some(cn.cpu.kernel.clock());
+                                    let p = plan_at_read(w, c, i, local, d, now, self.end);
+                                    planned.extend(p.map(|t| (t, check_tag(i))));
+                                }
+                                Some(Work::Read(now, r))
                             }
-                            (TaskRole::Sampler(i), ACTION_SEND, Some(Work::Read(at, y))) => {
-                                if let Some(y) = y {
-                                    send_sample(w, i, at, y, now);
+                            (TaskRole::Sampler(i), ACTION_SEND, Some(Work::Read(at, r))) => {
+                                if let Some(r) = r {
+                                    post_sample(w, i, at, r, now);
                                     sent = true;
                                 }
                                 cn.cpu.mark_output(task, job, now);
                                 None
                             }
                             (
-                                TaskRole::Controller(i),
+                                TaskRole::Controller(_) | TaskRole::Controllers,
                                 ACTION_COMPUTE,
-                                Some(Work::Sample { seq, at, y }),
-                            ) => match compute(w, i, at, &y, now) {
-                                Ok(u) => Some(Work::Control { seq, u }),
+                                Some(Work::Sample {
+                                    lp,
+                                    seq,
+                                    at,
+                                    y,
+                                    weight,
+                                }),
+                            ) => match answer(w, lp, at, &y, weight, now) {
+                                Ok(u) => {
+                                    w.give(y);
+                                    Some(Work::Control { lp, seq, u })
+                                }
                                 Err(e) => {
                                     failed = Some(e.into());
                                     break;
                                 }
                             },
                             (
-                                TaskRole::Controller(i),
+                                TaskRole::Controller(_) | TaskRole::Controllers,
                                 ACTION_SEND,
-                                Some(Work::Control { seq, u }),
+                                Some(Work::Control { lp, seq, u }),
                             ) => {
-                                send_control(w, i, seq, u, now);
+                                post_control(w, lp, seq, u, now);
                                 sent = true;
                                 cn.cpu.mark_output(task, job, now);
                                 None
@@ -336,8 +267,26 @@ impl Node {
                         }
                     }
                     NodeEvent::JobAborted { task, job, .. } => {
-                        cn.jobs.remove(&(task, job));
+                        let work = cn.jobs.remove(&(task, job));
                         cn.cpu.forget(task, job);
+                        if let (Some(Work::Check { local }), Some(&TaskRole::Sampler(i))) =
+                            (work, cn.roles.get(task as usize))
+                        {
+                            match plan_after_lost_read(
+                                w,
+                                cn.cpu.kernel.clock(),
+                                i,
+                                local,
+                                now,
+                                self.end,
+                            ) {
+                                Ok(p) => planned.extend(p.map(|t| (t, check_tag(i)))),
+                                Err(e) => {
+                                    failed = Some(e);
+                                    break;
+                                }
+                            }
+                        }
                     }
                     NodeEvent::JobFinished { task, job, .. } => {
                         cn.jobs.remove(&(task, job));
@@ -345,20 +294,37 @@ impl Node {
                     NodeEvent::HandlerDone {
                         handler: NET_RX, ..
                     } => match cn.rx.pop_front() {
-                        // The sample reaches the software: its controller job is released.
-                        Some(Payload::Sample { lp: i, seq, at, y }) => {
-                            let Some(task) = cn.task_of(TaskRole::Controller(i)) else {
+                        // The sample reaches the software: A5, then its controller job is
+                        // released.
+                        Some(Payload::Sample {
+                            lp: i,
+                            seq,
+                            at,
+                            y,
+                            weight,
+                        }) => {
+                            let task = cn.task_of(TaskRole::Controller(i));
+                            let Some(task) = task.filter(|_| accept(w, i, seq)) else {
                                 w.give(y);
                                 continue;
                             };
-                            cn.queued[task as usize].push_back(Work::Sample { seq, at, y });
+                            cn.queued[task as usize].push_back(Work::Sample {
+                                lp: i,
+                                seq,
+                                at,
+                                y,
+                                weight,
+                            });
                             if let Err(e) = cn.cpu.kernel.release(now, task) {
                                 failed = Some(e.into());
                                 break;
                             }
                         }
                         Some(Payload::Control { lp: i, seq, u }) => {
-                            apply_control(w, i, seq, u, now);
+                            if let Err(e) = hold(w, i, seq, u, now) {
+                                failed = Some(e);
+                                break;
+                            }
                         }
                         None => {}
                     },
@@ -371,6 +337,12 @@ impl Node {
             // The run stops here: the CPU goes back into the world as it is.
             ctx.world().cpus[id] = Some(cn);
             return Err(e);
+        }
+        for (t, tag) in planned {
+            if let Err(e) = ctx.schedule_at(t, ctx.me(), Msg::Timer(tag)) {
+                ctx.world().cpus[id] = Some(cn);
+                return Err(e.into());
+            }
         }
         let r = cn.cpu.rearm(ctx, CPU_TAG);
         ctx.world().cpus[id] = Some(cn);
@@ -387,9 +359,6 @@ impl Component<Msg, ControlWorld> for Node {
         &self.name
     }
     fn handle(&mut self, msg: Msg, ctx: &mut Context<'_, Msg, ControlWorld>) -> HandlerResult {
-        if let Some(ep) = self.pbasc.as_mut() {
-            return ep.handle(msg, ctx);
-        }
         let now = ctx.now();
         match msg {
             Msg::Timer(CPU_TAG) => {
@@ -401,21 +370,44 @@ impl Component<Msg, ControlWorld> for Node {
             }
             Msg::Timer(tag) => {
                 let i = tag as usize;
-                begin_check(ctx.world(), i, now);
-                if let Some(Work::Check) = self.release(ctx, TaskRole::Sampler(i), Work::Check)? {
-                    // No CPU: read, decide and send at the check instant.
-                    let w = ctx.world();
-                    if let Some(y) = read(w, i, now) {
-                        send_sample(w, i, now, y, now);
-                        arm(ctx)?;
-                    }
-                }
+                check(ctx.world(), i, now)?;
                 let w = ctx.world();
                 let clock = w
                     .cpus
                     .get(self.id as usize)
                     .and_then(Option::as_ref)
                     .map(|cn| cn.cpu.kernel.clock());
+                // A rule that plans at the read (PBASC) releases the check for the local
+                // instant it planned (the clock's reading now for the first).
+                let at_read = w.pbasc_index(i);
+                let local = match (at_read, clock) {
+                    (Some(j), Some(c)) => w.pbasc.loops[j]
+                        .next_local
+                        .take()
+                        .unwrap_or_else(|| c.local_at(now)),
+                    _ => 0,
+                };
+                let work = Work::Check { local };
+                if let Some(Work::Check { .. }) = self.release(ctx, TaskRole::Sampler(i), work)? {
+                    // No CPU: read, decide and send at the check instant.
+                    let w = ctx.world();
+                    if let Some(r) = take_reading(w, i, now)? {
+                        let interval = r.interval;
+                        post_sample(w, i, now, r, now);
+                        arm(ctx)?;
+                        let w = ctx.world();
+                        let next = interval
+                            .and_then(|d| plan_at_read(w, None, i, local, d, now, self.end));
+                        if let Some(next) = next {
+                            ctx.schedule_at(next, ctx.me(), Msg::Timer(tag))?;
+                        }
+                    }
+                }
+                if at_read.is_some() {
+                    // The next check was planned at the read.
+                    return Ok(());
+                }
+                let w = ctx.world();
                 let lp = &mut w.loops[i];
                 if lp.k == 0 {
                     lp.local0 = clock.map_or(0, |c| c.local_at(now));
@@ -441,16 +433,20 @@ impl Component<Msg, ControlWorld> for Node {
                 let payload = w.payloads.remove(&id);
                 // Receipt by the network interface is counted at delivery.
                 match &payload {
-                    Some(Payload::Sample { lp: i, seq, .. }) => {
-                        let lp = &mut w.loops[*i];
-                        lp.counters.samples_received += 1;
-                        if let Some(rec) = lp.samples.get_mut(*seq as usize - 1) {
-                            rec.received = Some(now);
+                    Some(Payload::Sample { lp: i, seq, .. }) => match w.pbasc_index(*i) {
+                        Some(j) => w.pbasc.loops[j].counters.samples_received += 1,
+                        None => {
+                            let lp = &mut w.loops[*i];
+                            lp.counters.samples_received += 1;
+                            if let Some(rec) = lp.samples.get_mut(*seq as usize - 1) {
+                                rec.received = Some(now);
+                            }
                         }
-                    }
-                    Some(Payload::Control { lp: i, .. }) => {
-                        w.loops[*i].counters.controls_received += 1;
-                    }
+                    },
+                    Some(Payload::Control { lp: i, .. }) => match w.pbasc_index(*i) {
+                        Some(j) => w.pbasc.loops[j].counters.replies_received += 1,
+                        None => w.loops[*i].counters.controls_received += 1,
+                    },
                     None => {}
                 }
                 // A node with `net_rx`: the software gets the packet when the handler ends.
@@ -464,21 +460,38 @@ impl Component<Msg, ControlWorld> for Node {
                     return Ok(());
                 }
                 match payload {
-                    Some(Payload::Sample { lp: i, seq, at, y }) => {
-                        let work = Work::Sample { seq, at, y };
-                        if let Some(Work::Sample { seq, at, y }) =
-                            self.release(ctx, TaskRole::Controller(i), work)?
+                    Some(Payload::Sample {
+                        lp: i,
+                        seq,
+                        at,
+                        y,
+                        weight,
+                    }) => {
+                        if !accept(ctx.world(), i, seq) {
+                            ctx.world().give(y);
+                            return Ok(());
+                        }
+                        let work = Work::Sample {
+                            lp: i,
+                            seq,
+                            at,
+                            y,
+                            weight,
+                        };
+                        if let Some(Work::Sample {
+                            seq, at, y, weight, ..
+                        }) = self.release(ctx, TaskRole::Controller(i), work)?
                         {
                             // No CPU: compute and send at once.
                             let w = ctx.world();
-                            let u = compute(w, i, at, &y, now)?;
+                            let u = answer(w, i, at, &y, weight, now)?;
                             w.give(y);
-                            send_control(w, i, seq, u, now);
+                            post_control(w, i, seq, u, now);
                             arm(ctx)?;
                         }
                     }
                     Some(Payload::Control { lp: i, seq, u }) => {
-                        apply_control(ctx.world(), i, seq, u, now);
+                        hold(ctx.world(), i, seq, u, now)?;
                     }
                     None => {}
                 }
@@ -487,11 +500,17 @@ impl Component<Msg, ControlWorld> for Node {
                 let w = ctx.world();
                 match w.payloads.remove(&id) {
                     Some(Payload::Sample { lp, y, .. }) => {
-                        w.loops[lp].counters.samples_lost += 1;
+                        match w.pbasc_index(lp) {
+                            Some(j) => w.pbasc.loops[j].counters.samples_lost += 1,
+                            None => w.loops[lp].counters.samples_lost += 1,
+                        }
                         w.give(y);
                     }
                     Some(Payload::Control { lp, u, .. }) => {
-                        w.loops[lp].counters.controls_lost += 1;
+                        match w.pbasc_index(lp) {
+                            Some(j) => w.pbasc.loops[j].counters.replies_lost += 1,
+                            None => w.loops[lp].counters.controls_lost += 1,
+                        }
                         w.give(u);
                     }
                     None => {}

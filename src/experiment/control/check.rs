@@ -672,7 +672,9 @@ pub(super) fn check_nodes(
                     match cfg.tasks.iter().position(|t| &t.name == n) {
                         Some(i) if i < roles.len() => match roles[i] {
                             TaskRole::Sampler(_) => format!("{key}.sampler"),
-                            TaskRole::Controller(_) => format!("{key}.controller"),
+                            TaskRole::Controller(_) | TaskRole::Controllers => {
+                                format!("{key}.controller")
+                            }
                         },
                         Some(i) => format!("{key}.background.{}", i - roles.len()),
                         None => key.clone(),
@@ -686,8 +688,10 @@ pub(super) fn check_nodes(
         // most one per check of the loop), and the periodic releases of the background tasks.
         let mut jobs: u128 = 0;
         for r in &roles {
-            let (TaskRole::Sampler(i) | TaskRole::Controller(i)) = *r;
-            jobs += limits::ticks(duration, loops[i].sampler.period(), 0);
+            // This kind gives every loop task its own loop (never `Controllers`).
+            if let TaskRole::Sampler(i) | TaskRole::Controller(i) = *r {
+                jobs += limits::ticks(duration, loops[i].sampler.period(), 0);
+            }
         }
         for (b, t) in sec.background.iter().enumerate() {
             if let Some(p) = t.period.filter(|p| !p.is_zero()) {

@@ -6,9 +6,11 @@ use nalgebra::DVector;
 
 use super::run::components;
 use crate::component::control_loop::pbasc::{
-    ArmLoop, ControllerNode, Endpoint, LoopState, PbascLoops, PlantNode, Reference, TIMER_SAMPLE,
+    ArmLoop, LoopState, PbascLoops, Reference, reply_bytes, sample_bytes,
 };
-use crate::component::control_loop::{ControlWorld, CpuNode, node_component};
+use crate::component::control_loop::{
+    ControlWorld, CpuNode, LoopAddr, TaskRole, check_tag, node_component,
+};
 use crate::component::{Msg, NetHost};
 use crate::control::controller::{BiasSchedule, NetworkedController};
 use crate::control::energy::{EnergyMonitor, EnergyTolerance};
@@ -136,6 +138,7 @@ pub(crate) fn simulate(
     x0.rows_mut(n, n).copy_from(&qd0);
     let rows = simulation.duration.as_nanos() / simulation.log_period.as_nanos().max(1) + 1;
     let mut loops = Vec::with_capacity(layout.loops.len());
+    let mut policies = Vec::with_capacity(layout.loops.len());
     let mut cpus: Vec<Option<CpuNode>> = (0..layout.names.len()).map(|_| None).collect();
     for (i, plant_name) in layout.plant_names.iter().enumerate() {
         let sys = ArmLoop::new(
@@ -155,9 +158,25 @@ pub(crate) fn simulate(
             bias: setup.bias.clone(),
             lambda: setup.lambda.clone(),
         };
+        let a = layout.loops[i];
+        let addr = LoopAddr {
+            plant: a.plant,
+            controller: a.controller,
+            samples: a.samples_flow,
+            controls: a.replies_flow,
+            sample_bytes: sample_bytes(n),
+            control_bytes: reply_bytes(n),
+        };
+        let (policy, info) =
+            crate::experiment::sampling::policy(setup.sampling[i], n, setup.lambda).map_err(sim)?;
+        policies.push(info);
+        let ctrl = NetworkedController::new(setup.b, setup.k_c.clone(), setup.lambda.clone())
+            .map_err(|e| sim(e.into()))?;
         let mut lp = LoopState::new(
+            addr,
             plant,
             reference,
+            (policy, ctrl),
             PlantReceiver::new(n, setup.packets),
             EnergyMonitor::new(n, setup.energy),
         );
@@ -172,25 +191,26 @@ pub(crate) fn simulate(
             crate::experiment::common::stream_trace(l, &mut lp.trace, opts, &trace_file_name(i))?;
             lp.trace.reserve_rows(usize::try_from(rows).unwrap_or(0));
         }
+        // Task 0 of a PBASC plant's CPU is its loop's sampler.
         cpus[layout.loops[i].plant as usize] = setup
             .nodes
             .plant(plant_name, streams)
             .map_err(sim)?
-            .map(|c| CpuNode::new(c, Vec::new()));
+            .map(|c| CpuNode::new(c, vec![TaskRole::Sampler(i)]));
         loops.push(lp);
     }
     for (name, served) in &layout.controllers {
         let node = layout.loops[served[0]].controller as usize;
+        // Task 0 of a PBASC controller's CPU serves every loop of the node.
         cpus[node] = setup
             .nodes
             .controller(name, streams)
             .map_err(sim)?
-            .map(|c| CpuNode::new(c, Vec::new()));
+            .map(|c| CpuNode::new(c, vec![TaskRole::Controllers]));
     }
     // Component ids as in every control run: 0 the network driver, 1 the logger (never
     // scheduled here: a PBASC loop logs from its ODE), then one node component per node id.
     // Only the loop endpoints receive the network's outcomes.
-    let k_loops = layout.loops.len();
     let mut endpoints = vec![None; layout.names.len()];
     for a in &layout.loops {
         endpoints[a.plant as usize] = Some(node_component(a.plant));
@@ -202,42 +222,13 @@ pub(crate) fn simulate(
     let host = NetHost::new(net, ComponentId(0), endpoints);
     let mut world = ControlWorld::new(host, Vec::new(), Trace::new(Vec::new()), cpus);
     world.pbasc = PbascLoops::new(loops);
-    let mut roles: Vec<Option<Endpoint>> = (0..layout.names.len()).map(|_| None).collect();
-    let mut policies = Vec::with_capacity(k_loops);
-    for (i, a) in layout.loops.iter().enumerate() {
-        let (pol, info) =
-            crate::experiment::sampling::policy(setup.sampling[i], n, setup.lambda).map_err(sim)?;
-        policies.push(info);
-        roles[a.plant as usize] = Some(Endpoint::Plant(Box::new(PlantNode::new(*a, pol, end))));
-    }
-    for (_, served) in &layout.controllers {
-        let mut ctrls = Vec::with_capacity(served.len());
-        for &i in served {
-            let ctrl = NetworkedController::new(setup.b, setup.k_c.clone(), setup.lambda.clone())
-                .map_err(|e| sim(e.into()))?;
-            ctrls.push((layout.loops[i], ctrl));
-        }
-        let node = layout.loops[served[0]].controller;
-        roles[node as usize] = Some(Endpoint::Controller(Box::new(ControllerNode::new(
-            node,
-            ctrls,
-            setup.bias.clone(),
-        ))));
-    }
-    let (mut k, _) = components(
-        world,
-        &layout.names,
-        roles,
-        simulation.log_period,
-        end,
-        opts,
-    );
+    let (mut k, _) = components(world, &layout.names, simulation.log_period, end, opts);
     for (i, a) in layout.loops.iter().enumerate() {
         let first = SimDuration::from_nanos(setup.stagger.as_nanos() * i as u64);
         k.schedule_at(
             SimTime::ZERO + first,
             node_component(a.plant),
-            Msg::Timer(TIMER_SAMPLE),
+            Msg::Timer(check_tag(i)),
         )
         .map_err(|e| sim(e.into()))?;
     }

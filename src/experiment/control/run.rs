@@ -3,7 +3,6 @@
 
 use nalgebra::DMatrix;
 
-use crate::component::control_loop::pbasc::Endpoint;
 use crate::component::control_loop::{
     CPU_TAG, ControlWorld, CpuNode, Disturbance, Law, Logger, LoopAddr, LoopRt, MeasurementNoise,
     Node, OnMissing, RobotPlant, RobotWeights, WARMUP_TAG, check_tag, node_component,
@@ -170,8 +169,7 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
     }
     let world = ControlWorld::new(host, loops, trace, cpus);
     let end = SimTime::ZERO + s.simulation.duration;
-    let roles = p.nodes.iter().map(|_| None).collect();
-    let (mut k, logger) = components(world, &p.nodes, roles, s.simulation.log_period, end, opts);
+    let (mut k, logger) = components(world, &p.nodes, s.simulation.log_period, end, opts);
     let sim = |e: crate::kernel::ScheduleError| RunError::Simulation(e.into());
     k.schedule_at(SimTime::ZERO, logger, Msg::Timer(0))
         .map_err(sim)?;
@@ -321,12 +319,11 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
 }
 
 /// The kernel of a control run with its components, in component-id order: 0 the network
-/// driver, 1 the logger (returned), then one [`Node`] per node name (node id order), carrying
-/// `roles[i]`, its part in PBASC loops if any. Nothing is scheduled yet.
+/// driver, 1 the logger (returned), then one [`Node`] per node name (node id order). Nothing
+/// is scheduled yet.
 pub(super) fn components(
     world: ControlWorld,
     names: &[String],
-    roles: Vec<Option<Endpoint>>,
     log_period: crate::time::SimDuration,
     end: SimTime,
     opts: &RunOptions,
@@ -339,12 +336,11 @@ pub(super) fn components(
         end,
         k: 0,
     }));
-    for (i, (name, role)) in names.iter().zip(roles).enumerate() {
+    for (i, name) in names.iter().enumerate() {
         let id = k.add(Box::new(Node {
             name: name.clone(),
             id: i as u32,
             end,
-            pbasc: role,
         }));
         debug_assert_eq!(id, node_component(i as u32));
     }

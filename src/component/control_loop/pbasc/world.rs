@@ -82,22 +82,23 @@ pub struct LoopCounters {
     pub replies_lost: u64,
 }
 
-pub(super) struct SamplePacket {
-    /// The loop it belongs to.
-    pub(super) lp: usize,
-    pub(super) seq: u64,
-    pub(super) u_p: DVector<f64>,
-    pub(super) weight: SimDuration,
-}
-
-pub(super) struct ReplyPacket {
-    pub(super) lp: usize,
-    pub(super) seq: u64,
-    pub(super) v_c: DVector<f64>,
-}
-
-/// The state of one control loop (one remote system and what its two ends know of it).
+/// The state of one control loop (one remote system and what its two ends know of it): the
+/// parts the endpoint [`Node`](super::super::Node)s drive ([`parts`](super::parts)).
 pub struct LoopState {
+    /// Its nodes, flows and packet sizes ([`sample_bytes`], [`reply_bytes`]).
+    pub addr: LoopAddr,
+    /// The sampling rule: Γ_d (15)-(16) or FSP, deciding `T_i` at each read.
+    pub policy: Box<dyn SamplingPolicy>,
+    /// Index `i` of the next sample (its sequence number).
+    pub next_seq: u64,
+    /// `T_{i-1}`, the interval in force.
+    pub t_prev: SimDuration,
+    /// The plant node's local-clock instant the next check was planned for (with a CPU).
+    pub next_local: Option<i128>,
+    /// H_c (20) + (27) at the controller.
+    pub ctrl: NetworkedController,
+    /// A5 at the controller.
+    pub filter: SeqFilter,
     /// The continuous part.
     pub plant: Segmented<ArmLoop>,
     /// References for the outputs.
@@ -132,14 +133,13 @@ pub struct LoopState {
     pub warmup_s: f64,
 }
 
-/// The PBASC loops of a control world ([`ControlWorld::pbasc`]): their states, by PBASC loop
-/// index (0-based), and the packets in flight. Their node CPUs are the world's, by node id.
+/// The PBASC loops of a control world ([`super::super::ControlWorld::pbasc`]), by PBASC
+/// loop index (0-based; the world's loop index minus its grid loops). Their packets are the
+/// world's payloads, their node CPUs the world's, by node id.
 #[derive(Default)]
 pub struct PbascLoops {
-    /// The loops, by loop index (0-based).
+    /// The loops, by PBASC loop index (0-based).
     pub loops: Vec<LoopState>,
-    pub(super) sample_payloads: BTreeMap<PacketId, SamplePacket>,
-    pub(super) reply_payloads: BTreeMap<PacketId, ReplyPacket>,
 }
 
 /// Trace column names for `n` joints: `y{j}, y_d{j}, y_da{j}, e{j}` (rad), `s{j}` (rad/s),
@@ -157,15 +157,25 @@ pub fn trace_columns(n: usize) -> Vec<String> {
 }
 
 impl LoopState {
-    /// A loop; `plant` starts at t = 0.
+    /// A loop at `addr`; `plant` starts at t = 0.
     pub fn new(
+        addr: LoopAddr,
         plant: Segmented<ArmLoop>,
         reference: Reference,
+        parts: (Box<dyn SamplingPolicy>, NetworkedController),
         receiver: PlantReceiver,
         energy: EnergyMonitor,
     ) -> Self {
         let n = plant.system().dof();
+        let (policy, ctrl) = parts;
         LoopState {
+            addr,
+            policy,
+            next_seq: 0,
+            t_prev: SimDuration::ZERO,
+            next_local: None,
+            ctrl,
+            filter: SeqFilter::new(),
             plant,
             reference,
             trace: Trace::new(trace_columns(n)),
@@ -267,11 +277,7 @@ impl LoopState {
 impl PbascLoops {
     /// The PBASC part of a world with `loops`.
     pub fn new(loops: Vec<LoopState>) -> Self {
-        PbascLoops {
-            loops,
-            sample_payloads: BTreeMap::new(),
-            reply_payloads: BTreeMap::new(),
-        }
+        PbascLoops { loops }
     }
 
     /// Closes every loop at `end`.

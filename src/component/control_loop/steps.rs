@@ -1,0 +1,332 @@
+//! The steps of a loop, as the endpoint [`Node`]s take them: a check, a read, a sample's
+//! send, A5 and the law at the controller, a control's send, the hold; and the next check of a
+//! rule that plans it at the read. Each dispatches to the loop's parts: a grid loop's
+//! ([`LoopRt`]) or a PBASC loop's ([`pbasc::parts`]).
+
+use super::*;
+use crate::node::LocalClock;
+
+type BoxError = Box<dyn std::error::Error + Send + Sync>;
+
+/// At a sampler check of loop `i`: the plant is advanced to `now`; on a grid loop the check is
+/// counted and `on_missing = "zero"` applied.
+pub(super) fn check(w: &mut ControlWorld, i: usize, now: SimTime) -> HandlerResult {
+    match w.pbasc_index(i) {
+        Some(j) => w.pbasc.loops[j].advance(now)?,
+        None => begin_check(w, i, now),
+    }
+    Ok(())
+}
+
+/// Reads loop `i` at `now`: `Some` if its sampling rule sends.
+pub(super) fn take_reading(
+    w: &mut ControlWorld,
+    i: usize,
+    now: SimTime,
+) -> Result<Option<Reading>, BoxError> {
+    if let Some(j) = w.pbasc_index(i) {
+        let (seq, y, t_i) = w.pbasc.loops[j].read(now)?;
+        return Ok(Some(Reading {
+            y,
+            seq: Some(seq),
+            interval: Some(t_i),
+        }));
+    }
+    Ok(read(w, i, now).map(|y| Reading {
+        y,
+        seq: None,
+        interval: None,
+    }))
+}
+
+/// Sends the sample `r` of loop `i`, read at `at`, now.
+pub(super) fn post_sample(w: &mut ControlWorld, i: usize, at: SimTime, r: Reading, now: SimTime) {
+    let Some(j) = w.pbasc_index(i) else {
+        return send_sample(w, i, at, r.y, now);
+    };
+    let lp = &mut w.pbasc.loops[j];
+    lp.counters.samples_sent += 1;
+    let a = lp.addr;
+    let id = w.host.send(
+        now,
+        SendRequest {
+            src: a.plant,
+            dst: Destination::Node(a.controller),
+            flow: a.samples,
+            bytes: a.sample_bytes,
+        },
+    );
+    let payload = Payload::Sample {
+        lp: i,
+        seq: r.seq.unwrap_or_default(),
+        at,
+        y: r.y,
+        weight: r.interval.unwrap_or_default(),
+    };
+    w.payloads.insert(id, payload);
+}
+
+/// Whether the controller of loop `i` takes sample `seq`: a PBASC controller drops stale
+/// samples (A5), a grid loop's takes every one.
+pub(super) fn accept(w: &mut ControlWorld, i: usize, seq: u64) -> bool {
+    match w.pbasc_index(i) {
+        Some(j) => w.pbasc.loops[j].accept(seq),
+        None => true,
+    }
+}
+
+/// The law of loop `i` on a sample (y, taken at `at`, of weight `weight`) at `now`.
+pub(super) fn answer(
+    w: &mut ControlWorld,
+    i: usize,
+    at: SimTime,
+    y: &[f64],
+    weight: SimDuration,
+    now: SimTime,
+) -> Result<Vec<f64>, ControllerFailed> {
+    match w.pbasc_index(i) {
+        Some(j) => Ok(w.pbasc.loops[j].compute(y, weight, now)),
+        None => compute(w, i, at, y, now),
+    }
+}
+
+/// Sends the control `u` of loop `i`, answering sample `seq`, now.
+pub(super) fn post_control(w: &mut ControlWorld, i: usize, seq: u64, u: Vec<f64>, now: SimTime) {
+    let Some(j) = w.pbasc_index(i) else {
+        return send_control(w, i, seq, u, now);
+    };
+    let lp = &mut w.pbasc.loops[j];
+    lp.counters.replies_sent += 1;
+    let a = lp.addr;
+    let id = w.host.send(
+        now,
+        SendRequest {
+            src: a.controller,
+            dst: Destination::Node(a.plant),
+            flow: a.controls,
+            bytes: a.control_bytes,
+        },
+    );
+    w.payloads.insert(id, Payload::Control { lp: i, seq, u });
+}
+
+/// The hold of loop `i` takes the control `u` answering sample `seq` at `now`.
+pub(super) fn hold(
+    w: &mut ControlWorld,
+    i: usize,
+    seq: u64,
+    u: Vec<f64>,
+    now: SimTime,
+) -> HandlerResult {
+    let Some(j) = w.pbasc_index(i) else {
+        apply_control(w, i, seq, u, now);
+        return Ok(());
+    };
+    let r = w.pbasc.loops[j].hold(seq, &u, now);
+    w.give(u);
+    Ok(r?)
+}
+
+/// The next check of loop `i`, whose rule planned it at the read: `interval` after the check
+/// released at local instant `local` on the node's `clock` (with a CPU), or after `now`
+/// (without). `None` at or after the end.
+pub(super) fn plan_at_read(
+    w: &mut ControlWorld,
+    clock: Option<LocalClock>,
+    i: usize,
+    local: i128,
+    interval: SimDuration,
+    now: SimTime,
+    end: SimTime,
+) -> Option<SimTime> {
+    let Some(c) = clock else {
+        return Some(now + interval).filter(|t| *t < end);
+    };
+    let local = local + interval.as_nanos() as i128;
+    let t = c.sim_at(local)?.max(now);
+    if t >= end {
+        return None;
+    }
+    if let Some(j) = w.pbasc_index(i) {
+        w.pbasc.loops[j].next_local = Some(local);
+    }
+    Some(t)
+}
+
+/// A check of loop `i` released at local instant `local` and dropped, or its job killed,
+/// before its read: a rule that plans at the read plans the next check one interval in force
+/// (`T_{i-1}`) after that release; an error if no interval is known yet.
+pub(super) fn plan_after_lost_read(
+    w: &mut ControlWorld,
+    clock: LocalClock,
+    i: usize,
+    local: i128,
+    now: SimTime,
+    end: SimTime,
+) -> Result<Option<SimTime>, BoxError> {
+    let Some(j) = w.pbasc_index(i) else {
+        return Ok(None);
+    };
+    let lp = &w.pbasc.loops[j];
+    if lp.next_seq == 0 {
+        return Err(
+            "the first sampler job ended before its sensor read (its deadline is \
+                    shorter than its read segment?): no sampling interval is known, \
+                    sampling cannot continue"
+                .into(),
+        );
+    }
+    let t_prev = lp.t_prev;
+    Ok(plan_at_read(w, Some(clock), i, local, t_prev, now, end))
+}
+
+/// At a sampler check of loop `i`: the plant is advanced to `now`, the check counted, and
+/// `on_missing = "zero"` applied.
+pub(super) fn begin_check(w: &mut ControlWorld, i: usize, now: SimTime) {
+    let lp = &mut w.loops[i];
+    lp.advance_to(now);
+    lp.counters.checks += 1;
+    if lp.on_missing == OnMissing::Zero && lp.seq_applied < lp.seq_sent {
+        lp.u.iter_mut().for_each(|u| *u = 0.0);
+        lp.counters.zeroed += 1;
+    }
+}
+
+/// Reads y of loop `i` at `now`; `Some(y)` if its sampling rule sends it.
+pub(super) fn read(w: &mut ControlWorld, i: usize, now: SimTime) -> Option<Vec<f64>> {
+    let mut y = w.vec();
+    let lp = &mut w.loops[i];
+    lp.advance_to(now);
+    lp.y_into(&mut y);
+    if let Some(n) = lp.noise.as_mut() {
+        for (yj, s) in y.iter_mut().zip(&n.std) {
+            let xi: f64 = StandardNormal.sample(&mut n.stream);
+            *yj += s * xi;
+        }
+    }
+    if lp.trigger.check(&y) {
+        Some(y)
+    } else {
+        w.give(y);
+        None
+    }
+}
+
+/// Sends the sample `y` of loop `i`, read at `at`, now.
+pub(super) fn send_sample(w: &mut ControlWorld, i: usize, at: SimTime, y: Vec<f64>, now: SimTime) {
+    let lp = &mut w.loops[i];
+    lp.seq_sent += 1;
+    lp.counters.samples_sent += 1;
+    let seq = lp.seq_sent;
+    lp.samples.push(SampleRecord {
+        seq,
+        sampled: at,
+        received: None,
+        applied: None,
+    });
+    let a = lp.addr;
+    let id = w.host.send(
+        now,
+        SendRequest {
+            src: a.plant,
+            dst: Destination::Node(a.controller),
+            flow: a.samples,
+            bytes: a.sample_bytes,
+        },
+    );
+    let weight = SimDuration::ZERO;
+    w.payloads.insert(
+        id,
+        Payload::Sample {
+            lp: i,
+            seq,
+            at,
+            y,
+            weight,
+        },
+    );
+}
+
+/// The control law of loop `i` on the sample `seq` taken at `at`, with the reference at `now`.
+/// Fails only with an external law (its error, or a non-finite control).
+pub(super) fn compute(
+    w: &mut ControlWorld,
+    i: usize,
+    at: SimTime,
+    y: &[f64],
+    now: SimTime,
+) -> Result<Vec<f64>, ControllerFailed> {
+    let mut u = w.vec();
+    let mut r = w.vec();
+    let lp = &mut w.loops[i];
+    r.extend(lp.refs.iter().map(|t| t.value_at_ns(now.as_nanos())));
+    let h = match (lp.actual_interval, lp.last_computed) {
+        (true, Some(prev)) if at > prev => (at - prev).as_secs_f64(),
+        _ => lp.period.as_secs_f64(),
+    };
+    lp.last_computed = Some(lp.last_computed.map_or(at, |p| p.max(at)));
+    // One entry per plant input (a built-in law's `controls()`, checked equal when it was
+    // built).
+    u.resize(lp.u.len(), 0.0);
+    let outcome = match &mut lp.law {
+        Law::Builtin(law) => {
+            law.compute(y, &r, h, &mut u);
+            Ok(())
+        }
+        Law::External(law) => {
+            law.compute(now.as_secs_f64(), y, &r, h, &mut u)
+                .and_then(|()| match u.iter().position(|v| !v.is_finite()) {
+                    Some(j) => Err(Box::new(NotFiniteControl {
+                        index: j + 1,
+                        value: u[j],
+                    }) as ExternalLawError),
+                    None => Ok(()),
+                })
+        }
+    };
+    let failed = outcome.err().map(|source| ControllerFailed {
+        loop_name: lp.name.clone(),
+        time: now,
+        source,
+    });
+    w.give(r);
+    match failed {
+        Some(e) => Err(e),
+        None => Ok(u),
+    }
+}
+
+/// Sends the control `u` of loop `i`, answering sample `seq`, now.
+pub(super) fn send_control(w: &mut ControlWorld, i: usize, seq: u64, u: Vec<f64>, now: SimTime) {
+    let lp = &mut w.loops[i];
+    lp.counters.controls_sent += 1;
+    let a = lp.addr;
+    let id = w.host.send(
+        now,
+        SendRequest {
+            src: a.controller,
+            dst: Destination::Node(a.plant),
+            flow: a.controls,
+            bytes: a.control_bytes,
+        },
+    );
+    w.payloads.insert(id, Payload::Control { lp: i, seq, u });
+}
+
+/// The hold of loop `i` takes the control `u` answering sample `seq` at `now` (the plant is
+/// advanced to `now` first): applied if newer than the one applied, else counted stale.
+pub(super) fn apply_control(w: &mut ControlWorld, i: usize, seq: u64, u: Vec<f64>, now: SimTime) {
+    let lp = &mut w.loops[i];
+    lp.advance_to(now);
+    if seq > lp.seq_applied {
+        lp.u.copy_from_slice(&u);
+        lp.seq_applied = seq;
+        lp.counters.controls_applied += 1;
+        if let Some(rec) = lp.samples.get_mut(seq as usize - 1) {
+            rec.applied = Some(now);
+        }
+    } else {
+        lp.counters.controls_stale += 1;
+    }
+    w.give(u);
+}
