@@ -225,3 +225,95 @@ fn the_run_directory_has_a_schedule_plot_per_node() {
         assert!(svg.contains(&format!("Schedule of node {node}")));
     }
 }
+
+/// The sampler's releases (`release` or `release_skipped` of task `sampler`, ns) and the
+/// samples read (`t_s` and `interval_s` of `samples.csv`, ns) of a run.
+fn releases_and_reads(files: &BTreeMap<String, Vec<u8>>) -> (Vec<u64>, Vec<(u64, u64)>) {
+    let sched = std::str::from_utf8(&files["schedule_plant.csv"]).unwrap();
+    let releases = sched
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .filter(|r| r[3] == "sampler" && (r[5] == "release" || r[5] == "release_skipped"))
+        .map(|r| r[0].parse().unwrap())
+        .collect();
+    let samples = std::str::from_utf8(&files["samples.csv"]).unwrap();
+    let reads = samples
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            // `interval_s` is a shortest round-trip float ("0.01"), `t_s` fixed 9 digits.
+            let interval = (f[2].parse::<f64>().unwrap() * 1e9).round() as u64;
+            (ns(f[1]), interval)
+        })
+        .collect();
+    (releases, reads)
+}
+
+/// Γ_d plans its next instant at the read: release k + 1 is release k plus the interval the
+/// last read before it chose, `T_i` after a read and `T_{i-1}` after a release skipped
+/// (`skip_next`: a long send keeps the job running past the next instant) or a job aborted
+/// before its read (`abort`: a deadline shorter than the preempting load) (`docs/node-kernels.md`,
+/// "Plant, next sampling instant"). Ideal clock; every read ends before the instant it plans,
+/// so no release is late.
+#[test]
+fn gamma_d_plans_the_next_release_at_the_read_and_after_a_lost_one_from_the_interval_in_force() {
+    for (overrun, sampler, skipped) in [
+        (
+            "skip_next",
+            r#"read = { uniform = ["200 us", "400 us"] }
+send = { uniform = ["9 ms", "12 ms"] }"#,
+            "releases_skipped",
+        ),
+        (
+            "abort",
+            r#"deadline = "600 us"
+read = { uniform = ["200 us", "400 us"] }
+send = { constant = "100 us" }"#,
+            "jobs_aborted",
+        ),
+    ] {
+        let extra = format!(
+            r#"
+[nodes.plant]
+[nodes.plant.sampler]
+priority = 1
+overrun = "{overrun}"
+{sampler}
+[[nodes.plant.background]]
+name = "load"
+period = "7 ms"
+offset = "3 ms"
+priority = 0
+segments = [ {{ exec = {{ uniform = ["200 us", "1500 us"] }} }} ]
+"#
+        );
+        let (s, files) = run_with("pbasc_ideal", &extra);
+        let sampler = &s["nodes"]["plant"]["tasks"]["sampler"];
+        let lost = sampler[skipped].as_u64().unwrap();
+        assert!(
+            lost > 10,
+            "{overrun}: {lost} releases lost, the test needs some"
+        );
+        let (releases, reads) = releases_and_reads(&files);
+        // Every release is read or lost (a job may also be aborted after its read).
+        let (read, released) = (reads.len() as u64, releases.len() as u64);
+        assert!(read + lost >= released && read < released, "{overrun}");
+        if overrun == "skip_next" {
+            assert_eq!(read + lost, released);
+        }
+        assert_eq!(releases[0], 0);
+        for k in 1..releases.len() {
+            let (prev, next) = (releases[k - 1], releases[k]);
+            let &(_, interval) = reads.iter().rev().find(|(t, _)| *t < next).unwrap();
+            assert_eq!(next - prev, interval, "{overrun}: release {k} at {next} ns");
+        }
+        let end: u64 = 20_000_000_000;
+        let &(_, last) = reads.last().unwrap();
+        assert!(
+            *releases.last().unwrap() + last >= end,
+            "{overrun}: none missing at the end"
+        );
+    }
+}
