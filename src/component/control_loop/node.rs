@@ -176,22 +176,12 @@ impl Node {
                             .queued
                             .get_mut(task as usize)
                             .and_then(VecDeque::pop_front);
-                        if let (Some(Work::Check { local }), Some(&TaskRole::Sampler(i))) =
-                            (work, cn.roles.get(task as usize))
-                        {
-                            match plan_after_lost_read(
-                                w,
-                                cn.cpu.kernel.clock(),
-                                i,
-                                local,
-                                now,
-                                self.end,
-                            ) {
-                                Ok(p) => planned.extend(p.map(|t| (t, check_tag(i)))),
-                                Err(e) => {
-                                    failed = Some(e);
-                                    break;
-                                }
+                        let (clock, role) = (cn.cpu.kernel.clock(), cn.roles.get(task as usize));
+                        match plan_after_lost_read(w, clock, role, work, now, self.end) {
+                            Ok(p) => planned.extend(p),
+                            Err(e) => {
+                                failed = Some(e);
+                                break;
                             }
                         }
                     }
@@ -269,22 +259,12 @@ impl Node {
                     NodeEvent::JobAborted { task, job, .. } => {
                         let work = cn.jobs.remove(&(task, job));
                         cn.cpu.forget(task, job);
-                        if let (Some(Work::Check { local }), Some(&TaskRole::Sampler(i))) =
-                            (work, cn.roles.get(task as usize))
-                        {
-                            match plan_after_lost_read(
-                                w,
-                                cn.cpu.kernel.clock(),
-                                i,
-                                local,
-                                now,
-                                self.end,
-                            ) {
-                                Ok(p) => planned.extend(p.map(|t| (t, check_tag(i)))),
-                                Err(e) => {
-                                    failed = Some(e);
-                                    break;
-                                }
+                        let (clock, role) = (cn.cpu.kernel.clock(), cn.roles.get(task as usize));
+                        match plan_after_lost_read(w, clock, role, work, now, self.end) {
+                            Ok(p) => planned.extend(p),
+                            Err(e) => {
+                                failed = Some(e);
+                                break;
                             }
                         }
                     }

@@ -153,17 +153,21 @@ pub(super) fn plan_at_read(
     Some(t)
 }
 
-/// A check of loop `i` released at local instant `local` and dropped, or its job killed,
-/// before its read: a rule that plans at the read plans the next check one interval in force
-/// (`T_{i-1}`) after that release; an error if no interval is known yet.
+/// The work of a loop task's job that ended, or of a release that was dropped, before the
+/// read: if it is the check of a loop whose rule plans at the read, that rule plans the next
+/// check one interval in force (`T_{i-1}`) after the check's release, by `clock`. Returns the
+/// check (instant, timer tag) to schedule, or an error if no interval is known yet.
 pub(super) fn plan_after_lost_read(
     w: &mut ControlWorld,
     clock: LocalClock,
-    i: usize,
-    local: i128,
+    role: Option<&TaskRole>,
+    work: Option<Work>,
     now: SimTime,
     end: SimTime,
-) -> Result<Option<SimTime>, BoxError> {
+) -> Result<Option<(SimTime, u32)>, BoxError> {
+    let (Some(&TaskRole::Sampler(i)), Some(Work::Check { local })) = (role, work) else {
+        return Ok(None);
+    };
     let Some(j) = w.pbasc_index(i) else {
         return Ok(None);
     };
@@ -177,7 +181,8 @@ pub(super) fn plan_after_lost_read(
         );
     }
     let t_prev = lp.t_prev;
-    Ok(plan_at_read(w, Some(clock), i, local, t_prev, now, end))
+    let next = plan_at_read(w, Some(clock), i, local, t_prev, now, end);
+    Ok(next.map(|t| (t, check_tag(i))))
 }
 
 /// At a sampler check of loop `i`: the plant is advanced to `now`, the check counted, and
