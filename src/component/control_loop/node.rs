@@ -161,9 +161,10 @@ impl Node {
                             .get_mut(task as usize)
                             .and_then(VecDeque::pop_front)
                         {
-                            // A PBASC sampler's input is its read (marked there).
+                            // The input of a sampler whose rule plans at the read (PBASC) is
+                            // its read (marked there, `docs/outputs.md`).
                             let reads_later = matches!(cn.roles.get(task as usize),
-                                Some(TaskRole::Sampler(i)) if w.pbasc_index(*i).is_some());
+                                Some(TaskRole::Sampler(i)) if plans_at_read(w, *i));
                             if !reads_later {
                                 cn.cpu.mark_input(task, job, now);
                             }
@@ -359,13 +360,10 @@ impl Component<Msg, ControlWorld> for Node {
                     .map(|cn| cn.cpu.kernel.clock());
                 // A rule that plans at the read (PBASC) releases the check for the local
                 // instant it planned (the clock's reading now for the first).
-                let at_read = w.pbasc_index(i);
-                let local = match (at_read, clock) {
-                    (Some(j), Some(c)) => w.pbasc.loops[j]
-                        .next_local
-                        .take()
-                        .unwrap_or_else(|| c.local_at(now)),
-                    _ => 0,
+                let at_read = plans_at_read(w, i);
+                let local = match clock.filter(|_| at_read) {
+                    Some(c) => take_planned_local(w, i).unwrap_or_else(|| c.local_at(now)),
+                    None => 0,
                 };
                 let work = Work::Check { local };
                 if let Some(Work::Check { .. }) = self.release(ctx, TaskRole::Sampler(i), work)? {
@@ -383,7 +381,7 @@ impl Component<Msg, ControlWorld> for Node {
                         }
                     }
                 }
-                if at_read.is_some() {
+                if at_read {
                     // The next check was planned at the read.
                     return Ok(());
                 }
@@ -412,22 +410,8 @@ impl Component<Msg, ControlWorld> for Node {
                 let w = ctx.world();
                 let payload = w.payloads.remove(&id);
                 // Receipt by the network interface is counted at delivery.
-                match &payload {
-                    Some(Payload::Sample { lp: i, seq, .. }) => match w.pbasc_index(*i) {
-                        Some(j) => w.pbasc.loops[j].counters.samples_received += 1,
-                        None => {
-                            let lp = &mut w.loops[*i];
-                            lp.counters.samples_received += 1;
-                            if let Some(rec) = lp.samples.get_mut(*seq as usize - 1) {
-                                rec.received = Some(now);
-                            }
-                        }
-                    },
-                    Some(Payload::Control { lp: i, .. }) => match w.pbasc_index(*i) {
-                        Some(j) => w.pbasc.loops[j].counters.replies_received += 1,
-                        None => w.loops[*i].counters.controls_received += 1,
-                    },
-                    None => {}
+                if let Some(p) = &payload {
+                    received(w, p, now);
                 }
                 // A node with `net_rx`: the software gets the packet when the handler ends.
                 if payload.is_some()
@@ -478,22 +462,8 @@ impl Component<Msg, ControlWorld> for Node {
             }
             Msg::Net(NetEvent::Dropped { id, .. }) => {
                 let w = ctx.world();
-                match w.payloads.remove(&id) {
-                    Some(Payload::Sample { lp, y, .. }) => {
-                        match w.pbasc_index(lp) {
-                            Some(j) => w.pbasc.loops[j].counters.samples_lost += 1,
-                            None => w.loops[lp].counters.samples_lost += 1,
-                        }
-                        w.give(y);
-                    }
-                    Some(Payload::Control { lp, u, .. }) => {
-                        match w.pbasc_index(lp) {
-                            Some(j) => w.pbasc.loops[j].counters.replies_lost += 1,
-                            None => w.loops[lp].counters.controls_lost += 1,
-                        }
-                        w.give(u);
-                    }
-                    None => {}
+                if let Some(p) = w.payloads.remove(&id) {
+                    lost(w, p);
                 }
             }
             Msg::NetPoll => {}

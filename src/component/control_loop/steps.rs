@@ -127,6 +127,59 @@ pub(super) fn hold(
     Ok(r?)
 }
 
+/// A packet of a loop reached its destination node: counted (receipt by the network
+/// interface, before any `net_rx` handler or A5).
+pub(super) fn received(w: &mut ControlWorld, p: &Payload, now: SimTime) {
+    match *p {
+        Payload::Sample { lp: i, seq, .. } => match w.pbasc_index(i) {
+            Some(j) => w.pbasc.loops[j].counters.samples_received += 1,
+            None => {
+                let lp = &mut w.loops[i];
+                lp.counters.samples_received += 1;
+                if let Some(rec) = lp.samples.get_mut(seq as usize - 1) {
+                    rec.received = Some(now);
+                }
+            }
+        },
+        Payload::Control { lp: i, .. } => match w.pbasc_index(i) {
+            Some(j) => w.pbasc.loops[j].counters.replies_received += 1,
+            None => w.loops[i].counters.controls_received += 1,
+        },
+    }
+}
+
+/// A packet of a loop that the network dropped: counted, its vector kept for reuse.
+pub(super) fn lost(w: &mut ControlWorld, p: Payload) {
+    match p {
+        Payload::Sample { lp, y, .. } => {
+            match w.pbasc_index(lp) {
+                Some(j) => w.pbasc.loops[j].counters.samples_lost += 1,
+                None => w.loops[lp].counters.samples_lost += 1,
+            }
+            w.give(y);
+        }
+        Payload::Control { lp, u, .. } => {
+            match w.pbasc_index(lp) {
+                Some(j) => w.pbasc.loops[j].counters.replies_lost += 1,
+                None => w.loops[lp].counters.controls_lost += 1,
+            }
+            w.give(u);
+        }
+    }
+}
+
+/// Whether loop `i`'s sampling rule plans its next check at the read, from the interval the
+/// read returns (PBASC's Γ_d and FSP), rather than on the `k·period` grid of its checks.
+pub(super) fn plans_at_read(w: &ControlWorld, i: usize) -> bool {
+    w.pbasc_index(i).is_some()
+}
+
+/// The local-clock instant the next check of loop `i` was planned for at a read, taken.
+pub(super) fn take_planned_local(w: &mut ControlWorld, i: usize) -> Option<i128> {
+    let j = w.pbasc_index(i)?;
+    w.pbasc.loops[j].next_local.take()
+}
+
 /// The next check of loop `i`, whose rule planned it at the read: `interval` after the check
 /// released at local instant `local` on the node's `clock` (with a CPU), or after `now`
 /// (without). `None` at or after the end.
