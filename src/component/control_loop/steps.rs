@@ -12,9 +12,17 @@ type BoxError = Box<dyn std::error::Error + Send + Sync>;
 /// counted and `on_missing = "zero"` applied.
 pub(super) fn check(w: &mut ControlWorld, i: usize, now: SimTime) -> HandlerResult {
     match w.pbasc_index(i) {
-        Some(j) => w.pbasc.loops[j].advance(now)?,
         None => begin_check(w, i, now),
+        Some(j) => pbasc_check(w, j, now)?,
     }
+    Ok(())
+}
+
+/// [`check`] of PBASC loop `j`, out of line.
+#[cold]
+#[inline(never)]
+fn pbasc_check(w: &mut ControlWorld, j: usize, now: SimTime) -> HandlerResult {
+    w.pbasc.loops[j].advance(now)?;
     Ok(())
 }
 
@@ -24,26 +32,52 @@ pub(super) fn take_reading(
     i: usize,
     now: SimTime,
 ) -> Result<Option<Reading>, BoxError> {
-    if let Some(j) = w.pbasc_index(i) {
-        let (seq, y, t_i) = w.pbasc.loops[j].read(now)?;
-        return Ok(Some(Reading {
+    match w.pbasc_index(i) {
+        None => Ok(read(w, i, now).map(|y| Reading {
             y,
-            seq: Some(seq),
-            interval: Some(t_i),
-        }));
+            seq: None,
+            interval: None,
+        })),
+        Some(j) => pbasc_reading(w, j, now),
     }
-    Ok(read(w, i, now).map(|y| Reading {
+}
+
+/// [`take_reading`] of PBASC loop `j`, out of line.
+#[cold]
+#[inline(never)]
+fn pbasc_reading(
+    w: &mut ControlWorld,
+    j: usize,
+    now: SimTime,
+) -> Result<Option<Reading>, BoxError> {
+    let (seq, y, t_i) = w.pbasc.loops[j].read(now)?;
+    Ok(Some(Reading {
         y,
-        seq: None,
-        interval: None,
+        seq: Some(seq),
+        interval: Some(t_i),
     }))
 }
 
 /// Sends the sample `r` of loop `i`, read at `at`, now.
 pub(super) fn post_sample(w: &mut ControlWorld, i: usize, at: SimTime, r: Reading, now: SimTime) {
-    let Some(j) = w.pbasc_index(i) else {
-        return send_sample(w, i, at, r.y, now);
-    };
+    match w.pbasc_index(i) {
+        None => send_sample(w, i, at, r.y, now),
+        Some(j) => post_pbasc_sample(w, i, j, at, r, now),
+    }
+}
+
+/// [`post_sample`] of PBASC loop `j` (loop `i` of the run); out of line, so that the grid
+/// loops' path stays small.
+#[cold]
+#[inline(never)]
+fn post_pbasc_sample(
+    w: &mut ControlWorld,
+    i: usize,
+    j: usize,
+    at: SimTime,
+    r: Reading,
+    now: SimTime,
+) {
     let lp = &mut w.pbasc.loops[j];
     lp.counters.samples_sent += 1;
     let a = lp.addr;
@@ -85,16 +119,43 @@ pub(super) fn answer(
     now: SimTime,
 ) -> Result<Vec<f64>, ControllerFailed> {
     match w.pbasc_index(i) {
-        Some(j) => Ok(w.pbasc.loops[j].compute(y, weight, now)),
         None => compute(w, i, at, y, now),
+        Some(j) => Ok(pbasc_answer(w, j, y, weight, now)),
     }
+}
+
+/// [`answer`] of PBASC loop `j`, out of line.
+#[cold]
+#[inline(never)]
+fn pbasc_answer(
+    w: &mut ControlWorld,
+    j: usize,
+    y: &[f64],
+    weight: SimDuration,
+    now: SimTime,
+) -> Vec<f64> {
+    w.pbasc.loops[j].compute(y, weight, now)
 }
 
 /// Sends the control `u` of loop `i`, answering sample `seq`, now.
 pub(super) fn post_control(w: &mut ControlWorld, i: usize, seq: u64, u: Vec<f64>, now: SimTime) {
-    let Some(j) = w.pbasc_index(i) else {
-        return send_control(w, i, seq, u, now);
-    };
+    match w.pbasc_index(i) {
+        None => send_control(w, i, seq, u, now),
+        Some(j) => post_pbasc_control(w, i, j, seq, u, now),
+    }
+}
+
+/// [`post_control`] of PBASC loop `j` (loop `i` of the run), out of line.
+#[cold]
+#[inline(never)]
+fn post_pbasc_control(
+    w: &mut ControlWorld,
+    i: usize,
+    j: usize,
+    seq: u64,
+    u: Vec<f64>,
+    now: SimTime,
+) {
     let lp = &mut w.pbasc.loops[j];
     lp.counters.replies_sent += 1;
     let a = lp.addr;
@@ -118,10 +179,25 @@ pub(super) fn hold(
     u: Vec<f64>,
     now: SimTime,
 ) -> HandlerResult {
-    let Some(j) = w.pbasc_index(i) else {
-        apply_control(w, i, seq, u, now);
-        return Ok(());
-    };
+    match w.pbasc_index(i) {
+        None => {
+            apply_control(w, i, seq, u, now);
+            Ok(())
+        }
+        Some(j) => pbasc_hold(w, j, seq, u, now),
+    }
+}
+
+/// [`hold`] of PBASC loop `j`, out of line.
+#[cold]
+#[inline(never)]
+fn pbasc_hold(
+    w: &mut ControlWorld,
+    j: usize,
+    seq: u64,
+    u: Vec<f64>,
+    now: SimTime,
+) -> HandlerResult {
     let r = w.pbasc.loops[j].hold(seq, &u, now);
     w.give(u);
     Ok(r?)
