@@ -719,6 +719,13 @@ controller = { compute = { constant = "2 ms" }, send = { constant = "0.3 ms" } }
     assert!((ctl["response_time_max_s"].as_f64().unwrap() - 0.0023).abs() < 1e-12);
     let smp = &summary["nodes"]["di.plant"]["tasks"]["di.sampler"];
     assert_eq!(smp["jobs"], 100);
+    // Input-output latency (docs/outputs.md): the sampler's from its sensor read (end of the
+    // 1 ms read segment) to the end of its send segment, 0.5 ms; the controller's from the
+    // receipt of the sample (its release) to the end of its send segment, 2.3 ms.
+    assert_eq!(smp["io_latency_samples"], 100);
+    assert!((smp["io_latency_max_s"].as_f64().unwrap() - 0.0005).abs() < 1e-12);
+    assert!((smp["io_latency_mean_s"].as_f64().unwrap() - 0.0005).abs() < 1e-12);
+    assert!((ctl["io_latency_max_s"].as_f64().unwrap() - 0.0023).abs() < 1e-12);
     let (h, rows) = csv(&files, "schedule_di.controller.csv");
     assert_eq!(h, ["t_ns", "t_s", "node", "task", "job", "event"]);
     let at = |ev: &str| -> Vec<u64> {

@@ -161,11 +161,10 @@ impl Node {
                             .get_mut(task as usize)
                             .and_then(VecDeque::pop_front)
                         {
-                            // The input of a sampler whose rule plans at the read (PBASC) is
-                            // its read (marked there, `docs/outputs.md`).
-                            let reads_later = matches!(cn.roles.get(task as usize),
-                                Some(TaskRole::Sampler(i)) if plans_at_read(w, *i));
-                            if !reads_later {
+                            // A sampler's input is its sensor read, marked at the end of
+                            // the read segment; a controller's is the receipt of the sample
+                            // that released it, now (`docs/outputs.md`, `io_latency`).
+                            if !matches!(cn.roles.get(task as usize), Some(TaskRole::Sampler(_))) {
                                 cn.cpu.mark_input(task, job, now);
                             }
                             cn.jobs.insert((task, job), work);
@@ -205,8 +204,8 @@ impl Node {
                                         break;
                                     }
                                 };
+                                cn.cpu.mark_input(task, job, now);
                                 if let Some(d) = r.as_ref().and_then(|r| r.interval) {
-                                    cn.cpu.mark_input(task, job, now);
                                     let c = Some(cn.cpu.kernel.clock());
                                     let p = plan_at_read(w, c, i, local, d, now, self.end);
                                     planned.extend(p.map(|t| (t, check_tag(i))));
