@@ -20,7 +20,8 @@ use std::rc::Rc;
 /// Speed of light in vacuum, m/s (exact by definition of the metre).
 pub const SPEED_OF_LIGHT_M_PER_S: f64 = 299_792_458.0;
 
-/// Entries of arrival orders kept between transmissions (16 bytes each: 64 MiB). Beyond it an
+/// Entries of arrival orders kept between transmissions (16 bytes each, the delay table kept
+/// beside each order counting half an entry a node: 64 MiB). Beyond it an
 /// order is computed for each transmission (O(n log n)) instead of being kept.
 pub const ARRIVAL_CACHE_ENTRIES: usize = 4 << 20;
 
@@ -91,6 +92,9 @@ pub struct Geometry {
     /// Every delay is zero and every node hears every other.
     all_at_once: bool,
     orders: Vec<Option<Rc<[Arrival]>>>,
+    /// Beside each cached order: the delay (ns) to every node, by node id (`u64::MAX` for the
+    /// transmitter and the nodes that do not hear it).
+    delays: Vec<Option<Rc<[u64]>>>,
     cached_entries: usize,
     /// Positions used (metres).
     pub positions_m: Vec<[f64; 3]>,
@@ -113,6 +117,7 @@ impl Geometry {
             path_loss: cfg.path_loss.clone(),
             all_at_once: cfg.path_loss.is_none() && (!cfg.phy.propagation || same_place),
             orders: vec![None; n],
+            delays: vec![None; n],
             cached_entries: 0,
             positions_m,
         }
@@ -207,11 +212,24 @@ impl Geometry {
             return ArrivalOrder::List(o.clone());
         }
         let o = self.compute_order(from);
-        if self.cached_entries + o.len() <= ARRIVAL_CACHE_ENTRIES {
-            self.cached_entries += o.len();
+        // The delays by node id take 8 bytes a node: half an entry.
+        let entries = o.len() + self.n.div_ceil(2);
+        if self.cached_entries + entries <= ARRIVAL_CACHE_ENTRIES {
+            self.cached_entries += entries;
+            let mut by_node = vec![u64::MAX; self.n];
+            for &(j, d, _) in o.iter() {
+                by_node[j as usize] = d.as_nanos();
+            }
             self.orders[from as usize] = Some(o.clone());
+            self.delays[from as usize] = Some(by_node.into());
         }
         ArrivalOrder::List(o)
+    }
+
+    /// The delays (ns) from `from` to every node, by node id (`u64::MAX` for `from` and the
+    /// nodes that do not hear it), once `from`'s arrival order is cached as a list.
+    pub fn delays_from(&self, from: u32) -> Option<Rc<[u64]>> {
+        self.delays[from as usize].clone()
     }
 }
 

@@ -304,6 +304,13 @@ pub struct WifiNetwork {
     /// receiver (hidden stations with path loss, or a CCA delay comparable to a frame), which
     /// the lock's rx-start and rx-end events alone do not see ([`Self::unseen_overlap`]).
     edge_overlaps: bool,
+    /// An arrival that changes its station alone may be walked ahead of the other frame's
+    /// pending arrivals at other stations (`transmit::goes_ahead`): standard fidelity, every
+    /// node hearing every other, no edge overlaps.
+    ahead: bool,
+    /// Below this (ns) after an event, nothing it schedules puts a frame on air: SIFS and DIFS
+    /// (the earliest response and the earliest grant of a station that just turned idle).
+    ahead_gap: u64,
     stations: Vec<Station>,
     rngs: Vec<StationRngs>,
     sources: Vec<Source>,
@@ -393,6 +400,9 @@ impl WifiNetwork {
                 post_mac: streams.stream(&format!("net.wifi.{}.post_mac", nd.name)),
             })
             .collect();
+        let edge_overlaps = cfg.path_loss.is_some()
+            || cfg.phy.cca_busy_delay >= SimDuration::from_micros(EDGE_CCA_US);
+        let ahead_gap = phy.sifs.min(ifs.difs).as_nanos();
         let mut net = WifiNetwork {
             cfg: cfg.clone(),
             phy,
@@ -400,8 +410,9 @@ impl WifiNetwork {
             geo,
             link_loss,
             lossless,
-            edge_overlaps: cfg.path_loss.is_some()
-                || cfg.phy.cca_busy_delay >= SimDuration::from_micros(EDGE_CCA_US),
+            edge_overlaps,
+            ahead: cfg.fidelity == Fidelity::Standard && cfg.path_loss.is_none() && !edge_overlaps,
+            ahead_gap,
             stations,
             rngs,
             sources: Vec::new(),

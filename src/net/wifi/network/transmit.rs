@@ -4,6 +4,7 @@
 
 use super::channel_access::{Arming, access_station, arming, settle_station};
 use super::*;
+use std::rc::Rc;
 
 /// What a frame's correct reception does at the stations it is not addressed to, fixed for
 /// the frame's whole walk of arrivals.
@@ -282,7 +283,7 @@ impl WifiNetwork {
                 }
             };
             let len = self.walks.len();
-            let stop = self.walk_frame(w, now, bound.min(others_next));
+            let stop = self.walk_frame(w, now, bound, others_next);
             let scheduled = self.fresh != u128::MAX;
             bound = bound.min(self.fresh);
             self.fresh = u128::MAX;
@@ -293,9 +294,10 @@ impl WifiNetwork {
                 // A handler may have put a frame on air: look at every walk.
                 self.next_arrival()
             } else {
-                // Nothing scheduled, so no walk was added. This frame stopped before
-                // `others_next` or the bound, or ended (`swap_remove`: the last walk took its
-                // place); the next arrival is `others_next` unless the bound comes first.
+                // Nothing scheduled, so no walk was added. This frame stopped at the bound,
+                // at `others_next` or at an arrival that may not go ahead of it, or ended
+                // (`swap_remove`: the last walk took its place); the next arrival is
+                // `others_next` unless the bound comes first.
                 if self.walks.len() < len && ow == self.walks.len() {
                     ow = w;
                 }
@@ -304,26 +306,26 @@ impl WifiNetwork {
             if k >= bound || self.yields() {
                 return;
             }
-            // Another frame's arrival is the next event.
+            // Another frame's arrival is the next event (the walk sets the clock).
             now = SimTime::from_nanos((k >> 64) as u64);
-            self.now = now;
             self.events += 1;
             w = next;
         }
     }
 
     /// Walks the frame `walks[w]` from its next arrival (at `now`, already counted) while its
-    /// arrivals come before `stop` (a packed key, lowered by what the handlers schedule).
-    /// Returns `true` if the walk must return to the agenda (an outcome waits in
-    /// [`Network::advance_quiet`]).
-    fn walk_frame(&mut self, w: usize, now: SimTime, stop: u128) -> bool {
+    /// arrivals come before `bound` (a packed key, lowered by what the handlers schedule) and
+    /// before `others_next`, the next arrival of any other frame, or may go ahead of it
+    /// ([`goes_ahead`]). Returns `true` if the walk must return to the agenda (an outcome
+    /// waits in [`Network::advance_quiet`]).
+    fn walk_frame(&mut self, w: usize, now: SimTime, bound: u128, others_next: u128) -> bool {
         // One copy of the walk per representation of the order, so that the step reads the
         // k-th arrival without matching on the representation.
         let slot = self.walks[w];
         match &self.arrivals[slot as usize].order {
             o @ ArrivalOrder::AllAtOnce { from, .. } => {
                 let (from, m) = (*from, o.len());
-                self.walk_order(w, now, stop, m, move |p: u32| {
+                self.walk_order(w, now, bound, others_next, m, move |p: u32| {
                     let j = if p < from { p } else { p + 1 };
                     (j, 0, p)
                 })
@@ -332,7 +334,7 @@ impl WifiNetwork {
                 // The walk's arrival count from the list itself.
                 let l = l.clone();
                 let m = l.len() as u32;
-                self.walk_order(w, now, stop, m, move |p: u32| {
+                self.walk_order(w, now, bound, others_next, m, move |p: u32| {
                     let (j, d, k) = l[p as usize];
                     (j, d.as_nanos(), k)
                 })
@@ -347,10 +349,21 @@ impl WifiNetwork {
         &mut self,
         w: usize,
         mut now: SimTime,
-        stop: u128,
+        bound: u128,
+        others_next: u128,
         m: u32,
         get: impl Fn(u32) -> (u32, u64, u32),
     ) -> bool {
+        let stop = bound.min(others_next);
+        // Going ahead of the other frame: with two frames on air (a collision of two, the
+        // common case; beside more the walk keeps to the order of keys), and not in
+        // `advance_quiet` (an outcome may stop the walk at any arrival). The handlers add no
+        // frame during the walk.
+        let other = if self.ahead && !self.quiet && self.walks.len() == 2 {
+            Some(self.other_frame(w, bound, others_next))
+        } else {
+            None
+        };
         // The walk's state in locals (the handlers may add frames, never touch this one);
         // the position, the clock and the event count are written back only when the walk
         // stops (no handler reads them).
@@ -386,7 +399,11 @@ impl WifiNetwork {
                         nj,
                     )
                 };
-                if key >= stop {
+                if key >= stop
+                    && !other.as_ref().is_some_and(|o| {
+                        goes_ahead(o, &self.stations[nj as usize], nj, tx, key, pos < m)
+                    })
+                {
                     stopped_at = Some(key);
                     break;
                 }
@@ -425,7 +442,13 @@ impl WifiNetwork {
                 let key = ((t as u128) << 64) | (base_seq + 2 * k as u64 + 1) as u128;
                 // What the handlers scheduled bounds the walk too (`fresh` only decreases).
                 let yields = quiet && !self.out.is_empty();
-                if key >= stop || key >= self.fresh || yields {
+                if key >= self.fresh
+                    || yields
+                    || (key >= stop
+                        && !other.as_ref().is_some_and(|o| {
+                            goes_ahead(o, &self.stations[nj as usize], nj, tx, key, false)
+                        }))
+                {
                     let a = &mut self.arrivals[slot as usize];
                     a.pos = pos;
                     a.key = key;
@@ -436,10 +459,46 @@ impl WifiNetwork {
                 j = nj as usize;
             },
         };
-        self.now = now;
+        // The clock at the latest instant reached: this walk may have gone ahead of the other
+        // frame's next arrival, with which the next walk starts (no handler reads the clock).
+        if now > self.now {
+            self.now = now;
+        }
         // Every arrival processed here but the first (counted by the caller) counts one.
         self.events += (pos - pos0 - 1) as u64;
         stopped
+    }
+
+    /// The frame on air beside `walks[w]` (two on air), ahead of whose pending arrivals the
+    /// walk of `walks[w]` may go ([`goes_ahead`]) below `bound` and less than `ahead_gap`
+    /// after its next arrival (`others_next`): nothing that arrival or the ones after it
+    /// schedule (a response after SIFS, a grant after DIFS) puts a frame on air before that.
+    /// Nothing goes ahead of it if its delays by node are not at hand (an order not cached).
+    fn other_frame(&self, w: usize, bound: u128, others_next: u128) -> Other {
+        let b = &self.arrivals[self.walks[1 - w] as usize];
+        let (delays, known) = match &b.order {
+            ArrivalOrder::AllAtOnce { .. } => (None, true),
+            ArrivalOrder::List(_) => {
+                let d = self.geo.delays_from(b.from);
+                let known = d.is_some();
+                (d, known)
+            }
+        };
+        let gap_end = ((others_next >> 64) as u64).saturating_add(self.ahead_gap);
+        Other {
+            from: b.from,
+            next: b.key,
+            start: (b.start + b.cca).as_nanos(),
+            end: b.end.as_nanos(),
+            base_seq: b.base_seq,
+            starts_pending: b.pos < b.order.len(),
+            delays,
+            until: if known {
+                bound.min((gap_end as u128) << 64)
+            } else {
+                0
+            },
+        }
     }
 
     #[inline(always)]
@@ -602,6 +661,129 @@ impl WifiNetwork {
         let st = &self.stations[j];
         if st.timeout_expired && st.ex.awaiting_response() && st.lock.is_none() {
             self.failure(j, now);
+        }
+    }
+}
+
+/// The other frame on air while a walk may go ahead of its pending arrivals
+/// ([`WifiNetwork::other_frame`]).
+pub(super) struct Other {
+    /// Its transmitter.
+    from: u32,
+    /// Packed key of its next arrival: its pending arrivals are those from this one on.
+    next: u128,
+    /// Its first energy plus the CCA delay, and its end (ns).
+    start: u64,
+    end: u64,
+    base_seq: u64,
+    /// Its rx starts are not all processed.
+    starts_pending: bool,
+    /// Its delays by node id (`None`: every delay zero).
+    delays: Option<Rc<[u64]>>,
+    /// Arrivals go ahead of it only below this packed key.
+    until: u128,
+}
+
+/// Whether the next arrival of a walk, at station `j` (`st`) with packed key `key` (of the frame
+/// `tx`, an rx start if `rx_start`), may be processed before the pending arrivals of the other
+/// frame on air `o` with smaller keys, keeping the order of events where it matters. It does
+/// if it changes station `j` alone (arms nothing, schedules nothing, draws nothing, hands out
+/// nothing: an rx start that does not draw a backoff, an rx end that leaves the station busy
+/// and receives nothing), the other frame has no pending arrival at `j` before it (the order
+/// at `j` is kept), `j` did not send the other frame (its delivery settles its sender's delay
+/// accounting), and it comes below `o.until`. The other frame's arrivals, at other stations,
+/// then see the same state whichever comes first (every node hears every other: a frame from
+/// `o.from` reaches `j` at position `j` or `j - 1` in `NodeId` order).
+#[inline(always)]
+fn goes_ahead(o: &Other, st: &Station, j: u32, tx: u32, key: u128, rx_start: bool) -> bool {
+    if key >= o.until || j == o.from {
+        return false;
+    }
+    let alone = if rx_start {
+        // `on_rx_start` draws a backoff only here (a frame that found the medium busy during
+        // its DIFS).
+        st.ca.was_busy || st.ca.armed.is_none() || st.ca.backoff.is_some() || !st.frame_waiting()
+    } else {
+        // Another signal (or the own transmission) keeps the medium busy after this end: no
+        // NAV end, no grant, no freeze; not the end of an intact lock (reception, NAV); no
+        // expired timeout waiting for the lock to end.
+        st.ca.was_busy
+            && (st.ca.phys_busy >= 2 || st.ca.tx_busy)
+            && !st.timeout_expired
+            && !st.lock.is_some_and(|l| l.tx == tx && !l.corrupted)
+    };
+    if !alone {
+        return false;
+    }
+    let d = o.delays.as_ref().map_or(0, |t| t[j as usize]);
+    let k = (if j < o.from { j } else { j - 1 }) as u64;
+    if o.starts_pending {
+        let start = (((o.start + d) as u128) << 64) | (o.base_seq + 2 * k) as u128;
+        if start >= o.next && start < key {
+            return false;
+        }
+    }
+    let end = (((o.end + d) as u128) << 64) | (o.base_seq + 2 * k + 1) as u128;
+    !(end >= o.next && end < key)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `n` saturated stations on a line 1 m apart (the bench's geometry: colliding frames
+    /// reach the stations in different orders), the access point at one end.
+    fn line(n: usize, extra: &str) -> WifiConfig {
+        let mut t = String::from("nodes = [{ name = \"ap\" }");
+        for i in 0..n {
+            t += &format!(", {{ name = \"sta{i}\" }}");
+        }
+        t += "]\n";
+        t += extra;
+        for i in 0..n {
+            t += &format!(
+                "[[traffic]]\nname = \"sat{i}\"\nkind = \"saturated\"\nsrc = \"sta{i}\"\ndst = \"ap\"\nbytes = 1000\n"
+            );
+        }
+        WifiConfig::from_toml_str(&t).expect("config")
+    }
+
+    fn run(cfg: &WifiConfig, ahead: bool) -> WifiNetwork {
+        let mut net = WifiNetwork::new(cfg, &StreamFactory::new(3, 0)).expect("builds");
+        assert!(net.ahead, "walks may go ahead in this configuration");
+        net.ahead = ahead;
+        let mut out = Vec::new();
+        net.poll(SimTime::ZERO + SimDuration::from_secs(2), &mut out);
+        net
+    }
+
+    /// A walk that goes ahead of the other frame's arrivals changes no event: the frame log,
+    /// the packet log (delay breakdowns included), the backoff draws, the station counters
+    /// and the event count are those of the walk in the order of keys.
+    #[test]
+    fn walking_ahead_of_another_frame_changes_nothing() {
+        for (n, extra) in [
+            (50, ""),
+            (30, "[phy]\ncollision_rx = \"rx_error\"\n"),
+            (30, "[phy]\ncca_busy_delay = \"0 s\"\n"),
+            (20, "[mac]\nrts_threshold_bytes = 500\n"),
+            (20, "[loss]\npost_mac = 0.1\n"),
+        ] {
+            let cfg = line(n, extra);
+            let (a, b) = (run(&cfg, true), run(&cfg, false));
+            assert!(a.frame_log().len() > 1000, "{n} {extra}");
+            assert_eq!(a.frame_log(), b.frame_log(), "{n} {extra}");
+            assert_eq!(a.packets(), b.packets(), "{n} {extra}");
+            assert_eq!(a.backoff_draws(), b.backoff_draws(), "{n} {extra}");
+            assert_eq!(a.events_processed(), b.events_processed(), "{n} {extra}");
+            assert_eq!(a.now(), b.now(), "{n} {extra}");
+            for i in 0..n as u32 + 1 {
+                assert_eq!(
+                    format!("{:?}", a.station_stats(i)),
+                    format!("{:?}", b.station_stats(i)),
+                    "{n} {extra}"
+                );
+            }
         }
     }
 }
