@@ -187,9 +187,6 @@ pub enum Payload {
         at: SimTime,
         /// y (a PBASC loop's: the wave sample `u_p[i]`).
         y: Vec<f64>,
-        /// Its weight: the interval `T_i` it opens when the rule plans at the read (PBASC's
-        /// energy bookkeeping, R14); zero otherwise.
-        weight: SimDuration,
     },
     /// A control of loop `lp`, computed from sample `seq`.
     Control {

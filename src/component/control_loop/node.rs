@@ -52,7 +52,6 @@ pub(super) enum Work {
         seq: u64,
         at: SimTime,
         y: Vec<f64>,
-        weight: SimDuration,
     },
     /// A control of loop `lp` computed, not sent yet.
     Control { lp: usize, seq: u64, u: Vec<f64> },
@@ -113,26 +112,35 @@ impl CpuNode {
 }
 
 impl Node {
-    /// Releases a job of `role`'s task carrying `work` on this node's CPU, if it has that task;
-    /// gives `work` back otherwise.
+    /// Whether this node's CPU runs a task of `role` (then its work goes through
+    /// [`Node::release`]; otherwise it is done at once, and no [`Work`] is built).
+    #[inline]
+    fn runs(&self, w: &ControlWorld, role: TaskRole) -> bool {
+        w.cpus
+            .get(self.id as usize)
+            .and_then(Option::as_ref)
+            .is_some_and(|cn| cn.task_of(role).is_some())
+    }
+
+    /// Releases a job of `role`'s task carrying `work` on this node's CPU (which runs that
+    /// task: [`Node::runs`]).
     pub(super) fn release(
         &self,
         ctx: &mut Context<'_, Msg, ControlWorld>,
         role: TaskRole,
         work: Work,
-    ) -> Result<Option<Work>, Box<dyn std::error::Error + Send + Sync>> {
+    ) -> HandlerResult {
         let now = ctx.now();
         let id = self.id as usize;
         let Some(cn) = ctx.world().cpus.get_mut(id).and_then(Option::as_mut) else {
-            return Ok(Some(work));
+            return Ok(());
         };
         let Some(task) = cn.task_of(role) else {
-            return Ok(Some(work));
+            return Ok(());
         };
         cn.queued[task as usize].push_back(work);
         cn.cpu.kernel.release(now, task)?;
-        self.drive_cpu(ctx)?;
-        Ok(None)
+        self.drive_cpu(ctx)
     }
 
     /// Collects what the CPU did up to now and performs the loop tasks' segment actions;
@@ -223,14 +231,8 @@ impl Node {
                             (
                                 TaskRole::Controller(_) | TaskRole::Controllers,
                                 ACTION_COMPUTE,
-                                Some(Work::Sample {
-                                    lp,
-                                    seq,
-                                    at,
-                                    y,
-                                    weight,
-                                }),
-                            ) => match answer(w, lp, at, &y, weight, now) {
+                                Some(Work::Sample { lp, seq, at, y }),
+                            ) => match answer(w, lp, seq, at, &y, now) {
                                 Ok(u) => {
                                     w.give(y);
                                     Some(Work::Control { lp, seq, u })
@@ -276,25 +278,13 @@ impl Node {
                     } => match cn.rx.pop_front() {
                         // The sample reaches the software: A5, then its controller job is
                         // released.
-                        Some(Payload::Sample {
-                            lp: i,
-                            seq,
-                            at,
-                            y,
-                            weight,
-                        }) => {
+                        Some(Payload::Sample { lp: i, seq, at, y }) => {
                             let task = cn.task_of(TaskRole::Controller(i));
                             let Some(task) = task.filter(|_| accept(w, i, seq)) else {
                                 w.give(y);
                                 continue;
                             };
-                            cn.queued[task as usize].push_back(Work::Sample {
-                                lp: i,
-                                seq,
-                                at,
-                                y,
-                                weight,
-                            });
+                            cn.queued[task as usize].push_back(Work::Sample { lp: i, seq, at, y });
                             if let Err(e) = cn.cpu.kernel.release(now, task) {
                                 failed = Some(e.into());
                                 break;
@@ -364,8 +354,11 @@ impl Component<Msg, ControlWorld> for Node {
                     Some(c) => take_planned_local(w, i).unwrap_or_else(|| c.local_at(now)),
                     None => 0,
                 };
-                let work = Work::Check { local };
-                if let Some(Work::Check { .. }) = self.release(ctx, TaskRole::Sampler(i), work)? {
+                let role = TaskRole::Sampler(i);
+                let on_cpu = self.runs(w, role);
+                if on_cpu {
+                    self.release(ctx, role, Work::Check { local })?;
+                } else {
                     // No CPU: read, decide and send at the check instant.
                     let w = ctx.world();
                     if let Some(r) = take_reading(w, i, now)? {
@@ -423,31 +416,19 @@ impl Component<Msg, ControlWorld> for Node {
                     return Ok(());
                 }
                 match payload {
-                    Some(Payload::Sample {
-                        lp: i,
-                        seq,
-                        at,
-                        y,
-                        weight,
-                    }) => {
+                    Some(Payload::Sample { lp: i, seq, at, y }) => {
                         if !accept(ctx.world(), i, seq) {
                             ctx.world().give(y);
                             return Ok(());
                         }
-                        let work = Work::Sample {
-                            lp: i,
-                            seq,
-                            at,
-                            y,
-                            weight,
-                        };
-                        if let Some(Work::Sample {
-                            seq, at, y, weight, ..
-                        }) = self.release(ctx, TaskRole::Controller(i), work)?
-                        {
+                        let role = TaskRole::Controller(i);
+                        if self.runs(ctx.world(), role) {
+                            let work = Work::Sample { lp: i, seq, at, y };
+                            self.release(ctx, role, work)?;
+                        } else {
                             // No CPU: compute and send at once.
                             let w = ctx.world();
-                            let u = answer(w, i, at, &y, weight, now)?;
+                            let u = answer(w, i, seq, at, &y, now)?;
                             w.give(y);
                             post_control(w, i, seq, u, now);
                             arm(ctx)?;

@@ -95,7 +95,6 @@ fn post_pbasc_sample(
         seq: r.seq.unwrap_or_default(),
         at,
         y: r.y,
-        weight: r.interval.unwrap_or_default(),
     };
     w.payloads.insert(id, payload);
 }
@@ -109,32 +108,34 @@ pub(super) fn accept(w: &mut ControlWorld, i: usize, seq: u64) -> bool {
     }
 }
 
-/// The law of loop `i` on a sample (y, taken at `at`, of weight `weight`) at `now`.
+/// The law of loop `i` on its sample `seq` (y, taken at `at`) at `now`.
 pub(super) fn answer(
     w: &mut ControlWorld,
     i: usize,
+    seq: u64,
     at: SimTime,
     y: &[f64],
-    weight: SimDuration,
     now: SimTime,
 ) -> Result<Vec<f64>, ControllerFailed> {
     match w.pbasc_index(i) {
         None => compute(w, i, at, y, now),
-        Some(j) => Ok(pbasc_answer(w, j, y, weight, now)),
+        Some(j) => Ok(pbasc_answer(w, j, seq, y, now)),
     }
 }
 
-/// [`answer`] of PBASC loop `j`, out of line.
+/// [`answer`] of PBASC loop `j`, out of line. The sample's weight `T_i` (part of the packet,
+/// `pbasc` module doc) is the interval its read chose, read back from the loop's sample
+/// rows (row `i` is sample `i`) rather than copied through every payload: the grid loops'
+/// payloads stay small.
 #[cold]
 #[inline(never)]
-fn pbasc_answer(
-    w: &mut ControlWorld,
-    j: usize,
-    y: &[f64],
-    weight: SimDuration,
-    now: SimTime,
-) -> Vec<f64> {
-    w.pbasc.loops[j].compute(y, weight, now)
+fn pbasc_answer(w: &mut ControlWorld, j: usize, seq: u64, y: &[f64], now: SimTime) -> Vec<f64> {
+    let lp = &mut w.pbasc.loops[j];
+    let weight = lp.samples.get(seq as usize).map_or(SimDuration::ZERO, |r| {
+        debug_assert_eq!(r.seq, seq, "row i is sample i");
+        r.interval
+    });
+    lp.compute(y, weight, now)
 }
 
 /// Sends the control `u` of loop `i`, answering sample `seq`, now.
@@ -368,17 +369,7 @@ pub(super) fn send_sample(w: &mut ControlWorld, i: usize, at: SimTime, y: Vec<f6
             bytes: a.sample_bytes,
         },
     );
-    let weight = SimDuration::ZERO;
-    w.payloads.insert(
-        id,
-        Payload::Sample {
-            lp: i,
-            seq,
-            at,
-            y,
-            weight,
-        },
-    );
+    w.payloads.insert(id, Payload::Sample { lp: i, seq, at, y });
 }
 
 /// The control law of loop `i` on the sample `seq` taken at `at`, with the reference at `now`.
