@@ -81,22 +81,13 @@ fn post_pbasc_sample(
     let lp = &mut w.pbasc.loops[j];
     lp.counters.samples_sent += 1;
     let a = lp.addr;
-    let id = w.host.send(
-        now,
-        SendRequest {
-            src: a.plant,
-            dst: Destination::Node(a.controller),
-            flow: a.samples,
-            bytes: a.sample_bytes,
-        },
-    );
     let payload = Payload::Sample {
         lp: i,
         seq: r.seq.unwrap_or_default(),
         at,
         y: r.y,
     };
-    w.payloads.insert(id, payload);
+    send_sample_packet(w, a, payload, now);
 }
 
 /// Whether the controller of loop `i` takes sample `seq`: a PBASC controller drops stale
@@ -160,16 +151,7 @@ fn post_pbasc_control(
     let lp = &mut w.pbasc.loops[j];
     lp.counters.replies_sent += 1;
     let a = lp.addr;
-    let id = w.host.send(
-        now,
-        SendRequest {
-            src: a.controller,
-            dst: Destination::Node(a.plant),
-            flow: a.controls,
-            bytes: a.control_bytes,
-        },
-    );
-    w.payloads.insert(id, Payload::Control { lp: i, seq, u });
+    send_control_packet(w, a, Payload::Control { lp: i, seq, u }, now);
 }
 
 /// The hold of loop `i` takes the control `u` answering sample `seq` at `now`.
@@ -360,6 +342,12 @@ pub(super) fn send_sample(w: &mut ControlWorld, i: usize, at: SimTime, y: Vec<f6
         applied: None,
     });
     let a = lp.addr;
+    send_sample_packet(w, a, Payload::Sample { lp: i, seq, at, y }, now);
+}
+
+/// Puts a sample of the loop at `a` on the network now (plant to controller, on its sample
+/// flow, of its sample size), its payload kept for the delivery.
+fn send_sample_packet(w: &mut ControlWorld, a: LoopAddr, payload: Payload, now: SimTime) {
     let id = w.host.send(
         now,
         SendRequest {
@@ -369,7 +357,22 @@ pub(super) fn send_sample(w: &mut ControlWorld, i: usize, at: SimTime, y: Vec<f6
             bytes: a.sample_bytes,
         },
     );
-    w.payloads.insert(id, Payload::Sample { lp: i, seq, at, y });
+    w.payloads.insert(id, payload);
+}
+
+/// Puts a control of the loop at `a` on the network now (controller to plant, on its control
+/// flow, of its control size), its payload kept for the delivery.
+fn send_control_packet(w: &mut ControlWorld, a: LoopAddr, payload: Payload, now: SimTime) {
+    let id = w.host.send(
+        now,
+        SendRequest {
+            src: a.controller,
+            dst: Destination::Node(a.plant),
+            flow: a.controls,
+            bytes: a.control_bytes,
+        },
+    );
+    w.payloads.insert(id, payload);
 }
 
 /// The control law of loop `i` on the sample `seq` taken at `at`, with the reference at `now`.
@@ -426,16 +429,7 @@ pub(super) fn send_control(w: &mut ControlWorld, i: usize, seq: u64, u: Vec<f64>
     let lp = &mut w.loops[i];
     lp.counters.controls_sent += 1;
     let a = lp.addr;
-    let id = w.host.send(
-        now,
-        SendRequest {
-            src: a.controller,
-            dst: Destination::Node(a.plant),
-            flow: a.controls,
-            bytes: a.control_bytes,
-        },
-    );
-    w.payloads.insert(id, Payload::Control { lp: i, seq, u });
+    send_control_packet(w, a, Payload::Control { lp: i, seq, u }, now);
 }
 
 /// The hold of loop `i` takes the control `u` answering sample `seq` at `now` (the plant is
