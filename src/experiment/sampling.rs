@@ -147,7 +147,7 @@ pub fn six_digits(x: f64) -> f64 {
 }
 
 /// The range and work limits of one sampling section (`docs/limits.md`): every duration at
-/// most [`MAX_DURATION`] (hard: the plant node adds `T_i` to the clock), and Γ_d's
+/// most [`MAX_DURATION`](crate::scenario::limits::MAX_DURATION) (hard: the plant node adds `T_i` to the clock), and Γ_d's
 /// `N_max = T_max / Δ` predictions per decision at most [`MAX_GAMMA_D_STEPS`] (soft). Run after
 /// [`check`] (Δ > 0).
 pub fn check_limits(

@@ -136,7 +136,7 @@ pub(super) fn part<T: serde::de::DeserializeOwned>(
     })
 }
 
-/// Rows of a matrix that are not all of one length ([`matrix`]).
+/// Rows of a matrix that are not all of one length (`matrix`).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error(
     "row {row} has {len} entries but row 1 has {cols}: every row of a matrix has the same length"

@@ -331,9 +331,9 @@ fn station_counters(net: &WifiNetwork, from: SimTime) -> Vec<StationStats> {
 }
 
 /// Builds the summary (see `docs/wifi.md` for every field). With a warm-up
-/// ([`WifiNetwork::set_warmup`]) the figures count only packets enqueued at or after it,
-/// rates are per second of the window [warmup, end], and the busy fraction is that of the
-/// window.
+/// ([`Network::set_warmup`](crate::net::Network::set_warmup)) the figures count only packets
+/// enqueued at or after it, rates are per second of the window [warmup, end], and the busy
+/// fraction is that of the window.
 pub fn stats(net: &WifiNetwork, end: SimTime) -> WifiStats {
     let from = net.warmup.min(end);
     let window = from > SimTime::ZERO;
