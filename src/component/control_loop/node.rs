@@ -178,12 +178,19 @@ impl Node {
                             cn.jobs.insert((task, job), work);
                         }
                     }
-                    NodeEvent::ReleaseSkipped { task, .. } => {
-                        // The work of a skipped release is dropped (a sample not computed).
-                        let work = cn
-                            .queued
-                            .get_mut(task as usize)
-                            .and_then(VecDeque::pop_front);
+                    NodeEvent::ReleaseSkipped { task, .. } | NodeEvent::JobAborted { task, .. } => {
+                        // The work of a skipped release or an aborted job is dropped (a sample
+                        // not computed); a rule that plans at the read plans past it.
+                        let work = match *ev {
+                            NodeEvent::JobAborted { job, .. } => {
+                                cn.cpu.forget(task, job);
+                                cn.jobs.remove(&(task, job))
+                            }
+                            _ => cn
+                                .queued
+                                .get_mut(task as usize)
+                                .and_then(VecDeque::pop_front),
+                        };
                         let (clock, role) = (cn.cpu.kernel.clock(), cn.roles.get(task as usize));
                         match plan_after_lost_read(w, clock, role, work, now, self.end) {
                             Ok(p) => planned.extend(p),
@@ -256,18 +263,6 @@ impl Node {
                         };
                         if let Some(work) = next {
                             cn.jobs.insert((task, job), work);
-                        }
-                    }
-                    NodeEvent::JobAborted { task, job, .. } => {
-                        let work = cn.jobs.remove(&(task, job));
-                        cn.cpu.forget(task, job);
-                        let (clock, role) = (cn.cpu.kernel.clock(), cn.roles.get(task as usize));
-                        match plan_after_lost_read(w, clock, role, work, now, self.end) {
-                            Ok(p) => planned.extend(p),
-                            Err(e) => {
-                                failed = Some(e);
-                                break;
-                            }
                         }
                     }
                     NodeEvent::JobFinished { task, job, .. } => {
