@@ -176,6 +176,29 @@ fn fmu_loop_equals_the_lti_loop_me_and_cs_fmi2_and_fmi3() {
             );
             let lp = &s["loops"][0];
             assert_eq!(lp["fmu"]["mode"], mode);
+            // The keys docs/control-loops.md lists for the mode, and no other.
+            let mut keys: Vec<&str> = lp["fmu"]
+                .as_object()
+                .expect("an fmu object")
+                .keys()
+                .map(String::as_str)
+                .collect();
+            keys.sort_unstable();
+            let mut want = vec!["fmi_version", "mode"];
+            want.extend(match mode {
+                "model_exchange" => &[
+                    "rhs_calls",
+                    "steps",
+                    "rejected_steps",
+                    "state_events",
+                    "time_events",
+                    "step_events",
+                ][..],
+                _ => &["do_steps"][..],
+            });
+            want.sort_unstable();
+            assert_eq!(keys, want, "FMI {v} {mode}");
+            assert_eq!(lp["fmu"]["fmi_version"], if v == 2 { "2.0" } else { "3.0" });
             assert_eq!(lp["samples_sent"], lti["loops"][0]["samples_sent"]);
             // The trace follows the LTI trace to the same tolerance (scaled by the state's size).
             let x_fmu = trace(&files, "msd.x1");

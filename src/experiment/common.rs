@@ -118,6 +118,30 @@ pub struct KernelFigures {
     pub same_time_ties: u64,
 }
 
+/// A plant integrator's counters (`ode::SegmentStats`), the `ode` entry of a summary.
+#[derive(Debug, serde::Serialize)]
+pub struct OdeFigures {
+    /// Accepted steps.
+    pub steps: u64,
+    /// Rejected steps.
+    pub rejected_steps: u64,
+    /// Evaluations of the right-hand side.
+    pub rhs_evals: u64,
+    /// Jacobian evaluations.
+    pub jacobians: u64,
+}
+
+impl From<crate::ode::SegmentStats> for OdeFigures {
+    fn from(s: crate::ode::SegmentStats) -> Self {
+        OdeFigures {
+            steps: s.steps,
+            rejected_steps: s.rejected,
+            rhs_evals: s.rhs_evals,
+            jacobians: s.jacobians,
+        }
+    }
+}
+
 /// Why the laws of [`RunOptions::controllers`] do not fit the scenario ([`RunError::Controllers`];
 /// nothing ran).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 
 use nalgebra::DVector;
 
-use super::common::{Outcome, RunError, RunFiles, RunOptions};
+use super::common::{KernelFigures, OdeFigures, Outcome, RunError, RunFiles, RunOptions};
 use super::network_section::NetworkSection;
 use crate::component::oscillator::{Controller, MassSpring, OscWorld, Sensor};
 use crate::component::{Msg, NetDriver, NetHost};
@@ -213,18 +213,22 @@ pub fn run(l: &Loaded, s: &OscillatorScenario, opts: &RunOptions) -> Result<Outc
         / w.samples.len().max(1) as f64)
         .sqrt();
     let ode = w.plant.stats();
-    let summary = serde_json::json!({
-        "kind": "oscillator",
-        "seed": seed,
-        "duration_s": s.simulation.duration.as_secs_f64(),
-        "samples_sent": w.samples.len(),
-        "commands_applied": w.applied.len(),
-        "x_final_m": x_final,
-        "x_rms_at_samples_m": rms,
-        "kernel": { "events": stats.events, "same_time_ties": stats.same_time_ties },
-        "ode": { "steps": ode.steps, "rejected_steps": ode.rejected, "rhs_evals": ode.rhs_evals, "jacobians": ode.jacobians },
-        "network": crate::output::network::summary_json(w.host.net.statistics(end).as_ref()),
-    });
+    let summary = OscillatorSummary {
+        kind: "oscillator",
+        seed,
+        duration_s: s.simulation.duration.as_secs_f64(),
+        samples_sent: w.samples.len(),
+        commands_applied: w.applied.len(),
+        x_final_m: x_final,
+        x_rms_at_samples_m: rms,
+        kernel: KernelFigures {
+            events: stats.events,
+            same_time_ties: stats.same_time_ties,
+        },
+        ode: OdeFigures::from(ode),
+        network: crate::output::network::summary_json(w.host.net.statistics(end).as_ref()),
+    };
+    let summary = serde_json::to_value(summary).unwrap_or_default();
     let headline = format!(
         "oscillator: {} samples, x(end) = {:.6} m, RMS x at samples = {:.6} m",
         w.samples.len(),
@@ -241,4 +245,29 @@ pub fn run(l: &Loaded, s: &OscillatorScenario, opts: &RunOptions) -> Result<Outc
         seed,
         files,
     })
+}
+
+/// The whole `summary.json` of an oscillator run (`docs/outputs.md`; keys sorted on output).
+#[derive(Debug, serde::Serialize)]
+struct OscillatorSummary {
+    /// Always `"oscillator"`.
+    kind: &'static str,
+    /// The run's seed.
+    seed: u64,
+    /// The simulated duration.
+    duration_s: f64,
+    /// Samples the sensor sent.
+    samples_sent: usize,
+    /// Commands the actuator applied.
+    commands_applied: usize,
+    /// The mass's position at the end.
+    x_final_m: f64,
+    /// RMS of the position at the sampling instants.
+    x_rms_at_samples_m: f64,
+    /// The event kernel's counts.
+    kernel: KernelFigures,
+    /// The plant integrator's counts.
+    ode: OdeFigures,
+    /// The network's statistics (`output::network::summary_json`).
+    network: serde_json::Value,
 }

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 
 use nalgebra::DVector;
 
-use super::common::{Outcome, RunError, RunFiles, RunOptions};
+use super::common::{OdeFigures, Outcome, RunError, RunFiles, RunOptions};
 use crate::dynamics::Chain;
 use crate::ode::{OdeSystem, Segmented};
 use crate::output::Trace;
@@ -185,17 +185,22 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
     })
     .map_err(|e| RunError::Simulation(super::SimulationError::Plant(e)))?;
     let ode = seg.stats();
-    let summary = serde_json::json!({
-        "kind": "plant",
-        "duration_s": s.simulation.duration.as_secs_f64(),
-        "dof": n,
-        "joint_names": chain.joint_names(),
-        "initial_total_energy_j": e_ref,
-        "max_abs_energy_drift_j": max_drift,
-        "relative_energy_drift": if e_ref.abs() > 0.0 { max_drift / e_ref.abs() } else { max_drift },
-        "constant_torque": tau.as_slice(),
-        "ode": { "steps": ode.steps, "rejected_steps": ode.rejected, "rhs_evals": ode.rhs_evals, "jacobians": ode.jacobians },
-    });
+    let summary = PlantSummary {
+        kind: "plant",
+        duration_s: s.simulation.duration.as_secs_f64(),
+        dof: n,
+        joint_names: chain.joint_names().to_vec(),
+        initial_total_energy_j: e_ref,
+        max_abs_energy_drift_j: max_drift,
+        relative_energy_drift: if e_ref.abs() > 0.0 {
+            max_drift / e_ref.abs()
+        } else {
+            max_drift
+        },
+        constant_torque: tau.as_slice().to_vec(),
+        ode: OdeFigures::from(ode),
+    };
+    let summary = serde_json::to_value(summary).unwrap_or_default();
     let headline = format!(
         "plant: {n} joints, {} s, max |energy drift| = {max_drift:.3e} J",
         s.simulation.duration.as_secs_f64()
@@ -210,4 +215,27 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
         seed: opts.seed.unwrap_or(s.simulation.seed),
         files,
     })
+}
+
+/// The whole `summary.json` of a plant run (`docs/outputs.md`; keys sorted on output).
+#[derive(Debug, serde::Serialize)]
+struct PlantSummary {
+    /// Always `"plant"`.
+    kind: &'static str,
+    /// The simulated duration.
+    duration_s: f64,
+    /// Degrees of freedom of the chain.
+    dof: usize,
+    /// The joints, base to tip.
+    joint_names: Vec<String>,
+    /// Kinetic plus potential energy at t = 0.
+    initial_total_energy_j: f64,
+    /// The largest |E(t) − E(0)| at the log instants.
+    max_abs_energy_drift_j: f64,
+    /// That drift over |E(0)| (the drift itself when E(0) = 0).
+    relative_energy_drift: f64,
+    /// The constant joint torques applied.
+    constant_torque: Vec<f64>,
+    /// The integrator's counts.
+    ode: OdeFigures,
 }

@@ -193,12 +193,47 @@ pub fn min_interval(key: &str, section: &SamplingSection) -> (String, SimDuratio
     }
 }
 
+/// A sampling policy as `summary.json` describes it (`sampling`, and each loop's), keyed by
+/// `policy`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[serde(tag = "policy", rename_all = "snake_case")]
+pub enum PolicyFigures {
+    /// Γ_d (the paper's (15)-(16)) with its bounds and the decay rates it uses.
+    GammaD {
+        /// ρ_0 of the section's P and Λ.
+        rho_0_per_s: f64,
+        /// The ρ in use.
+        rho_per_s: f64,
+        /// T_min.
+        t_min_s: f64,
+        /// T_max.
+        t_max_s: f64,
+        /// The section's `delta`.
+        delta_s: f64,
+    },
+    /// The fixed sampling period.
+    Fsp {
+        /// The period.
+        period_s: f64,
+    },
+}
+
+impl PolicyFigures {
+    /// The `policy` key: `"gamma_d"` or `"fsp"`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            PolicyFigures::GammaD { .. } => "gamma_d",
+            PolicyFigures::Fsp { .. } => "fsp",
+        }
+    }
+}
+
 /// The policy a section describes, and its `summary.json` description.
 pub fn policy(
     section: &SamplingSection,
     n: usize,
     lambda: &DVector<f64>,
-) -> Result<(Box<dyn SamplingPolicy>, serde_json::Value), super::SimulationError> {
+) -> Result<(Box<dyn SamplingPolicy>, PolicyFigures), super::SimulationError> {
     match section {
         SamplingSection::GammaD {
             t_min,
@@ -219,19 +254,20 @@ pub fn policy(
                     comparison: *comparison,
                 },
             )?;
-            let info = serde_json::json!({
-                "policy": "gamma_d",
-                "rho_0_per_s": g.rho_0(),
-                "rho_per_s": g.rho(),
-                "t_min_s": t_min.as_secs_f64(),
-                "t_max_s": t_max.as_secs_f64(),
-                "delta_s": delta.as_secs_f64(),
-            });
+            let info = PolicyFigures::GammaD {
+                rho_0_per_s: g.rho_0(),
+                rho_per_s: g.rho(),
+                t_min_s: t_min.as_secs_f64(),
+                t_max_s: t_max.as_secs_f64(),
+                delta_s: delta.as_secs_f64(),
+            };
             Ok((Box::new(g), info))
         }
         SamplingSection::Fsp { period } => Ok((
             Box::new(Fsp::new(*period)?),
-            serde_json::json!({ "policy": "fsp", "period_s": period.as_secs_f64() }),
+            PolicyFigures::Fsp {
+                period_s: period.as_secs_f64(),
+            },
         )),
     }
 }

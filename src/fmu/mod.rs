@@ -173,25 +173,61 @@ impl Checked {
     }
 }
 
-/// The summary's `fmu` entry of a loop: the mode, the FMI version and the counters.
-pub fn summary_json(p: &FmuPlant) -> serde_json::Value {
-    let s = p.stats();
-    let mut v = serde_json::json!({
-        "mode": p.mode().name(),
-        "fmi_version": match p.version() { FmiVersion::V2 => "2.0", FmiVersion::V3 => "3.0" },
-    });
-    match p.mode() {
-        Mode::ModelExchange => {
-            v["rhs_calls"] = s.rhs_calls.into();
-            v["steps"] = s.steps.into();
-            v["rejected_steps"] = s.rejected.into();
-            v["state_events"] = s.state_events.into();
-            v["time_events"] = s.time_events.into();
-            v["step_events"] = s.step_events.into();
+/// The summary's `fmu` entry of a loop: the mode, the FMI version and the mode's counters
+/// (`docs/control-loops.md`), as a typed record.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct FmuFigures {
+    /// `"model_exchange"` or `"co_simulation"`.
+    pub mode: &'static str,
+    /// `"2.0"` or `"3.0"`.
+    pub fmi_version: &'static str,
+    /// Model Exchange: the counters of [`FmuStats`] (absent under Co-Simulation).
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    pub model_exchange: Option<MeFigures>,
+    /// Co-Simulation: `doStep` calls (absent under Model Exchange).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub do_steps: Option<u64>,
+}
+
+/// The Model Exchange counters of [`FmuFigures`].
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct MeFigures {
+    /// Right-hand-side evaluations.
+    pub rhs_calls: u64,
+    /// Accepted steps.
+    pub steps: u64,
+    /// Rejected steps.
+    pub rejected_steps: u64,
+    /// State events.
+    pub state_events: u64,
+    /// Time events.
+    pub time_events: u64,
+    /// Step events.
+    pub step_events: u64,
+}
+
+impl FmuFigures {
+    /// The figures of plant `p` at the end of its run.
+    pub fn of(p: &FmuPlant) -> FmuFigures {
+        let s = p.stats();
+        let me = p.mode() == Mode::ModelExchange;
+        FmuFigures {
+            mode: p.mode().name(),
+            fmi_version: match p.version() {
+                FmiVersion::V2 => "2.0",
+                FmiVersion::V3 => "3.0",
+            },
+            model_exchange: me.then_some(MeFigures {
+                rhs_calls: s.rhs_calls,
+                steps: s.steps,
+                rejected_steps: s.rejected,
+                state_events: s.state_events,
+                time_events: s.time_events,
+                step_events: s.step_events,
+            }),
+            do_steps: (!me).then_some(s.do_steps),
         }
-        Mode::CoSimulation => v["do_steps"] = s.do_steps.into(),
     }
-    v
 }
 
 /// Validates `spec` (at `key`, e.g. `loops.0.plant`) against its FMU: the file is a zip

@@ -381,7 +381,7 @@ pub(super) fn run_pbasc(
     let headline = format!(
         "control: {} (pbasc, {}): joint {} mean |y - y_da| = {:.4} rad, {} samples sent, energy checks {}",
         lp.name,
-        policies[0]["policy"].as_str().unwrap_or("?"),
+        policies.first().map_or("?", |p| p.name()),
         worst + 1,
         worst_err,
         c.samples_sent,

@@ -106,7 +106,7 @@ pub(crate) struct Simulated {
     /// The kernel's counters.
     pub stats: crate::kernel::RunStats,
     /// The sampling policy of each loop as `summary.json` shows it.
-    pub policies: Vec<serde_json::Value>,
+    pub policies: Vec<crate::experiment::sampling::PolicyFigures>,
 }
 
 /// Builds the loops of `setup` on `net` and runs them to the end. Loop `i` records its trace

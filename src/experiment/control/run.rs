@@ -247,7 +247,7 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
                     })
                     .collect(),
                 matrix_exponentials: Some(lp.plant.exponentials()),
-                fmu: lp.fmu().map(crate::fmu::summary_json),
+                fmu: lp.fmu().map(crate::fmu::FmuFigures::of),
                 pbasc: None,
             }
         })

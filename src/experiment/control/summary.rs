@@ -49,9 +49,9 @@ pub struct LoopFigures {
     /// loop.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub matrix_exponentials: Option<u64>,
-    /// An FMU plant's counts (`fmu::summary_json`); absent for an LTI plant.
+    /// An FMU plant's counts; absent for an LTI plant.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub fmu: Option<serde_json::Value>,
+    pub fmu: Option<crate::fmu::FmuFigures>,
     /// The figures of a loop of `urdf` plant and `pbasc` controller (`control/pbasc.rs`);
     /// absent for the other loops.
     #[serde(skip_serializing_if = "Option::is_none")]

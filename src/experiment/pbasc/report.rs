@@ -68,12 +68,7 @@ pub(crate) fn loop_figures(w: &LoopState, joint_names: &[String]) -> PbascLoopFi
                 abs: energy.tolerance.abs,
             },
         },
-        ode: OdeFigures {
-            steps: ode.steps,
-            rejected_steps: ode.rejected,
-            rhs_evals: ode.rhs_evals,
-            jacobians: ode.jacobians,
-        },
+        ode: OdeFigures::from(ode),
     }
 }
 
@@ -131,7 +126,7 @@ pub(crate) fn samples_csv(w: &LoopState, in_loop: Option<&str>) -> Vec<u8> {
 pub(super) fn loops_csv(
     w: &PbascLoops,
     layout: &Layout,
-    policies: &[serde_json::Value],
+    policies: &[crate::experiment::sampling::PolicyFigures],
 ) -> Vec<u8> {
     let n = w.loops.first().map_or(0, |l| l.err_yda.len());
     let mut out = String::from("loop,plant,controller,policy");
@@ -151,10 +146,7 @@ pub(super) fn loops_csv(
             i + 1,
             layout.names[a.plant as usize],
             layout.names[a.controller as usize],
-            policies
-                .get(i)
-                .and_then(|p| p["policy"].as_str())
-                .unwrap_or("")
+            policies.get(i).map_or("", |p| p.name())
         ));
         for e in &lp.err_yda {
             out.push_str(&format!(

@@ -5,6 +5,7 @@ use super::summary::{
 };
 use super::*;
 use crate::experiment::common::KernelFigures;
+use crate::experiment::sampling::PolicyFigures;
 
 /// Runs once.
 pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunError> {
@@ -64,7 +65,7 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
             let lp = &w.pbasc.loops[0];
             let headline = format!(
                 "pbasc ({}): joint {} mean |y - y_da| = {:.4} rad, {} samples sent, energy checks {}",
-                policy_info["policy"].as_str().unwrap_or("?"),
+                policy_info.name(),
                 focus + 1,
                 mean_err(lp, focus),
                 lp.counters.samples_sent,
@@ -135,7 +136,7 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
                 {
                     // The policies in order of first use: "gamma_d", or "fsp / gamma_d".
                     let mut names: Vec<&str> = Vec::new();
-                    for p in loop_policy_info.iter().filter_map(|p| p["policy"].as_str()) {
+                    for p in loop_policy_info.iter().map(PolicyFigures::name) {
                         if !names.contains(&p) {
                             names.push(p);
                         }

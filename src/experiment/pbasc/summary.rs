@@ -10,6 +10,7 @@ use serde::Serialize;
 use crate::component::control_loop::pbasc::ErrStats;
 use crate::component::cpu::CpuStats;
 use crate::experiment::common::KernelFigures;
+pub use crate::experiment::common::OdeFigures;
 
 /// The whole `summary.json` of a PBASC run.
 #[derive(Debug, Serialize)]
@@ -21,7 +22,7 @@ pub struct PbascSummary {
     /// The simulated duration.
     pub duration_s: f64,
     /// The sampling policy's description (`experiment::sampling::policy`).
-    pub sampling: serde_json::Value,
+    pub sampling: crate::experiment::sampling::PolicyFigures,
     /// The event kernel's counts.
     pub kernel: KernelFigures,
     /// The network's statistics (`output::network::summary_json`).
@@ -188,19 +189,6 @@ pub struct ToleranceFigures {
     pub abs: f64,
 }
 
-/// The plant integrator's counters (`ode::SegmentStats`).
-#[derive(Debug, Serialize)]
-pub struct OdeFigures {
-    /// Accepted steps.
-    pub steps: u64,
-    /// Rejected steps.
-    pub rejected_steps: u64,
-    /// Evaluations of the right-hand side.
-    pub rhs_evals: u64,
-    /// Jacobian evaluations.
-    pub jacobians: u64,
-}
-
 /// A loop's figures and its sampling policy's description.
 #[derive(Debug, Serialize)]
 pub struct SampledLoopFigures {
@@ -208,7 +196,7 @@ pub struct SampledLoopFigures {
     #[serde(flatten)]
     pub figures: PbascLoopFigures,
     /// The loop's sampling policy (`experiment::sampling::policy`).
-    pub sampling: serde_json::Value,
+    pub sampling: crate::experiment::sampling::PolicyFigures,
 }
 
 /// One element of `per_loop`: a loop's figures, sampling, nodes and node ids.
