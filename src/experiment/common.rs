@@ -118,6 +118,15 @@ pub struct KernelFigures {
     pub same_time_ties: u64,
 }
 
+impl From<crate::kernel::RunStats> for KernelFigures {
+    fn from(s: crate::kernel::RunStats) -> Self {
+        KernelFigures {
+            events: s.events,
+            same_time_ties: s.same_time_ties,
+        }
+    }
+}
+
 /// A plant integrator's counters (`ode::SegmentStats`), the `ode` entry of a summary.
 #[derive(Debug, serde::Serialize)]
 pub struct OdeFigures {

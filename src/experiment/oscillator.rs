@@ -221,10 +221,7 @@ pub fn run(l: &Loaded, s: &OscillatorScenario, opts: &RunOptions) -> Result<Outc
         commands_applied: w.applied.len(),
         x_final_m: x_final,
         x_rms_at_samples_m: rms,
-        kernel: KernelFigures {
-            events: stats.events,
-            same_time_ties: stats.same_time_ties,
-        },
+        kernel: KernelFigures::from(stats),
         ode: OdeFigures::from(ode),
         network: crate::output::network::summary_json(w.host.net.statistics(end).as_ref()),
     };

@@ -364,10 +364,7 @@ pub(super) fn run_pbasc(
         duration_s: t_s,
         warmup_s: None,
         loops: vec![figures],
-        kernel: KernelFigures {
-            events: stats.events,
-            same_time_ties: stats.same_time_ties,
-        },
+        kernel: KernelFigures::from(stats),
         network: crate::output::network::summary_json(w.host.net.statistics(end).as_ref()),
         nodes: crate::experiment::pbasc::node_cpus(&w, &layout)
             .map(|c| (c.name().to_string(), c.statistics()))

@@ -258,10 +258,7 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
         duration_s: t_s,
         warmup_s: (!s.analysis.warmup.is_zero()).then(|| s.analysis.warmup.as_secs_f64()),
         loops,
-        kernel: KernelFigures {
-            events: stats.events,
-            same_time_ties: stats.same_time_ties,
-        },
+        kernel: KernelFigures::from(stats),
         network: crate::output::network::summary_json(w.host.net.statistics(end).as_ref()),
         nodes: w
             .cpus

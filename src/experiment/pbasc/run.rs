@@ -171,10 +171,7 @@ pub fn run(l: &Loaded, p: &Prepared, opts: &RunOptions) -> Result<Outcome, RunEr
         seed,
         duration_s: s.simulation.duration.as_secs_f64(),
         sampling: policy_info,
-        kernel: KernelFigures {
-            events: kstats.events,
-            same_time_ties: kstats.same_time_ties,
-        },
+        kernel: KernelFigures::from(kstats),
         network,
         loops,
         nodes,
