@@ -15,6 +15,7 @@ mod fmu_support;
 pub mod guard;
 mod hostile_inputs;
 mod hostile_network;
+mod hostile_run_dirs;
 mod kernel;
 mod mac_access;
 mod multi_loop;

@@ -58,8 +58,9 @@ pub enum Failure {
 
 /// The process exit code of `f`: 2 for bad input (a scenario, a flag, an output directory
 /// that exists without `--force`, may not be replaced or cannot be created, a sweep's bad
-/// input, a directory with nothing to plot), 1 for a failure while simulating, drawing or
-/// writing.
+/// input, a directory with nothing to plot, a file of the directory `kairos plot` redraws that
+/// cannot be read: malformed, not a regular file, too large), 1 for a failure while
+/// simulating, drawing or writing.
 pub fn exit_code(f: &Failure) -> i32 {
     const INPUT: i32 = 2;
     const FAILED: i32 = 1;
@@ -75,7 +76,10 @@ pub fn exit_code(f: &Failure) -> i32 {
         Failure::Output(e) => input(e.is_input()),
         Failure::Sweep(e) => input(e.is_input()),
         Failure::Compare(e) => input(e.is_input()),
-        Failure::DrawPlots(_) | Failure::Redraw(_) | Failure::Report(_) => FAILED,
+        // The files of the directory `kairos plot` was given are its input; the plots of a
+        // run just written are kairos's own files.
+        Failure::Redraw(e) => input(e.is_input()),
+        Failure::DrawPlots(_) | Failure::Report(_) => FAILED,
     }
 }
 
@@ -97,6 +101,12 @@ mod tests {
         let path = || PathBuf::from("out");
         assert_eq!(exit_code(&Failure::Usage("kairos plot: give DIR")), 2);
         assert_eq!(exit_code(&Failure::NothingToPlot(path())), 2);
+        // A file of the directory `kairos plot` redraws is input; drawing is not.
+        let fifo = PlotError::NotRegular(path());
+        assert_eq!(exit_code(&Failure::Redraw(fifo)), 2);
+        assert_eq!(exit_code(&Failure::Redraw(PlotError::Draw("x".into()))), 1);
+        let ours = PlotError::NotRegular(path());
+        assert_eq!(exit_code(&Failure::DrawPlots(ours)), 1);
         assert_eq!(exit_code(&OutputError::Exists(path()).into()), 2);
         let write = OutputError::Io {
             path: path(),

@@ -252,7 +252,7 @@ pub fn draw_plots(
 pub fn schedule_tasks(
     dir: &std::path::Path,
 ) -> std::collections::BTreeMap<String, crate::output::plot_schedule::NodeTasks> {
-    let Ok(text) = std::fs::read_to_string(dir.join("scenario.resolved.toml")) else {
+    let Some(text) = crate::output::chart::resolved_toml(dir) else {
         return Default::default();
     };
     let kind = toml::from_str::<toml::Table>(&text)

@@ -27,12 +27,15 @@ pub fn draw_run(
         return super::plot_sweep::draw_sweep(dir, fmt);
     }
     let mut written = Vec::new();
-    let summary: serde_json::Value = match std::fs::read(dir.join("summary.json")) {
-        Ok(b) => serde_json::from_slice(&b).map_err(|source| PlotError::Json {
+    let summary: serde_json::Value = match super::chart::read_run_file(
+        &dir.join("summary.json"),
+        super::chart::MAX_JSON_READ_BACK,
+    )? {
+        Some(b) => serde_json::from_slice(&b).map_err(|source| PlotError::Json {
             path: "summary.json".into(),
             source,
         })?,
-        Err(_) => serde_json::Value::Null,
+        None => serde_json::Value::Null,
     };
     let kind = summary.get("kind").and_then(|k| k.as_str()).unwrap_or("");
     if let Some(trace) = Columns::read(&dir.join("trace.csv"))? {

@@ -163,9 +163,8 @@ pub fn collision_bands(
 
 /// The airtime rule of the run in `dir` (`network.fidelity` of its `scenario.resolved.toml`).
 fn airtime_of(dir: &Path) -> Airtime {
-    let t: Option<toml::Table> = std::fs::read_to_string(dir.join("scenario.resolved.toml"))
-        .ok()
-        .and_then(|t| toml::from_str(&t).ok());
+    let t: Option<toml::Table> =
+        super::chart::resolved_toml(dir).and_then(|t| toml::from_str(&t).ok());
     let net = t.as_ref().and_then(|t| t.get("network"));
     match net.and_then(|n| n.get("fidelity")?.as_str()) {
         Some("truetime") => Airtime::Truetime {
@@ -185,7 +184,7 @@ pub fn draw_channel(
     fmt: Format,
     summary: &serde_json::Value,
 ) -> Result<Vec<String>, PlotError> {
-    let Ok(bytes) = std::fs::read(dir.join("frames.pcap")) else {
+    let Some(bytes) = super::chart::read_run_file(&dir.join("frames.pcap"), u64::MAX)? else {
         return Ok(Vec::new());
     };
     let Some(frames) = frames_on_air(&bytes, airtime_of(dir)) else {

@@ -23,7 +23,8 @@ use std::path::{Path, PathBuf};
 
 use super::chart::PlotError;
 use super::chart::{
-    Chart, Columns, Format, Series, cdf_axes, description, write_chart, write_chart_with,
+    Chart, Columns, Format, MAX_JSON_READ_BACK, Series, cdf_axes, description, read_run_file,
+    write_chart, write_chart_with,
 };
 use super::safety::Guard;
 use super::{OutputDir, json_bytes, sha256_hex};
@@ -143,8 +144,13 @@ impl Run {
         if dir.join("runs.jsonl").exists() {
             return Err(CompareError::SweepDirectory(dir.to_path_buf()));
         }
-        let bytes = std::fs::read(dir.join("summary.json"))
-            .map_err(|_| CompareError::NoSummary(dir.to_path_buf()))?;
+        let bytes = match read_run_file(&dir.join("summary.json"), MAX_JSON_READ_BACK) {
+            Ok(Some(b)) => b,
+            Ok(None) | Err(PlotError::Io { .. }) => {
+                return Err(CompareError::NoSummary(dir.to_path_buf()));
+            }
+            Err(e) => return Err(CompareError::Unreadable(e)),
+        };
         let summary: serde_json::Value =
             serde_json::from_slice(&bytes).map_err(|source| CompareError::BadSummary {
                 path: dir.join("summary.json"),

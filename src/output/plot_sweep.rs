@@ -104,7 +104,7 @@ pub struct Context {
 impl Context {
     /// Reads `scenario.resolved.toml` of `dir` (empty context if absent).
     pub fn read(dir: &Path) -> Context {
-        let Ok(text) = std::fs::read_to_string(dir.join("scenario.resolved.toml")) else {
+        let Some(text) = super::chart::resolved_toml(dir) else {
             return Context::default();
         };
         let Ok(t) = toml::from_str::<toml::Table>(&text) else {
@@ -504,10 +504,19 @@ pub fn chosen_metrics(meta: &Value, kind: &str, present: &[&str]) -> Vec<String>
 pub fn draw_sweep(dir: &Path, fmt: Format) -> Result<Vec<String>, PlotError> {
     let read = |name: &str| -> Result<Value, PlotError> {
         let p = dir.join(name);
-        let b = std::fs::read(&p).map_err(|source| PlotError::NoAggregates {
-            path: p.clone(),
-            source,
-        })?;
+        let b = match super::chart::read_run_file(&p, super::chart::MAX_JSON_READ_BACK) {
+            Ok(Some(b)) => b,
+            Ok(None) => {
+                return Err(PlotError::NoAggregates {
+                    path: p,
+                    source: std::io::ErrorKind::NotFound.into(),
+                });
+            }
+            Err(PlotError::Io { source, .. }) => {
+                return Err(PlotError::NoAggregates { path: p, source });
+            }
+            Err(e) => return Err(e),
+        };
         serde_json::from_slice(&b).map_err(|source| PlotError::Json { path: p, source })
     };
     let meta = read("sweep.json")?;

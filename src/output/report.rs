@@ -81,8 +81,9 @@ fn leaves(prefix: &str, v: &Value, out: &mut Vec<(String, Value)>) {
 }
 
 fn read_json(dir: &Path, name: &str) -> Value {
-    std::fs::read(dir.join(name))
+    super::chart::read_run_file(&dir.join(name), super::chart::MAX_JSON_READ_BACK)
         .ok()
+        .flatten()
         .and_then(|b| serde_json::from_slice(&b).ok())
         .unwrap_or(Value::Null)
 }
@@ -167,7 +168,7 @@ fn figures(dir: &Path, plots_drawn: bool, h: &mut String) {
         return;
     }
     for f in files {
-        let Ok(bytes) = std::fs::read(dir.join(&f)) else {
+        let Ok(Some(bytes)) = super::chart::read_run_file(&dir.join(&f), u64::MAX) else {
             continue;
         };
         h.push_str("<figure>\n");

@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use super::plan::Meta;
-use super::store::{Rows, count_failed, io_err, read_rows, write_results};
+use super::store::{Rows, count_failed, read_rows, write_results};
 use super::{SweepError, SweepReport};
 use crate::output::OutputDir;
 use crate::output::safety::Guard;
@@ -114,14 +114,10 @@ pub fn merge_staged(
     let mut rows = Rows::new();
     for d in dirs {
         let mp = d.join("sweep.json");
-        let bytes = std::fs::read(&mp).map_err(|source| MergeError::NotASweep {
-            dir: d.clone(),
-            source,
-        })?;
+        let bytes = read_input(d, "sweep.json")?;
         let m: Meta = serde_json::from_slice(&bytes)
             .map_err(|source| MergeError::BadMeta { path: mp, source })?;
-        let r = std::fs::read(d.join("scenario.resolved.toml"))
-            .map_err(|e| io_err(&d.join("scenario.resolved.toml"), e))?;
+        let r = read_input(d, "scenario.resolved.toml")?;
         if let Some(first) = &meta {
             if m.sweep_id != first.sweep_id || m.runs_per_point != first.runs_per_point {
                 return Err(MergeError::DifferentSweep {
@@ -196,4 +192,22 @@ pub fn merge_staged(
         aggregated: true,
     };
     Ok((report, dir))
+}
+
+/// File `name` of the merge's input directory `dir`: a regular file (a symbolic link is
+/// followed; a FIFO would block the merge, a device such as `/dev/zero` never end) of at most
+/// [`crate::output::chart::MAX_JSON_READ_BACK`] bytes, else `dir` is not a sweep directory.
+fn read_input(dir: &Path, name: &str) -> Result<Vec<u8>, MergeError> {
+    use crate::output::chart::{MAX_JSON_READ_BACK, PlotError, read_run_file};
+    let path = dir.join(name);
+    let source = match read_run_file(&path, MAX_JSON_READ_BACK) {
+        Ok(Some(b)) => return Ok(b),
+        Ok(None) => std::io::Error::new(std::io::ErrorKind::NotFound, format!("it has no {name}")),
+        Err(PlotError::Io { source, .. }) => source,
+        Err(e) => std::io::Error::new(std::io::ErrorKind::InvalidInput, e.to_string()),
+    };
+    Err(MergeError::NotASweep {
+        dir: dir.to_path_buf(),
+        source,
+    })
 }

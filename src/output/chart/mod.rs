@@ -161,7 +161,7 @@ fn bounds(series: &[Series], bands: &[Band], axes: &Axes) -> ((f64, f64), (f64, 
         x = r;
     }
     if let Some(r) = axes.y_range {
-        return (x, r);
+        return (drawable(x), drawable(r));
     }
     let mag = y.0.abs().max(y.1.abs());
     let pad = if y.1 - y.0 <= mag * 1e-12 {
@@ -177,7 +177,25 @@ fn bounds(series: &[Series], bands: &[Band], axes: &Axes) -> ((f64, f64), (f64, 
     } else {
         y.0 - pad
     };
-    (x, (lo, y.1 + pad))
+    (drawable(x), drawable((lo, y.1 + pad)))
+}
+
+/// An axis range with a finite span, as plotters needs to lay out its ticks (on an infinite
+/// span its search for a tick spacing never ends). A range is kept as it is unless its span
+/// overflows: values near ±f64::MAX in one series (an unstable loop just before its state
+/// overflows, or a crafted `trace.csv`), or a margin added to them. Such a range is cut to
+/// ±f64::MAX / 2, and the points beyond it are clipped at the edge of the plot.
+fn drawable((lo, hi): (f64, f64)) -> (f64, f64) {
+    if (hi - lo).is_finite() {
+        return (lo, hi);
+    }
+    const HALF: f64 = f64::MAX / 2.0;
+    let (lo, hi) = (lo.max(-HALF), hi.min(HALF));
+    if hi > lo && (hi - lo).is_finite() {
+        (lo, hi)
+    } else {
+        (-HALF, HALF)
+    }
 }
 
 /// How tick labels of an axis over `range` are printed: with `decimals` digits after the point
@@ -376,8 +394,33 @@ pub enum PlotError {
         source: csv::Error,
     },
     /// The header line of a CSV input could not be read.
-    #[error("{0}")]
-    CsvHeader(csv::Error),
+    #[error("{}: {source}", .path.display())]
+    CsvHeader {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: csv::Error,
+    },
+    /// A file of the directory is there but is not a regular file (a directory, device, FIFO
+    /// or socket): a FIFO would block the read, a device such as `/dev/zero` never ends.
+    #[error(
+        "{}: not a regular file (a directory, device, FIFO or socket); kairos reads back only the regular files it wrote",
+        .0.display()
+    )]
+    NotRegular(PathBuf),
+    /// A file of the directory is larger than kairos would read back for it.
+    #[error(
+        "{}: {size} bytes, more than the {limit} bytes kairos reads back for this file (docs/limits.md)",
+        .path.display()
+    )]
+    TooLarge {
+        /// The file.
+        path: PathBuf,
+        /// Its size (or the bytes read before stopping).
+        size: u64,
+        /// The limit.
+        limit: u64,
+    },
     /// A JSON input is not valid JSON.
     #[error("{}: {source}", .path.display())]
     Json {
@@ -408,6 +451,95 @@ pub enum PlotError {
     /// The directory to draw is not a directory.
     #[error("{} is not a run directory", .0.display())]
     NotARunDir(PathBuf),
+}
+
+impl PlotError {
+    /// Whether the error is in the directory's files (unreadable, malformed, not a regular
+    /// file, too large), so bad input, rather than a failure to draw or write.
+    pub fn is_input(&self) -> bool {
+        matches!(
+            self,
+            PlotError::Csv { .. }
+                | PlotError::CsvHeader { .. }
+                | PlotError::Json { .. }
+                | PlotError::NotRegular(_)
+                | PlotError::TooLarge { .. }
+                | PlotError::NoAggregates { .. }
+                | PlotError::NotARunDir(_)
+        )
+    }
+}
+
+/// Opens `path`, a file of a run or sweep directory read back to draw figures or the report:
+/// `None` if nothing is there. Anything but a regular file (a symbolic link is followed) is
+/// refused before it is opened, and what was opened is checked again (the path may have been
+/// replaced meanwhile).
+pub(crate) fn open_run_file(path: &Path) -> Result<Option<std::fs::File>, PlotError> {
+    let io = |source| PlotError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let meta = match std::fs::metadata(path) {
+        Ok(m) => m,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(io(e)),
+    };
+    if !meta.is_file() {
+        return Err(PlotError::NotRegular(path.to_path_buf()));
+    }
+    let file = std::fs::File::open(path).map_err(io)?;
+    if !file.metadata().is_ok_and(|m| m.is_file()) {
+        return Err(PlotError::NotRegular(path.to_path_buf()));
+    }
+    Ok(Some(file))
+}
+
+/// The most `kairos plot` reads back of a run's `summary.json` or a sweep's `sweep.json` /
+/// `aggregate.json` (1 GiB: a sweep of 100 000 grid points writes about 500 MB of
+/// aggregates).
+pub const MAX_JSON_READ_BACK: u64 = 1 << 30;
+
+/// The most read back of a `scenario.resolved.toml` (64 MiB; the scenario file itself is at
+/// most 16 MiB, and its templates expanded stay well below this).
+pub const MAX_TOML_READ_BACK: u64 = 64 << 20;
+
+/// `scenario.resolved.toml` of `dir` as text, if it is there, a regular file of at most
+/// [`MAX_TOML_READ_BACK`] bytes and UTF-8; `None` otherwise (what is read from it only
+/// labels or sizes a figure, and a figure is drawn without it).
+pub(crate) fn resolved_toml(dir: &Path) -> Option<String> {
+    read_run_file(&dir.join("scenario.resolved.toml"), MAX_TOML_READ_BACK)
+        .ok()
+        .flatten()
+        .and_then(|b| String::from_utf8(b).ok())
+}
+
+/// Reads `path` whole as [`open_run_file`] opens it, at most `limit` bytes: `None` if
+/// nothing is there.
+pub(crate) fn read_run_file(path: &Path, limit: u64) -> Result<Option<Vec<u8>>, PlotError> {
+    use std::io::Read;
+    let Some(file) = open_run_file(path)? else {
+        return Ok(None);
+    };
+    let too_large = |size| PlotError::TooLarge {
+        path: path.to_path_buf(),
+        size,
+        limit,
+    };
+    let len = file.metadata().map_or(0, |m| m.len());
+    if len > limit {
+        return Err(too_large(len));
+    }
+    let mut bytes = Vec::with_capacity(usize::try_from(len).unwrap_or(0));
+    file.take(limit.saturating_add(1))
+        .read_to_end(&mut bytes)
+        .map_err(|source| PlotError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+    if bytes.len() as u64 > limit {
+        return Err(too_large(bytes.len() as u64));
+    }
+    Ok(Some(bytes))
 }
 
 impl<E: std::error::Error + Send + Sync> From<DrawingAreaErrorKind<E>> for PlotError {
@@ -720,7 +852,7 @@ pub fn title_for(dir: &Path, what: &str) -> String {
 /// `simulation.description` of the run or sweep in `dir` (`scenario.resolved.toml`), if set
 /// and not empty.
 pub fn description(dir: &Path) -> Option<String> {
-    let text = std::fs::read_to_string(dir.join("scenario.resolved.toml")).ok()?;
+    let text = resolved_toml(dir)?;
     let t: toml::Table = toml::from_str(&text).ok()?;
     let d = t.get("simulation")?.get("description")?.as_str()?.trim();
     (!d.is_empty()).then(|| d.replace('\n', " "))
@@ -737,16 +869,16 @@ pub struct Columns {
 impl Columns {
     /// Reads `path`; `None` if it does not exist.
     pub fn read(path: &Path) -> Result<Option<Columns>, PlotError> {
-        if !path.exists() {
+        let Some(file) = open_run_file(path)? else {
             return Ok(None);
-        }
-        let mut rdr = csv::Reader::from_path(path).map_err(|source| PlotError::Csv {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        };
+        let mut rdr = csv::Reader::from_reader(file);
         let headers: Vec<String> = rdr
             .headers()
-            .map_err(PlotError::CsvHeader)?
+            .map_err(|source| PlotError::CsvHeader {
+                path: path.to_path_buf(),
+                source,
+            })?
             .iter()
             .map(str::to_string)
             .collect();
@@ -776,5 +908,36 @@ impl Columns {
     pub fn xy(&self, x: &str, y: &str) -> Option<Vec<(f64, f64)>> {
         let (a, b) = (self.get(x)?, self.get(y)?);
         Some(a.iter().copied().zip(b.iter().copied()).collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Axis ranges with a finite span are left as they are; one whose span overflows (values
+    /// of ±1e308 with their margins) becomes the widest finite axis.
+    #[test]
+    fn an_axis_keeps_its_range_unless_its_span_overflows() {
+        for r in [
+            (0.0, 1.0),
+            (-3.5, 2e300),
+            (1e300, 1e300),
+            (-f64::MAX / 2.0, f64::MAX / 2.0),
+        ] {
+            assert_eq!(drawable(r), r);
+        }
+        let half = f64::MAX / 2.0;
+        assert_eq!(drawable((-1e308, 1e308)), (-half, half));
+        assert_eq!(drawable((f64::NEG_INFINITY, 1.0)), (-half, 1.0));
+        assert_eq!(drawable((1.0, f64::INFINITY)), (1.0, half));
+        let series = vec![Series {
+            label: "y".into(),
+            points: vec![(0.0, 1e308), (1.0, -1e308), (2.0, f64::MAX)],
+            step: false,
+        }];
+        let ((x0, x1), (y0, y1)) = bounds(&series, &[], &Axes::default());
+        assert!((x1 - x0).is_finite() && x1 > x0, "{x0} {x1}");
+        assert!((y1 - y0).is_finite() && y1 > y0, "{y0} {y1}");
     }
 }

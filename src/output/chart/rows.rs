@@ -366,9 +366,7 @@ where
 /// The chart window of the run in `dir` (ms): `[outputs] schedule_window` of its
 /// `scenario.resolved.toml`, else the first 100 ms, cut to the run's duration.
 pub fn window_of(dir: &Path) -> (f64, f64) {
-    let toml: Option<toml::Table> = std::fs::read_to_string(dir.join("scenario.resolved.toml"))
-        .ok()
-        .and_then(|t| toml::from_str(&t).ok());
+    let toml: Option<toml::Table> = super::resolved_toml(dir).and_then(|t| toml::from_str(&t).ok());
     let dur = |v: &toml::Value| {
         v.as_str()
             .and_then(|s| crate::time::SimDuration::parse(s).ok())

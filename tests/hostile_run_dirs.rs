@@ -1,0 +1,201 @@
+//! A run or sweep directory handed back to kairos (`kairos plot DIR`, `kairos plot --compare`,
+//! `kairos merge`) is input too: a file of it that is not a regular file (a FIFO would block
+//! the read, a device such as `/dev/zero` never ends), a malformed CSV or values near the end
+//! of f64's range must end in a clear error or a drawn plot, never a hang or an abort.
+//! Each command runs under a watchdog, so a command that blocks fails the test instead of
+//! stalling the suite.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+/// The kairos binary as a plain [`Command`] (spawned and watched, not run to its end).
+fn kairos() -> Command {
+    Command::new(assert_cmd::cargo::cargo_bin("kairos"))
+}
+
+/// Runs `c` to its end, or kills it and panics after 60 s (a blocked read).
+fn bounded(mut c: Command) -> Output {
+    let mut child = c
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if t0.elapsed() > Duration::from_secs(60) {
+            child.kill().unwrap();
+            panic!("{c:?} did not end within 60 s");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+/// `scenarios/dc_servo_pid.toml` for 0.2 s into `dir/<sub>`.
+fn run_into(dir: &Path, sub: &str) -> PathBuf {
+    let out = dir.join(sub);
+    let mut c = kairos();
+    c.args(["run", "scenarios/dc_servo_pid.toml", "--quiet", "--out"])
+        .arg(&out)
+        .args(["--set", "simulation.duration=\"0.2 s\""]);
+    let o = bounded(c);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    out
+}
+
+fn plot(dir: &Path) -> Output {
+    let mut c = kairos();
+    c.arg("plot").arg(dir);
+    bounded(c)
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[cfg(unix)]
+fn mkfifo(p: &Path) {
+    let s = Command::new("mkfifo").arg(p).status().unwrap();
+    assert!(s.success(), "mkfifo {}", p.display());
+}
+
+/// Every file `kairos plot` reads of a control run, replaced by a FIFO, by a link to
+/// `/dev/zero` and by a directory: exit 2 naming the file, nothing read.
+#[cfg(unix)]
+#[test]
+fn plot_refuses_a_fifo_a_device_or_a_directory_in_place_of_a_file() {
+    let t = tempfile::tempdir().unwrap();
+    let base = run_into(t.path(), "base");
+    let mut case = 0;
+    for name in ["trace.csv", "summary.json", "samples.csv"] {
+        for how in ["fifo", "dev_zero", "directory"] {
+            case += 1;
+            let dir = t.path().join(format!("case{case}"));
+            std::fs::create_dir(&dir).unwrap();
+            for e in std::fs::read_dir(&base).unwrap() {
+                let e = e.unwrap();
+                if e.file_type().unwrap().is_file() {
+                    std::fs::copy(e.path(), dir.join(e.file_name())).unwrap();
+                }
+            }
+            let p = dir.join(name);
+            std::fs::remove_file(&p).unwrap();
+            match how {
+                "fifo" => mkfifo(&p),
+                "dev_zero" => std::os::unix::fs::symlink("/dev/zero", &p).unwrap(),
+                _ => std::fs::create_dir(&p).unwrap(),
+            }
+            let o = plot(&dir);
+            let err = stderr(&o);
+            assert_eq!(o.status.code(), Some(2), "{name} as {how}: {err}");
+            assert!(
+                err.contains(&format!("{name}: not a regular file")),
+                "{name} as {how}: {err}"
+            );
+        }
+    }
+}
+
+/// `kairos merge` of a sweep directory whose `sweep.json` or `scenario.resolved.toml` is a
+/// FIFO: exit 2, "not a sweep directory", naming the file; nothing written.
+#[cfg(unix)]
+#[test]
+fn merge_refuses_a_fifo_in_an_input_directory() {
+    let t = tempfile::tempdir().unwrap();
+    let sweep = t.path().join("sweep");
+    let mut c = kairos();
+    c.args([
+        "sweep",
+        "scenarios/dc_servo_pid.toml",
+        "--runs",
+        "2",
+        "--quiet",
+        "--out",
+    ])
+    .arg(&sweep)
+    .args(["--set", "simulation.duration=\"0.1 s\""]);
+    let o = bounded(c);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for name in ["sweep.json", "scenario.resolved.toml"] {
+        let dir = t.path().join(format!("in_{name}"));
+        std::fs::create_dir(&dir).unwrap();
+        for e in std::fs::read_dir(&sweep).unwrap() {
+            let e = e.unwrap();
+            std::fs::copy(e.path(), dir.join(e.file_name())).unwrap();
+        }
+        std::fs::remove_file(dir.join(name)).unwrap();
+        mkfifo(&dir.join(name));
+        let out = t.path().join(format!("merged_{name}"));
+        let mut c = kairos();
+        c.arg("merge").arg(&dir).arg("--out").arg(&out);
+        let o = bounded(c);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{name}: {err}");
+        assert!(err.contains("not a sweep directory"), "{name}: {err}");
+        assert!(
+            err.contains(&format!("{name}: not a regular file")),
+            "{err}"
+        );
+        assert!(!out.exists(), "{name}: the merge wrote {}", out.display());
+    }
+}
+
+/// A malformed `trace.csv` (a short row; bytes that are not UTF-8) is exit 2 naming the file
+/// and where in it.
+#[test]
+fn plot_of_a_malformed_trace_is_exit_2_at_the_file() {
+    let t = tempfile::tempdir().unwrap();
+    let dir = run_into(t.path(), "run");
+    let trace = dir.join("trace.csv");
+    let text = std::fs::read_to_string(&trace).unwrap();
+    let mut lines: Vec<&str> = text.lines().collect();
+    lines[3] = "0.002,1";
+    std::fs::write(&trace, lines.join("\n")).unwrap();
+    let o = plot(&dir);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("trace.csv") && err.contains("line: 4"),
+        "{err}"
+    );
+    std::fs::write(&trace, [0xff, 0xfe, b',', b'a', b'\n']).unwrap();
+    let o = plot(&dir);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("trace.csv") && err.contains("UTF-8"), "{err}");
+}
+
+/// Values of ±1e308 in one column of `trace.csv`: the axis span would overflow to infinity,
+/// on which the plotting library's tick search never ends; the plots are drawn.
+#[test]
+fn plot_of_values_near_the_end_of_f64s_range_is_drawn() {
+    let t = tempfile::tempdir().unwrap();
+    let dir = run_into(t.path(), "run");
+    let trace = dir.join("trace.csv");
+    let text = std::fs::read_to_string(&trace).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let col = header
+        .iter()
+        .position(|h| *h == "servo.y1")
+        .expect("servo.y1 column");
+    let mut out = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let mut cells: Vec<String> = line.split(',').map(str::to_string).collect();
+        if i == 5 {
+            cells[col] = "1e308".into();
+        } else if i == 6 {
+            cells[col] = "-1e308".into();
+        }
+        out.push_str(&cells.join(","));
+        out.push('\n');
+    }
+    std::fs::write(&trace, out).unwrap();
+    let svg = dir.join("loop_servo_outputs.svg");
+    std::fs::remove_file(&svg).unwrap();
+    let o = plot(&dir);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let drawn = std::fs::read_to_string(&svg).unwrap();
+    assert!(drawn.contains("<svg"), "{}", svg.display());
+}
