@@ -199,3 +199,34 @@ fn plot_of_values_near_the_end_of_f64s_range_is_drawn() {
     let drawn = std::fs::read_to_string(&svg).unwrap();
     assert!(drawn.contains("<svg"), "{}", svg.display());
 }
+
+/// `kairos sweep --out DIR` over a directory whose `sweep.json` is a FIFO: exit 2, the
+/// directory refused as holding a file kairos did not write, nothing run.
+#[cfg(unix)]
+#[test]
+fn sweep_refuses_an_output_directory_whose_sweep_json_is_a_fifo() {
+    let t = tempfile::tempdir().unwrap();
+    let dir = t.path().join("sweep");
+    std::fs::create_dir(&dir).unwrap();
+    mkfifo(&dir.join("sweep.json"));
+    let mut c = kairos();
+    c.args([
+        "sweep",
+        "scenarios/dc_servo_pid.toml",
+        "--runs",
+        "2",
+        "--quiet",
+        "--out",
+    ])
+    .arg(&dir)
+    .args(["--set", "simulation.duration=\"0.1 s\""]);
+    let o = bounded(c);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("it holds sweep.json"), "{err}");
+    let names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(names, ["sweep.json"], "nothing else written");
+}

@@ -452,8 +452,14 @@ pub(super) fn open_dir(out: &Path, meta: &Meta, force: bool) -> Result<(), Sweep
             }
             .into());
         }
-        match std::fs::read(&meta_path) {
-            Ok(bytes) => {
+        // A `sweep.json` that is not a regular file (a FIFO would block this read) is no
+        // sweep's: the directory is then refused as holding a file kairos did not write.
+        let read = crate::output::chart::read_run_file(
+            &meta_path,
+            crate::output::chart::MAX_JSON_READ_BACK,
+        );
+        match read {
+            Ok(Some(bytes)) => {
                 let old: Meta =
                     serde_json::from_slice(&bytes).map_err(|source| DirError::NotASweep {
                         path: meta_path.clone(),
@@ -480,7 +486,7 @@ pub(super) fn open_dir(out: &Path, meta: &Meta, force: bool) -> Result<(), Sweep
                     .into());
                 }
             }
-            Err(_) => {
+            _ => {
                 // No sweep.json: an empty directory, or a sweep that died before its first
                 // sweep.json was in place (its temporary files only).
                 let mut names: Vec<(String, bool)> = Vec::new();
