@@ -318,6 +318,24 @@ fn bad_fmus_exit_2_at_the_key_with_the_reason() {
         &plant("none.fmu"),
         &["loops.0.plant.path", "none.fmu", "cannot be opened"],
     );
+    // A directory, and a FIFO (opening it would block until something writes to it).
+    std::fs::create_dir_all(dir.join("dir.fmu")).unwrap();
+    check_bad(
+        &dir,
+        &plant("dir.fmu"),
+        &["loops.0.plant.path", "dir.fmu", "not a regular file"],
+    );
+    #[cfg(unix)]
+    {
+        let fifo = dir.join("fifo.fmu");
+        let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+        assert!(made.unwrap().success(), "mkfifo {}", fifo.display());
+        check_bad(
+            &dir,
+            &plant("fifo.fmu"),
+            &["loops.0.plant.path", "fifo.fmu", "not a regular file"],
+        );
+    }
     let variant = |name: &str, v: Variant| {
         fmu_support::build(&dir.join(format!("build_{name}")), &dir.join(name), &v);
     };

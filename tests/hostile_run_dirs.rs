@@ -2,35 +2,17 @@
 //! `kairos merge`) is input too: a file of it that is not a regular file (a FIFO would block
 //! the read, a device such as `/dev/zero` never ends), a malformed CSV or values near the end
 //! of f64's range must end in a clear error or a drawn plot, never a hang or an abort.
-//! Each command runs under a watchdog, so a command that blocks fails the test instead of
-//! stalling the suite.
+//! Each command runs under the time limit of `tests/guard.rs`, so a command that blocks fails
+//! the test instead of stalling the suite.
 
+use crate::guard::kairos_bounded;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::process::{Command, Output};
 
-/// The kairos binary as a plain [`Command`] (spawned and watched, not run to its end).
-fn kairos() -> Command {
-    Command::new(assert_cmd::cargo::cargo_bin("kairos"))
-}
-
-/// Runs `c` to its end, or kills it and panics after 60 s (a blocked read).
-fn bounded(mut c: Command) -> Output {
-    let mut child = c
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let t0 = Instant::now();
-    while child.try_wait().unwrap().is_none() {
-        if t0.elapsed() > Duration::from_secs(60) {
-            child.kill().unwrap();
-            panic!("{c:?} did not end within 60 s");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.wait_with_output().unwrap()
+/// `kairos` in the repository's root, under [`crate::guard`]'s time and memory limits (a
+/// command that blocks is killed, and the test sees no exit code).
+fn kairos() -> assert_cmd::Command {
+    kairos_bounded(Path::new(env!("CARGO_MANIFEST_DIR")))
 }
 
 /// `scenarios/dc_servo_pid.toml` for 0.2 s into `dir/<sub>`.
@@ -40,7 +22,7 @@ fn run_into(dir: &Path, sub: &str) -> PathBuf {
     c.args(["run", "scenarios/dc_servo_pid.toml", "--quiet", "--out"])
         .arg(&out)
         .args(["--set", "simulation.duration=\"0.2 s\""]);
-    let o = bounded(c);
+    let o = c.output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     out
 }
@@ -48,7 +30,7 @@ fn run_into(dir: &Path, sub: &str) -> PathBuf {
 fn plot(dir: &Path) -> Output {
     let mut c = kairos();
     c.arg("plot").arg(dir);
-    bounded(c)
+    c.output().unwrap()
 }
 
 fn stderr(o: &Output) -> String {
@@ -116,7 +98,7 @@ fn merge_refuses_a_fifo_in_an_input_directory() {
     ])
     .arg(&sweep)
     .args(["--set", "simulation.duration=\"0.1 s\""]);
-    let o = bounded(c);
+    let o = c.output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     for name in ["sweep.json", "scenario.resolved.toml"] {
         let dir = t.path().join(format!("in_{name}"));
@@ -130,7 +112,7 @@ fn merge_refuses_a_fifo_in_an_input_directory() {
         let out = t.path().join(format!("merged_{name}"));
         let mut c = kairos();
         c.arg("merge").arg(&dir).arg("--out").arg(&out);
-        let o = bounded(c);
+        let o = c.output().unwrap();
         let err = stderr(&o);
         assert_eq!(o.status.code(), Some(2), "{name}: {err}");
         assert!(err.contains("not a sweep directory"), "{name}: {err}");
@@ -220,7 +202,7 @@ fn sweep_refuses_an_output_directory_whose_sweep_json_is_a_fifo() {
     ])
     .arg(&dir)
     .args(["--set", "simulation.duration=\"0.1 s\""]);
-    let o = bounded(c);
+    let o = c.output().unwrap();
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("it holds sweep.json"), "{err}");

@@ -89,6 +89,12 @@ pub enum ArchiveError {
         /// Why.
         source: std::io::Error,
     },
+    /// The path names a directory, device, FIFO or socket.
+    #[error(
+        "FMU file {} is not a regular file (a directory, device, FIFO or socket); an FMU must be a regular file",
+        .0.display()
+    )]
+    NotRegular(PathBuf),
     /// Reading the file or an entry failed; `what` names it.
     #[error("{what} cannot be read from the archive: {source}")]
     Read {
@@ -209,10 +215,20 @@ impl Archive {
     /// [`MAX_ZIP_ENTRIES`] entries, none of them outside the archive's root, and a
     /// `modelDescription.xml` of at most [`MAX_MODEL_DESCRIPTION_BYTES`] in UTF-8.
     pub fn open(path: &Path) -> Result<Archive, ArchiveError> {
-        let f = std::fs::File::open(path).map_err(|source| ArchiveError::Open {
+        let open = |source| ArchiveError::Open {
             path: path.to_path_buf(),
             source,
-        })?;
+        };
+        // Anything but a regular file is refused before it is opened: opening a FIFO would
+        // block until something writes to it. What was opened is checked again (the path may
+        // have been replaced meanwhile).
+        if !std::fs::metadata(path).map_err(open)?.is_file() {
+            return Err(ArchiveError::NotRegular(path.to_path_buf()));
+        }
+        let f = std::fs::File::open(path).map_err(open)?;
+        if !f.metadata().is_ok_and(|m| m.is_file()) {
+            return Err(ArchiveError::NotRegular(path.to_path_buf()));
+        }
         let bytes = read_capped(&mut &f, MAX_FMU_BYTES, &format!("FMU {}", path.display()))?;
         let mut zip = zip::ZipArchive::new(std::io::Cursor::new(bytes)).map_err(|source| {
             ArchiveError::NotZip {
