@@ -448,7 +448,7 @@ fn draw(runs: &[Run], dir: &Path, fmt: Format) -> Result<Vec<String>, PlotError>
     // Delay CDFs of the runs that carry packets.csv (802.11b).
     let mut cdfs = Vec::new();
     for r in runs {
-        let Some(pk) = Columns::read(&r.dir.join("packets.csv"))? else {
+        let Some(pk) = Columns::read_with_text(&r.dir.join("packets.csv"), &["outcome"])? else {
             cdfs.clear();
             break;
         };

@@ -166,7 +166,7 @@ fn draw_control(
                 .collect()
         })
         .unwrap_or_default();
-    let samples = Columns::read(&dir.join("samples.csv"))?;
+    let samples = Columns::read_with_text(&dir.join("samples.csv"), &["loop"])?;
     for name in &names {
         let count = |prefix: &str| {
             (1..)
@@ -294,7 +294,7 @@ pub fn draw_network(
     summary: &serde_json::Value,
 ) -> Result<Vec<String>, PlotError> {
     let mut out = Vec::new();
-    let Some(pk) = Columns::read(&dir.join("packets.csv"))? else {
+    let Some(pk) = Columns::read_with_text(&dir.join("packets.csv"), &["outcome"])? else {
         return Ok(out);
     };
     let net = summary.get("network").unwrap_or(summary);

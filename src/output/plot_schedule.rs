@@ -98,6 +98,9 @@ pub struct Gantt {
     pub window_ms: (f64, f64),
 }
 
+/// The columns of a schedule CSV a chart reads as text.
+const SCHEDULE_TEXT: [&str; 3] = ["task", "job", "event"];
+
 impl Gantt {
     /// Reduces the columns of a schedule CSV (`t_ns, task, job, event`) to the window
     /// `[from, to]` (ms). `tasks` gives the rows and deadlines; without it the rows are those
@@ -336,7 +339,7 @@ pub fn draw_schedules(
     let window = window_of(dir);
     let mut out = Vec::new();
     for name in csvs {
-        let Some(cols) = Columns::read(&dir.join(&name))? else {
+        let Some(cols) = Columns::read_with_text(&dir.join(&name), &SCHEDULE_TEXT)? else {
             continue;
         };
         let stem = name.trim_end_matches(".csv");
@@ -364,7 +367,9 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("schedule_n.csv");
         std::fs::write(&p, csv).unwrap();
-        Columns::read(&p).unwrap().unwrap()
+        Columns::read_with_text(&p, &SCHEDULE_TEXT)
+            .unwrap()
+            .unwrap()
     }
 
     #[test]

@@ -858,17 +858,25 @@ pub fn description(dir: &Path) -> Option<String> {
     (!d.is_empty()).then(|| d.replace('\n', " "))
 }
 
-/// A CSV file read as named numeric columns (non-numeric cells become NaN).
+/// A CSV file read as named numeric columns (non-numeric cells become NaN), and the text of
+/// the columns asked for as text.
 pub struct Columns {
     /// Column name -> values.
     pub cols: BTreeMap<String, Vec<f64>>,
-    /// Raw text cells for non-numeric columns.
+    /// Raw text cells of the columns read as text ([`Columns::read_with_text`]).
     pub text: BTreeMap<String, Vec<String>>,
 }
 
 impl Columns {
-    /// Reads `path`; `None` if it does not exist.
+    /// Reads `path` as numbers; `None` if it does not exist.
     pub fn read(path: &Path) -> Result<Option<Columns>, PlotError> {
+        Self::read_with_text(path, &[])
+    }
+
+    /// Reads `path`, keeping the text of the columns named in `text` as well (the others only
+    /// as numbers: a cell's text would take several times the memory of its f64, and a
+    /// trace of 10 million rows is plotted too); `None` if it does not exist.
+    pub fn read_with_text(path: &Path, text: &[&str]) -> Result<Option<Columns>, PlotError> {
         let Some(file) = open_run_file(path)? else {
             return Ok(None);
         };
@@ -884,8 +892,11 @@ impl Columns {
             .collect();
         let mut cols: BTreeMap<String, Vec<f64>> =
             headers.iter().map(|h| (h.clone(), Vec::new())).collect();
-        let mut text: BTreeMap<String, Vec<String>> =
-            headers.iter().map(|h| (h.clone(), Vec::new())).collect();
+        let mut text: BTreeMap<String, Vec<String>> = headers
+            .iter()
+            .filter(|h| text.contains(&h.as_str()))
+            .map(|h| (h.clone(), Vec::new()))
+            .collect();
         for rec in rdr.records() {
             let rec = rec.map_err(|source| PlotError::Csv {
                 path: path.to_path_buf(),
@@ -895,7 +906,9 @@ impl Columns {
                 cols.get_mut(h)
                     .expect("header")
                     .push(v.parse().unwrap_or(f64::NAN));
-                text.get_mut(h).expect("header").push(v.to_string());
+                if let Some(t) = text.get_mut(h) {
+                    t.push(v.to_string());
+                }
             }
         }
         Ok(Some(Columns { cols, text }))
