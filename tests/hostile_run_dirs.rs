@@ -212,3 +212,46 @@ fn sweep_refuses_an_output_directory_whose_sweep_json_is_a_fifo() {
         .collect();
     assert_eq!(names, ["sweep.json"], "nothing else written");
 }
+
+/// A `frames.pcap` whose transmitter address names node 4 294 967 295 (every occurrence of
+/// one station's address rewritten): the channel timeline leaves that node's frames out
+/// instead of drawing a row for every node id below it, which took more memory than the
+/// guard allows.
+#[test]
+fn plot_of_a_pcap_naming_an_impossible_node_is_drawn() {
+    let t = tempfile::tempdir().unwrap();
+    let dir = t.path().join("run");
+    let mut c = kairos();
+    c.args([
+        "run",
+        "scenarios/wifi_disturbance_timing.toml",
+        "--quiet",
+        "--out",
+    ])
+    .arg(&dir)
+    .args(["--set", "simulation.duration=\"0.3 s\""]);
+    let o = c.output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let pcap = dir.join("frames.pcap");
+    let bytes = std::fs::read(&pcap).unwrap();
+    let (from, to) = ([2u8, 0, 0, 0, 0, 1], [2u8, 0, 0xff, 0xff, 0xff, 0xff]);
+    let mut out = Vec::with_capacity(bytes.len());
+    let mut i = 0;
+    let mut n = 0;
+    while i < bytes.len() {
+        if bytes[i..].starts_with(&from) {
+            out.extend_from_slice(&to);
+            i += from.len();
+            n += 1;
+        } else {
+            out.push(bytes[i]);
+            i += 1;
+        }
+    }
+    assert!(n > 0, "node 1's address is in the pcap");
+    std::fs::write(&pcap, out).unwrap();
+    let o = plot(&dir);
+    assert!(o.status.success(), "{:?}: {}", o.status, stderr(&o));
+    let svg = std::fs::read_to_string(dir.join("channel_timeline.svg")).unwrap();
+    assert!(svg.contains("<svg"));
+}

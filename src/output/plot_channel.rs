@@ -109,7 +109,7 @@ pub fn frames_on_air(pcap: &[u8], airtime: Airtime) -> Option<Vec<OnAir>> {
         out.push(OnAir {
             tx,
             start: r.ts_ns,
-            end: r.ts_ns + air.as_nanos(),
+            end: r.ts_ns.saturating_add(air.as_nanos()),
             kind,
         });
     }
@@ -187,9 +187,15 @@ pub fn draw_channel(
     let Some(bytes) = super::chart::read_run_file(&dir.join("frames.pcap"), u64::MAX)? else {
         return Ok(Vec::new());
     };
-    let Some(frames) = frames_on_air(&bytes, airtime_of(dir)) else {
+    let Some(mut frames) = frames_on_air(&bytes, airtime_of(dir)) else {
         return Ok(Vec::new());
     };
+    // A transmitter at or beyond the station limit is no node of a kairos run (a damaged
+    // pcap): its frames are left out, rather than a row drawn for every id below it.
+    frames.retain(|f| (f.tx as usize) < crate::net::wifi::config::MAX_STATIONS);
+    // In order of their start, as kairos writes them (the overlap search relies on it; a
+    // stable sort leaves a kairos pcap's order as it is).
+    frames.sort_by_key(|f| f.start);
     let net = summary.get("network").unwrap_or(summary);
     let mut rows: Vec<String> = net["nodes"]
         .as_array()
@@ -218,6 +224,11 @@ pub fn draw_channel(
         let (a, b) = ((from as f64).max(w0), (to as f64).min(w1));
         (b > a).then_some((a / 1e6, b / 1e6))
     };
+    // Only the frames within the longest airtime of the window can be drawn or overlap one
+    // drawn: the others are left out before the overlaps are searched (a long run's pcap has
+    // a thousand times more frames than the window).
+    let longest = frames.iter().map(|f| f.end - f.start).max().unwrap_or(0) as f64;
+    frames.retain(|f| (f.end as f64) > w0 - longest && (f.start as f64) < w1 + longest);
     let pairs = overlaps(&frames);
     let mut collided = vec![false; frames.len()];
     for &(i, j, _, _) in &pairs {
