@@ -15,16 +15,33 @@ fn kairos() -> assert_cmd::Command {
     kairos_bounded(Path::new(env!("CARGO_MANIFEST_DIR")))
 }
 
+/// Runs `kairos CMD --quiet --out OUT --set simulation.duration=DURATION` and asserts success.
+fn kairos_ok(cmd: &[&str], out: &Path, duration: &str) {
+    let mut c = kairos();
+    c.args(cmd)
+        .args(["--quiet", "--out"])
+        .arg(out)
+        .args(["--set", &format!("simulation.duration=\"{duration}\"")]);
+    let o = c.output().unwrap();
+    assert!(o.status.success(), "{cmd:?}: {}", stderr(&o));
+}
+
 /// `scenarios/dc_servo_pid.toml` for 0.2 s into `dir/<sub>`.
 fn run_into(dir: &Path, sub: &str) -> PathBuf {
     let out = dir.join(sub);
-    let mut c = kairos();
-    c.args(["run", "scenarios/dc_servo_pid.toml", "--quiet", "--out"])
-        .arg(&out)
-        .args(["--set", "simulation.duration=\"0.2 s\""]);
-    let o = c.output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    kairos_ok(&["run", "scenarios/dc_servo_pid.toml"], &out, "0.2 s");
     out
+}
+
+/// A new directory `to` with a copy of every regular file of `from`.
+fn copy_files(from: &Path, to: &Path) {
+    std::fs::create_dir(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        if e.file_type().unwrap().is_file() {
+            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
+        }
+    }
 }
 
 fn plot(dir: &Path) -> Output {
@@ -55,13 +72,7 @@ fn plot_refuses_a_fifo_a_device_or_a_directory_in_place_of_a_file() {
         for how in ["fifo", "dev_zero", "directory"] {
             case += 1;
             let dir = t.path().join(format!("case{case}"));
-            std::fs::create_dir(&dir).unwrap();
-            for e in std::fs::read_dir(&base).unwrap() {
-                let e = e.unwrap();
-                if e.file_type().unwrap().is_file() {
-                    std::fs::copy(e.path(), dir.join(e.file_name())).unwrap();
-                }
-            }
+            copy_files(&base, &dir);
             let p = dir.join(name);
             std::fs::remove_file(&p).unwrap();
             match how {
@@ -87,26 +98,14 @@ fn plot_refuses_a_fifo_a_device_or_a_directory_in_place_of_a_file() {
 fn merge_refuses_a_fifo_in_an_input_directory() {
     let t = tempfile::tempdir().unwrap();
     let sweep = t.path().join("sweep");
-    let mut c = kairos();
-    c.args([
-        "sweep",
-        "scenarios/dc_servo_pid.toml",
-        "--runs",
-        "2",
-        "--quiet",
-        "--out",
-    ])
-    .arg(&sweep)
-    .args(["--set", "simulation.duration=\"0.1 s\""]);
-    let o = c.output().unwrap();
-    assert!(o.status.success(), "{}", stderr(&o));
+    kairos_ok(
+        &["sweep", "scenarios/dc_servo_pid.toml", "--runs", "2"],
+        &sweep,
+        "0.1 s",
+    );
     for name in ["sweep.json", "scenario.resolved.toml"] {
         let dir = t.path().join(format!("in_{name}"));
-        std::fs::create_dir(&dir).unwrap();
-        for e in std::fs::read_dir(&sweep).unwrap() {
-            let e = e.unwrap();
-            std::fs::copy(e.path(), dir.join(e.file_name())).unwrap();
-        }
+        copy_files(&sweep, &dir);
         std::fs::remove_file(dir.join(name)).unwrap();
         mkfifo(&dir.join(name));
         let out = t.path().join(format!("merged_{name}"));
@@ -221,17 +220,11 @@ fn sweep_refuses_an_output_directory_whose_sweep_json_is_a_fifo() {
 fn plot_of_a_pcap_naming_an_impossible_node_is_drawn() {
     let t = tempfile::tempdir().unwrap();
     let dir = t.path().join("run");
-    let mut c = kairos();
-    c.args([
-        "run",
-        "scenarios/wifi_disturbance_timing.toml",
-        "--quiet",
-        "--out",
-    ])
-    .arg(&dir)
-    .args(["--set", "simulation.duration=\"0.3 s\""]);
-    let o = c.output().unwrap();
-    assert!(o.status.success(), "{}", stderr(&o));
+    kairos_ok(
+        &["run", "scenarios/wifi_disturbance_timing.toml"],
+        &dir,
+        "0.3 s",
+    );
     let pcap = dir.join("frames.pcap");
     let bytes = std::fs::read(&pcap).unwrap();
     let (from, to) = ([2u8, 0, 0, 0, 0, 1], [2u8, 0, 0xff, 0xff, 0xff, 0xff]);
