@@ -112,6 +112,20 @@ pub fn check(
             )?;
             let rho_0 = decay_rate(&pm, lambda)
                 .map_err(|e| src.error_key(&format!("{key}.p"), e.to_string()))?;
+            // A P that is not diagonal with a Λ that is not scalar can make ΛP + PΛ indefinite:
+            // then V = eᵀPe does not decay along e' = -Λe and no ρ satisfies (13). A Λ near the
+            // smallest positive double (1e-320 1/s) makes ρ_0 round to 0.
+            require(
+                src,
+                rho_0 > 0.0,
+                &format!("{key}.p"),
+                format!(
+                    "ρ_0 = {} 1/s is not positive, so no ρ satisfies 0 < ρ < ρ_0 (13): \
+                     V(e) = eᵀPe does not decrease along e' = -Λe for this P and Λ \
+                     (ΛP + PΛ is not positive definite, or Λ is so small that ρ_0 rounds to 0)",
+                    six_digits(rho_0)
+                ),
+            )?;
             match rho {
                 RhoSpec::AbsolutePerS(r) => require(
                     src,
@@ -122,12 +136,30 @@ pub fn check(
                         six_digits(rho_0)
                     ),
                 )?,
-                RhoSpec::FractionOfRho0(f) => require(
-                    src,
-                    *f > 0.0 && *f < 1.0,
-                    &format!("{key}.rho"),
-                    format!("fraction_of_rho0 = {f} must be in (0, 1), so that 0 < ρ < ρ_0 (13)"),
-                )?,
+                RhoSpec::FractionOfRho0(f) => {
+                    require(
+                        src,
+                        *f > 0.0 && *f < 1.0,
+                        &format!("{key}.rho"),
+                        format!(
+                            "fraction_of_rho0 = {f} must be in (0, 1), so that 0 < ρ < ρ_0 (13)"
+                        ),
+                    )?;
+                    // ρ = f ρ_0 in floating point, as the policy computes it: a subnormal ρ_0
+                    // (a λ of 1e-310 1/s) can round ρ to 0 or to ρ_0, which (13) refuses when
+                    // the run builds the policy.
+                    let r = f * rho_0;
+                    require(
+                        src,
+                        r > 0.0 && r < rho_0,
+                        &format!("{key}.rho"),
+                        format!(
+                            "ρ = fraction_of_rho0 x ρ_0 = {f} x {rho_0:e} 1/s = {r} 1/s does not \
+                             satisfy 0 < ρ < ρ_0 (13) in floating point: ρ_0 (from Λ and P) is \
+                             too small; raise the gains λ"
+                        ),
+                    )?
+                }
             }
         }
         SamplingSection::Fsp { period } => require(
