@@ -534,6 +534,40 @@ fn node_timers_at_the_range_edges_run_without_overflow() {
     assert!(dir.path().join("out/schedule_plant.csv").is_file());
 }
 
+// ---- values that pass the checks and fail while running -----------------------------------
+
+/// An LTI plant whose `b` holds the largest double: its block exponential is beyond the range
+/// nalgebra's scaling and squaring computes in (it panicked on a singular Padé denominator).
+/// The run must stop with exit 1 naming the loop, write nothing, and not panic.
+#[test]
+fn lti_matrix_of_1e308_stops_the_run_with_exit_1_not_a_panic() {
+    let text = bundled("pendulum_etc.toml", "");
+    let old = "b = [[0.0], [1.0], [0.0], [-2.0]]";
+    assert!(text.contains(old));
+    for b in ["1.7976931348623157e308", "1e300", "-1e40"] {
+        let dir = project(&[(
+            "p.toml",
+            &text.replacen(old, &format!("b = [[{b}], [1.0], [0.0], [-2.0]]"), 1),
+        )]);
+        let out = kairos_bounded(dir.path())
+            .args(["run", "p.toml", "--out", "out", "--no-plots", "-q"])
+            .args(["--set", "simulation.duration=\"50 ms\""])
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "b = {b}: {stderr}");
+        assert!(
+            stderr.contains("loop 'periodic'") && stderr.contains("no longer finite"),
+            "b = {b}: {stderr}"
+        );
+        assert!(!stderr.contains("panicked"), "b = {b}: {stderr}");
+        assert!(
+            !dir.path().join("out").exists(),
+            "b = {b}: a failed run wrote its output"
+        );
+    }
+}
+
 // ---- errors under --set ------------------------------------------------------------------
 
 /// Whether stderr carries a `o.toml:LINE:COL` location.

@@ -269,7 +269,9 @@ pub enum SimulationError {
     #[error(
         "loop '{loop_name}': the LTI plant's state or cost is no longer finite at t = {time} \
          (checked at every log_period): the loop grows past the range of f64 (unstable: check \
-         the gains and the plant), or a matrix overflows e^(A h); no output was written"
+         the gains and the plant), or a matrix overflows e^(A h) (its exponentials are computed \
+         only where the 1-norm of [[A, B, G], [0, 0]] h, or of the cost's block, is at most \
+         1e10); no output was written"
     )]
     LtiNotFinite {
         /// The loop's name.

@@ -60,6 +60,16 @@ use nalgebra::{DMatrix, DVector};
 /// emptied and refilled (bounded memory whatever the timing; each entry is O((n+m+p+q)²)).
 pub const CACHE_ENTRIES: usize = 4096;
 
+/// The largest 1-norm of a matrix `M` whose exponential [`LtiPlant`] computes. nalgebra's
+/// scaling and squaring forms `M⁴`, `M⁶`, `M¹⁰` and `|M|²⁷` of the scaled matrix before it
+/// chooses the scaling; past about 1e11 these can overflow, and then its scaling count is
+/// taken from an infinite or NaN estimate (an entry of 1e308 made it panic on a singular Padé
+/// denominator). Below the bound every intermediate stays finite and there are at most about 40
+/// squarings. A larger `M = F h` (entries of 1e308, or an 1e12 1/s
+/// pole over 10 ms) gets NaN in place of its exponential, which the run's finiteness check
+/// reports as an LTI loop no longer finite (exit 1, naming the loop).
+pub const MAX_EXP_NORM: f64 = 1e10;
+
 /// How many interval lengths met once an [`LtiPlant`] remembers (so that a length met again
 /// gets its own cached step); past it the set is emptied.
 pub const SEEN_ENTRIES: usize = 65_536;

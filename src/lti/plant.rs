@@ -6,7 +6,7 @@ use nalgebra::{DMatrix, DVector};
 
 use super::kernels::{Buf, Kernels, NONE, Step, Transition, Weights, held};
 use super::system::{Lti, LtiError, QuadraticCost};
-use super::{CACHE_ENTRIES, SEEN_ENTRIES};
+use super::{CACHE_ENTRIES, MAX_EXP_NORM, SEEN_ENTRIES};
 use crate::hash::{IntMap, IntSet};
 use crate::time::SimDuration;
 
@@ -261,7 +261,7 @@ impl LtiPlant {
     fn transition(&self, h: f64) -> Transition {
         let n = self.sys.states();
         let k = n + self.sys.inputs() + self.sys.disturbances();
-        let e = (self.generator() * h).exp();
+        let e = guarded_exp(self.generator() * h);
         std::sync::Arc::new((
             e.view((0, 0), (n, n)).into_owned(),
             e.view((0, n), (n, k - n)).into_owned(),
@@ -282,7 +282,7 @@ impl LtiPlant {
             big.view_mut((0, 0), (kz, kz)).copy_from(&(-fz.transpose()));
             big.view_mut((0, kz), (kz, kz)).copy_from(qbar);
             big.view_mut((kz, kz), (kz, kz)).copy_from(&fz);
-            let eb = (big * h).exp();
+            let eb = guarded_exp(big * h);
             let m12 = eb.view((0, kz), (kz, kz));
             let m22 = eb.view((kz, kz), (kz, kz));
             let wk = m22.transpose() * m12;
@@ -502,4 +502,19 @@ impl LtiPlant {
             rest &= !bit;
         }
     }
+}
+
+/// `e^M`, or a matrix of NaN when the 1-norm of `M` is not finite or exceeds [`MAX_EXP_NORM`]
+/// (where nalgebra's exponential would panic or not return; the NaN reaches the run's
+/// finiteness check).
+fn guarded_exp(m: DMatrix<f64>) -> DMatrix<f64> {
+    let norm = m
+        .column_iter()
+        .map(|c| c.iter().map(|x| x.abs()).sum::<f64>())
+        .fold(0.0, f64::max);
+    // f64::max skips NaN, so the entries are tested for finiteness as well as the norm.
+    if norm > MAX_EXP_NORM || m.iter().any(|x| !x.is_finite()) {
+        return DMatrix::from_element(m.nrows(), m.ncols(), f64::NAN);
+    }
+    m.exp()
 }
