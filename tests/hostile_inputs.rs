@@ -568,6 +568,31 @@ fn lti_matrix_of_1e308_stops_the_run_with_exit_1_not_a_panic() {
     }
 }
 
+/// An LTI plant whose `a` holds -1e300: nalgebra's exponential did not return (the run
+/// never ended). It must stop with exit 1 naming the loop, within the guard's time limit.
+#[test]
+fn lti_matrix_of_minus_1e300_stops_the_run_instead_of_hanging() {
+    let text = bundled("dc_servo_wifi.toml", "");
+    let old = "a = [[0.0, 1.0], [0.0, -1.0]]";
+    assert!(text.contains(old));
+    let dir = project(&[(
+        "d.toml",
+        &text.replacen(old, "a = [[0.0, 1.0], [-1e300, -1.0]]", 1),
+    )]);
+    let out = kairos_bounded(dir.path())
+        .args(["run", "d.toml", "--out", "out", "--no-plots", "-q"])
+        .args(["--set", "simulation.duration=\"50 ms\""])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("loop 's1'") && stderr.contains("no longer finite"),
+        "{stderr}"
+    );
+    assert!(!dir.path().join("out").exists());
+}
+
 // ---- errors under --set ------------------------------------------------------------------
 
 /// Whether stderr carries a `o.toml:LINE:COL` location.
