@@ -593,6 +593,31 @@ fn lti_matrix_of_minus_1e300_stops_the_run_instead_of_hanging() {
     assert!(!dir.path().join("out").exists());
 }
 
+/// A reference of the largest double: the run is valid and succeeds, and its plots are drawn
+/// (plotters' tick search looped forever on the infinite axis width the padding made).
+#[test]
+fn plots_of_values_near_the_largest_double_are_drawn_without_hanging() {
+    let text = bundled("pbasc_control.toml", "");
+    let old = "kind = \"constant\"\nvalue = 0.0";
+    assert!(text.contains(old));
+    let dir = project(&[(
+        "p.toml",
+        &text.replacen(
+            old,
+            "kind = \"constant\"\nvalue = 1.7976931348623157e308",
+            1,
+        ),
+    )]);
+    kairos_bounded(dir.path())
+        .args(["run", "p.toml", "--out", "out", "-q"])
+        .args(["--set", "simulation.duration=\"50 ms\""])
+        .assert()
+        .success();
+    for f in ["loop_arm_outputs.svg", "loop_arm_error.svg", "report.html"] {
+        assert!(dir.path().join("out").join(f).is_file(), "{f} missing");
+    }
+}
+
 // ---- errors under --set ------------------------------------------------------------------
 
 /// Whether stderr carries a `o.toml:LINE:COL` location.

@@ -122,7 +122,31 @@ const PALETTE: [RGBColor; 10] = [
     RGBColor(188, 189, 34),
 ];
 
+/// The largest magnitude an axis reaches. plotters' tick search divides the axis width by
+/// powers of ten until the ticks fit; an infinite width (data near ±1.8e308, padded) never
+/// fits, and it looped forever. Data beyond the bound are drawn off the axis (clipped).
+const AXIS_LIMIT: f64 = 1e300;
+
+/// The axis ranges of a chart, each within ±[`AXIS_LIMIT`] and of positive width.
 fn bounds(series: &[Series], bands: &[Band], axes: &Axes) -> ((f64, f64), (f64, f64)) {
+    let (x, y) = data_bounds(series, bands, axes);
+    (plottable(x), plottable(y))
+}
+
+/// `(lo, hi)` clamped to ±[`AXIS_LIMIT`], widened if the clamp made it empty.
+fn plottable((lo, hi): (f64, f64)) -> (f64, f64) {
+    let (lo, hi) = (
+        lo.clamp(-AXIS_LIMIT, AXIS_LIMIT),
+        hi.clamp(-AXIS_LIMIT, AXIS_LIMIT),
+    );
+    if hi > lo {
+        (lo, hi)
+    } else {
+        (lo - 0.1 * lo.abs() - 1.0, hi + 0.1 * hi.abs() + 1.0)
+    }
+}
+
+fn data_bounds(series: &[Series], bands: &[Band], axes: &Axes) -> ((f64, f64), (f64, f64)) {
     let mut x = (f64::INFINITY, f64::NEG_INFINITY);
     let mut y = (f64::INFINITY, f64::NEG_INFINITY);
     let band_pts = bands
