@@ -618,6 +618,26 @@ fn plots_of_values_near_the_largest_double_are_drawn_without_hanging() {
     }
 }
 
+/// A stiff oscillator (damping 1e15 N s/m under dopri5) exhausts the step attempts of a
+/// segment: exit 1, and the message names the scenario keys to change, not an internal field.
+#[test]
+fn too_many_integration_steps_names_the_integrator_keys() {
+    let text = bundled("oscillator.toml", "");
+    let old = "damping_n_s_per_m = 0.4";
+    assert!(text.contains(old));
+    let dir = project(&[("o.toml", &text.replacen(old, "damping_n_s_per_m = 1e15", 1))]);
+    let out = kairos_bounded(dir.path())
+        .args(["run", "o.toml", "--out", "out", "--no-plots", "-q"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("too many integration steps"), "{stderr}");
+    assert!(stderr.contains("`simulation.integrator.rtol`"), "{stderr}");
+    assert!(!stderr.contains("Workspace"), "{stderr}");
+    assert!(!dir.path().join("out").exists());
+}
+
 // ---- errors under --set ------------------------------------------------------------------
 
 /// Whether stderr carries a `o.toml:LINE:COL` location.

@@ -252,9 +252,9 @@ pub enum OdeError {
     /// More step attempts in one segment than [`Workspace::max_steps`].
     #[error(
         "too many integration steps in one segment (stopped at t = {t_s} s): the system is too \
-         stiff or the tolerances too tight; raise Workspace::max_steps or loosen rtol/atol; \
-         this run cannot continue (`method = \"rosenbrock\"` takes far fewer steps on a stiff \
-         system)"
+         stiff or the tolerances too tight, or the plant diverges; this run cannot continue \
+         (loosen `simulation.integrator.rtol` / `atol`; `method = \"rosenbrock\"` takes far \
+         fewer steps on a stiff system)"
     )]
     TooManySteps {
         /// Time (seconds) of the last accepted state.
