@@ -638,6 +638,23 @@ fn too_many_integration_steps_names_the_integrator_keys() {
     assert!(!dir.path().join("out").exists());
 }
 
+/// A controller task released every 1 us with a 2 ms execution (dc_servo_pid's sampler at
+/// 1 us): the jobs queue up by the thousand. The node kernel scanned every queued job at
+/// every event (100 ms took over a minute, quadratic in the run); it must finish in seconds.
+#[test]
+fn an_overloaded_node_cpu_runs_in_time_linear_in_its_backlog() {
+    let text = bundled("dc_servo_pid.toml", "");
+    let old = "period = \"6 ms\"";
+    assert!(text.contains(old));
+    let dir = project(&[("s.toml", &text.replacen(old, "period = \"1 us\"", 1))]);
+    kairos_bounded(dir.path())
+        .args(["run", "s.toml", "--out", "out", "--no-plots", "-q"])
+        .args(["--set", "simulation.duration=\"100 ms\""])
+        .assert()
+        .success();
+    assert!(dir.path().join("out/summary.json").is_file());
+}
+
 // ---- errors under --set ------------------------------------------------------------------
 
 /// Whether stderr carries a `o.toml:LINE:COL` location.

@@ -62,6 +62,14 @@ struct Task {
     next_k: u64,
     next_release: Option<SimTime>,
     jobs: VecDeque<Job>,
+    /// How many jobs at the front of `jobs` have had their deadline miss reported. A task's
+    /// jobs are queued in release order with deadlines `release + rel_deadline`, so its
+    /// deadlines never decrease along the queue and the reported jobs are always a prefix:
+    /// the next deadline of the task is that of `jobs[reported]`. Keeping the count makes an
+    /// event O(1) per task instead of O(queued jobs): a task released every 1 us with a 2 ms
+    /// execution queues a million jobs in a second, and scanning them at every event took
+    /// time quadratic in the run.
+    reported: usize,
     next_job: JobId,
     stats: TaskStats,
 }
@@ -158,6 +166,7 @@ impl NodeKernel {
                 next_k: 0,
                 next_release: None,
                 jobs: VecDeque::new(),
+                reported: 0,
                 next_job: 0,
                 stats: TaskStats::default(),
             };
@@ -341,10 +350,10 @@ impl NodeKernel {
         };
         for task in &self.tasks {
             consider(task.next_release);
-            for j in &task.jobs {
-                if !j.miss_reported {
-                    consider(j.deadline);
-                }
+            // Deadlines do not decrease along the queue: the first unreported job's is next.
+            if let Some(j) = task.jobs.get(task.reported) {
+                debug_assert!(!j.miss_reported);
+                consider(j.deadline);
             }
         }
         next
@@ -424,6 +433,7 @@ impl NodeKernel {
             j.seg_remaining = r;
         } else {
             let j = task.jobs.pop_front().expect("front job");
+            task.reported = task.reported.saturating_sub(1);
             task.stats.record_finish(now.saturating_since(j.release));
             self.running = None;
             self.buf.push(NodeEvent::JobFinished {
@@ -439,13 +449,15 @@ impl NodeKernel {
         let now = self.now;
         for ti in 0..self.tasks.len() {
             let task = &mut self.tasks[ti];
-            let mut k = 0;
+            // The jobs before `reported` were reported; deadlines do not decrease along the
+            // queue, so the first one not yet due ends the search.
+            let mut k = task.reported;
             while k < task.jobs.len() {
                 let j = &mut task.jobs[k];
-                if j.miss_reported || j.deadline.is_none_or(|d| d > now) {
-                    k += 1;
-                    continue;
+                if j.deadline.is_none_or(|d| d > now) {
+                    break;
                 }
+                debug_assert!(!j.miss_reported);
                 j.miss_reported = true;
                 let id = j.id;
                 task.stats.misses += 1;
@@ -467,6 +479,7 @@ impl NodeKernel {
                     });
                 } else {
                     k += 1;
+                    task.reported = k;
                 }
             }
         }
