@@ -534,6 +534,127 @@ fn node_timers_at_the_range_edges_run_without_overflow() {
     assert!(dir.path().join("out/schedule_plant.csv").is_file());
 }
 
+// ---- values that pass the checks and fail while running -----------------------------------
+
+/// An LTI plant whose `b` holds the largest double: its block exponential is beyond the range
+/// nalgebra's scaling and squaring computes in (it panicked on a singular Padé denominator).
+/// The run must stop with exit 1 naming the loop, write nothing, and not panic.
+#[test]
+fn lti_matrix_of_1e308_stops_the_run_with_exit_1_not_a_panic() {
+    let text = bundled("pendulum_etc.toml", "");
+    let old = "b = [[0.0], [1.0], [0.0], [-2.0]]";
+    assert!(text.contains(old));
+    for b in ["1.7976931348623157e308", "1e300", "-1e40"] {
+        let dir = project(&[(
+            "p.toml",
+            &text.replacen(old, &format!("b = [[{b}], [1.0], [0.0], [-2.0]]"), 1),
+        )]);
+        let out = kairos_bounded(dir.path())
+            .args(["run", "p.toml", "--out", "out", "--no-plots", "-q"])
+            .args(["--set", "simulation.duration=\"50 ms\""])
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "b = {b}: {stderr}");
+        assert!(
+            stderr.contains("loop 'periodic'") && stderr.contains("no longer finite"),
+            "b = {b}: {stderr}"
+        );
+        assert!(!stderr.contains("panicked"), "b = {b}: {stderr}");
+        assert!(
+            !dir.path().join("out").exists(),
+            "b = {b}: a failed run wrote its output"
+        );
+    }
+}
+
+/// An LTI plant whose `a` holds -1e300: nalgebra's exponential did not return (the run
+/// never ended). It must stop with exit 1 naming the loop, within the guard's time limit.
+#[test]
+fn lti_matrix_of_minus_1e300_stops_the_run_instead_of_hanging() {
+    let text = bundled("dc_servo_wifi.toml", "");
+    let old = "a = [[0.0, 1.0], [0.0, -1.0]]";
+    assert!(text.contains(old));
+    let dir = project(&[(
+        "d.toml",
+        &text.replacen(old, "a = [[0.0, 1.0], [-1e300, -1.0]]", 1),
+    )]);
+    let out = kairos_bounded(dir.path())
+        .args(["run", "d.toml", "--out", "out", "--no-plots", "-q"])
+        .args(["--set", "simulation.duration=\"50 ms\""])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("loop 's1'") && stderr.contains("no longer finite"),
+        "{stderr}"
+    );
+    assert!(!dir.path().join("out").exists());
+}
+
+/// A reference of the largest double: the run is valid and succeeds, and its plots are drawn
+/// (plotters' tick search looped forever on the infinite axis width the padding made).
+#[test]
+fn plots_of_values_near_the_largest_double_are_drawn_without_hanging() {
+    let text = bundled("pbasc_control.toml", "");
+    let old = "kind = \"constant\"\nvalue = 0.0";
+    assert!(text.contains(old));
+    let dir = project(&[(
+        "p.toml",
+        &text.replacen(
+            old,
+            "kind = \"constant\"\nvalue = 1.7976931348623157e308",
+            1,
+        ),
+    )]);
+    kairos_bounded(dir.path())
+        .args(["run", "p.toml", "--out", "out", "-q"])
+        .args(["--set", "simulation.duration=\"50 ms\""])
+        .assert()
+        .success();
+    for f in ["loop_arm_outputs.svg", "loop_arm_error.svg", "report.html"] {
+        assert!(dir.path().join("out").join(f).is_file(), "{f} missing");
+    }
+}
+
+/// A stiff oscillator (damping 1e15 N s/m under dopri5) exhausts the step attempts of a
+/// segment: exit 1, and the message names the scenario keys to change, not an internal field.
+#[test]
+fn too_many_integration_steps_names_the_integrator_keys() {
+    let text = bundled("oscillator.toml", "");
+    let old = "damping_n_s_per_m = 0.4";
+    assert!(text.contains(old));
+    let dir = project(&[("o.toml", &text.replacen(old, "damping_n_s_per_m = 1e15", 1))]);
+    let out = kairos_bounded(dir.path())
+        .args(["run", "o.toml", "--out", "out", "--no-plots", "-q"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("too many integration steps"), "{stderr}");
+    assert!(stderr.contains("`simulation.integrator.rtol`"), "{stderr}");
+    assert!(!stderr.contains("Workspace"), "{stderr}");
+    assert!(!dir.path().join("out").exists());
+}
+
+/// A controller task released every 1 us with a 2 ms execution (dc_servo_pid's sampler at
+/// 1 us): the jobs queue up by the thousand. The node kernel scanned every queued job at
+/// every event (100 ms took over a minute, quadratic in the run); it must finish in seconds.
+#[test]
+fn an_overloaded_node_cpu_runs_in_time_linear_in_its_backlog() {
+    let text = bundled("dc_servo_pid.toml", "");
+    let old = "period = \"6 ms\"";
+    assert!(text.contains(old));
+    let dir = project(&[("s.toml", &text.replacen(old, "period = \"1 us\"", 1))]);
+    kairos_bounded(dir.path())
+        .args(["run", "s.toml", "--out", "out", "--no-plots", "-q"])
+        .args(["--set", "simulation.duration=\"100 ms\""])
+        .assert()
+        .success();
+    assert!(dir.path().join("out/summary.json").is_file());
+}
+
 // ---- errors under --set ------------------------------------------------------------------
 
 /// Whether stderr carries a `o.toml:LINE:COL` location.
