@@ -104,17 +104,51 @@ fn huge_position_in_a_pbasc_scenario_is_refused_at_its_key() {
 
 #[test]
 fn positions_at_the_bound_are_accepted() {
-    // 1e9 m is allowed: the farthest pair is 2e9 m apart, 6.67 s of propagation.
-    let dir = tempfile::tempdir().unwrap();
-    write(
-        dir.path(),
-        "s.toml",
-        &network_scenario("", "position_m = [-1e9, 1e9, 1e9]", ""),
+    // 1e9 m is allowed as a coordinate: without propagation (the distance then only decides
+    // who hears whom), and with it for nodes near each other.
+    for (network, ap, sta) in [
+        (
+            "phy = { propagation = false }",
+            "",
+            "position_m = [-1e9, 1e9, 1e9]",
+        ),
+        (
+            "",
+            "position_m = [-1e9, 1e9, 1e9]",
+            "position_m = [-1e9, 1e9, 999999990.0]",
+        ),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let s = network_scenario(network, sta, "").replacen(
+            "name = \"ap\"",
+            &format!("name = \"ap\"\n{ap}"),
+            1,
+        );
+        write(dir.path(), "s.toml", &s);
+        kairos_bounded(dir.path())
+            .args(["run", "s.toml", "--out", "out", "--no-plots", "-q"])
+            .assert()
+            .success();
+    }
+}
+
+#[test]
+fn nodes_farther_apart_than_the_shortest_frame_are_refused_at_the_position() {
+    // 2e9 m apart, 6.67 s of propagation: a frame's last signal start would come after its
+    // first end, which the model's walk of the arrivals cannot order (a node 1 000 km away
+    // made its clock run backwards and panic).
+    refused_by_check_and_run(
+        &network_scenario("", "position_m = [-1e9, 1e9, 1e9]", "").replacen(
+            "name = \"ap\"",
+            "name = \"ap\"\nposition_m = [1e9, -1e9, -1e9]",
+            1,
+        ),
+        &[
+            "network.nodes.1.position_m",
+            "shortest frame's airtime (192 us)",
+            "56360 m",
+        ],
     );
-    kairos_bounded(dir.path())
-        .args(["run", "s.toml", "--out", "out", "--no-plots", "-q"])
-        .assert()
-        .success();
 }
 
 #[test]

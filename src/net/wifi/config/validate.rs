@@ -99,6 +99,7 @@ impl WifiConfig {
                 ));
             }
         }
+        self.check_delay_spread()?;
         let m = &self.mac;
         if !(m.cw_min + 1).is_power_of_two() || !(m.cw_max + 1).is_power_of_two() {
             return Err(invalid("mac.cw_min/cw_max", "must be 2^k - 1"));
@@ -284,6 +285,80 @@ impl WifiConfig {
         // The Duration/ID field is at most 32767 us.
         let nav = SimDuration::from_micros(32_767);
         Ok(deferral.max(frame).max(ack_timeout).max(nav))
+    }
+
+    /// Checks that no two nodes are so far apart that a frame's last signal start could come
+    /// after its first signal end. The model walks a frame's arrivals as every start (first
+    /// energy plus the CCA busy delay) in order of propagation delay, then every end
+    /// (`Arrivals` in `network/mod.rs`), so the spread of the delays from one transmitter must
+    /// stay below the shortest frame's airtime less the CCA busy delay: the PLCP preamble and
+    /// header alone (96 us short, 192 us long) in `standard` fidelity, and in `truetime` an
+    /// ACK-sized frame at 11 Mbit/s padded to `min_frame_bits`. In `standard` fidelity that is
+    /// about 28 km (long preamble: 57 km) less the CCA delay's 300 m per microsecond; 802.11's
+    /// DCF is not meant for such distances (its slot leaves about 1 us, 300 m, of
+    /// propagation). The bounding box of the positions is checked first, the pairs only when
+    /// its diagonal is too long.
+    fn check_delay_spread(&self) -> Result<(), WifiConfigError> {
+        if !self.phy.propagation {
+            return Ok(());
+        }
+        let shortest = match self.fidelity {
+            Fidelity::Standard => self.phy.preamble.duration(),
+            Fidelity::Truetime => crate::net::wifi::phy::truetime_airtime(
+                8 * 14,
+                u64::from(self.truetime.min_frame_bits),
+                Rate::R11,
+            ),
+        };
+        // The CCA delay is capped at the frame's airtime less 1 ns where it is applied.
+        let cca = self.phy.cca_busy_delay.min(SimDuration::from_nanos(
+            shortest.as_nanos().saturating_sub(1),
+        ));
+        let limit = SimDuration::from_nanos(shortest.as_nanos() - cca.as_nanos());
+        let pos: Vec<[f64; 3]> = self
+            .nodes
+            .iter()
+            .enumerate()
+            .map(|(i, n)| n.position_m.unwrap_or([i as f64, 0.0, 0.0]))
+            .collect();
+        let c = crate::net::wifi::medium::SPEED_OF_LIGHT_M_PER_S;
+        let delay = |d: f64| SimDuration::from_secs_f64(d / c);
+        let dist = |p: [f64; 3], q: [f64; 3]| {
+            ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+        };
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for p in &pos {
+            for k in 0..3 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        if pos.is_empty() || delay(dist(lo, hi)) < limit {
+            return Ok(());
+        }
+        for (i, &p) in pos.iter().enumerate() {
+            for (j, &q) in pos.iter().enumerate().skip(i + 1) {
+                let d = dist(p, q);
+                if delay(d) >= limit {
+                    return Err(invalid(
+                        format!("nodes.{j}.position_m"),
+                        format!(
+                            "`{}` is {d:.0} m from `{}`: {} of propagation, not below the \
+                             shortest frame's airtime ({shortest}) less the CCA busy delay \
+                             ({cca}), which the model needs (every signal start of a frame \
+                             before its first end; docs/limits.md); place the nodes within {} m \
+                             of each other",
+                            self.nodes[j].name,
+                            self.nodes[i].name,
+                            delay(d),
+                            (limit.as_secs_f64() * c).floor()
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Checks what the traffic sources of a run of `duration` would generate, before any work:
