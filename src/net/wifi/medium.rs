@@ -100,16 +100,16 @@ pub struct Geometry {
     pub positions_m: Vec<[f64; 3]>,
 }
 
+/// The Euclidean distance between two positions (m).
+pub fn distance_m(p: [f64; 3], q: [f64; 3]) -> f64 {
+    ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+}
+
 impl Geometry {
     /// Builds the geometry of a validated configuration.
     pub fn new(cfg: &WifiConfig) -> Geometry {
         let n = cfg.nodes.len();
-        let positions_m: Vec<[f64; 3]> = cfg
-            .nodes
-            .iter()
-            .enumerate()
-            .map(|(i, nd)| nd.position_m.unwrap_or([i as f64, 0.0, 0.0]))
-            .collect();
+        let positions_m: Vec<[f64; 3]> = cfg.positions_m().collect();
         let same_place = positions_m.windows(2).all(|w| w[0] == w[1]);
         Geometry {
             n,
@@ -134,9 +134,7 @@ impl Geometry {
     }
 
     fn distance_m(&self, a: u32, b: u32) -> f64 {
-        let p = self.positions_m[a as usize];
-        let q = self.positions_m[b as usize];
-        ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+        distance_m(self.positions_m[a as usize], self.positions_m[b as usize])
     }
 
     /// Propagation delay from `a` to `b`: distance / c rounded to the nanosecond (zero

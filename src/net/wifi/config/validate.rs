@@ -40,6 +40,15 @@ impl WifiConfig {
             })
     }
 
+    /// The position of each node (m): its `position_m`, or `[i, 0, 0]` for node `i` without
+    /// one.
+    pub fn positions_m(&self) -> impl Iterator<Item = [f64; 3]> + '_ {
+        self.nodes
+            .iter()
+            .enumerate()
+            .map(|(i, n)| n.position_m.unwrap_or([i as f64, 0.0, 0.0]))
+    }
+
     /// Checks names and ranges.
     pub fn validate(&self) -> Result<(), WifiConfigError> {
         if self.nodes.is_empty() {
@@ -259,14 +268,9 @@ impl WifiConfig {
         ));
         // Positions are within ±MAX_POSITION_M: no two nodes are farther apart than the
         // diagonal of that cube.
-        let span = self
-            .nodes
-            .iter()
-            .enumerate()
-            .map(|(i, n)| n.position_m.unwrap_or([i as f64, 0.0, 0.0]))
-            .fold(0.0f64, |m, q| {
-                m.max(q.iter().fold(0.0f64, |a, x| a.max(x.abs())))
-            });
+        let span = self.positions_m().fold(0.0f64, |m, q| {
+            m.max(q.iter().fold(0.0f64, |a, x| a.max(x.abs())))
+        });
         let delay = SimDuration::checked_from_secs_f64(
             2.0 * span * 3f64.sqrt() / crate::net::wifi::medium::SPEED_OF_LIGHT_M_PER_S,
         )
@@ -315,17 +319,10 @@ impl WifiConfig {
             shortest.as_nanos().saturating_sub(1),
         ));
         let limit = SimDuration::from_nanos(shortest.as_nanos() - cca.as_nanos());
-        let pos: Vec<[f64; 3]> = self
-            .nodes
-            .iter()
-            .enumerate()
-            .map(|(i, n)| n.position_m.unwrap_or([i as f64, 0.0, 0.0]))
-            .collect();
+        let pos: Vec<[f64; 3]> = self.positions_m().collect();
         let c = crate::net::wifi::medium::SPEED_OF_LIGHT_M_PER_S;
         let delay = |d: f64| SimDuration::from_secs_f64(d / c);
-        let dist = |p: [f64; 3], q: [f64; 3]| {
-            ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
-        };
+        let dist = crate::net::wifi::medium::distance_m;
         let mut lo = [f64::INFINITY; 3];
         let mut hi = [f64::NEG_INFINITY; 3];
         for p in &pos {
