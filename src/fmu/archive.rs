@@ -215,20 +215,14 @@ impl Archive {
     /// [`MAX_ZIP_ENTRIES`] entries, none of them outside the archive's root, and a
     /// `modelDescription.xml` of at most [`MAX_MODEL_DESCRIPTION_BYTES`] in UTF-8.
     pub fn open(path: &Path) -> Result<Archive, ArchiveError> {
-        let open = |source| ArchiveError::Open {
-            path: path.to_path_buf(),
-            source,
-        };
-        // Anything but a regular file is refused before it is opened: opening a FIFO would
-        // block until something writes to it. What was opened is checked again (the path may
-        // have been replaced meanwhile).
-        if !std::fs::metadata(path).map_err(open)?.is_file() {
-            return Err(ArchiveError::NotRegular(path.to_path_buf()));
-        }
-        let f = std::fs::File::open(path).map_err(open)?;
-        if !f.metadata().is_ok_and(|m| m.is_file()) {
-            return Err(ArchiveError::NotRegular(path.to_path_buf()));
-        }
+        use crate::scenario::{OpenError, open_regular_file};
+        let (f, _) = open_regular_file(path).map_err(|e| match e {
+            OpenError::NotRegular => ArchiveError::NotRegular(path.to_path_buf()),
+            OpenError::Io(source) => ArchiveError::Open {
+                path: path.to_path_buf(),
+                source,
+            },
+        })?;
         let bytes = read_capped(&mut &f, MAX_FMU_BYTES, &format!("FMU {}", path.display()))?;
         let mut zip = zip::ZipArchive::new(std::io::Cursor::new(bytes)).map_err(|source| {
             ArchiveError::NotZip {

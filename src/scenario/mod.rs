@@ -210,19 +210,14 @@ pub fn read_input_file(
         path: path.to_path_buf(),
         source,
     };
-    let meta = std::fs::metadata(path).map_err(io)?;
-    if !meta.is_file() {
-        return Err(not_regular());
+    let (file, len) = open_regular_file(path).map_err(|e| match e {
+        OpenError::NotRegular => not_regular(),
+        OpenError::Io(e) => io(e),
+    })?;
+    if len > limit {
+        return Err(too_large(FileSize::Bytes(len)));
     }
-    if meta.len() > limit {
-        return Err(too_large(FileSize::Bytes(meta.len())));
-    }
-    let file = std::fs::File::open(path).map_err(io)?;
-    // The path may have been replaced between the two calls: check what was opened.
-    if !file.metadata().is_ok_and(|m| m.is_file()) {
-        return Err(not_regular());
-    }
-    let mut bytes = Vec::with_capacity(usize::try_from(meta.len()).unwrap_or(0));
+    let mut bytes = Vec::with_capacity(usize::try_from(len).unwrap_or(0));
     file.take(limit.saturating_add(1))
         .read_to_end(&mut bytes)
         .map_err(io)?;
@@ -233,6 +228,33 @@ pub fn read_input_file(
         path: path.to_path_buf(),
         offset: e.utf8_error().valid_up_to(),
     })
+}
+
+/// Why [`open_regular_file`] opened nothing.
+#[derive(Debug)]
+pub enum OpenError {
+    /// A directory, device, FIFO or socket.
+    NotRegular,
+    /// The metadata or the open failed (`NotFound` among them).
+    Io(std::io::Error),
+}
+
+/// Opens `path` for reading if it is a regular file (a symbolic link is followed); returns
+/// the file and its length. Anything else is refused before it is opened: opening a FIFO
+/// blocks until something writes to it, a device such as `/dev/zero` never ends, a directory
+/// has no bytes. What was opened is checked again (the path may have been replaced between
+/// the two calls). Every input file kairos reads goes through it: scenarios and URDFs
+/// ([`read_input_file`]), FMUs, and the files of a run directory read back.
+pub fn open_regular_file(path: &Path) -> Result<(std::fs::File, u64), OpenError> {
+    let meta = std::fs::metadata(path).map_err(OpenError::Io)?;
+    if !meta.is_file() {
+        return Err(OpenError::NotRegular);
+    }
+    let file = std::fs::File::open(path).map_err(OpenError::Io)?;
+    match file.metadata() {
+        Ok(m) if m.is_file() => Ok((file, m.len())),
+        _ => Err(OpenError::NotRegular),
+    }
 }
 
 /// The size of a file above its limit ([`InputFileError::TooLarge`]).

@@ -470,28 +470,20 @@ impl PlotError {
     }
 }
 
-/// Opens `path`, a file of a run or sweep directory read back to draw figures or the report:
-/// `None` if nothing is there. Anything but a regular file (a symbolic link is followed) is
-/// refused before it is opened, and what was opened is checked again (the path may have been
-/// replaced meanwhile).
-pub(crate) fn open_run_file(path: &Path) -> Result<Option<std::fs::File>, PlotError> {
-    let io = |source| PlotError::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    let meta = match std::fs::metadata(path) {
-        Ok(m) => m,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-        Err(e) => return Err(io(e)),
-    };
-    if !meta.is_file() {
-        return Err(PlotError::NotRegular(path.to_path_buf()));
+/// Opens `path`, a file of a run or sweep directory read back to draw figures or the report,
+/// with its length: `None` if nothing is there; anything but a regular file is refused
+/// ([`crate::scenario::open_regular_file`]).
+pub(crate) fn open_run_file(path: &Path) -> Result<Option<(std::fs::File, u64)>, PlotError> {
+    use crate::scenario::{OpenError, open_regular_file};
+    match open_regular_file(path) {
+        Ok(f) => Ok(Some(f)),
+        Err(OpenError::Io(e)) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(OpenError::Io(source)) => Err(PlotError::Io {
+            path: path.to_path_buf(),
+            source,
+        }),
+        Err(OpenError::NotRegular) => Err(PlotError::NotRegular(path.to_path_buf())),
     }
-    let file = std::fs::File::open(path).map_err(io)?;
-    if !file.metadata().is_ok_and(|m| m.is_file()) {
-        return Err(PlotError::NotRegular(path.to_path_buf()));
-    }
-    Ok(Some(file))
 }
 
 /// The most `kairos plot` reads back of a run's `summary.json` or a sweep's `sweep.json` /
@@ -517,7 +509,7 @@ pub(crate) fn resolved_toml(dir: &Path) -> Option<String> {
 /// nothing is there.
 pub(crate) fn read_run_file(path: &Path, limit: u64) -> Result<Option<Vec<u8>>, PlotError> {
     use std::io::Read;
-    let Some(file) = open_run_file(path)? else {
+    let Some((file, len)) = open_run_file(path)? else {
         return Ok(None);
     };
     let too_large = |size| PlotError::TooLarge {
@@ -525,7 +517,6 @@ pub(crate) fn read_run_file(path: &Path, limit: u64) -> Result<Option<Vec<u8>>, 
         size,
         limit,
     };
-    let len = file.metadata().map_or(0, |m| m.len());
     if len > limit {
         return Err(too_large(len));
     }
@@ -877,7 +868,7 @@ impl Columns {
     /// as numbers: a cell's text would take several times the memory of its f64, and a
     /// trace of 10 million rows is plotted too); `None` if it does not exist.
     pub fn read_with_text(path: &Path, text: &[&str]) -> Result<Option<Columns>, PlotError> {
-        let Some(file) = open_run_file(path)? else {
+        let Some((file, _)) = open_run_file(path)? else {
             return Ok(None);
         };
         let mut rdr = csv::Reader::from_reader(file);
